@@ -1,0 +1,137 @@
+//! Many seeded planner runs in parallel on rayon. Run `i` of a batch seeded with `seed` uses
+//! [`crate::rng::derive_seed`]`(seed, i)` and results come back in run order, so the same seed
+//! gives the same candidates whatever the thread count (unless a time limit cuts runs short).
+
+use std::collections::HashMap;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+
+use crate::error::{PlanError, Result};
+use crate::planner::birrt::{self, BiRrtSettings};
+use crate::planner::prm::{self, PrmCost, PrmSettings};
+use crate::planner::{PlanOutcome, PlanStatus, Stop};
+use crate::rng::derive_seed;
+use crate::validity::Validator;
+
+/// Which planner a run uses.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunSpec {
+    BiRrt(BiRrtSettings),
+    Prm(PrmSettings, PrmCost),
+}
+
+impl RunSpec {
+    pub fn planner_name(&self) -> &'static str {
+        match self {
+            RunSpec::BiRrt(_) => "birrt",
+            RunSpec::Prm(..) => "prm",
+        }
+    }
+    pub fn cost_name(&self) -> &'static str {
+        match self {
+            RunSpec::BiRrt(_) => "length",
+            RunSpec::Prm(_, c) => c.as_str(),
+        }
+    }
+}
+
+/// One finished run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub index: usize,
+    pub seed: u64,
+    pub outcome: PlanOutcome,
+}
+
+/// Checks a configuration's dimension, finiteness and bounds (for start and goal).
+pub fn check_configuration<V: Validator>(v: &V, what: &str, q: &[f64], hint: &str) -> Result<()> {
+    if q.len() != v.dim() {
+        return Err(PlanError::WrongDimension { what: what.into(), expected: v.dim(), got: q.len() });
+    }
+    if let Some(index) = q.iter().position(|x| !x.is_finite()) {
+        return Err(PlanError::NonFinite { what: what.into(), index });
+    }
+    for (index, ((&value, &lower), &upper)) in q.iter().zip(v.lower()).zip(v.upper()).enumerate() {
+        if value < lower || value > upper {
+            return Err(PlanError::OutOfBounds { what: what.into(), index, value, lower, upper, hint: hint.into() });
+        }
+    }
+    Ok(())
+}
+
+fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let pools = POOLS.get_or_init(Default::default);
+    let mut map = pools.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = map.get(&threads) {
+        return Ok(p.clone());
+    }
+    let p = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("vlmplan-{i}"))
+        .build()
+        .map_err(|e| PlanError::InvalidSettings(format!("cannot start {threads} threads: {e}")))?;
+    let p = Arc::new(p);
+    map.insert(threads, p.clone());
+    Ok(p)
+}
+
+/// The number of threads to use: `threads`, else `VLMPLAN_NUM_THREADS`, else all cores.
+pub fn resolve_threads(threads: Option<usize>) -> Result<usize> {
+    if let Some(t) = threads {
+        if t == 0 {
+            return Err(PlanError::InvalidSettings("threads must be at least 1".into()));
+        }
+        return Ok(t);
+    }
+    if let Ok(s) = std::env::var("VLMPLAN_NUM_THREADS") {
+        return match s.trim().parse::<usize>() {
+            Ok(t) if t > 0 => Ok(t),
+            _ => Err(PlanError::InvalidSettings(format!("VLMPLAN_NUM_THREADS must be a positive integer, got '{s}'"))),
+        };
+    }
+    Ok(std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+/// Runs every spec from `start` to `goal` on `threads` threads. `time_limit` bounds the whole
+/// batch: runs still going stop with `Timeout`, runs not yet started end at once as `Timeout`.
+/// `cancel` stops every run (status `Cancelled`).
+#[allow(clippy::too_many_arguments)]
+pub fn run_batch<V: Validator>(
+    v: &V,
+    start: &[f64],
+    goal: &[f64],
+    specs: &[RunSpec],
+    seed: u64,
+    threads: Option<usize>,
+    time_limit: Option<Duration>,
+    cancel: Option<&AtomicBool>,
+) -> Result<Vec<RunResult>> {
+    let threads = resolve_threads(threads)?;
+    let stop = Stop { deadline: time_limit.map(|l| Instant::now() + l), cancel };
+    let run = |(index, spec): (usize, &RunSpec)| {
+        let run_seed = derive_seed(seed, index as u64);
+        let outcome = if let Some(status) = stop.check() {
+            PlanOutcome { status, path: Vec::new(), iterations: 0, cost: f64::NAN, seconds: 0.0 }
+        } else {
+            match spec {
+                RunSpec::BiRrt(s) => birrt::plan(v, start, goal, s, run_seed, stop),
+                RunSpec::Prm(s, c) => prm::plan(v, start, goal, *c, s, run_seed, stop),
+            }
+        };
+        RunResult { index, seed: run_seed, outcome }
+    };
+    if threads == 1 {
+        return Ok(specs.iter().enumerate().map(run).collect());
+    }
+    let p = pool(threads)?;
+    Ok(p.install(|| specs.par_iter().enumerate().map(run).collect()))
+}
+
+/// `true` when every run of the batch was cancelled or stopped by the batch's deadline.
+pub fn all_failed(results: &[RunResult]) -> bool {
+    results.iter().all(|r| r.outcome.status != PlanStatus::Solved)
+}

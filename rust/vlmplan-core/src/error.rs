@@ -1,0 +1,41 @@
+//! The one error type of the core. Every variant says what is wrong and carries what a message
+//! needs to say how to fix it; the Python binding maps each variant to an exception class.
+
+use thiserror::Error;
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum PlanError {
+    /// A configuration has the wrong number of coordinates.
+    #[error("{what} has {got} coordinates but the robot has {expected} degrees of freedom")]
+    WrongDimension { what: String, expected: usize, got: usize },
+
+    /// NaN or infinity in an input.
+    #[error("{what} contains a non-finite value (NaN or infinity) at index {index}")]
+    NonFinite { what: String, index: usize },
+
+    /// A configuration lies outside the space's bounds or joint limits.
+    #[error("{what} is outside the allowed range: coordinate {index} is {value}, allowed [{lower}, {upper}]{hint}")]
+    OutOfBounds { what: String, index: usize, value: f64, lower: f64, upper: f64, hint: String },
+
+    /// A start or goal configuration is in collision.
+    #[error("{what} is in collision with {object}; move it clear of that object")]
+    InCollision { what: String, object: String },
+
+    /// A scene or robot description that cannot be used.
+    #[error("invalid scene: {0}")]
+    InvalidScene(String),
+
+    /// A robot description (URDF, mesh) that cannot be read or used.
+    #[error("invalid robot model: {0}")]
+    InvalidRobot(String),
+
+    /// A planner or settings value that cannot be used.
+    #[error("invalid settings: {0}")]
+    InvalidSettings(String),
+
+    /// The run was cancelled (Ctrl-C) before it finished.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+pub type Result<T> = std::result::Result<T, PlanError>;

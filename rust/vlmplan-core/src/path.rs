@@ -1,0 +1,50 @@
+//! Paths as flat `Vec<f64>` of `dim`-sized waypoints, and their basic features.
+
+/// Number of waypoints of a flat path.
+pub fn waypoint_count(path: &[f64], dim: usize) -> usize {
+    path.len() / dim
+}
+
+/// Euclidean length of a flat path.
+pub fn length(path: &[f64], dim: usize) -> f64 {
+    path.chunks_exact(dim)
+        .zip(path.chunks_exact(dim).skip(1))
+        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt())
+        .sum()
+}
+
+/// Interpolates every segment so no step exceeds `resolution` (both ends kept).
+pub fn densify(path: &[f64], dim: usize, resolution: f64) -> Vec<f64> {
+    let mut out = Vec::new();
+    let n = path.len() / dim;
+    if n == 0 {
+        return out;
+    }
+    out.extend_from_slice(&path[..dim]);
+    for w in 1..n {
+        let a = &path[(w - 1) * dim..w * dim];
+        let b = &path[w * dim..(w + 1) * dim];
+        let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+        let steps = ((d / resolution).ceil() as usize).max(1);
+        for s in 1..=steps {
+            let t = s as f64 / steps as f64;
+            out.extend(a.iter().zip(b).map(|(x, y)| x + t * (y - x)));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn length_and_densify() {
+        let p = [0.0, 0.0, 3.0, 4.0, 3.0, 5.0];
+        assert!((length(&p, 2) - 6.0).abs() < 1e-12);
+        let d = densify(&p, 2, 0.5);
+        assert_eq!(waypoint_count(&d, 2), 1 + 10 + 2);
+        assert!((length(&d, 2) - 6.0).abs() < 1e-9);
+        assert_eq!(&d[d.len() - 2..], &[3.0, 5.0]);
+    }
+}

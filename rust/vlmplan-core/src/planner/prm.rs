@@ -1,0 +1,407 @@
+//! PRM with a fresh roadmap per run (Kavraki, Švestka, Latombe & Overmars, "Probabilistic
+//! roadmaps for path planning in high-dimensional configuration spaces", 1996), checked lazily
+//! (Bohlin & Kavraki, "Path planning using lazy PRM", ICRA 2000): seeded free samples, k-nearest
+//! connections whose motions are only checked when Dijkstra's shortest path uses them; a blocked
+//! edge is removed and the search repeated. When the roadmap holds no path, it grows by another
+//! batch of samples, up to `max_samples`.
+//!
+//! ## Edge costs
+//! Let S be the start, G the goal, L = |G − S|, u = (G − S)/L, and n a unit vector orthogonal to
+//! u (in 2-D the left normal, times the seeded side; in higher dimension a seeded random unit
+//! vector orthogonal to u). A point p has the line parameter s(p) = clamp((p − S)·u / L, 0, 1).
+//! A shape is a lateral offset profile t(s) defining the reference curve
+//! c(s) = S + s·L·u + t(s)·n. An edge (a, b) with midpoint m costs
+//!
+//! ```text
+//! cost(a, b) = |b − a| · (1 + λ · (|m − c(s(m))| / w)²),    w = WIDTH · L
+//! ```
+//!
+//! - `shortest`: cost(a, b) = |b − a| (no reference curve).
+//! - `sinusoidal`: t(s) = A·sin(2π·P·s + φ), amplitude A = α·L with α ~ U[0.10, 0.25],
+//!   period count P ∈ {1, 1.5, 2} and phase φ ∈ {0, π} (which side the first lobe bulges), all seeded.
+//! - `circular`: the circular arc through S and G with sagitta h = β·L, β ~ U[0.2, 0.45], bulging
+//!   to a seeded side σ = ±1: t(s) = σ·(√(R² − ((s − ½)·L)²) − (R − h)), R = (L²/4 + h²) / (2h).
+//!
+//! λ = [`SHAPE_WEIGHT`], WIDTH = [`SHAPE_WIDTH`]. Dijkstra then prefers edges near the curve, so
+//! on an open floor the three costs give a straight, a wavy and an arched path.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+use std::time::{Duration, Instant};
+
+use super::{dist2, PlanOutcome, PlanStatus, Stop};
+use crate::rng::Rng;
+use crate::validity::Validator;
+
+/// λ in the shaped edge cost.
+pub const SHAPE_WEIGHT: f64 = 8.0;
+/// w / L in the shaped edge cost.
+pub const SHAPE_WIDTH: f64 = 0.05;
+
+/// The edge-cost variant of a PRM run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PrmCost {
+    Shortest,
+    Sinusoidal,
+    Circular,
+}
+
+impl PrmCost {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            PrmCost::Shortest => "shortest",
+            PrmCost::Sinusoidal => "sinusoidal",
+            PrmCost::Circular => "circular",
+        }
+    }
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "shortest" => Some(PrmCost::Shortest),
+            "sinusoidal" => Some(PrmCost::Sinusoidal),
+            "circular" => Some(PrmCost::Circular),
+            _ => None,
+        }
+    }
+    pub const ALL: [PrmCost; 3] = [PrmCost::Shortest, PrmCost::Sinusoidal, PrmCost::Circular];
+}
+
+/// Settings of one PRM run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PrmSettings {
+    /// Free samples in the first roadmap (start and goal come on top).
+    pub samples: usize,
+    /// Neighbours each node is connected to.
+    pub k_neighbors: usize,
+    /// The roadmap grows by `samples` at a time up to this many.
+    pub max_samples: usize,
+    pub time_limit: Option<Duration>,
+}
+
+impl Default for PrmSettings {
+    fn default() -> Self {
+        PrmSettings { samples: 300, k_neighbors: 10, max_samples: 2400, time_limit: Some(Duration::from_secs(5)) }
+    }
+}
+
+/// The reference curve of a shaped cost.
+enum Profile {
+    None,
+    Sine { amplitude: f64, periods: f64, phase: f64 },
+    Arc { radius: f64, sagitta: f64, side: f64 },
+}
+
+struct EdgeCost {
+    start: Vec<f64>,
+    unit: Vec<f64>,
+    normal: Vec<f64>,
+    length: f64,
+    profile: Profile,
+}
+
+impl EdgeCost {
+    fn new(cost: PrmCost, start: &[f64], goal: &[f64], rng: &mut Rng) -> Self {
+        let dim = start.len();
+        let length = dist2(start, goal).sqrt();
+        let unit: Vec<f64> = if length > 0.0 {
+            start.iter().zip(goal).map(|(s, g)| (g - s) / length).collect()
+        } else {
+            let mut u = vec![0.0; dim];
+            u[0] = 1.0;
+            u
+        };
+        let side = if rng.uniform() < 0.5 { 1.0 } else { -1.0 };
+        let normal = if dim == 2 {
+            vec![-unit[1] * side, unit[0] * side]
+        } else {
+            // A seeded random direction orthogonal to the start–goal line (Gram–Schmidt).
+            loop {
+                let mut n: Vec<f64> = (0..dim).map(|_| rng.normal()).collect();
+                let dot: f64 = n.iter().zip(&unit).map(|(a, b)| a * b).sum();
+                n.iter_mut().zip(&unit).for_each(|(a, b)| *a -= dot * b);
+                let norm = n.iter().map(|a| a * a).sum::<f64>().sqrt();
+                if norm > 1e-6 {
+                    n.iter_mut().for_each(|a| *a /= norm);
+                    break n;
+                }
+            }
+        };
+        let profile = match cost {
+            PrmCost::Shortest => Profile::None,
+            PrmCost::Sinusoidal => {
+                let amplitude = rng.range(0.10, 0.25) * length;
+                let periods = [1.0, 1.5, 2.0][rng.below(3)];
+                let phase = if rng.uniform() < 0.5 { 0.0 } else { std::f64::consts::PI };
+                Profile::Sine { amplitude, periods, phase }
+            }
+            PrmCost::Circular => {
+                let sagitta = rng.range(0.2, 0.45) * length;
+                let radius = (length * length / 4.0 + sagitta * sagitta) / (2.0 * sagitta);
+                Profile::Arc { radius, sagitta, side: 1.0 }
+            }
+        };
+        EdgeCost { start: start.to_vec(), unit, normal, length, profile }
+    }
+
+    fn offset(&self, s: f64) -> f64 {
+        match self.profile {
+            Profile::None => 0.0,
+            Profile::Sine { amplitude, periods, phase } => {
+                amplitude * (std::f64::consts::TAU * periods * s + phase).sin()
+            }
+            Profile::Arc { radius, sagitta, side } => {
+                let x = (s - 0.5) * self.length;
+                side * ((radius * radius - x * x).max(0.0).sqrt() - (radius - sagitta))
+            }
+        }
+    }
+
+    /// Distance of `p` from the reference curve.
+    fn deviation(&self, p: &[f64]) -> f64 {
+        if self.length == 0.0 {
+            return 0.0;
+        }
+        let along: f64 = p.iter().zip(&self.start).zip(&self.unit).map(|((x, s), u)| (x - s) * u).sum();
+        let s = (along / self.length).clamp(0.0, 1.0);
+        let t = self.offset(s);
+        let mut d2 = 0.0;
+        for k in 0..p.len() {
+            let c = self.start[k] + s * self.length * self.unit[k] + t * self.normal[k];
+            d2 += (p[k] - c) * (p[k] - c);
+        }
+        d2.sqrt()
+    }
+
+    fn cost(&self, a: &[f64], b: &[f64]) -> f64 {
+        let len = dist2(a, b).sqrt();
+        if matches!(self.profile, Profile::None) || self.length == 0.0 {
+            return len;
+        }
+        let m: Vec<f64> = a.iter().zip(b).map(|(x, y)| 0.5 * (x + y)).collect();
+        let w = SHAPE_WIDTH * self.length;
+        let dev = self.deviation(&m) / w;
+        len * (1.0 + SHAPE_WEIGHT * dev * dev)
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum EdgeState {
+    Unknown,
+    Free,
+    Blocked,
+}
+
+struct Edge {
+    to: u32,
+    cost: f64,
+    /// Index into the shared edge-state table (one entry per undirected edge).
+    state: u32,
+}
+
+struct Roadmap {
+    dim: usize,
+    nodes: Vec<f64>,
+    adjacency: Vec<Vec<Edge>>,
+    states: Vec<EdgeState>,
+    /// Undirected edges already present (min, max).
+    present: std::collections::HashSet<(u32, u32)>,
+}
+
+impl Roadmap {
+    fn node(&self, i: usize) -> &[f64] {
+        &self.nodes[i * self.dim..(i + 1) * self.dim]
+    }
+    fn len(&self) -> usize {
+        self.nodes.len() / self.dim
+    }
+    fn add_edge(&mut self, a: usize, b: usize, cost: f64) {
+        let key = (a.min(b) as u32, a.max(b) as u32);
+        if a == b || !self.present.insert(key) {
+            return;
+        }
+        let s = self.states.len() as u32;
+        self.states.push(EdgeState::Unknown);
+        self.adjacency[a].push(Edge { to: b as u32, cost, state: s });
+        self.adjacency[b].push(Edge { to: a as u32, cost, state: s });
+    }
+    /// Connects nodes `from..len` to their k nearest neighbours among all nodes.
+    fn connect(&mut self, from: usize, k: usize, costs: &EdgeCost) {
+        let n = self.len();
+        self.adjacency.resize_with(n, Vec::new);
+        let mut near: Vec<(f64, usize)> = Vec::with_capacity(n);
+        for i in from..n {
+            near.clear();
+            let qi = self.node(i);
+            for j in 0..n {
+                if j != i {
+                    near.push((dist2(qi, self.node(j)), j));
+                }
+            }
+            let kk = k.min(near.len());
+            if kk == 0 {
+                continue;
+            }
+            near.select_nth_unstable_by(kk - 1, |a, b| a.0.total_cmp(&b.0));
+            let chosen: Vec<usize> = near[..kk].iter().map(|&(_, j)| j).collect();
+            for j in chosen {
+                let c = costs.cost(self.node(i), self.node(j));
+                self.add_edge(i, j, c);
+            }
+        }
+    }
+}
+
+#[derive(PartialEq)]
+struct QueueItem(f64, u32);
+impl Eq for QueueItem {}
+impl PartialOrd for QueueItem {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for QueueItem {
+    fn cmp(&self, other: &Self) -> Ordering {
+        // min-heap on cost, ties by node index for determinism
+        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
+    }
+}
+
+/// Dijkstra from node 0 (start) to node 1 (goal) over edges not known to be blocked. Returns the
+/// node sequence and the edges used (as state indices).
+fn dijkstra(map: &Roadmap) -> Option<(Vec<usize>, Vec<u32>, f64)> {
+    let n = map.len();
+    let mut dist = vec![f64::INFINITY; n];
+    let mut prev: Vec<(u32, u32)> = vec![(u32::MAX, u32::MAX); n];
+    let mut heap = BinaryHeap::new();
+    dist[0] = 0.0;
+    heap.push(QueueItem(0.0, 0));
+    while let Some(QueueItem(d, u)) = heap.pop() {
+        let u = u as usize;
+        if d > dist[u] {
+            continue;
+        }
+        if u == 1 {
+            break;
+        }
+        for e in &map.adjacency[u] {
+            if map.states[e.state as usize] == EdgeState::Blocked {
+                continue;
+            }
+            let nd = d + e.cost;
+            let v = e.to as usize;
+            if nd < dist[v] {
+                dist[v] = nd;
+                prev[v] = (u as u32, e.state);
+                heap.push(QueueItem(nd, e.to));
+            }
+        }
+    }
+    if !dist[1].is_finite() {
+        return None;
+    }
+    let mut nodes = vec![1usize];
+    let mut edges = Vec::new();
+    let mut cur = 1usize;
+    while cur != 0 {
+        let (p, e) = prev[cur];
+        edges.push(e);
+        cur = p as usize;
+        nodes.push(cur);
+    }
+    nodes.reverse();
+    edges.reverse();
+    Some((nodes, edges, dist[1]))
+}
+
+fn add_samples<V: Validator>(v: &V, map: &mut Roadmap, count: usize, rng: &mut Rng, stop: &Stop) -> Option<PlanStatus> {
+    let dim = map.dim;
+    let (lower, upper) = (v.lower(), v.upper());
+    let mut q = vec![0.0; dim];
+    let mut added = 0;
+    let mut attempts = 0;
+    // Bounded attempts: a space that is almost all obstacle cannot loop forever.
+    while added < count && attempts < count * 50 {
+        attempts += 1;
+        if attempts % 32 == 0 {
+            if let Some(s) = stop.check() {
+                return Some(s);
+            }
+        }
+        for k in 0..dim {
+            q[k] = rng.range(lower[k], upper[k]);
+        }
+        if v.is_free(&q) {
+            map.nodes.extend_from_slice(&q);
+            added += 1;
+        }
+    }
+    None
+}
+
+/// Plans from `start` to `goal` (both assumed valid) on a fresh roadmap.
+pub fn plan<V: Validator>(
+    v: &V,
+    start: &[f64],
+    goal: &[f64],
+    cost: PrmCost,
+    settings: &PrmSettings,
+    seed: u64,
+    stop: Stop,
+) -> PlanOutcome {
+    let started = Instant::now();
+    let stop = stop.with_limit(settings.time_limit);
+    let dim = v.dim();
+    let mut rng = Rng::new(seed);
+    let costs = EdgeCost::new(cost, start, goal, &mut rng);
+    let mut map = Roadmap {
+        dim,
+        nodes: Vec::with_capacity((settings.samples + 2) * dim),
+        adjacency: Vec::new(),
+        states: Vec::new(),
+        present: Default::default(),
+    };
+    map.nodes.extend_from_slice(start);
+    map.nodes.extend_from_slice(goal);
+    let batch = settings.samples.max(1);
+    let mut connected_from = 0;
+    loop {
+        if let Some(status) = add_samples(v, &mut map, batch, &mut rng, &stop) {
+            return PlanOutcome::failed(status, map.len() - 2, started);
+        }
+        // The new nodes get their k nearest among all nodes (older nodes keep their edges).
+        map.connect(connected_from, settings.k_neighbors, &costs);
+        connected_from = map.len();
+        loop {
+            if let Some(status) = stop.check() {
+                return PlanOutcome::failed(status, map.len() - 2, started);
+            }
+            let Some((nodes, edges, total)) = dijkstra(&map) else { break };
+            let mut all_free = true;
+            for (w, &e) in edges.iter().enumerate() {
+                if map.states[e as usize] == EdgeState::Unknown {
+                    let ok = v.is_free_motion(map.node(nodes[w]), map.node(nodes[w + 1]));
+                    map.states[e as usize] = if ok { EdgeState::Free } else { EdgeState::Blocked };
+                    if !ok {
+                        all_free = false;
+                        break;
+                    }
+                }
+            }
+            if all_free {
+                let mut p = Vec::with_capacity(nodes.len() * dim);
+                for &i in &nodes {
+                    p.extend_from_slice(map.node(i));
+                }
+                return PlanOutcome {
+                    status: PlanStatus::Solved,
+                    path: p,
+                    iterations: map.len() - 2,
+                    cost: total,
+                    seconds: started.elapsed().as_secs_f64(),
+                };
+            }
+        }
+        if map.len() - 2 >= settings.max_samples {
+            return PlanOutcome::failed(PlanStatus::LimitReached, map.len() - 2, started);
+        }
+    }
+}

@@ -1,0 +1,71 @@
+//! Seeded shortcut smoothing: pick two random points along the path (uniform by arc length);
+//! if the straight motion between them is free, replace everything between them by it. The end
+//! points never move. The same seed gives the same smoothed path.
+
+use super::Stop;
+use crate::rng::Rng;
+use crate::validity::Validator;
+
+fn seg_len(p: &[f64], dim: usize, i: usize) -> f64 {
+    let a = &p[i * dim..(i + 1) * dim];
+    let b = &p[(i + 1) * dim..(i + 2) * dim];
+    super::dist2(a, b).sqrt()
+}
+
+/// Locates arc length `s` as (segment index, point on it).
+fn locate(p: &[f64], dim: usize, cumulative: &[f64], s: f64) -> (usize, Vec<f64>) {
+    let nseg = cumulative.len() - 1;
+    let mut i = cumulative.partition_point(|&c| c <= s).saturating_sub(1).min(nseg - 1);
+    while i + 1 < nseg && cumulative[i + 1] <= s {
+        i += 1;
+    }
+    let len = cumulative[i + 1] - cumulative[i];
+    let t = if len > 0.0 { ((s - cumulative[i]) / len).clamp(0.0, 1.0) } else { 0.0 };
+    let a = &p[i * dim..(i + 1) * dim];
+    let b = &p[(i + 1) * dim..(i + 2) * dim];
+    (i, a.iter().zip(b).map(|(x, y)| x + t * (y - x)).collect())
+}
+
+/// Shortcut-smooths `path` (flat, `v.dim()` per waypoint) with `iterations` attempts.
+pub fn shortcut<V: Validator>(v: &V, mut path: Vec<f64>, iterations: usize, rng: &mut Rng, stop: Stop) -> Vec<f64> {
+    let dim = v.dim();
+    let mut cumulative = Vec::new();
+    for _ in 0..iterations {
+        let n = path.len() / dim;
+        if n < 3 || stop.check().is_some() {
+            break;
+        }
+        cumulative.clear();
+        cumulative.push(0.0);
+        for i in 0..n - 1 {
+            let c = cumulative[i] + seg_len(&path, dim, i);
+            cumulative.push(c);
+        }
+        let total = cumulative[n - 1];
+        let (mut s1, mut s2) = (rng.uniform() * total, rng.uniform() * total);
+        if s1 > s2 {
+            std::mem::swap(&mut s1, &mut s2);
+        }
+        let (i, p1) = locate(&path, dim, &cumulative, s1);
+        let (j, p2) = locate(&path, dim, &cumulative, s2);
+        if i == j {
+            continue;
+        }
+        if !v.is_free_motion(&p1, &p2) {
+            continue;
+        }
+        // path[0..=i], p1, p2, path[j+1..]
+        let mut out = Vec::with_capacity(path.len());
+        out.extend_from_slice(&path[..(i + 1) * dim]);
+        if super::dist2(&p1, &path[i * dim..(i + 1) * dim]) > 0.0 {
+            out.extend_from_slice(&p1);
+        }
+        let next = &path[(j + 1) * dim..(j + 2) * dim];
+        if super::dist2(&p2, next) > 0.0 {
+            out.extend_from_slice(&p2);
+        }
+        out.extend_from_slice(&path[(j + 1) * dim..]);
+        path = out;
+    }
+    path
+}

@@ -1,0 +1,76 @@
+//! The interface between planners and collision worlds (OMPL's split of state validity checker
+//! and motion validator, in one trait). Implementations must be `Sync`: one world serves every
+//! rayon thread.
+
+/// A configuration space with bounds, a state validity check and a motion check.
+pub trait Validator: Sync {
+    /// Degrees of freedom.
+    fn dim(&self) -> usize;
+    /// Lower and upper bound of each coordinate (where samples are drawn).
+    fn lower(&self) -> &[f64];
+    fn upper(&self) -> &[f64];
+    /// Is the configuration collision-free (and within bounds)?
+    fn is_free(&self, q: &[f64]) -> bool;
+    /// Is the straight-line motion from `a` to `b` collision-free? `a` is assumed valid.
+    fn is_free_motion(&self, a: &[f64], b: &[f64]) -> bool;
+    /// Distance between two configurations (the metric planners use).
+    fn distance(&self, a: &[f64], b: &[f64]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    }
+}
+
+/// Checks a discretised motion: every `resolution` along the segment (and the end), in
+/// bisection order so a collision is usually found after few checks (VAMP/OMPL style).
+/// Both end points are checked.
+pub fn discretized_motion_free<F: Fn(&[f64]) -> bool>(a: &[f64], b: &[f64], resolution: f64, is_free: F) -> bool {
+    let len = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+    if !is_free(b) {
+        return false;
+    }
+    let steps = (len / resolution).ceil() as usize;
+    if steps <= 1 {
+        return true;
+    }
+    let mut q = vec![0.0; a.len()];
+    // Bisection order over the interior points 1..steps-1.
+    let mut queue = std::collections::VecDeque::new();
+    queue.push_back((0usize, steps));
+    while let Some((lo, hi)) = queue.pop_front() {
+        if hi - lo < 2 {
+            continue;
+        }
+        let mid = (lo + hi) / 2;
+        let t = mid as f64 / steps as f64;
+        for i in 0..a.len() {
+            q[i] = a[i] + t * (b[i] - a[i]);
+        }
+        if !is_free(&q) {
+            return false;
+        }
+        queue.push_back((lo, mid));
+        queue.push_back((mid, hi));
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::RefCell;
+
+    #[test]
+    fn discretized_checks_every_step() {
+        let seen = RefCell::new(Vec::new());
+        let ok = discretized_motion_free(&[0.0], &[1.0], 0.1, |q| {
+            seen.borrow_mut().push(q[0]);
+            true
+        });
+        assert!(ok);
+        let mut s = seen.into_inner();
+        s.sort_by(f64::total_cmp);
+        assert_eq!(s.len(), 10); // end point + 9 interior points
+        assert!((s[0] - 0.1).abs() < 1e-12 && (s[9] - 1.0).abs() < 1e-12);
+        // a thin obstacle between two samples-of-resolution is found
+        assert!(!discretized_motion_free(&[0.0], &[1.0], 0.1, |q| (q[0] - 0.7).abs() > 0.01));
+    }
+}

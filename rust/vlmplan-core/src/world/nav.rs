@@ -1,0 +1,315 @@
+//! Collision world of a disc robot on the floor plane (navigation).
+//!
+//! Every object with `obstacle = true` blocks the robot by its footprint over its whole height:
+//! a box by its (yawed) rectangle, a cylinder or sphere by its circle, a mesh by the 2-D convex
+//! hull of its vertices. Footprints are parry2d shapes in a BVH. The robot, a disc of radius `r`
+//! at (x, y), collides when the distance from its centre to a footprint is below `r`; a motion
+//! collides when the distance from the *segment* to a footprint is below `r` (an exact swept-disc
+//! check, no discretisation). The disc must also stay inside the floor bounds.
+
+use parry2d_f64::bounding_volume::{Aabb, BoundingVolume};
+use parry2d_f64::math::{Pose, Vector};
+use parry2d_f64::partitioning::{Bvh, BvhBuildStrategy};
+use parry2d_f64::query;
+use parry2d_f64::shape::{Ball, ConvexPolygon, Cuboid, Segment, SharedShape};
+
+use crate::error::{PlanError, Result};
+use crate::scene::{validate_objects, ObjectSpec, ShapeSpec};
+use crate::validity::Validator;
+
+struct Footprint {
+    id: String,
+    shape: SharedShape,
+    pose: Pose,
+    obstacle: bool,
+}
+
+/// A disc robot among object footprints.
+pub struct NavWorld {
+    footprints: Vec<Footprint>,
+    /// Indices into `footprints` of the obstacles, in BVH leaf order.
+    obstacle_index: Vec<usize>,
+    bvh: Bvh,
+    radius: f64,
+    /// Floor bounds.
+    floor_lower: [f64; 2],
+    floor_upper: [f64; 2],
+    /// Where the disc centre may be: the floor shrunk by the radius.
+    lower: [f64; 2],
+    upper: [f64; 2],
+}
+
+fn footprint_of(o: &ObjectSpec) -> Result<(SharedShape, Pose)> {
+    let c = Vector::new(o.center[0], o.center[1]);
+    Ok(match &o.shape {
+        ShapeSpec::Box { size } => {
+            (SharedShape::new(Cuboid::new(Vector::new(size[0] / 2.0, size[1] / 2.0))), Pose::new(c, o.yaw))
+        }
+        ShapeSpec::Cylinder { radius, .. } | ShapeSpec::Sphere { radius } => {
+            (SharedShape::new(Ball::new(*radius)), Pose::new(c, 0.0))
+        }
+        ShapeSpec::ConvexMesh { vertices } => {
+            let (s, co) = (o.yaw.sin(), o.yaw.cos());
+            let pts: Vec<Vector> = vertices
+                .iter()
+                .map(|v| Vector::new(co * v[0] - s * v[1], s * v[0] + co * v[1]))
+                .collect();
+            let poly = ConvexPolygon::from_convex_hull(&pts).ok_or_else(|| {
+                PlanError::InvalidScene(format!(
+                    "object '{}': the mesh's vertices have no 2-D footprint (they are collinear seen from above)",
+                    o.id
+                ))
+            })?;
+            (SharedShape::new(poly), Pose::new(c, 0.0))
+        }
+    })
+}
+
+impl NavWorld {
+    /// Builds the world. `bounds = ([xmin, ymin], [xmax, ymax])`.
+    pub fn new(objects: &[ObjectSpec], bounds: ([f64; 2], [f64; 2]), robot_radius: f64) -> Result<Self> {
+        validate_objects(objects)?;
+        let (lo, hi) = bounds;
+        if !(lo.iter().chain(hi.iter()).all(|v| v.is_finite()) && hi[0] > lo[0] && hi[1] > lo[1]) {
+            return Err(PlanError::InvalidScene(format!(
+                "bounds must be finite with xmax > xmin and ymax > ymin, got {lo:?}..{hi:?}"
+            )));
+        }
+        if !(robot_radius.is_finite() && robot_radius > 0.0) {
+            return Err(PlanError::InvalidSettings(format!(
+                "robot_radius must be positive and finite, got {robot_radius}"
+            )));
+        }
+        let width = (hi[0] - lo[0]).min(hi[1] - lo[1]);
+        if 2.0 * robot_radius >= width {
+            return Err(PlanError::InvalidSettings(format!(
+                "robot_radius {robot_radius} m does not fit the floor ({:.3} m × {:.3} m); use a radius below {:.3} m",
+                hi[0] - lo[0],
+                hi[1] - lo[1],
+                width / 2.0
+            )));
+        }
+        let mut footprints = Vec::with_capacity(objects.len());
+        for o in objects {
+            let (shape, pose) = footprint_of(o)?;
+            footprints.push(Footprint { id: o.id.clone(), shape, pose, obstacle: o.obstacle });
+        }
+        let obstacle_index: Vec<usize> = (0..footprints.len()).filter(|&i| footprints[i].obstacle).collect();
+        let aabbs: Vec<Aabb> =
+            obstacle_index.iter().map(|&i| footprints[i].shape.compute_aabb(&footprints[i].pose)).collect();
+        let bvh = Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs);
+        Ok(NavWorld {
+            footprints,
+            obstacle_index,
+            bvh,
+            radius: robot_radius,
+            floor_lower: lo,
+            floor_upper: hi,
+            lower: [lo[0] + robot_radius, lo[1] + robot_radius],
+            upper: [hi[0] - robot_radius, hi[1] - robot_radius],
+        })
+    }
+
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    pub fn floor_bounds(&self) -> ([f64; 2], [f64; 2]) {
+        (self.floor_lower, self.floor_upper)
+    }
+
+    fn inside(&self, q: &[f64]) -> bool {
+        q[0] >= self.lower[0] && q[0] <= self.upper[0] && q[1] >= self.lower[1] && q[1] <= self.upper[1]
+    }
+
+    /// Ids of the obstacles the disc at `q` touches (empty when free).
+    pub fn colliding_objects(&self, q: &[f64]) -> Vec<String> {
+        let p = Vector::new(q[0], q[1]);
+        let query_box = Aabb::new(p, p).loosened(self.radius);
+        let mut out: Vec<usize> = self
+            .bvh
+            .intersect_aabb(&query_box)
+            .map(|leaf| self.obstacle_index[leaf as usize])
+            .filter(|&i| {
+                let f = &self.footprints[i];
+                f.shape.distance_to_point(&f.pose, p, true) < self.radius
+            })
+            .collect();
+        out.sort_unstable();
+        out.into_iter().map(|i| self.footprints[i].id.clone()).collect()
+    }
+
+    /// For every object (obstacle or not), in declaration order: (id, distance from the robot's
+    /// disc to the object's footprint). Negative when they overlap (down to `-radius`).
+    pub fn distances(&self, q: &[f64]) -> Vec<(String, f64)> {
+        let p = Vector::new(q[0], q[1]);
+        self.footprints
+            .iter()
+            .map(|f| (f.id.clone(), f.shape.distance_to_point(&f.pose, p, true) - self.radius))
+            .collect()
+    }
+
+    /// Distance from the disc centre to the nearest obstacle footprint, minus the radius
+    /// (`f64::INFINITY` when there are no obstacles).
+    pub fn clearance(&self, q: &[f64]) -> f64 {
+        let p = Vector::new(q[0], q[1]);
+        self.obstacle_index
+            .iter()
+            .map(|&i| {
+                let f = &self.footprints[i];
+                f.shape.distance_to_point(&f.pose, p, true) - self.radius
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+impl Validator for NavWorld {
+    fn dim(&self) -> usize {
+        2
+    }
+    fn lower(&self) -> &[f64] {
+        &self.lower
+    }
+    fn upper(&self) -> &[f64] {
+        &self.upper
+    }
+
+    fn is_free(&self, q: &[f64]) -> bool {
+        if !self.inside(q) {
+            return false;
+        }
+        let p = Vector::new(q[0], q[1]);
+        let query_box = Aabb::new(p, p).loosened(self.radius);
+        for leaf in self.bvh.intersect_aabb(&query_box) {
+            let f = &self.footprints[self.obstacle_index[leaf as usize]];
+            if f.shape.distance_to_point(&f.pose, p, true) < self.radius {
+                return false;
+            }
+        }
+        true
+    }
+
+    fn is_free_motion(&self, a: &[f64], b: &[f64]) -> bool {
+        // The free region of the centre is a rectangle (convex): both ends inside => segment inside.
+        if !self.inside(a) || !self.inside(b) {
+            return false;
+        }
+        let pa = Vector::new(a[0], a[1]);
+        let pb = Vector::new(b[0], b[1]);
+        let query_box = Aabb::new(pa.min(pb), pa.max(pb)).loosened(self.radius);
+        let segment = Segment::new(pa, pb);
+        let identity = Pose::identity();
+        for leaf in self.bvh.intersect_aabb(&query_box) {
+            let f = &self.footprints[self.obstacle_index[leaf as usize]];
+            match query::distance(&identity, &segment, &f.pose, &*f.shape) {
+                Ok(d) if d.distance >= self.radius => {}
+                _ => return false,
+            }
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obj(id: &str, shape: ShapeSpec, center: [f64; 3], yaw: f64) -> ObjectSpec {
+        ObjectSpec { id: id.into(), label: id.into(), shape, center, yaw, obstacle: true }
+    }
+
+    fn world(objects: Vec<ObjectSpec>, r: f64) -> NavWorld {
+        NavWorld::new(&objects, ([0.0, 0.0], [10.0, 8.0]), r).expect("valid world")
+    }
+
+    #[test]
+    fn disc_against_box_matches_analytic_distance() {
+        // Box 2 × 1 centred at (5, 4): faces at x = 4 and 6, y = 3.5 and 4.5.
+        let w = world(vec![obj("table", ShapeSpec::Box { size: [2.0, 1.0, 0.8] }, [5.0, 4.0, 0.4], 0.0)], 0.3);
+        let d = |x: f64, y: f64| w.distances(&[x, y])[0].1;
+        assert!((d(6.5, 4.0) - 0.2).abs() < 1e-12); // 0.5 from the face, minus the radius
+        assert!((d(5.0, 5.5) - 0.7).abs() < 1e-12);
+        // corner: distance to (6, 4.5)
+        assert!((d(7.0, 5.5) - (2f64.sqrt() - 0.3)).abs() < 1e-12);
+        assert!(w.is_free(&[6.31, 4.0]));
+        assert!(!w.is_free(&[6.29, 4.0]));
+        assert_eq!(w.colliding_objects(&[6.29, 4.0]), vec!["table".to_string()]);
+    }
+
+    #[test]
+    fn yawed_box_footprint_rotates() {
+        // A 4 × 0.2 bar turned 90°: it now spans y in [2, 6] at x = 5.
+        let w = world(
+            vec![obj("bar", ShapeSpec::Box { size: [4.0, 0.2, 1.0] }, [5.0, 4.0, 0.5], std::f64::consts::FRAC_PI_2)],
+            0.1,
+        );
+        assert!(!w.is_free(&[5.0, 5.8]));
+        assert!(w.is_free(&[6.5, 4.0]));
+        assert!((w.distances(&[5.0, 6.5])[0].1 - 0.4).abs() < 1e-9);
+    }
+
+    #[test]
+    fn disc_against_cylinder_and_sphere() {
+        let w = world(
+            vec![
+                obj("column", ShapeSpec::Cylinder { radius: 0.25, height: 2.5 }, [2.0, 6.0, 1.25], 0.0),
+                obj("ball", ShapeSpec::Sphere { radius: 0.3 }, [7.0, 2.0, 0.3], 0.0),
+            ],
+            0.2,
+        );
+        let dist = w.distances(&[3.0, 6.0]);
+        assert!((dist[0].1 - 0.55).abs() < 1e-12);
+        assert!(w.is_free(&[2.0 + 0.451, 6.0]));
+        assert!(!w.is_free(&[2.0 + 0.449, 6.0]));
+        assert!(!w.is_free(&[7.0, 2.49]));
+        assert!(w.is_free(&[7.0, 2.51]));
+    }
+
+    #[test]
+    fn swept_disc_is_exact() {
+        // A column at (5, 4) r = 0.2, robot r = 0.3: a segment at y = 4 + 0.5 + eps passes.
+        let w = world(vec![obj("column", ShapeSpec::Cylinder { radius: 0.2, height: 2.0 }, [5.0, 4.0, 1.0], 0.0)], 0.3);
+        assert!(w.is_free_motion(&[1.0, 4.501], &[9.0, 4.501]));
+        assert!(!w.is_free_motion(&[1.0, 4.499], &[9.0, 4.499]));
+        // both ends free, middle blocked: a discretised check at 1 m would miss it
+        assert!(w.is_free(&[4.0, 4.0]) && w.is_free(&[6.0, 4.0]));
+        assert!(!w.is_free_motion(&[4.0, 4.0], &[6.0, 4.0]));
+    }
+
+    #[test]
+    fn bounds_and_non_obstacles() {
+        let mut rug = obj("rug", ShapeSpec::Box { size: [3.0, 2.0, 0.01] }, [5.0, 4.0, 0.005], 0.0);
+        rug.obstacle = false;
+        let w = world(vec![rug], 0.3);
+        assert!(w.is_free(&[5.0, 4.0]));
+        assert!(w.distances(&[5.0, 4.0])[0].1 < 0.0);
+        assert!(!w.is_free(&[0.29, 4.0]));
+        assert!(w.is_free(&[0.31, 4.0]));
+        assert!(!w.is_free_motion(&[5.0, 4.0], &[9.8, 4.0]));
+    }
+
+    #[test]
+    fn mesh_footprint_is_hull_of_projection() {
+        // A tetrahedron-ish vase whose footprint is the triangle (±0.5, 0), (0, 0.5) around (5, 4).
+        let verts = vec![[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.1, 1.0]];
+        let w = world(vec![obj("vase", ShapeSpec::ConvexMesh { vertices: verts }, [5.0, 4.0, 0.5], 0.0)], 0.1);
+        assert!((w.distances(&[5.0, 3.0])[0].1 - 0.9).abs() < 1e-9);
+        assert!(!w.is_free(&[5.0, 4.2]));
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let o = obj("t", ShapeSpec::Box { size: [1.0, 1.0, 1.0] }, [5.0, 4.0, 0.5], 0.0);
+        assert!(matches!(
+            NavWorld::new(&[o.clone()], ([0.0, 0.0], [10.0, 8.0]), 5.0),
+            Err(PlanError::InvalidSettings(_))
+        ));
+        assert!(matches!(
+            NavWorld::new(&[o.clone(), o.clone()], ([0.0, 0.0], [10.0, 8.0]), 0.3),
+            Err(PlanError::InvalidScene(_))
+        ));
+        let mut bad = o;
+        bad.shape = ShapeSpec::Box { size: [1.0, f64::NAN, 1.0] };
+        assert!(matches!(NavWorld::new(&[bad], ([0.0, 0.0], [10.0, 8.0]), 0.3), Err(PlanError::InvalidScene(_))));
+    }
+}
