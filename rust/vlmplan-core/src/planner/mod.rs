@@ -3,6 +3,7 @@
 //! the limits" is a [`PlanStatus`], not an error.
 
 pub mod birrt;
+pub mod nn;
 pub mod prm;
 pub mod smooth;
 

@@ -29,6 +29,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
+use super::nn::KdTree;
 use super::{dist2, PlanOutcome, PlanStatus, Stop};
 use crate::rng::Rng;
 use crate::validity::Validator;
@@ -37,6 +38,9 @@ use crate::validity::Validator;
 pub const SHAPE_WEIGHT: f64 = 8.0;
 /// w / L in the shaped edge cost.
 pub const SHAPE_WIDTH: f64 = 0.05;
+
+/// Configuration dimensions up to this compute edge costs without allocating.
+pub const MAX_DIM: usize = 16;
 
 /// The edge-cost variant of a PRM run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -176,9 +180,17 @@ impl EdgeCost {
         if matches!(self.profile, Profile::None) || self.length == 0.0 {
             return len;
         }
-        let m: Vec<f64> = a.iter().zip(b).map(|(x, y)| 0.5 * (x + y)).collect();
+        let mut stack = [0.0; MAX_DIM];
+        let mut heap = Vec::new();
+        let m: &mut [f64] = if a.len() <= MAX_DIM {
+            &mut stack[..a.len()]
+        } else {
+            heap.resize(a.len(), 0.0);
+            &mut heap
+        };
+        m.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (x, y))| *o = 0.5 * (x + y));
         let w = SHAPE_WIDTH * self.length;
-        let dev = self.deviation(&m) / w;
+        let dev = self.deviation(m) / w;
         len * (1.0 + SHAPE_WEIGHT * dev * dev)
     }
 }
@@ -202,8 +214,6 @@ struct Roadmap {
     nodes: Vec<f64>,
     adjacency: Vec<Vec<Edge>>,
     states: Vec<EdgeState>,
-    /// Undirected edges already present (min, max).
-    present: std::collections::HashSet<(u32, u32)>,
 }
 
 impl Roadmap {
@@ -214,8 +224,7 @@ impl Roadmap {
         self.nodes.len() / self.dim
     }
     fn add_edge(&mut self, a: usize, b: usize, cost: f64) {
-        let key = (a.min(b) as u32, a.max(b) as u32);
-        if a == b || !self.present.insert(key) {
+        if a == b || self.adjacency[a].iter().any(|e| e.to as usize == b) {
             return;
         }
         let s = self.states.len() as u32;
@@ -226,23 +235,13 @@ impl Roadmap {
     /// Connects nodes `from..len` to their k nearest neighbours among all nodes.
     fn connect(&mut self, from: usize, k: usize, costs: &EdgeCost) {
         let n = self.len();
-        self.adjacency.resize_with(n, Vec::new);
-        let mut near: Vec<(f64, usize)> = Vec::with_capacity(n);
+        self.adjacency.resize_with(n, || Vec::with_capacity(2 * k));
+        let tree = KdTree::new(&self.nodes, self.dim);
+        let mut near = Vec::with_capacity(k);
         for i in from..n {
-            near.clear();
-            let qi = self.node(i);
-            for j in 0..n {
-                if j != i {
-                    near.push((dist2(qi, self.node(j)), j));
-                }
-            }
-            let kk = k.min(near.len());
-            if kk == 0 {
-                continue;
-            }
-            near.select_nth_unstable_by(kk - 1, |a, b| a.0.total_cmp(&b.0));
-            let chosen: Vec<usize> = near[..kk].iter().map(|&(_, j)| j).collect();
-            for j in chosen {
+            tree.k_nearest(self.node(i), k, Some(i), &mut near);
+            for &(_, j) in &near {
+                let j = j as usize;
                 let c = costs.cost(self.node(i), self.node(j));
                 self.add_edge(i, j, c);
             }
@@ -357,7 +356,6 @@ pub fn plan<V: Validator>(
         nodes: Vec::with_capacity((settings.samples + 2) * dim),
         adjacency: Vec::new(),
         states: Vec::new(),
-        present: Default::default(),
     };
     map.nodes.extend_from_slice(start);
     map.nodes.extend_from_slice(goal);

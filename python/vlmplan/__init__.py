@@ -1,0 +1,1 @@
+"""vlmplan: robot motion planning with language preferences."""

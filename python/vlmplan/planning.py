@@ -1,0 +1,336 @@
+"""Stage 1 of the pipeline: diverse collision-free candidate paths.
+
+:func:`sample` runs many seeded planner runs in parallel in the Rust core (the GIL released,
+Ctrl-C interrupts): by default half BiRRT (RRT-Connect, shortcut-smoothed) and half PRM, each PRM
+run on a fresh roadmap with one of three edge costs (``shortest``, ``sinusoidal``, ``circular``;
+the formulas are in the README). The same seed gives the same candidates whatever ``threads`` is.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Iterator, Mapping, Sequence, Union
+
+import numpy as np
+
+from . import _core
+from .errors import InvalidProblemError, RobotModelError, SettingsError
+from .scene import Scene
+
+#: Run names the planners accept. "prm" alone spreads runs over the three costs.
+PLANNERS = ("birrt", "prm", "prm:shortest", "prm:sinusoidal", "prm:circular")
+PRM_COSTS = ("shortest", "sinusoidal", "circular")
+
+#: Planner settings by task type (see the README for what each means).
+NAVIGATION_SETTINGS: dict[str, dict[str, Any]] = {
+    "birrt": {"step_size": 0.5, "goal_bias": 0.05, "max_iterations": 20_000, "time_limit": 5.0,
+              "smooth": True, "shortcut_iterations": 60},
+    "prm": {"samples": 300, "k_neighbors": 10, "max_samples": 2400, "time_limit": 5.0},
+}
+ARM_SETTINGS: dict[str, dict[str, Any]] = {
+    "birrt": {"step_size": 0.4, "goal_bias": 0.05, "max_iterations": 20_000, "time_limit": 10.0,
+              "smooth": True, "shortcut_iterations": 40},
+    "prm": {"samples": 200, "k_neighbors": 10, "max_samples": 1600, "time_limit": 10.0},
+}
+
+
+def _finite_vector(value: Any, n: int | None, what: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in np.asarray(value, dtype=float).ravel())
+    except (TypeError, ValueError):
+        raise InvalidProblemError(f"{what} must be a sequence of numbers, got {value!r}") from None
+    if n is not None and len(out) != n:
+        raise InvalidProblemError(f"{what} must have {n} coordinates, got {len(out)}")
+    for i, v in enumerate(out):
+        if not math.isfinite(v):
+            raise InvalidProblemError(f"{what} contains a non-finite value (NaN or infinity) at index {i}")
+    return out
+
+
+@dataclass(frozen=True)
+class NavigationProblem:
+    """A disc robot of ``robot_radius`` metres moving its base from ``start`` to ``goal`` (x, y)."""
+
+    scene: Scene
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    robot_radius: float = 0.3
+
+    task = "navigation"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _finite_vector(self.start, 2, "start"))
+        object.__setattr__(self, "goal", _finite_vector(self.goal, 2, "goal"))
+
+    @cached_property
+    def world(self) -> _core.NavWorld:
+        """The Rust collision world (built once per problem)."""
+        return _core.NavWorld(self.scene.core_objects(), self.scene.bounds, float(self.robot_radius))
+
+    @property
+    def default_settings(self) -> dict[str, dict[str, Any]]:
+        return NAVIGATION_SETTINGS
+
+    #: Exact swept-disc motion checks; paths are re-checked at this resolution (metres).
+    check_resolution = 0.001
+
+
+def panda_urdf_path() -> str:
+    """pybullet_data's ``franka_panda/panda.urdf`` (the pybullet package ships it)."""
+    try:
+        import pybullet_data
+    except ImportError:  # pragma: no cover - pybullet is a dependency
+        raise RobotModelError("the Panda model comes with pybullet: pip install pybullet") from None
+    path = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+    if not os.path.exists(path):
+        raise RobotModelError(f"pybullet_data has no Panda model at {path}; reinstall pybullet")
+    return path
+
+
+@dataclass(frozen=True)
+class ArmProblem:
+    """A 7-DoF Franka Panda whose base stands at ``base`` (x, y, z; ``base_yaw`` about z) moving
+    its joints from ``start`` to ``goal``. Motions are checked every ``resolution`` radians."""
+
+    scene: Scene
+    robot: str = "panda"
+    base: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start: tuple[float, ...] = ()
+    goal: tuple[float, ...] = ()
+    base_yaw: float = 0.0
+    finger_opening: float = 0.0
+    resolution: float = 0.02
+
+    task = "manipulation"
+
+    def __post_init__(self) -> None:
+        if self.robot != "panda":
+            raise RobotModelError(f"unknown robot '{self.robot}'; the built-in arm is 'panda'")
+        object.__setattr__(self, "base", _finite_vector(self.base, 3, "base"))
+        object.__setattr__(self, "start", _finite_vector(self.start, 7, "start"))
+        object.__setattr__(self, "goal", _finite_vector(self.goal, 7, "goal"))
+        if not (0.0 <= float(self.finger_opening) <= 0.04):
+            raise InvalidProblemError(f"finger_opening must be in [0, 0.04] m, got {self.finger_opening}")
+        if not (math.isfinite(self.resolution) and self.resolution > 0):
+            raise SettingsError(f"resolution must be positive, got {self.resolution}")
+
+    @cached_property
+    def world(self) -> _core.ArmWorld:
+        """The Rust collision world (URDF and convex hulls read once per problem)."""
+        return _core.ArmWorld(self.scene.core_objects(), panda_urdf_path(), list(self.base),
+                              float(self.base_yaw), float(self.finger_opening), float(self.resolution))
+
+    @property
+    def default_settings(self) -> dict[str, dict[str, Any]]:
+        return ARM_SETTINGS
+
+    @property
+    def check_resolution(self) -> float:
+        return self.resolution / 10.0
+
+
+Problem = Union[NavigationProblem, ArmProblem]
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One solved run: its path and how it was made."""
+
+    index: int
+    path: np.ndarray
+    planner: str
+    cost_name: str
+    seed: int
+    length: float
+    planning_time: float
+    iterations: int
+    planner_cost: float
+    ee_path: np.ndarray | None = None
+
+    @property
+    def ee_length(self) -> float | None:
+        if self.ee_path is None:
+            return None
+        return float(np.linalg.norm(np.diff(self.ee_path, axis=0), axis=1).sum())
+
+
+@dataclass(frozen=True)
+class FailedRun:
+    """A run that found no path within its limits (never silently dropped)."""
+
+    index: int
+    planner: str
+    cost_name: str
+    seed: int
+    status: str
+    planning_time: float
+    iterations: int
+
+
+@dataclass
+class Candidates:
+    """The solved candidates of a :func:`sample` call, in run order, and the failed runs."""
+
+    problem: Problem
+    candidates: list[Candidate]
+    failed: list[FailedRun] = field(default_factory=list)
+    wall_time: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.candidates)
+
+    def __iter__(self) -> Iterator[Candidate]:
+        return iter(self.candidates)
+
+    def __getitem__(self, i: int) -> Candidate:
+        return self.candidates[i]
+
+    @property
+    def paths(self) -> list[np.ndarray]:
+        """Configuration-space paths, float64 arrays (m_i, dof)."""
+        return [c.path for c in self.candidates]
+
+    @property
+    def ee_paths(self) -> list[np.ndarray]:
+        """End-effector paths (m_i, 3) of an arm problem."""
+        if self.problem.task != "manipulation":
+            raise AttributeError("ee_paths exist for arm problems only; navigation paths are base paths")
+        return [c.ee_path for c in self.candidates]  # type: ignore[misc]
+
+    def summary(self) -> str:
+        by_run = Counter(f"{c.planner}:{c.cost_name}" if c.planner == "prm" else c.planner for c in self.candidates)
+        lengths = [c.length for c in self.candidates]
+        unit = "m" if self.problem.task == "navigation" else "rad"
+        lines = [
+            f"{len(self)} candidates ({', '.join(f'{k} {v}' for k, v in sorted(by_run.items()))}), "
+            f"{len(self.failed)} failed runs, {self.wall_time * 1000:.1f} ms wall",
+        ]
+        if lengths:
+            lines.append(f"path length {min(lengths):.2f}–{max(lengths):.2f} {unit} "
+                         f"(median {float(np.median(lengths)):.2f}); "
+                         f"waypoints {min(len(c.path) for c in self.candidates)}–{max(len(c.path) for c in self.candidates)}")
+        for f in self.failed:
+            lines.append(f"  run {f.index} ({f.planner}:{f.cost_name}, seed {f.seed}): {f.status}")
+        return "\n".join(lines)
+
+
+def run_names(n: int, planners: Sequence[str] | Mapping[str, int] | None) -> list[str]:
+    """The run name of each of the ``n`` runs.
+
+    ``None``: half BiRRT (rounded up), half PRM spread over the three costs. A sequence of names:
+    the runs cycle through them ("prm" itself cycles through the three costs). A mapping
+    name → count: exactly those counts (they must add up to ``n``).
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+        raise SettingsError(f"n must be an integer, got {n!r}")
+    if n < 1:
+        raise SettingsError(f"n must be at least 1, got {n}")
+
+    def check(name: str) -> str:
+        if name not in PLANNERS:
+            raise SettingsError(f"unknown planner '{name}'; use one of {', '.join(PLANNERS)}")
+        return name
+
+    def expand(names: list[str]) -> list[str]:
+        out, k = [], 0
+        for name in names:
+            if name == "prm":
+                out.append(f"prm:{PRM_COSTS[k % 3]}")
+                k += 1
+            else:
+                out.append(name)
+        return out
+
+    if planners is None:
+        n_birrt = (n + 1) // 2
+        return ["birrt"] * n_birrt + expand(["prm"] * (n - n_birrt))
+    if isinstance(planners, str):
+        planners = [planners]
+    if isinstance(planners, Mapping):
+        names: list[str] = []
+        for name, count in planners.items():
+            check(name)
+            if not isinstance(count, (int, np.integer)) or count < 0:
+                raise SettingsError(f"planner count for '{name}' must be a non-negative integer, got {count!r}")
+            names += [name] * int(count)
+        if len(names) != n:
+            raise SettingsError(f"planner counts add up to {len(names)} but n is {n}")
+        return expand(names)
+    seq = [check(p) for p in planners]
+    if not seq:
+        raise SettingsError("planners must name at least one planner")
+    return expand([seq[i % len(seq)] for i in range(n)])
+
+
+def _settings(problem: Problem, name: str, overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+    merged = dict(problem.default_settings[name])
+    if overrides:
+        unknown = set(overrides) - set(merged)
+        if unknown:
+            raise SettingsError(f"{name} has no setting(s) {sorted(unknown)}; known: {sorted(merged)}")
+        merged.update(overrides)
+    return merged
+
+
+def sample(
+    problem: Problem,
+    n: int = 50,
+    *,
+    seed: int = 0,
+    planners: Sequence[str] | Mapping[str, int] | None = None,
+    threads: int | None = None,
+    time_limit: float | None = None,
+    birrt: Mapping[str, Any] | None = None,
+    prm: Mapping[str, Any] | None = None,
+) -> Candidates:
+    """Plans ``n`` diverse candidate paths for ``problem``.
+
+    ``planners``: see :func:`run_names`. ``threads``: worker threads (default: the
+    ``VLMPLAN_NUM_THREADS`` variable, else all cores). ``time_limit``: seconds for the whole batch
+    (runs still going then are reported as failed with status ``timeout``). ``birrt`` / ``prm``:
+    settings overriding the task type's defaults (:data:`NAVIGATION_SETTINGS`, :data:`ARM_SETTINGS`).
+
+    Raises :class:`~vlmplan.errors.CollisionError` when the start or goal is in collision (the
+    message names the object), :class:`~vlmplan.errors.InvalidProblemError` for out-of-bounds or
+    malformed configurations, :class:`~vlmplan.errors.SettingsError` for bad settings.
+    """
+    import time
+
+    names = run_names(n, planners)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= seed < 2**64):
+        raise SettingsError(f"seed must be an integer in [0, 2**64), got {seed!r}")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
+        raise SettingsError(f"threads must be a positive integer, got {threads!r}")
+    if time_limit is not None and not (isinstance(time_limit, (int, float)) and math.isfinite(time_limit) and time_limit > 0):
+        raise SettingsError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    world = problem.world
+    t0 = time.perf_counter()
+    results = _core.plan(world, list(problem.start), list(problem.goal), names, seed=int(seed),
+                         threads=threads, time_limit=time_limit,
+                         birrt=_settings(problem, "birrt", birrt), prm=_settings(problem, "prm", prm))
+    wall = time.perf_counter() - t0
+    candidates, failed = [], []
+    for r in results:
+        planner, _, cost_name = r["run"].partition(":")
+        cost_name = cost_name or "length"
+        if r["status"] != "solved":
+            failed.append(FailedRun(r["index"], planner, cost_name, r["seed"], r["status"], r["seconds"], r["iterations"]))
+            continue
+        path = r["path"]
+        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        ee = world.end_effector_path(path) if problem.task == "manipulation" else None
+        candidates.append(Candidate(r["index"], path, planner, cost_name, r["seed"], length, r["seconds"],
+                                    r["iterations"], r["cost"], ee))
+    return Candidates(problem, candidates, failed, wall)
+
+
+def check_path(problem: Problem, path: np.ndarray, resolution: float | None = None) -> list[int]:
+    """Indices of the points of ``path`` (densified to ``resolution``; default one tenth of the
+    planning resolution) that are in collision. Empty means collision-free."""
+    res = problem.check_resolution if resolution is None else resolution
+    _, bad = problem.world.check_path(np.ascontiguousarray(path, dtype=float), float(res))
+    return bad

@@ -1,0 +1,559 @@
+//! `vlmplan._core`: the Python face of vlmplan-core. Conversions, GIL release and errors only;
+//! every algorithm lives in the core crate.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
+
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use vlmplan_core::batch::{check_configuration, run_batch, RunResult, RunSpec};
+use vlmplan_core::planner::birrt::BiRrtSettings;
+use vlmplan_core::planner::prm::{PrmCost, PrmSettings};
+use vlmplan_core::robot::ArmModel;
+use vlmplan_core::scene::{ObjectSpec, ShapeSpec};
+use vlmplan_core::validity::Validator;
+use vlmplan_core::world::{ArmWorld, NavWorld};
+use vlmplan_core::{path, PlanError};
+
+// ---------------------------------------------------------------------------------- errors
+
+/// Maps a core error to the matching class of `vlmplan.errors`.
+fn to_pyerr(e: PlanError) -> PyErr {
+    let class = match &e {
+        PlanError::WrongDimension { .. } | PlanError::NonFinite { .. } | PlanError::OutOfBounds { .. } => {
+            "InvalidProblemError"
+        }
+        PlanError::InCollision { .. } => "CollisionError",
+        PlanError::InvalidScene(_) => "SceneError",
+        PlanError::InvalidRobot(_) => "RobotModelError",
+        PlanError::InvalidSettings(_) => "SettingsError",
+        PlanError::Cancelled => return PyKeyboardInterrupt::new_err("planning was interrupted"),
+    };
+    let message = e.to_string();
+    Python::attach(|py| {
+        match py.import("vlmplan.errors").and_then(|m| m.getattr(class)) {
+            Ok(cls) => match cls.call1((message.clone(),)) {
+                Ok(instance) => PyErr::from_value(instance),
+                Err(err) => err,
+            },
+            Err(_) => PyValueError::new_err(message),
+        }
+    })
+}
+
+fn settings_error(message: String) -> PyErr {
+    to_pyerr(PlanError::InvalidSettings(message))
+}
+
+// ---------------------------------------------------------------------------------- inputs
+
+/// One scene object as `Scene.core_objects()` gives it:
+/// (id, label, kind, center, yaw, params, vertices, obstacle).
+type ObjectTuple = (String, String, String, [f64; 3], f64, Vec<f64>, Option<Vec<[f64; 3]>>, bool);
+
+fn object_specs(objects: Vec<ObjectTuple>) -> PyResult<Vec<ObjectSpec>> {
+    objects
+        .into_iter()
+        .map(|(id, label, kind, center, yaw, params, vertices, obstacle)| {
+            let need = |n: usize| -> PyResult<()> {
+                if params.len() == n {
+                    Ok(())
+                } else {
+                    Err(to_pyerr(PlanError::InvalidScene(format!(
+                        "object '{id}': a {kind} takes {n} shape parameters, got {}",
+                        params.len()
+                    ))))
+                }
+            };
+            let shape = match kind.as_str() {
+                "box" => {
+                    need(3)?;
+                    ShapeSpec::Box { size: [params[0], params[1], params[2]] }
+                }
+                "cylinder" => {
+                    need(2)?;
+                    ShapeSpec::Cylinder { radius: params[0], height: params[1] }
+                }
+                "sphere" => {
+                    need(1)?;
+                    ShapeSpec::Sphere { radius: params[0] }
+                }
+                "mesh" => ShapeSpec::ConvexMesh {
+                    vertices: vertices.ok_or_else(|| {
+                        to_pyerr(PlanError::InvalidScene(format!("object '{id}': a mesh needs vertices")))
+                    })?,
+                },
+                other => {
+                    return Err(to_pyerr(PlanError::InvalidScene(format!(
+                        "object '{id}': unknown kind '{other}' (use box, cylinder, sphere or mesh)"
+                    ))))
+                }
+            };
+            Ok(ObjectSpec { id, label, shape, center, yaw, obstacle })
+        })
+        .collect()
+}
+
+fn path_from_array(array: &PyReadonlyArray2<'_, f64>, dim: usize, what: &str) -> PyResult<Vec<f64>> {
+    let view = array.as_array();
+    if view.ncols() != dim {
+        return Err(to_pyerr(PlanError::WrongDimension { what: format!("{what} (its columns)"), expected: dim, got: view.ncols() }));
+    }
+    if view.nrows() == 0 {
+        return Err(to_pyerr(PlanError::InvalidSettings(format!("{what} has no waypoints"))));
+    }
+    let flat: Vec<f64> = view.iter().copied().collect();
+    if let Some(index) = flat.iter().position(|v| !v.is_finite()) {
+        return Err(to_pyerr(PlanError::NonFinite { what: what.into(), index }));
+    }
+    Ok(flat)
+}
+
+fn to_array2<'py>(py: Python<'py>, flat: Vec<f64>, dim: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let rows = flat.len() / dim;
+    let a = Array2::from_shape_vec((rows, dim), flat).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(a.into_pyarray(py))
+}
+
+fn check_q<V: Validator>(v: &V, q: &[f64], what: &str) -> PyResult<()> {
+    if q.len() != v.dim() {
+        return Err(to_pyerr(PlanError::WrongDimension { what: what.into(), expected: v.dim(), got: q.len() }));
+    }
+    if let Some(index) = q.iter().position(|x| !x.is_finite()) {
+        return Err(to_pyerr(PlanError::NonFinite { what: what.into(), index }));
+    }
+    Ok(())
+}
+
+/// Indices of the points of `path`, densified to `resolution`, that are not free.
+fn colliding_points<V: Validator>(v: &V, flat: &[f64], resolution: f64) -> PyResult<(usize, Vec<usize>)> {
+    if !(resolution.is_finite() && resolution > 0.0) {
+        return Err(settings_error(format!("resolution must be positive, got {resolution}")));
+    }
+    let dense = path::densify(flat, v.dim(), resolution);
+    let bad = dense.chunks_exact(v.dim()).enumerate().filter(|(_, q)| !v.is_free(q)).map(|(i, _)| i).collect();
+    Ok((dense.len() / v.dim(), bad))
+}
+
+// ---------------------------------------------------------------------------------- worlds
+
+/// Collision world of a disc robot among object footprints (navigation).
+#[pyclass(name = "NavWorld", module = "vlmplan._core", frozen)]
+struct PyNavWorld {
+    inner: Arc<NavWorld>,
+}
+
+#[pymethods]
+impl PyNavWorld {
+    #[new]
+    fn new(objects: Vec<ObjectTuple>, bounds: ([f64; 2], [f64; 2]), robot_radius: f64) -> PyResult<Self> {
+        let specs = object_specs(objects)?;
+        Ok(PyNavWorld { inner: Arc::new(NavWorld::new(&specs, bounds, robot_radius).map_err(to_pyerr)?) })
+    }
+    #[getter]
+    fn dof(&self) -> usize {
+        2
+    }
+    #[getter]
+    fn robot_radius(&self) -> f64 {
+        self.inner.radius()
+    }
+    /// (lower, upper) of the disc centre: the floor shrunk by the radius.
+    #[getter]
+    fn limits(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.inner.lower().to_vec(), self.inner.upper().to_vec())
+    }
+    fn is_free(&self, q: Vec<f64>) -> PyResult<bool> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.is_free(&q))
+    }
+    fn is_free_motion(&self, a: Vec<f64>, b: Vec<f64>) -> PyResult<bool> {
+        check_q(&*self.inner, &a, "a")?;
+        check_q(&*self.inner, &b, "b")?;
+        Ok(self.inner.is_free(&a) && self.inner.is_free_motion(&a, &b))
+    }
+    fn colliding_objects(&self, q: Vec<f64>) -> PyResult<Vec<String>> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.colliding_objects(&q))
+    }
+    fn distances(&self, q: Vec<f64>) -> PyResult<Vec<(String, f64)>> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.distances(&q))
+    }
+    fn clearance(&self, q: Vec<f64>) -> PyResult<f64> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.clearance(&q))
+    }
+    /// (number of points checked, indices of colliding points) of the path densified to `resolution`.
+    fn check_path(&self, py: Python<'_>, path: PyReadonlyArray2<'_, f64>, resolution: f64) -> PyResult<(usize, Vec<usize>)> {
+        let flat = path_from_array(&path, 2, "path")?;
+        let w = self.inner.clone();
+        py.detach(move || colliding_points(&*w, &flat, resolution))
+    }
+}
+
+/// Collision world of a serial arm (the Franka Panda) on a support among objects.
+#[pyclass(name = "ArmWorld", module = "vlmplan._core", frozen)]
+struct PyArmWorld {
+    inner: Arc<ArmWorld>,
+}
+
+#[pymethods]
+impl PyArmWorld {
+    #[new]
+    #[pyo3(signature = (objects, urdf_path, base, base_yaw=0.0, finger_opening=0.0, resolution=0.02))]
+    fn new(
+        objects: Vec<ObjectTuple>,
+        urdf_path: PathBuf,
+        base: [f64; 3],
+        base_yaw: f64,
+        finger_opening: f64,
+        resolution: f64,
+    ) -> PyResult<Self> {
+        let specs = object_specs(objects)?;
+        let model = ArmModel::panda(&urdf_path, finger_opening).map_err(to_pyerr)?;
+        let world = ArmWorld::new(model, &specs, base, base_yaw, resolution).map_err(to_pyerr)?;
+        Ok(PyArmWorld { inner: Arc::new(world) })
+    }
+    #[getter]
+    fn dof(&self) -> usize {
+        self.inner.dim()
+    }
+    #[getter]
+    fn limits(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.inner.lower().to_vec(), self.inner.upper().to_vec())
+    }
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.inner.model().joint_names().to_vec()
+    }
+    #[getter]
+    fn resolution(&self) -> f64 {
+        self.inner.resolution()
+    }
+    #[getter]
+    fn support_ids(&self) -> Vec<String> {
+        self.inner.support_ids()
+    }
+    /// Names of the link pairs checked for self-collision.
+    #[getter]
+    fn self_collision_pairs(&self) -> Vec<(String, String)> {
+        let links = self.inner.model().collision_links();
+        self.inner.model().self_collision_pairs().iter().map(|&(i, j)| (links[i].name.clone(), links[j].name.clone())).collect()
+    }
+    fn is_free(&self, q: Vec<f64>) -> PyResult<bool> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.is_free(&q))
+    }
+    fn is_free_motion(&self, a: Vec<f64>, b: Vec<f64>) -> PyResult<bool> {
+        check_q(&*self.inner, &a, "a")?;
+        check_q(&*self.inner, &b, "b")?;
+        Ok(self.inner.is_free(&a) && self.inner.is_free_motion(&a, &b))
+    }
+    /// Everything in collision at q: object ids and "self:<link>|<link>".
+    fn collisions(&self, q: Vec<f64>) -> PyResult<Vec<String>> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.collisions(&q))
+    }
+    fn distances(&self, q: Vec<f64>) -> PyResult<Vec<(String, f64)>> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.distances(&q))
+    }
+    fn point_distances(&self, p: [f64; 3]) -> Vec<(String, f64)> {
+        self.inner.point_distances(p)
+    }
+    fn end_effector(&self, q: Vec<f64>) -> PyResult<[f64; 3]> {
+        check_q(&*self.inner, &q, "q")?;
+        Ok(self.inner.end_effector(&q))
+    }
+    /// End-effector positions (m, 3) along a joint path (m, 7).
+    fn end_effector_path<'py>(&self, py: Python<'py>, path: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let dof = self.inner.dim();
+        let flat = path_from_array(&path, dof, "path")?;
+        let ee: Vec<f64> = flat.chunks_exact(dof).flat_map(|q| self.inner.end_effector(q)).collect();
+        to_array2(py, ee, 3)
+    }
+    /// World frame (4×4 homogeneous matrix) of every URDF link at q, as {name: matrix}.
+    fn link_frames<'py>(&self, py: Python<'py>, q: Vec<f64>) -> PyResult<Bound<'py, PyDict>> {
+        check_q(&*self.inner, &q, "q")?;
+        let out = PyDict::new(py);
+        for (name, pose) in self.inner.model().link_frames(self.inner.base(), &q) {
+            let m = pose.to_mat4();
+            // glam matrices are column-major
+            let cols = m.to_cols_array();
+            let rows: Vec<f64> = (0..4).flat_map(|r| (0..4).map(move |c| cols[c * 4 + r])).collect();
+            out.set_item(name, to_array2(py, rows, 4)?)?;
+        }
+        Ok(out)
+    }
+    fn check_path(&self, py: Python<'_>, path: PyReadonlyArray2<'_, f64>, resolution: f64) -> PyResult<(usize, Vec<usize>)> {
+        let flat = path_from_array(&path, self.inner.dim(), "path")?;
+        let w = self.inner.clone();
+        py.detach(move || colliding_points(&*w, &flat, resolution))
+    }
+}
+
+// ---------------------------------------------------------------------------------- planning
+
+fn take_f64(d: &Bound<'_, PyDict>, key: &str, what: &str) -> PyResult<Option<f64>> {
+    match d.get_item(key)? {
+        None => Ok(None),
+        Some(v) if v.is_none() => Ok(None),
+        Some(v) => {
+            let x: f64 = v.extract().map_err(|_| settings_error(format!("{what}.{key} must be a number")))?;
+            if !x.is_finite() {
+                return Err(settings_error(format!("{what}.{key} must be finite, got {x}")));
+            }
+            Ok(Some(x))
+        }
+    }
+}
+
+fn take_count(d: &Bound<'_, PyDict>, key: &str, what: &str) -> PyResult<Option<usize>> {
+    match d.get_item(key)? {
+        None => Ok(None),
+        Some(v) => {
+            let x: i64 = v.extract().map_err(|_| settings_error(format!("{what}.{key} must be an integer")))?;
+            if x < 1 {
+                return Err(settings_error(format!("{what}.{key} must be at least 1, got {x}")));
+            }
+            Ok(Some(x as usize))
+        }
+    }
+}
+
+fn reject_unknown(d: &Bound<'_, PyDict>, allowed: &[&str], what: &str) -> PyResult<()> {
+    for k in d.keys() {
+        let key: String = k.extract()?;
+        if !allowed.contains(&key.as_str()) {
+            return Err(settings_error(format!("{what} has no setting '{key}'; known: {}", allowed.join(", "))));
+        }
+    }
+    Ok(())
+}
+
+fn positive(x: Option<f64>, key: &str, what: &str) -> PyResult<Option<f64>> {
+    match x {
+        Some(v) if v <= 0.0 => Err(settings_error(format!("{what}.{key} must be positive, got {v}"))),
+        other => Ok(other),
+    }
+}
+
+fn birrt_settings(d: &Bound<'_, PyDict>) -> PyResult<BiRrtSettings> {
+    const W: &str = "birrt";
+    reject_unknown(d, &["step_size", "goal_bias", "max_iterations", "time_limit", "smooth", "shortcut_iterations"], W)?;
+    let mut s = BiRrtSettings::default();
+    if let Some(v) = positive(take_f64(d, "step_size", W)?, "step_size", W)? {
+        s.step_size = v;
+    }
+    if let Some(v) = take_f64(d, "goal_bias", W)? {
+        if !(0.0..=1.0).contains(&v) {
+            return Err(settings_error(format!("birrt.goal_bias must be in [0, 1], got {v}")));
+        }
+        s.goal_bias = v;
+    }
+    if let Some(v) = take_count(d, "max_iterations", W)? {
+        s.max_iterations = v;
+    }
+    if let Some(v) = positive(take_f64(d, "time_limit", W)?, "time_limit", W)? {
+        s.time_limit = Some(Duration::from_secs_f64(v));
+    }
+    if let Some(v) = d.get_item("smooth")? {
+        s.smooth = v.extract().map_err(|_| settings_error("birrt.smooth must be True or False".into()))?;
+    }
+    if let Some(v) = d.get_item("shortcut_iterations")? {
+        let n: i64 = v.extract().map_err(|_| settings_error("birrt.shortcut_iterations must be an integer".into()))?;
+        if n < 0 {
+            return Err(settings_error(format!("birrt.shortcut_iterations must be >= 0, got {n}")));
+        }
+        s.shortcut_iterations = n as usize;
+    }
+    Ok(s)
+}
+
+fn prm_settings(d: &Bound<'_, PyDict>) -> PyResult<PrmSettings> {
+    const W: &str = "prm";
+    reject_unknown(d, &["samples", "k_neighbors", "max_samples", "time_limit"], W)?;
+    let mut s = PrmSettings::default();
+    if let Some(v) = take_count(d, "samples", W)? {
+        s.samples = v;
+    }
+    if let Some(v) = take_count(d, "k_neighbors", W)? {
+        s.k_neighbors = v;
+    }
+    if let Some(v) = take_count(d, "max_samples", W)? {
+        s.max_samples = v;
+    }
+    if let Some(v) = positive(take_f64(d, "time_limit", W)?, "time_limit", W)? {
+        s.time_limit = Some(Duration::from_secs_f64(v));
+    }
+    if s.max_samples < s.samples {
+        s.max_samples = s.samples;
+    }
+    Ok(s)
+}
+
+/// Parses run names: "birrt", "prm" (= "prm:shortest"), "prm:sinusoidal", "prm:circular".
+fn run_specs(runs: &[String], birrt: &BiRrtSettings, prm: &PrmSettings) -> PyResult<Vec<RunSpec>> {
+    runs.iter()
+        .map(|name| {
+            let (planner, cost) = name.split_once(':').unwrap_or((name.as_str(), ""));
+            match planner {
+                "birrt" if cost.is_empty() => Ok(RunSpec::BiRrt(birrt.clone())),
+                "prm" => {
+                    let cost = if cost.is_empty() { "shortest" } else { cost };
+                    let c = PrmCost::parse(cost).ok_or_else(|| {
+                        settings_error(format!("unknown PRM cost '{cost}'; use shortest, sinusoidal or circular"))
+                    })?;
+                    Ok(RunSpec::Prm(prm.clone(), c))
+                }
+                _ => Err(settings_error(format!(
+                    "unknown planner '{name}'; use 'birrt', 'prm', 'prm:shortest', 'prm:sinusoidal' or 'prm:circular'"
+                ))),
+            }
+        })
+        .collect()
+}
+
+/// Runs the batch on rayon with the GIL released; every 50 ms the waiting thread checks for
+/// Ctrl-C and, if pressed, cancels the runs and raises KeyboardInterrupt.
+fn run_interruptible<V: Validator + Send + 'static>(
+    py: Python<'_>,
+    world: Arc<V>,
+    start: Vec<f64>,
+    goal: Vec<f64>,
+    specs: Vec<RunSpec>,
+    seed: u64,
+    threads: Option<usize>,
+    time_limit: Option<Duration>,
+) -> PyResult<Vec<RunResult>> {
+    let cancel = Arc::new(AtomicBool::new(false));
+    py.detach(|| {
+        let (tx, rx) = mpsc::channel();
+        let flag = cancel.clone();
+        let worker = std::thread::Builder::new()
+            .name("vlmplan-batch".into())
+            .spawn(move || {
+                let r = run_batch(&*world, &start, &goal, &specs, seed, threads, time_limit, Some(&flag));
+                let _ = tx.send(r);
+            })
+            .map_err(|e| settings_error(format!("cannot start the planning thread: {e}")))?;
+        let mut interrupted: Option<PyErr> = None;
+        let result = loop {
+            match rx.recv_timeout(Duration::from_millis(50)) {
+                Ok(r) => break r,
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    if interrupted.is_none() {
+                        if let Err(e) = Python::attach(|py| py.check_signals()) {
+                            cancel.store(true, Ordering::Relaxed);
+                            interrupted = Some(e);
+                        }
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    break Err(PlanError::InvalidSettings("the planning thread stopped without a result (a bug: please report it)".into()))
+                }
+            }
+        };
+        let _ = worker.join();
+        if let Some(e) = interrupted {
+            return Err(e);
+        }
+        result.map_err(to_pyerr)
+    })
+}
+
+fn validate_endpoints<V: Validator>(
+    v: &V,
+    start: &[f64],
+    goal: &[f64],
+    hint: &str,
+    blockers: impl Fn(&[f64]) -> Vec<String>,
+) -> PyResult<()> {
+    for (what, q) in [("start", start), ("goal", goal)] {
+        check_configuration(v, what, q, hint).map_err(to_pyerr)?;
+        if !v.is_free(q) {
+            let names = blockers(q);
+            let object = if names.is_empty() { "an obstacle".to_string() } else { names.join(", ") };
+            return Err(to_pyerr(PlanError::InCollision { what: what.into(), object }));
+        }
+    }
+    Ok(())
+}
+
+/// Plans `runs` (planner names) from start to goal in `world` (a NavWorld or ArmWorld).
+/// Returns one dict per run, in run order.
+#[pyfunction]
+#[pyo3(signature = (world, start, goal, runs, *, seed=0, threads=None, time_limit=None, birrt=None, prm=None))]
+#[allow(clippy::too_many_arguments)]
+fn plan<'py>(
+    py: Python<'py>,
+    world: &Bound<'py, PyAny>,
+    start: Vec<f64>,
+    goal: Vec<f64>,
+    runs: Vec<String>,
+    seed: u64,
+    threads: Option<usize>,
+    time_limit: Option<f64>,
+    birrt: Option<Bound<'py, PyDict>>,
+    prm: Option<Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyList>> {
+    let birrt = match &birrt {
+        Some(d) => birrt_settings(d)?,
+        None => BiRrtSettings::default(),
+    };
+    let prm = match &prm {
+        Some(d) => prm_settings(d)?,
+        None => PrmSettings::default(),
+    };
+    let specs = run_specs(&runs, &birrt, &prm)?;
+    if threads == Some(0) {
+        return Err(settings_error("threads must be at least 1".into()));
+    }
+    let time_limit = match time_limit {
+        Some(t) if !(t.is_finite() && t > 0.0) => return Err(settings_error(format!("time_limit must be positive, got {t}"))),
+        Some(t) => Some(Duration::from_secs_f64(t)),
+        None => None,
+    };
+    let (dim, results) = if let Ok(w) = world.cast::<PyNavWorld>() {
+        let w = w.get().inner.clone();
+        let hint = format!(" (the robot's disc of radius {} m must stay inside the floor bounds)", w.radius());
+        validate_endpoints(&*w, &start, &goal, &hint, |q| w.colliding_objects(q))?;
+        (2, run_interruptible(py, w, start, goal, specs, seed, threads, time_limit)?)
+    } else if let Ok(w) = world.cast::<PyArmWorld>() {
+        let w = w.get().inner.clone();
+        validate_endpoints(&*w, &start, &goal, " (joint limits from the URDF)", |q| w.collisions(q))?;
+        (w.dim(), run_interruptible(py, w, start, goal, specs, seed, threads, time_limit)?)
+    } else {
+        return Err(settings_error("world must be a vlmplan._core.NavWorld or ArmWorld".into()));
+    };
+    let out = PyList::empty(py);
+    for (r, spec) in results.into_iter().zip(runs.iter()) {
+        let d = PyDict::new(py);
+        d.set_item("index", r.index)?;
+        d.set_item("run", spec)?;
+        d.set_item("seed", r.seed)?;
+        d.set_item("status", r.outcome.status.as_str())?;
+        d.set_item("iterations", r.outcome.iterations)?;
+        d.set_item("cost", r.outcome.cost)?;
+        d.set_item("seconds", r.outcome.seconds)?;
+        d.set_item("path", to_array2(py, r.outcome.path, dim)?)?;
+        out.append(d)?;
+    }
+    Ok(out)
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyNavWorld>()?;
+    m.add_class::<PyArmWorld>()?;
+    m.add_function(wrap_pyfunction!(plan, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
