@@ -94,7 +94,8 @@ def panda_urdf_path() -> str:
 @dataclass(frozen=True)
 class ArmProblem:
     """A 7-DoF Franka Panda whose base stands at ``base`` (x, y, z; ``base_yaw`` about z) moving
-    its joints from ``start`` to ``goal``. Motions are checked every ``resolution`` radians."""
+    its joints from ``start`` to ``goal``. Motions are checked every ``resolution`` radians, and
+    between the checked configurations the links keep ``margin`` metres from obstacles."""
 
     scene: Scene
     robot: str = "panda"
@@ -104,6 +105,7 @@ class ArmProblem:
     base_yaw: float = 0.0
     finger_opening: float = 0.0
     resolution: float = 0.02
+    margin: float = 0.005
 
     task = "manipulation"
 
@@ -117,12 +119,15 @@ class ArmProblem:
             raise InvalidProblemError(f"finger_opening must be in [0, 0.04] m, got {self.finger_opening}")
         if not (math.isfinite(self.resolution) and self.resolution > 0):
             raise SettingsError(f"resolution must be positive, got {self.resolution}")
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise SettingsError(f"margin must be >= 0 metres, got {self.margin}")
 
     @cached_property
     def world(self) -> _core.ArmWorld:
         """The Rust collision world (URDF and convex hulls read once per problem)."""
         return _core.ArmWorld(self.scene.core_objects(), panda_urdf_path(), list(self.base),
-                              float(self.base_yaw), float(self.finger_opening), float(self.resolution))
+                              float(self.base_yaw), float(self.finger_opening), float(self.resolution),
+                              float(self.margin))
 
     @property
     def default_settings(self) -> dict[str, dict[str, Any]]:

@@ -21,8 +21,15 @@ pub trait Validator: Sync {
 
 /// Checks a discretised motion: every `resolution` along the segment (and the end), in
 /// bisection order so a collision is usually found after few checks (VAMP/OMPL style).
-/// Both end points are checked.
-pub fn discretized_motion_free<F: Fn(&[f64]) -> bool>(a: &[f64], b: &[f64], resolution: f64, is_free: F) -> bool {
+/// The end point `b` is checked with `is_free`, the interior points with `is_free_interior`
+/// (a stricter check with a safety margin keeps the motion between samples clear).
+pub fn discretized_motion_free<F: Fn(&[f64]) -> bool, G: Fn(&[f64]) -> bool>(
+    a: &[f64],
+    b: &[f64],
+    resolution: f64,
+    is_free: F,
+    is_free_interior: G,
+) -> bool {
     let len = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
     if !is_free(b) {
         return false;
@@ -44,7 +51,7 @@ pub fn discretized_motion_free<F: Fn(&[f64]) -> bool>(a: &[f64], b: &[f64], reso
         for i in 0..a.len() {
             q[i] = a[i] + t * (b[i] - a[i]);
         }
-        if !is_free(&q) {
+        if !is_free_interior(&q) {
             return false;
         }
         queue.push_back((lo, mid));
@@ -61,16 +68,21 @@ mod tests {
     #[test]
     fn discretized_checks_every_step() {
         let seen = RefCell::new(Vec::new());
-        let ok = discretized_motion_free(&[0.0], &[1.0], 0.1, |q| {
+        let record = |q: &[f64]| {
             seen.borrow_mut().push(q[0]);
             true
-        });
+        };
+        let ok = discretized_motion_free(&[0.0], &[1.0], 0.1, record, record);
         assert!(ok);
         let mut s = seen.into_inner();
         s.sort_by(f64::total_cmp);
         assert_eq!(s.len(), 10); // end point + 9 interior points
         assert!((s[0] - 0.1).abs() < 1e-12 && (s[9] - 1.0).abs() < 1e-12);
         // a thin obstacle between two samples-of-resolution is found
-        assert!(!discretized_motion_free(&[0.0], &[1.0], 0.1, |q| (q[0] - 0.7).abs() > 0.01));
+        let wall = |q: &[f64]| (q[0] - 0.7).abs() > 0.01;
+        assert!(!discretized_motion_free(&[0.0], &[1.0], 0.1, wall, wall));
+        // the interior check is the one applied between the ends
+        assert!(!discretized_motion_free(&[0.0], &[1.0], 0.1, |_| true, |q| q[0] < 0.5));
+        assert!(discretized_motion_free(&[0.0], &[1.0], 0.1, |_| true, |q| q[0] < 0.95));
     }
 }

@@ -207,7 +207,7 @@ struct PyArmWorld {
 #[pymethods]
 impl PyArmWorld {
     #[new]
-    #[pyo3(signature = (objects, urdf_path, base, base_yaw=0.0, finger_opening=0.0, resolution=0.02))]
+    #[pyo3(signature = (objects, urdf_path, base, base_yaw=0.0, finger_opening=0.0, resolution=0.02, margin=0.005))]
     fn new(
         objects: Vec<ObjectTuple>,
         urdf_path: PathBuf,
@@ -215,10 +215,11 @@ impl PyArmWorld {
         base_yaw: f64,
         finger_opening: f64,
         resolution: f64,
+        margin: f64,
     ) -> PyResult<Self> {
         let specs = object_specs(objects)?;
         let model = ArmModel::panda(&urdf_path, finger_opening).map_err(to_pyerr)?;
-        let world = ArmWorld::new(model, &specs, base, base_yaw, resolution).map_err(to_pyerr)?;
+        let world = ArmWorld::new(model, &specs, base, base_yaw, resolution, margin).map_err(to_pyerr)?;
         Ok(PyArmWorld { inner: Arc::new(world) })
     }
     #[getter]
@@ -236,6 +237,10 @@ impl PyArmWorld {
     #[getter]
     fn resolution(&self) -> f64 {
         self.inner.resolution()
+    }
+    #[getter]
+    fn margin(&self) -> f64 {
+        self.inner.margin()
     }
     #[getter]
     fn support_ids(&self) -> Vec<String> {

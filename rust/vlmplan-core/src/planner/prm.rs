@@ -236,10 +236,15 @@ impl Roadmap {
     fn connect(&mut self, from: usize, k: usize, costs: &EdgeCost) {
         let n = self.len();
         self.adjacency.resize_with(n, || Vec::with_capacity(2 * k));
-        let tree = KdTree::new(&self.nodes, self.dim);
+        // A k-d tree prunes well in low dimension; in 7-D with a few hundred nodes a linear
+        // scan is faster.
+        let tree = (self.dim <= KD_TREE_MAX_DIM).then(|| KdTree::new(&self.nodes, self.dim));
         let mut near = Vec::with_capacity(k);
         for i in from..n {
-            tree.k_nearest(self.node(i), k, Some(i), &mut near);
+            match &tree {
+                Some(t) => t.k_nearest(self.node(i), k, Some(i), &mut near),
+                None => brute_force_k_nearest(&self.nodes, self.dim, i, k, &mut near),
+            }
             for &(_, j) in &near {
                 let j = j as usize;
                 let c = costs.cost(self.node(i), self.node(j));
@@ -247,6 +252,22 @@ impl Roadmap {
             }
         }
     }
+}
+
+/// Largest dimension for which PRM uses a k-d tree for its neighbour queries.
+const KD_TREE_MAX_DIM: usize = 3;
+
+/// The `k` nearest nodes to node `i` (not itself), nearest first, ties by index.
+fn brute_force_k_nearest(nodes: &[f64], dim: usize, i: usize, k: usize, out: &mut Vec<(f64, u32)>) {
+    let q = &nodes[i * dim..(i + 1) * dim];
+    out.clear();
+    out.extend(nodes.chunks_exact(dim).enumerate().filter(|&(j, _)| j != i).map(|(j, p)| (dist2(p, q), j as u32)));
+    let order = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    if out.len() > k {
+        out.select_nth_unstable_by(k - 1, order);
+        out.truncate(k);
+    }
+    out.sort_unstable_by(order);
 }
 
 #[derive(PartialEq)]

@@ -31,6 +31,33 @@ const SPHERE_POINTS: usize = 64;
 /// Slack allowed when checking a held joint's value (finger opening, mimic) against its limits.
 const LIMIT_SLACK: f64 = 1e-9;
 
+/// Non-adjacent Panda link pairs that were never in collision in 30,000 uniform samples of the
+/// joint limits (the `survey_self_collision_pairs` test; MoveIt's setup assistant disables
+/// "never in collision" pairs the same way). The joint limits keep them apart; not checking
+/// them halves the cost of a state check. The 22 pairs that can collide stay checked.
+pub const PANDA_NEVER_COLLIDING: &[(&str, &str)] = &[
+    ("panda_link0", "panda_link2"),
+    ("panda_link0", "panda_link3"),
+    ("panda_link0", "panda_link4"),
+    ("panda_link1", "panda_link3"),
+    ("panda_link1", "panda_link4"),
+    ("panda_link2", "panda_link4"),
+    ("panda_link3", "panda_link5"),
+    ("panda_link3", "panda_link6"),
+    ("panda_link3", "panda_link7"),
+    ("panda_link3", "panda_hand"),
+    ("panda_link3", "panda_leftfinger"),
+    ("panda_link3", "panda_rightfinger"),
+    ("panda_link4", "panda_link6"),
+    ("panda_link4", "panda_link7"),
+    ("panda_link4", "panda_hand"),
+    ("panda_link4", "panda_leftfinger"),
+    ("panda_link4", "panda_rightfinger"),
+    ("panda_link6", "panda_hand"),
+    ("panda_link6", "panda_leftfinger"),
+    ("panda_link6", "panda_rightfinger"),
+];
+
 /// One link's collision geometry: the convex hull of its collision mesh.
 #[derive(Clone)]
 pub struct CollisionLink {
@@ -650,9 +677,11 @@ impl ArmModel {
     }
 
     /// The Franka Panda from pybullet_data's `franka_panda/panda.urdf` with tool point
-    /// `panda_grasptarget`.
+    /// `panda_grasptarget`, without the self-collision pairs in [`PANDA_NEVER_COLLIDING`].
     pub fn panda(urdf_path: &Path, finger_opening: f64) -> Result<Self> {
-        Self::from_urdf(urdf_path, "panda_grasptarget", finger_opening)
+        let mut model = Self::from_urdf(urdf_path, "panda_grasptarget", finger_opening)?;
+        model.disable_self_collision_pairs(PANDA_NEVER_COLLIDING)?;
+        Ok(model)
     }
 
     /// Number of planned (revolute / continuous / non-finger prismatic) joints: 7 for the Panda.
@@ -1321,7 +1350,7 @@ mod tests {
     #[test]
     #[ignore]
     fn survey_self_collision_pairs() -> Result<()> {
-        const SAMPLES: usize = 2000;
+        const SAMPLES: usize = 30000;
         const SEED: u64 = 0x5e1f_c011;
         let arm = panda(0.0)?;
         let mut counts = vec![0usize; arm.self_collision_pairs().len()];
