@@ -1145,7 +1145,9 @@ mod tests {
 
     #[test]
     fn self_collision_pairs_skip_adjacent_and_rigid_links() -> Result<()> {
-        let mut arm = panda(0.0)?;
+        let preset = panda(0.0)?;
+        assert_eq!(preset.self_collision_pairs().len(), 55 - 13 - PANDA_NEVER_COLLIDING.len());
+        let mut arm = ArmModel::from_urdf(&panda_urdf(), "panda_grasptarget", 0.0)?;
         let pairs = pair_names(&arm);
         let has = |a: &str, b: &str| {
             pairs
