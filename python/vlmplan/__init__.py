@@ -1,1 +1,58 @@
-"""vlmplan: robot motion planning with language preferences."""
+"""vlmplan: robot motion planning with language preferences.
+
+Stage 1 (this release): diverse collision-free candidate paths from a Rust core::
+
+    import vlmplan
+    problem = vlmplan.scenes.problem("two_room_flat/sofa_to_bed")
+    candidates = vlmplan.sample(problem, n=50, seed=0)
+    print(candidates.summary())
+"""
+
+from . import errors, scenes
+from ._core import __version__
+from .errors import (
+    CollisionError,
+    InvalidProblemError,
+    RobotModelError,
+    SceneError,
+    SettingsError,
+    VlmplanError,
+)
+from .planning import (
+    ARM_SETTINGS,
+    NAVIGATION_SETTINGS,
+    ArmProblem,
+    Candidate,
+    Candidates,
+    FailedRun,
+    NavigationProblem,
+    check_path,
+    sample,
+)
+from .scene import Box, Cylinder, Mesh, Scene, Sphere
+
+__all__ = [
+    "__version__",
+    "errors",
+    "scenes",
+    "Scene",
+    "Box",
+    "Cylinder",
+    "Sphere",
+    "Mesh",
+    "NavigationProblem",
+    "ArmProblem",
+    "sample",
+    "check_path",
+    "Candidates",
+    "Candidate",
+    "FailedRun",
+    "NAVIGATION_SETTINGS",
+    "ARM_SETTINGS",
+    "VlmplanError",
+    "SceneError",
+    "RobotModelError",
+    "InvalidProblemError",
+    "CollisionError",
+    "SettingsError",
+]
