@@ -384,7 +384,7 @@ fn birrt_settings(d: &Bound<'_, PyDict>) -> PyResult<BiRrtSettings> {
 
 fn prm_settings(d: &Bound<'_, PyDict>) -> PyResult<PrmSettings> {
     const W: &str = "prm";
-    reject_unknown(d, &["samples", "k_neighbors", "max_samples", "time_limit"], W)?;
+    reject_unknown(d, &["samples", "k_neighbors", "max_samples", "time_limit", "shortcut_iterations"], W)?;
     let mut s = PrmSettings::default();
     if let Some(v) = take_count(d, "samples", W)? {
         s.samples = v;
@@ -397,6 +397,13 @@ fn prm_settings(d: &Bound<'_, PyDict>) -> PyResult<PrmSettings> {
     }
     if let Some(v) = positive(take_f64(d, "time_limit", W)?, "time_limit", W)? {
         s.time_limit = Some(Duration::from_secs_f64(v));
+    }
+    if let Some(v) = d.get_item("shortcut_iterations")? {
+        let n: i64 = v.extract().map_err(|_| settings_error("prm.shortcut_iterations must be an integer".into()))?;
+        if n < 0 {
+            return Err(settings_error(format!("prm.shortcut_iterations must be >= 0, got {n}")));
+        }
+        s.shortcut_iterations = n as usize;
     }
     if s.max_samples < s.samples {
         s.max_samples = s.samples;

@@ -185,7 +185,7 @@ fn finish<V: Validator>(
 ) -> PlanOutcome {
     let dim = v.dim();
     if settings.smooth {
-        p = smooth::shortcut(v, p, settings.shortcut_iterations, rng, stop);
+        p = smooth::shortcut(v, p, settings.shortcut_iterations, rng, stop, smooth::segment_length);
     }
     // Exact end points (they are by construction; this guards against any float drift).
     p[..dim].copy_from_slice(start);

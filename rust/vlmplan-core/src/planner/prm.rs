@@ -30,7 +30,7 @@ use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
 use super::nn::KdTree;
-use super::{dist2, PlanOutcome, PlanStatus, Stop};
+use super::{dist2, smooth, PlanOutcome, PlanStatus, Stop};
 use crate::rng::Rng;
 use crate::validity::Validator;
 
@@ -79,11 +79,19 @@ pub struct PrmSettings {
     /// The roadmap grows by `samples` at a time up to this many.
     pub max_samples: usize,
     pub time_limit: Option<Duration>,
+    /// Cost-aware shortcut attempts on the found path (0 = the raw roadmap path).
+    pub shortcut_iterations: usize,
 }
 
 impl Default for PrmSettings {
     fn default() -> Self {
-        PrmSettings { samples: 300, k_neighbors: 10, max_samples: 2400, time_limit: Some(Duration::from_secs(5)) }
+        PrmSettings {
+            samples: 300,
+            k_neighbors: 10,
+            max_samples: 2400,
+            time_limit: Some(Duration::from_secs(5)),
+            shortcut_iterations: 60,
+        }
     }
 }
 
@@ -173,6 +181,26 @@ impl EdgeCost {
             d2 += (p[k] - c) * (p[k] - c);
         }
         d2.sqrt()
+    }
+
+    /// The cost of a long straight segment: the sum of the costs of pieces no longer than half
+    /// the curve's width (so a long edge cannot cut across the wave at the price of its midpoint).
+    fn segment_cost(&self, a: &[f64], b: &[f64]) -> f64 {
+        if matches!(self.profile, Profile::None) || self.length == 0.0 {
+            return dist2(a, b).sqrt();
+        }
+        let len = dist2(a, b).sqrt();
+        let pieces = ((len / (0.5 * SHAPE_WIDTH * self.length)).ceil() as usize).max(1);
+        let mut total = 0.0;
+        let mut p = vec![0.0; a.len()];
+        let mut q = a.to_vec();
+        for k in 1..=pieces {
+            let t = k as f64 / pieces as f64;
+            p.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (x, y))| *o = x + t * (y - x));
+            total += self.cost(&q, &p);
+            std::mem::swap(&mut p, &mut q);
+        }
+        total
     }
 
     fn cost(&self, a: &[f64], b: &[f64]) -> f64 {
@@ -409,6 +437,13 @@ pub fn plan<V: Validator>(
                 let mut p = Vec::with_capacity(nodes.len() * dim);
                 for &i in &nodes {
                     p.extend_from_slice(map.node(i));
+                }
+                let mut total = total;
+                if settings.shortcut_iterations > 0 {
+                    p = smooth::shortcut(v, p, settings.shortcut_iterations, &mut rng, stop, |a, b| {
+                        costs.segment_cost(a, b)
+                    });
+                    total = p.chunks_exact(dim).zip(p.chunks_exact(dim).skip(1)).map(|(a, b)| costs.segment_cost(a, b)).sum();
                 }
                 return PlanOutcome {
                     status: PlanStatus::Solved,

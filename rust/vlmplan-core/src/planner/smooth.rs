@@ -1,6 +1,8 @@
 //! Seeded shortcut smoothing: pick two random points along the path (uniform by arc length);
-//! if the straight motion between them is free, replace everything between them by it. The end
-//! points never move. The same seed gives the same smoothed path.
+//! if the straight motion between them is free and costs less than the stretch of path it would
+//! replace, replace that stretch by it. The end points never move. With the path length as cost
+//! (BiRRT) every free shortcut is taken; with a PRM's shaped cost the shortcuts remove the
+//! roadmap's zigzag but keep the path on its wave or arc. The same seed gives the same result.
 
 use super::Stop;
 use crate::rng::Rng;
@@ -26,8 +28,21 @@ fn locate(p: &[f64], dim: usize, cumulative: &[f64], s: f64) -> (usize, Vec<f64>
     (i, a.iter().zip(b).map(|(x, y)| x + t * (y - x)).collect())
 }
 
-/// Shortcut-smooths `path` (flat, `v.dim()` per waypoint) with `iterations` attempts.
-pub fn shortcut<V: Validator>(v: &V, mut path: Vec<f64>, iterations: usize, rng: &mut Rng, stop: Stop) -> Vec<f64> {
+/// Euclidean length of the straight segment a→b.
+pub fn segment_length(a: &[f64], b: &[f64]) -> f64 {
+    super::dist2(a, b).sqrt()
+}
+
+/// Shortcut-smooths `path` (flat, `v.dim()` per waypoint) with `iterations` attempts, under
+/// `cost` (the cost of a straight segment).
+pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
+    v: &V,
+    mut path: Vec<f64>,
+    iterations: usize,
+    rng: &mut Rng,
+    stop: Stop,
+    cost: C,
+) -> Vec<f64> {
     let dim = v.dim();
     let mut cumulative = Vec::new();
     for _ in 0..iterations {
@@ -49,6 +64,14 @@ pub fn shortcut<V: Validator>(v: &V, mut path: Vec<f64>, iterations: usize, rng:
         let (i, p1) = locate(&path, dim, &cumulative, s1);
         let (j, p2) = locate(&path, dim, &cumulative, s2);
         if i == j {
+            continue;
+        }
+        let w = |k: usize| &path[k * dim..(k + 1) * dim];
+        let mut old = cost(&p1, w(i + 1)) + cost(w(j), &p2);
+        for k in i + 1..j {
+            old += cost(w(k), w(k + 1));
+        }
+        if cost(&p1, &p2) >= old {
             continue;
         }
         if !v.is_free_motion(&p1, &p2) {

@@ -1,0 +1,123 @@
+"""The ``vlmplan`` command.
+
+``vlmplan plan`` (the main job) plans n candidates for a built-in problem (default
+``two_room_flat/sofa_to_bed``) or for a scene file, prints a summary, and writes a top-down map
+(``candidates.png``) and the paths (``candidates.npz``) to an output folder.
+``vlmplan problems`` lists the built-in problems.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from . import scenes
+from .errors import VlmplanError
+from .planning import NavigationProblem, Problem, sample
+from .plot import draw_map
+
+
+def _problem_from_args(args: argparse.Namespace) -> Problem:
+    if args.scene_file is None:
+        return scenes.problem(args.problem)
+    if args.start is None or args.goal is None:
+        raise VlmplanError("--scene-file needs --start X Y and --goal X Y")
+    scene = scenes.load_file(args.scene_file)
+    return NavigationProblem(scene, start=tuple(args.start), goal=tuple(args.goal), robot_radius=args.radius)
+
+
+def _write_outputs(problem: Problem, candidates, out: Path) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    if problem.task == "navigation":
+        trails = candidates.paths
+        start, goal = problem.start, problem.goal
+    else:
+        trails = candidates.ee_paths
+        start = problem.world.end_effector(list(problem.start))
+        goal = problem.world.end_effector(list(problem.goal))
+    written.append(draw_map(problem.scene, trails, out / "candidates.png", start=start, goal=goal))
+    arrays = {f"path_{c.index:03d}": c.path for c in candidates}
+    if problem.task == "manipulation":
+        arrays.update({f"ee_path_{c.index:03d}": c.ee_path for c in candidates})
+    np.savez(out / "candidates.npz", **arrays)
+    written.append(out / "candidates.npz")
+    meta = {
+        "task": problem.task,
+        "scene": problem.scene.to_dict(),
+        "start": list(problem.start),
+        "goal": list(problem.goal),
+        "wall_time_s": candidates.wall_time,
+        "candidates": [
+            {"index": c.index, "planner": c.planner, "cost": c.cost_name, "seed": c.seed, "length": c.length,
+             "waypoints": len(c.path), "planning_time_s": c.planning_time}
+            for c in candidates
+        ],
+        "failed": [
+            {"index": f.index, "planner": f.planner, "cost": f.cost_name, "seed": f.seed, "status": f.status}
+            for f in candidates.failed
+        ],
+    }
+    (out / "candidates.json").write_text(json.dumps(meta, indent=2))
+    written.append(out / "candidates.json")
+    return written
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    problem = _problem_from_args(args)
+    candidates = sample(problem, n=args.n, seed=args.seed, threads=args.threads, time_limit=args.time_limit)
+    name = args.problem if args.scene_file is None else f"{args.scene_file}"
+    print(f"{problem.task} problem {name}: start {tuple(round(v, 3) for v in problem.start)} → "
+          f"goal {tuple(round(v, 3) for v in problem.goal)}")
+    print(candidates.summary())
+    for path in _write_outputs(problem, candidates, Path(args.out)):
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_problems(args: argparse.Namespace) -> int:
+    for name in scenes.problem_names():
+        p = scenes.problem(name)
+        print(f"{name:34s} {p.task:13s} start {tuple(round(v, 2) for v in p.start)} goal {tuple(round(v, 2) for v in p.goal)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vlmplan", description="Robot motion planning with language preferences.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("plan", help="plan diverse candidate paths and write a map of them")
+    p.add_argument("--problem", default=scenes.DEFAULT_PROBLEM, help=f"built-in problem (default {scenes.DEFAULT_PROBLEM}); see `vlmplan problems`")
+    p.add_argument("--scene-file", help="a scene JSON file (navigation) instead of a built-in problem")
+    p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"))
+    p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"))
+    p.add_argument("--radius", type=float, default=0.3, help="robot radius for --scene-file (m)")
+    p.add_argument("-n", type=int, default=50, help="number of planner runs (default 50)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    p.add_argument("--time-limit", type=float, default=None, help="seconds for the whole batch")
+    p.add_argument("--out", default="vlmplan-out", help="output folder (default ./vlmplan-out)")
+    p.set_defaults(func=cmd_plan)
+    q = sub.add_parser("problems", help="list the built-in problems")
+    q.set_defaults(func=cmd_problems)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except VlmplanError as e:
+        print(f"vlmplan: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vlmplan: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
