@@ -9,7 +9,7 @@ fn main() {
     for samples in [300usize, 150] {
         for cost in PrmCost::ALL {
             let t = Instant::now();
-            for s in 0..200 { prm::plan(&w, &[1.0, 1.0], &[9.0, 7.0], cost, &PrmSettings { samples, ..Default::default() }, s, Stop::never()); }
+            for s in 0..200 { prm::plan(&w, &[1.0, 1.0], &[9.0, 7.0], cost, &PrmSettings { samples, shortcut_iterations: std::env::var("SC").map_or(0, |s| s.parse().unwrap()), ..Default::default() }, s, Stop::never()); }
             println!("{samples} {cost:?} {:.1} us", t.elapsed().as_secs_f64() * 1e6 / 200.0);
         }
     }

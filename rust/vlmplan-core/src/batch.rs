@@ -79,21 +79,28 @@ fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
     Ok(p)
 }
 
+/// Most worker threads a batch may ask for (each pool is kept for reuse).
+pub const MAX_THREADS: usize = 256;
+
 /// The number of threads to use: `threads`, else `VLMPLAN_NUM_THREADS`, else all cores.
 pub fn resolve_threads(threads: Option<usize>) -> Result<usize> {
-    if let Some(t) = threads {
-        if t == 0 {
-            return Err(PlanError::InvalidSettings("threads must be at least 1".into()));
+    let check = |t: usize, what: &str| {
+        if t == 0 || t > MAX_THREADS {
+            Err(PlanError::InvalidSettings(format!("{what} must be between 1 and {MAX_THREADS}, got {t}")))
+        } else {
+            Ok(t)
         }
-        return Ok(t);
+    };
+    if let Some(t) = threads {
+        return check(t, "threads");
     }
     if let Ok(s) = std::env::var("VLMPLAN_NUM_THREADS") {
         return match s.trim().parse::<usize>() {
-            Ok(t) if t > 0 => Ok(t),
+            Ok(t) => check(t, "VLMPLAN_NUM_THREADS"),
             _ => Err(PlanError::InvalidSettings(format!("VLMPLAN_NUM_THREADS must be a positive integer, got '{s}'"))),
         };
     }
-    Ok(std::thread::available_parallelism().map_or(1, |n| n.get()))
+    Ok(std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS))
 }
 
 /// Runs every spec from `start` to `goal` on `threads` threads. `time_limit` bounds the whole

@@ -131,10 +131,22 @@ fn check_q<V: Validator>(v: &V, q: &[f64], what: &str) -> PyResult<()> {
     Ok(())
 }
 
+/// Most shortcut attempts a run may ask for.
+const MAX_SHORTCUT_ITERATIONS: i64 = 1_000_000;
+
+/// Most points a path re-check may densify to.
+const MAX_CHECK_POINTS: f64 = 5.0e7;
+
 /// Indices of the points of `path`, densified to `resolution`, that are not free.
 fn colliding_points<V: Validator>(v: &V, flat: &[f64], resolution: f64) -> PyResult<(usize, Vec<usize>)> {
     if !(resolution.is_finite() && resolution > 0.0) {
         return Err(settings_error(format!("resolution must be positive, got {resolution}")));
+    }
+    let points = path::length(flat, v.dim()) / resolution + (flat.len() / v.dim()) as f64;
+    if points > MAX_CHECK_POINTS {
+        return Err(settings_error(format!(
+            "re-checking this path at resolution {resolution:e} needs {points:.3e} checks (at most {MAX_CHECK_POINTS:e}); use a coarser resolution"
+        )));
     }
     let dense = path::densify(flat, v.dim(), resolution);
     let bad = dense.chunks_exact(v.dim()).enumerate().filter(|(_, q)| !v.is_free(q)).map(|(i, _)| i).collect();
@@ -324,7 +336,9 @@ fn take_count(d: &Bound<'_, PyDict>, key: &str, what: &str) -> PyResult<Option<u
     match d.get_item(key)? {
         None => Ok(None),
         Some(v) => {
-            let x: i64 = v.extract().map_err(|_| settings_error(format!("{what}.{key} must be an integer")))?;
+            let x: i64 = v
+                .extract()
+                .map_err(|_| settings_error(format!("{what}.{key} must be an integer between 1 and 2**63")))?;
             if x < 1 {
                 return Err(settings_error(format!("{what}.{key} must be at least 1, got {x}")));
             }
@@ -341,6 +355,11 @@ fn reject_unknown(d: &Bound<'_, PyDict>, allowed: &[&str], what: &str) -> PyResu
         }
     }
     Ok(())
+}
+
+/// Seconds as a Duration; limits beyond what a Duration holds (centuries) mean "no limit".
+fn seconds(v: f64) -> Option<Duration> {
+    Duration::try_from_secs_f64(v).ok()
 }
 
 fn positive(x: Option<f64>, key: &str, what: &str) -> PyResult<Option<f64>> {
@@ -367,15 +386,17 @@ fn birrt_settings(d: &Bound<'_, PyDict>) -> PyResult<BiRrtSettings> {
         s.max_iterations = v;
     }
     if let Some(v) = positive(take_f64(d, "time_limit", W)?, "time_limit", W)? {
-        s.time_limit = Some(Duration::from_secs_f64(v));
+        s.time_limit = seconds(v);
     }
     if let Some(v) = d.get_item("smooth")? {
         s.smooth = v.extract().map_err(|_| settings_error("birrt.smooth must be True or False".into()))?;
     }
     if let Some(v) = d.get_item("shortcut_iterations")? {
         let n: i64 = v.extract().map_err(|_| settings_error("birrt.shortcut_iterations must be an integer".into()))?;
-        if n < 0 {
-            return Err(settings_error(format!("birrt.shortcut_iterations must be >= 0, got {n}")));
+        if !(0..=MAX_SHORTCUT_ITERATIONS).contains(&n) {
+            return Err(settings_error(format!(
+                "birrt.shortcut_iterations must be between 0 and {MAX_SHORTCUT_ITERATIONS}, got {n}"
+            )));
         }
         s.shortcut_iterations = n as usize;
     }
@@ -396,12 +417,14 @@ fn prm_settings(d: &Bound<'_, PyDict>) -> PyResult<PrmSettings> {
         s.max_samples = v;
     }
     if let Some(v) = positive(take_f64(d, "time_limit", W)?, "time_limit", W)? {
-        s.time_limit = Some(Duration::from_secs_f64(v));
+        s.time_limit = seconds(v);
     }
     if let Some(v) = d.get_item("shortcut_iterations")? {
         let n: i64 = v.extract().map_err(|_| settings_error("prm.shortcut_iterations must be an integer".into()))?;
-        if n < 0 {
-            return Err(settings_error(format!("prm.shortcut_iterations must be >= 0, got {n}")));
+        if !(0..=MAX_SHORTCUT_ITERATIONS).contains(&n) {
+            return Err(settings_error(format!(
+                "prm.shortcut_iterations must be between 0 and {MAX_SHORTCUT_ITERATIONS}, got {n}"
+            )));
         }
         s.shortcut_iterations = n as usize;
     }
@@ -525,12 +548,12 @@ fn plan<'py>(
         None => PrmSettings::default(),
     };
     let specs = run_specs(&runs, &birrt, &prm)?;
-    if threads == Some(0) {
-        return Err(settings_error("threads must be at least 1".into()));
+    if let Some(t) = threads {
+        vlmplan_core::batch::resolve_threads(Some(t)).map_err(to_pyerr)?;
     }
     let time_limit = match time_limit {
         Some(t) if !(t.is_finite() && t > 0.0) => return Err(settings_error(format!("time_limit must be positive, got {t}"))),
-        Some(t) => Some(Duration::from_secs_f64(t)),
+        Some(t) => seconds(t),
         None => None,
     };
     let (dim, results) = if let Ok(w) = world.cast::<PyNavWorld>() {

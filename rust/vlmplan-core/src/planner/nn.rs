@@ -93,10 +93,87 @@ fn build(points: &[f64], dim: usize, order: &mut [u32], depth: usize) {
     build(points, dim, &mut right[1..], depth + 1);
 }
 
+/// Nearest neighbours in the plane by a sweep over the points sorted by x: from the query's
+/// place in that order, scan outwards while the x gap alone is below the k-th best distance.
+/// For a few hundred points this beats a k-d tree by a wide margin.
+pub struct SweepXY {
+    points: Vec<f64>,
+    /// (x, original index), sorted by x then index.
+    by_x: Vec<(f64, u32)>,
+    /// Position of each original index in `by_x`.
+    rank: Vec<u32>,
+}
+
+impl SweepXY {
+    pub fn new(points: &[f64]) -> Self {
+        let n = points.len() / 2;
+        let mut by_x: Vec<(f64, u32)> = (0..n).map(|i| (points[2 * i], i as u32)).collect();
+        by_x.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut rank = vec![0u32; n];
+        for (r, &(_, i)) in by_x.iter().enumerate() {
+            rank[i as usize] = r as u32;
+        }
+        SweepXY { points: points.to_vec(), by_x, rank }
+    }
+
+    /// The `k` nearest points to point `i` (not itself), nearest first, ties by index.
+    pub fn k_nearest_of(&self, i: usize, k: usize, out: &mut Vec<(f64, u32)>) {
+        out.clear();
+        if k == 0 {
+            return;
+        }
+        let (qx, qy) = (self.points[2 * i], self.points[2 * i + 1]);
+        let r = self.rank[i] as usize;
+        let (mut lo, mut hi) = (r, r + 1);
+        let n = self.by_x.len();
+        loop {
+            let bound = if out.len() < k { f64::INFINITY } else { out[k - 1].0 };
+            let left = if lo > 0 { Some(qx - self.by_x[lo - 1].0) } else { None };
+            let right = if hi < n { Some(self.by_x[hi].0 - qx) } else { None };
+            let step_left = match (left, right) {
+                (Some(l), Some(rr)) => l <= rr,
+                (Some(_), None) => true,
+                (None, Some(_)) => false,
+                (None, None) => break,
+            };
+            let gap = if step_left { left.unwrap_or(0.0) } else { right.unwrap_or(0.0) };
+            if gap * gap > bound {
+                break;
+            }
+            let j = if step_left {
+                lo -= 1;
+                self.by_x[lo].1
+            } else {
+                hi += 1;
+                self.by_x[hi - 1].1
+            } as usize;
+            let dx = self.points[2 * j] - qx;
+            let dy = self.points[2 * j + 1] - qy;
+            insert(out, k, (dx * dx + dy * dy, j as u32));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::rng::Rng;
+
+    #[test]
+    fn sweep_matches_brute_force() {
+        let mut rng = Rng::new(11);
+        let pts: Vec<f64> = (0..600).map(|_| rng.uniform()).collect();
+        let sweep = SweepXY::new(&pts);
+        let mut out = Vec::new();
+        for i in 0..300 {
+            sweep.k_nearest_of(i, 10, &mut out);
+            let q = &pts[i * 2..i * 2 + 2];
+            let mut brute: Vec<(f64, u32)> =
+                (0..300).filter(|&j| j != i).map(|j| (dist2(&pts[j * 2..j * 2 + 2], q), j as u32)).collect();
+            brute.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            assert_eq!(out, brute[..10].to_vec());
+        }
+    }
 
     #[test]
     fn matches_brute_force() {

@@ -29,7 +29,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
-use super::nn::KdTree;
+use super::nn::{KdTree, SweepXY};
 use super::{dist2, smooth, PlanOutcome, PlanStatus, Stop};
 use crate::rng::Rng;
 use crate::validity::Validator;
@@ -186,19 +186,28 @@ impl EdgeCost {
     /// The cost of a long straight segment: the sum of the costs of pieces no longer than half
     /// the curve's width (so a long edge cannot cut across the wave at the price of its midpoint).
     fn segment_cost(&self, a: &[f64], b: &[f64]) -> f64 {
-        if matches!(self.profile, Profile::None) || self.length == 0.0 {
-            return dist2(a, b).sqrt();
-        }
         let len = dist2(a, b).sqrt();
+        if matches!(self.profile, Profile::None) || self.length == 0.0 {
+            return len;
+        }
         let pieces = ((len / (0.5 * SHAPE_WIDTH * self.length)).ceil() as usize).max(1);
+        let piece_len = len / pieces as f64;
+        let w = SHAPE_WIDTH * self.length;
+        let mut stack = [0.0; MAX_DIM];
+        let mut heap = Vec::new();
+        let m: &mut [f64] = if a.len() <= MAX_DIM {
+            &mut stack[..a.len()]
+        } else {
+            heap.resize(a.len(), 0.0);
+            &mut heap
+        };
         let mut total = 0.0;
-        let mut p = vec![0.0; a.len()];
-        let mut q = a.to_vec();
-        for k in 1..=pieces {
-            let t = k as f64 / pieces as f64;
-            p.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (x, y))| *o = x + t * (y - x));
-            total += self.cost(&q, &p);
-            std::mem::swap(&mut p, &mut q);
+        for k in 0..pieces {
+            // midpoint of piece k
+            let t = (k as f64 + 0.5) / pieces as f64;
+            m.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (x, y))| *o = x + t * (y - x));
+            let dev = self.deviation(m) / w;
+            total += piece_len * (1.0 + SHAPE_WEIGHT * dev * dev);
         }
         total
     }
@@ -263,15 +272,18 @@ impl Roadmap {
     /// Connects nodes `from..len` to their k nearest neighbours among all nodes.
     fn connect(&mut self, from: usize, k: usize, costs: &EdgeCost) {
         let n = self.len();
+        let k = k.min(n.saturating_sub(1));
         self.adjacency.resize_with(n, || Vec::with_capacity(2 * k));
-        // A k-d tree prunes well in low dimension; in 7-D with a few hundred nodes a linear
-        // scan is faster.
-        let tree = (self.dim <= KD_TREE_MAX_DIM).then(|| KdTree::new(&self.nodes, self.dim));
+        // In the plane a sweep over x-sorted nodes, in 3-D a k-d tree; in 7-D with a few
+        // hundred nodes a linear scan is fastest.
+        let sweep = (self.dim == 2).then(|| SweepXY::new(&self.nodes));
+        let tree = (self.dim > 2 && self.dim <= KD_TREE_MAX_DIM).then(|| KdTree::new(&self.nodes, self.dim));
         let mut near = Vec::with_capacity(k);
         for i in from..n {
-            match &tree {
-                Some(t) => t.k_nearest(self.node(i), k, Some(i), &mut near),
-                None => brute_force_k_nearest(&self.nodes, self.dim, i, k, &mut near),
+            match (&sweep, &tree) {
+                (Some(s), _) => s.k_nearest_of(i, k, &mut near),
+                (None, Some(t)) => t.k_nearest(self.node(i), k, Some(i), &mut near),
+                (None, None) => brute_force_k_nearest(&self.nodes, self.dim, i, k, &mut near),
             }
             for &(_, j) in &near {
                 let j = j as usize;
@@ -281,6 +293,9 @@ impl Roadmap {
         }
     }
 }
+
+/// Roadmap nodes allocated up front (more grow the vector as they come).
+const PREALLOCATED_SAMPLES: usize = 4096;
 
 /// Largest dimension for which PRM uses a k-d tree for its neighbour queries.
 const KD_TREE_MAX_DIM: usize = 3;
@@ -402,7 +417,7 @@ pub fn plan<V: Validator>(
     let costs = EdgeCost::new(cost, start, goal, &mut rng);
     let mut map = Roadmap {
         dim,
-        nodes: Vec::with_capacity((settings.samples + 2) * dim),
+        nodes: Vec::with_capacity((settings.samples.min(PREALLOCATED_SAMPLES) + 2) * dim),
         adjacency: Vec::new(),
         states: Vec::new(),
     };
@@ -422,15 +437,14 @@ pub fn plan<V: Validator>(
                 return PlanOutcome::failed(status, map.len() - 2, started);
             }
             let Some((nodes, edges, total)) = dijkstra(&map) else { break };
+            // Check every unchecked edge of the path (not only up to the first blocked one): one
+            // search then learns about the whole path, and fewer searches are needed.
             let mut all_free = true;
             for (w, &e) in edges.iter().enumerate() {
                 if map.states[e as usize] == EdgeState::Unknown {
                     let ok = v.is_free_motion(map.node(nodes[w]), map.node(nodes[w + 1]));
                     map.states[e as usize] = if ok { EdgeState::Free } else { EdgeState::Blocked };
-                    if !ok {
-                        all_free = false;
-                        break;
-                    }
+                    all_free &= ok;
                 }
             }
             if all_free {

@@ -45,16 +45,25 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
 ) -> Vec<f64> {
     let dim = v.dim();
     let mut cumulative = Vec::new();
+    // Cost of the path up to each waypoint (recomputed only when the path changes).
+    let mut cost_to = Vec::new();
+    let mut dirty = true;
     for _ in 0..iterations {
         let n = path.len() / dim;
         if n < 3 || stop.check().is_some() {
             break;
         }
-        cumulative.clear();
-        cumulative.push(0.0);
-        for i in 0..n - 1 {
-            let c = cumulative[i] + seg_len(&path, dim, i);
-            cumulative.push(c);
+        let w = |p: &[f64], k: usize| p[k * dim..(k + 1) * dim].to_vec();
+        if dirty {
+            cumulative.clear();
+            cumulative.push(0.0);
+            cost_to.clear();
+            cost_to.push(0.0);
+            for i in 0..n - 1 {
+                cumulative.push(cumulative[i] + seg_len(&path, dim, i));
+                cost_to.push(cost_to[i] + cost(&path[i * dim..(i + 1) * dim], &path[(i + 1) * dim..(i + 2) * dim]));
+            }
+            dirty = false;
         }
         let total = cumulative[n - 1];
         let (mut s1, mut s2) = (rng.uniform() * total, rng.uniform() * total);
@@ -66,11 +75,7 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
         if i == j {
             continue;
         }
-        let w = |k: usize| &path[k * dim..(k + 1) * dim];
-        let mut old = cost(&p1, w(i + 1)) + cost(w(j), &p2);
-        for k in i + 1..j {
-            old += cost(w(k), w(k + 1));
-        }
+        let old = cost(&p1, &w(&path, i + 1)) + (cost_to[j] - cost_to[i + 1]) + cost(&w(&path, j), &p2);
         if cost(&p1, &p2) >= old {
             continue;
         }
@@ -89,6 +94,7 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
         }
         out.extend_from_slice(&path[(j + 1) * dim..]);
         path = out;
+        dirty = true;
     }
     path
 }
