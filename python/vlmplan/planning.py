@@ -29,7 +29,7 @@ PRM_COSTS = ("shortest", "sinusoidal", "circular")
 NAVIGATION_SETTINGS: dict[str, dict[str, Any]] = {
     "birrt": {"step_size": 0.5, "goal_bias": 0.05, "max_iterations": 20_000, "time_limit": 5.0,
               "smooth": True, "shortcut_iterations": 60},
-    "prm": {"samples": 300, "k_neighbors": 10, "max_samples": 2400, "time_limit": 5.0, "shortcut_iterations": 150},
+    "prm": {"samples": 200, "k_neighbors": 10, "max_samples": 3200, "time_limit": 5.0, "shortcut_iterations": 80},
 }
 ARM_SETTINGS: dict[str, dict[str, Any]] = {
     "birrt": {"step_size": 0.4, "goal_bias": 0.05, "max_iterations": 20_000, "time_limit": 10.0,

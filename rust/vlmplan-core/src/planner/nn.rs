@@ -93,27 +93,70 @@ fn build(points: &[f64], dim: usize, order: &mut [u32], depth: usize) {
     build(points, dim, &mut right[1..], depth + 1);
 }
 
-/// Nearest neighbours in the plane by a sweep over the points sorted by x: from the query's
-/// place in that order, scan outwards while the x gap alone is below the k-th best distance.
-/// For a few hundred points this beats a k-d tree by a wide margin.
-pub struct SweepXY {
+/// Nearest neighbours in the plane on a uniform grid of about [`GRID_POINTS_PER_CELL`] points
+/// per cell: rings of cells are searched outwards from the query's cell until the next ring
+/// cannot hold anything nearer than the k-th best. For a few hundred roadmap nodes this is
+/// several times faster than a k-d tree.
+pub struct Grid2 {
     points: Vec<f64>,
-    /// (x, original index), sorted by x then index.
-    by_x: Vec<(f64, u32)>,
-    /// Position of each original index in `by_x`.
-    rank: Vec<u32>,
+    origin: (f64, f64),
+    cell: f64,
+    nx: usize,
+    ny: usize,
+    /// Point indices grouped by cell; cell c holds `items[start[c]..start[c + 1]]`.
+    start: Vec<u32>,
+    items: Vec<u32>,
 }
 
-impl SweepXY {
+/// Average points per grid cell.
+pub const GRID_POINTS_PER_CELL: f64 = 2.0;
+
+impl Grid2 {
     pub fn new(points: &[f64]) -> Self {
-        let n = points.len() / 2;
-        let mut by_x: Vec<(f64, u32)> = (0..n).map(|i| (points[2 * i], i as u32)).collect();
-        by_x.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let mut rank = vec![0u32; n];
-        for (r, &(_, i)) in by_x.iter().enumerate() {
-            rank[i as usize] = r as u32;
+        let n = (points.len() / 2).max(1);
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for p in points.chunks_exact(2) {
+            x0 = x0.min(p[0]);
+            y0 = y0.min(p[1]);
+            x1 = x1.max(p[0]);
+            y1 = y1.max(p[1]);
         }
-        SweepXY { points: points.to_vec(), by_x, rank }
+        if !(x1 >= x0 && y1 >= y0) {
+            (x0, y0, x1, y1) = (0.0, 0.0, 1.0, 1.0);
+        }
+        let area = ((x1 - x0) * (y1 - y0)).max(1e-12);
+        let cell = (area * GRID_POINTS_PER_CELL / n as f64).sqrt().max(1e-9);
+        let nx = (((x1 - x0) / cell).floor() as usize + 1).min(4096);
+        let ny = (((y1 - y0) / cell).floor() as usize + 1).min(4096);
+        let mut grid = Grid2 { points: points.to_vec(), origin: (x0, y0), cell, nx, ny, start: Vec::new(), items: Vec::new() };
+        let cells: Vec<usize> = points.chunks_exact(2).map(|p| grid.cell_of(p[0], p[1])).collect();
+        let mut count = vec![0u32; nx * ny + 1];
+        for &c in &cells {
+            count[c + 1] += 1;
+        }
+        for c in 0..nx * ny {
+            count[c + 1] += count[c];
+        }
+        let mut fill = count.clone();
+        let mut items = vec![0u32; cells.len()];
+        for (i, &c) in cells.iter().enumerate() {
+            items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        grid.start = count;
+        grid.items = items;
+        grid
+    }
+
+    fn coords(&self, x: f64, y: f64) -> (usize, usize) {
+        let cx = (((x - self.origin.0) / self.cell).floor().max(0.0) as usize).min(self.nx - 1);
+        let cy = (((y - self.origin.1) / self.cell).floor().max(0.0) as usize).min(self.ny - 1);
+        (cx, cy)
+    }
+
+    fn cell_of(&self, x: f64, y: f64) -> usize {
+        let (cx, cy) = self.coords(x, y);
+        cy * self.nx + cx
     }
 
     /// The `k` nearest points to point `i` (not itself), nearest first, ties by index.
@@ -123,33 +166,43 @@ impl SweepXY {
             return;
         }
         let (qx, qy) = (self.points[2 * i], self.points[2 * i + 1]);
-        let r = self.rank[i] as usize;
-        let (mut lo, mut hi) = (r, r + 1);
-        let n = self.by_x.len();
-        loop {
-            let bound = if out.len() < k { f64::INFINITY } else { out[k - 1].0 };
-            let left = if lo > 0 { Some(qx - self.by_x[lo - 1].0) } else { None };
-            let right = if hi < n { Some(self.by_x[hi].0 - qx) } else { None };
-            let step_left = match (left, right) {
-                (Some(l), Some(rr)) => l <= rr,
-                (Some(_), None) => true,
-                (None, Some(_)) => false,
-                (None, None) => break,
-            };
-            let gap = if step_left { left.unwrap_or(0.0) } else { right.unwrap_or(0.0) };
-            if gap * gap > bound {
-                break;
+        let (cx, cy) = self.coords(qx, qy);
+        let (cx, cy) = (cx as isize, cy as isize);
+        let max_ring = self.nx.max(self.ny) as isize;
+        let scan = |gx: isize, gy: isize, out: &mut Vec<(f64, u32)>| {
+            if gx < 0 || gy < 0 || gx >= self.nx as isize || gy >= self.ny as isize {
+                return;
             }
-            let j = if step_left {
-                lo -= 1;
-                self.by_x[lo].1
-            } else {
-                hi += 1;
-                self.by_x[hi - 1].1
-            } as usize;
-            let dx = self.points[2 * j] - qx;
-            let dy = self.points[2 * j + 1] - qy;
-            insert(out, k, (dx * dx + dy * dy, j as u32));
+            let c = gy as usize * self.nx + gx as usize;
+            for &j in &self.items[self.start[c] as usize..self.start[c + 1] as usize] {
+                if j as usize == i {
+                    continue;
+                }
+                let dx = self.points[2 * j as usize] - qx;
+                let dy = self.points[2 * j as usize + 1] - qy;
+                insert(out, k, (dx * dx + dy * dy, j));
+            }
+        };
+        for r in 0..=max_ring {
+            if out.len() == k {
+                // Everything in ring r is at least (r - 1) cells away.
+                let lb = (r - 1).max(0) as f64 * self.cell;
+                if lb * lb > out[k - 1].0 {
+                    break;
+                }
+            }
+            if r == 0 {
+                scan(cx, cy, out);
+                continue;
+            }
+            for gx in cx - r..=cx + r {
+                scan(gx, cy - r, out);
+                scan(gx, cy + r, out);
+            }
+            for gy in cy - r + 1..=cy + r - 1 {
+                scan(cx - r, gy, out);
+                scan(cx + r, gy, out);
+            }
         }
     }
 }
@@ -160,13 +213,13 @@ mod tests {
     use crate::rng::Rng;
 
     #[test]
-    fn sweep_matches_brute_force() {
+    fn grid_matches_brute_force() {
         let mut rng = Rng::new(11);
         let pts: Vec<f64> = (0..600).map(|_| rng.uniform()).collect();
-        let sweep = SweepXY::new(&pts);
+        let grid = Grid2::new(&pts);
         let mut out = Vec::new();
         for i in 0..300 {
-            sweep.k_nearest_of(i, 10, &mut out);
+            grid.k_nearest_of(i, 10, &mut out);
             let q = &pts[i * 2..i * 2 + 2];
             let mut brute: Vec<(f64, u32)> =
                 (0..300).filter(|&j| j != i).map(|j| (dist2(&pts[j * 2..j * 2 + 2], q), j as u32)).collect();

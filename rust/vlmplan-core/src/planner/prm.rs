@@ -29,7 +29,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
-use super::nn::{KdTree, SweepXY};
+use super::nn::{Grid2, KdTree};
 use super::{dist2, smooth, PlanOutcome, PlanStatus, Stop};
 use crate::rng::Rng;
 use crate::validity::Validator;
@@ -183,14 +183,14 @@ impl EdgeCost {
         d2.sqrt()
     }
 
-    /// The cost of a long straight segment: the sum of the costs of pieces no longer than half
-    /// the curve's width (so a long edge cannot cut across the wave at the price of its midpoint).
+    /// The cost of a long straight segment: the sum of the costs of pieces no longer than the
+    /// curve's width w (so a long edge cannot cut across the wave at the price of its midpoint).
     fn segment_cost(&self, a: &[f64], b: &[f64]) -> f64 {
         let len = dist2(a, b).sqrt();
         if matches!(self.profile, Profile::None) || self.length == 0.0 {
             return len;
         }
-        let pieces = ((len / (0.5 * SHAPE_WIDTH * self.length)).ceil() as usize).max(1);
+        let pieces = ((len / (SHAPE_WIDTH * self.length)).ceil() as usize).max(1);
         let piece_len = len / pieces as f64;
         let w = SHAPE_WIDTH * self.length;
         let mut stack = [0.0; MAX_DIM];
@@ -274,13 +274,13 @@ impl Roadmap {
         let n = self.len();
         let k = k.min(n.saturating_sub(1));
         self.adjacency.resize_with(n, || Vec::with_capacity(2 * k));
-        // In the plane a sweep over x-sorted nodes, in 3-D a k-d tree; in 7-D with a few
+        // In the plane a uniform grid, in 3-D a k-d tree; in 7-D with a few
         // hundred nodes a linear scan is fastest.
-        let sweep = (self.dim == 2).then(|| SweepXY::new(&self.nodes));
+        let grid = (self.dim == 2).then(|| Grid2::new(&self.nodes));
         let tree = (self.dim > 2 && self.dim <= KD_TREE_MAX_DIM).then(|| KdTree::new(&self.nodes, self.dim));
         let mut near = Vec::with_capacity(k);
         for i in from..n {
-            match (&sweep, &tree) {
+            match (&grid, &tree) {
                 (Some(s), _) => s.k_nearest_of(i, k, &mut near),
                 (None, Some(t)) => t.k_nearest(self.node(i), k, Some(i), &mut near),
                 (None, None) => brute_force_k_nearest(&self.nodes, self.dim, i, k, &mut near),
