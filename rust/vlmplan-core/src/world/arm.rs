@@ -13,7 +13,8 @@ use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::math::{Pose, Rotation, Vector};
 use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
 use parry3d_f64::query;
-use parry3d_f64::shape::{Ball, Cuboid, Cylinder, RoundShape, SharedShape};
+use parry3d_f64::query::PointQuery;
+use parry3d_f64::shape::{Ball, ConvexPolyhedron, Cuboid, Cylinder, RoundShape, SharedShape};
 
 use crate::error::{PlanError, Result};
 use crate::robot::ArmModel;
@@ -22,6 +23,51 @@ use crate::validity::{discretized_motion_free, Validator};
 
 /// How far (m) below or above the base an obstacle's top face may be for it to count as the support.
 pub const SUPPORT_TOLERANCE: f64 = 0.01;
+
+/// The hulls used between motion samples keep at most this many vertices (GJK's cost grows
+/// with the vertex count)...
+pub const PADDED_HULL_VERTICES: usize = 40;
+/// ...and the simplification stops once every vertex of the true hull is this close (m).
+pub const PADDED_HULL_TOLERANCE: f64 = 0.001;
+
+/// A conservative simplification of a convex hull: a sub-hull of at most `max_vertices` of its
+/// vertices (chosen greedily, farthest vertex first) and the largest distance `d` from a vertex of
+/// the full hull to it. The sub-hull dilated by `d` contains the full hull.
+pub fn simplified_hull(hull: &ConvexPolyhedron, max_vertices: usize, tolerance: f64) -> (ConvexPolyhedron, f64) {
+    let pts = hull.points();
+    if pts.len() <= max_vertices {
+        return (hull.clone(), 0.0);
+    }
+    // Seed with the extreme vertices along the axes and the cube diagonals.
+    let mut chosen: Vec<usize> = Vec::new();
+    for d in [
+        [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0],
+        [1.0, 1.0, 1.0], [1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [1.0, -1.0, -1.0],
+        [-1.0, 1.0, 1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0], [-1.0, -1.0, -1.0],
+    ] {
+        let dir = Vector::new(d[0], d[1], d[2]);
+        let best = (0..pts.len()).max_by(|&a, &b| pts[a].dot(dir).total_cmp(&pts[b].dot(dir))).unwrap_or(0);
+        if !chosen.contains(&best) {
+            chosen.push(best);
+        }
+    }
+    let mut best: Option<(ConvexPolyhedron, f64)> = None;
+    while chosen.len() <= max_vertices {
+        let sub: Vec<Vector> = chosen.iter().map(|&i| pts[i]).collect();
+        let Some(poly) = ConvexPolyhedron::from_convex_hull(&sub) else { break };
+        let (worst, d) = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i, poly.distance_to_local_point(*p, true)))
+            .fold((0, 0.0f64), |acc, x| if x.1 > acc.1 { x } else { acc });
+        best = Some((poly, d));
+        if d <= tolerance || chosen.contains(&worst) {
+            break;
+        }
+        chosen.push(worst);
+    }
+    best.unwrap_or_else(|| (hull.clone(), 0.0))
+}
 
 /// Most collision links an arm may have.
 pub const MAX_LINKS: usize = 32;
@@ -77,8 +123,14 @@ pub struct ArmWorld {
     /// Each object's prefilter box: its world AABB as a cuboid and the pose of that cuboid
     /// (the box itself for box objects).
     object_boxes: Vec<(Cuboid, Pose)>,
-    /// The link hulls dilated by `margin` (round hulls), for the interior points of motions.
+    /// The link hulls used for the interior points of motions: each simplified to at most
+    /// [`PADDED_HULL_VERTICES`] vertices and dilated by `margin` plus the simplification's error
+    /// (round hulls), so they contain the true hulls grown by `margin`.
     padded_links: Vec<SharedShape>,
+    /// How far each padded link reaches beyond its true hull (m).
+    padded_pads: Vec<f64>,
+    /// Zeros: the pads of the true hulls.
+    exact_pads: Vec<f64>,
     /// The true link hulls (the same shapes as the model's collision links).
     link_shapes: Vec<SharedShape>,
     margin: f64,
@@ -166,16 +218,27 @@ impl ArmWorld {
             })
             .collect();
         let link_shapes: Vec<SharedShape> = model.collision_links().iter().map(|l| l.shape.clone()).collect();
-        let padded_links = model
-            .collision_links()
-            .iter()
-            .map(|l| match l.shape.as_convex_polyhedron() {
-                Some(hull) if margin > 0.0 => {
-                    SharedShape::new(RoundShape { inner_shape: hull.clone(), border_radius: margin })
+        let mut padded_links = Vec::new();
+        let mut padded_pads = Vec::new();
+        for l in model.collision_links() {
+            match l.shape.as_convex_polyhedron() {
+                Some(hull) => {
+                    let (inner, d) = simplified_hull(hull, PADDED_HULL_VERTICES, PADDED_HULL_TOLERANCE);
+                    let border = margin + d;
+                    if border > 0.0 {
+                        padded_links.push(SharedShape::new(RoundShape { inner_shape: inner, border_radius: border }));
+                    } else {
+                        padded_links.push(SharedShape::new(inner));
+                    }
+                    padded_pads.push(border);
                 }
-                _ => l.shape.clone(),
-            })
-            .collect();
+                None => {
+                    padded_links.push(l.shape.clone());
+                    padded_pads.push(0.0);
+                }
+            }
+        }
+        let exact_pads = vec![0.0; padded_links.len()];
         Ok(ArmWorld {
             model,
             base: base_pose,
@@ -188,6 +251,8 @@ impl ArmWorld {
             link_boxes,
             object_boxes,
             padded_links,
+            padded_pads,
+            exact_pads,
             link_shapes,
             margin,
             resolution,
@@ -205,6 +270,24 @@ impl ArmWorld {
     }
     pub fn margin(&self) -> f64 {
         self.margin
+    }
+    /// (link name, vertices of the hull used between motion samples, its extra dilation beyond
+    /// `margin` in metres) for every collision link.
+    pub fn padded_hulls(&self) -> Vec<(String, usize, f64)> {
+        self.model
+            .collision_links()
+            .iter()
+            .zip(&self.padded_links)
+            .zip(&self.padded_pads)
+            .map(|((l, s), pad)| {
+                let n = s
+                    .as_round_convex_polyhedron()
+                    .map(|r| r.inner_shape.points().len())
+                    .or_else(|| s.as_convex_polyhedron().map(|c| c.points().len()))
+                    .unwrap_or(0);
+                (l.name.clone(), n, pad - self.margin)
+            })
+            .collect()
     }
     /// Ids of the objects the base stands on.
     pub fn support_ids(&self) -> Vec<String> {
@@ -273,14 +356,14 @@ impl ArmWorld {
         query::intersection_test(&lp, &lb, op, ob).map_or(true, |r| r.intersecting)
     }
 
-    fn link_boxes_overlap(&self, i: usize, pi: &Pose, j: usize, pj: &Pose, pad: f64) -> bool {
-        let (bi, qi) = self.link_box(i, pi, pad);
-        let (bj, qj) = self.link_box(j, pj, pad);
+    fn link_boxes_overlap(&self, i: usize, pi: &Pose, pad_i: f64, j: usize, pj: &Pose, pad_j: f64) -> bool {
+        let (bi, qi) = self.link_box(i, pi, pad_i);
+        let (bj, qj) = self.link_box(j, pj, pad_j);
         query::intersection_test(&qi, &bi, &qj, &bj).map_or(true, |r| r.intersecting)
     }
 
     /// Collision check with the links dilated by `pad` (`shapes` are the matching link shapes).
-    fn collision_free_with(&self, q: &[f64], shapes: &[SharedShape], pad: f64) -> bool {
+    fn collision_free_with(&self, q: &[f64], shapes: &[SharedShape], pads: &[f64]) -> bool {
         let base_link = self.model.base_collision_link();
         self.with_poses(q, |poses| {
             let centers: [Vector; MAX_LINKS] = std::array::from_fn(|i| {
@@ -291,6 +374,7 @@ impl ArmWorld {
                 }
             });
             for (li, (shape, pose)) in shapes.iter().zip(poses).enumerate() {
+                let pad = pads[li];
                 let (c, r) = (centers[li], self.link_spheres[li].1 + pad);
                 let sphere_box = Aabb::new(c - Vector::splat(r), c + Vector::splat(r));
                 for leaf in self.bvh.intersect_aabb(&sphere_box) {
@@ -312,11 +396,11 @@ impl ArmWorld {
                 }
             }
             for &(i, j) in self.model.self_collision_pairs() {
-                let reach = self.link_spheres[i].1 + self.link_spheres[j].1 + 2.0 * pad;
+                let reach = self.link_spheres[i].1 + self.link_spheres[j].1 + pads[i] + pads[j];
                 if (centers[i] - centers[j]).length_squared() > reach * reach {
                     continue;
                 }
-                if !self.link_boxes_overlap(i, &poses[i], j, &poses[j], pad) {
+                if !self.link_boxes_overlap(i, &poses[i], pads[i], j, &poses[j], pads[j]) {
                     continue;
                 }
                 if query::intersection_test(&poses[i], &*shapes[i], &poses[j], &*shapes[j])
@@ -377,7 +461,7 @@ impl Validator for ArmWorld {
     }
     /// Exact check of the true link hulls.
     fn is_free(&self, q: &[f64]) -> bool {
-        self.within_limits(q) && self.collision_free_with(q, &self.link_shapes, 0.0)
+        self.within_limits(q) && self.collision_free_with(q, &self.link_shapes, &self.exact_pads)
     }
     /// `b` is checked exactly, the points every `resolution` between `a` and `b` with the links
     /// dilated by `margin`: an arm point moves at most a few centimetres between two checked
@@ -388,7 +472,42 @@ impl Validator for ArmWorld {
             b,
             self.resolution,
             |q| self.is_free(q),
-            |q| self.within_limits(q) && self.collision_free_with(q, &self.padded_links, self.margin),
+            |q| self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    #[test]
+    fn simplified_hull_is_conservative_and_small() {
+        let mut rng = Rng::new(5);
+        // An ellipsoid-ish cloud: its hull has many vertices.
+        let pts: Vec<Vector> = (0..2000)
+            .map(|_| {
+                let v = Vector::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+                Vector::new(0.05 * v.x, 0.04 * v.y, 0.12 * v.z)
+            })
+            .collect();
+        let hull = ConvexPolyhedron::from_convex_hull(&pts).expect("hull");
+        assert!(hull.points().len() > 100);
+        let (sub, d) = simplified_hull(&hull, 40, 0.001);
+        assert!(sub.points().len() <= 40, "{} vertices", sub.points().len());
+        assert!(d < 0.01, "error {d}");
+        for p in hull.points() {
+            // every vertex of the full hull lies within d of the simplified one
+            assert!(sub.distance_to_local_point(*p, true) <= d + 1e-12);
+        }
+        for p in sub.points() {
+            // and the simplified hull is made of the full hull's vertices (so it lies inside it)
+            assert!(hull.points().iter().any(|q| (*q - *p).length() < 1e-12));
+        }
+        let small = ConvexPolyhedron::from_convex_hull(&pts[..8]).expect("hull");
+        let (same, zero) = simplified_hull(&small, 40, 0.001);
+        assert_eq!(same.points().len(), small.points().len());
+        assert_eq!(zero, 0.0);
     }
 }
