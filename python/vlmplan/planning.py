@@ -310,7 +310,8 @@ def sample(
         raise SettingsError(f"seed must be an integer in [0, 2**64), got {seed!r}")
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
         raise SettingsError(f"threads must be a positive integer, got {threads!r}")
-    if time_limit is not None and not (isinstance(time_limit, (int, float)) and math.isfinite(time_limit) and time_limit > 0):
+    if time_limit is not None and (isinstance(time_limit, bool) or not (
+            isinstance(time_limit, (int, float)) and math.isfinite(time_limit) and time_limit > 0)):
         raise SettingsError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
     world = problem.world
     t0 = time.perf_counter()

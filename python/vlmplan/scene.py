@@ -19,6 +19,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Sequence, Union
 
+import numpy as np
+
 from .errors import SceneError
 
 Vec3 = tuple[float, float, float]
@@ -64,6 +66,10 @@ class SceneObject:
     def _check_common(self, where: str) -> None:
         if not isinstance(self.label, str) or not self.label.strip():
             raise SceneError(f"{where}: label must be a non-empty string, got {self.label!r}")
+        if self.id is not None and (not isinstance(self.id, str) or not self.id.strip()):
+            raise SceneError(f"{where}.id must be a non-empty string (or omitted), got {self.id!r}")
+        if not isinstance(self.obstacle, (bool, np.bool_)):
+            raise SceneError(f"{where}.obstacle must be true or false, got {self.obstacle!r}")
         self.center = _vec(self.center, 3, f"{where}.center")  # type: ignore[assignment]
         try:
             self.yaw = float(self.yaw)
@@ -72,6 +78,8 @@ class SceneObject:
         if not math.isfinite(self.yaw):
             raise SceneError(f"{where}.yaw must be finite")
         if self.color is not None:
+            if isinstance(self.color, (str, bytes)) or not hasattr(self.color, "__iter__"):
+                raise SceneError(f"{where}.color must be 4 numbers (RGBA in [0, 1]), got {self.color!r}")
             c = _vec(self.color, 4, f"{where}.color")
             if not all(0.0 <= v <= 1.0 for v in c):
                 raise SceneError(f"{where}.color must be RGBA in [0, 1], got {self.color!r}")
@@ -265,6 +273,9 @@ class Scene:
         for key in ("name", "bounds"):
             if key not in data:
                 raise SceneError(f"scene is missing the field '{key}'")
+        unknown_top = set(data) - {"name", "bounds", "objects"}
+        if unknown_top:
+            raise SceneError(f"scene has unknown fields {sorted(unknown_top)}; allowed: bounds, name, objects")
         raw_objects = data.get("objects", [])
         if not isinstance(raw_objects, list):
             raise SceneError("scene field 'objects' must be a list")
@@ -284,8 +295,6 @@ class Scene:
             if "label" not in raw or "center" not in raw:
                 raise SceneError(f"{where} needs 'label' and 'center'")
             kwargs = {k: v for k, v in raw.items() if k != "kind"}
-            if kwargs.get("color") is not None:
-                kwargs["color"] = tuple(kwargs["color"])
             objects.append(obj_cls(**kwargs))
         return cls(name=data["name"], bounds=data["bounds"], objects=objects)  # type: ignore[arg-type]
 

@@ -100,13 +100,38 @@ fn object_specs(objects: Vec<ObjectTuple>) -> PyResult<Vec<ObjectSpec>> {
         .collect()
 }
 
+/// A path as an owned flat vector, from anything numpy can read as a 2-D float64 array.
+fn path_from_any(obj: &Bound<'_, PyAny>, dim: usize, what: &str) -> PyResult<Vec<f64>> {
+    let py = obj.py();
+    let array = py
+        .import("numpy")?
+        .call_method1("ascontiguousarray", (obj, "float64"))
+        .map_err(|_| invalid_problem(format!("{what} must be an array of numbers, shape (m, {dim})")))?;
+    let ndim: usize = array.getattr("ndim")?.extract()?;
+    if ndim != 2 {
+        return Err(invalid_problem(format!("{what} must be a 2-D array of shape (m, {dim}), got {ndim} dimension(s)")));
+    }
+    let array: PyReadonlyArray2<'_, f64> = array.extract()?;
+    path_from_array(&array, dim, what)
+}
+
+fn invalid_problem(message: String) -> PyErr {
+    Python::attach(|py| match py.import("vlmplan.errors").and_then(|m| m.getattr("InvalidProblemError")) {
+        Ok(cls) => match cls.call1((message.clone(),)) {
+            Ok(instance) => PyErr::from_value(instance),
+            Err(err) => err,
+        },
+        Err(_) => PyValueError::new_err(message),
+    })
+}
+
 fn path_from_array(array: &PyReadonlyArray2<'_, f64>, dim: usize, what: &str) -> PyResult<Vec<f64>> {
     let view = array.as_array();
     if view.ncols() != dim {
         return Err(to_pyerr(PlanError::WrongDimension { what: format!("{what} (its columns)"), expected: dim, got: view.ncols() }));
     }
     if view.nrows() == 0 {
-        return Err(to_pyerr(PlanError::InvalidSettings(format!("{what} has no waypoints"))));
+        return Err(invalid_problem(format!("{what} has no waypoints")));
     }
     let flat: Vec<f64> = view.iter().copied().collect();
     if let Some(index) = flat.iter().position(|v| !v.is_finite()) {
@@ -203,8 +228,8 @@ impl PyNavWorld {
         Ok(self.inner.clearance(&q))
     }
     /// (number of points checked, indices of colliding points) of the path densified to `resolution`.
-    fn check_path(&self, py: Python<'_>, path: PyReadonlyArray2<'_, f64>, resolution: f64) -> PyResult<(usize, Vec<usize>)> {
-        let flat = path_from_array(&path, 2, "path")?;
+    fn check_path(&self, py: Python<'_>, path: &Bound<'_, PyAny>, resolution: f64) -> PyResult<(usize, Vec<usize>)> {
+        let flat = path_from_any(path, 2, "path")?;
         let w = self.inner.clone();
         py.detach(move || colliding_points(&*w, &flat, resolution))
     }
@@ -282,17 +307,23 @@ impl PyArmWorld {
         check_q(&*self.inner, &q, "q")?;
         Ok(self.inner.distances(&q))
     }
-    fn point_distances(&self, p: [f64; 3]) -> Vec<(String, f64)> {
-        self.inner.point_distances(p)
+    fn point_distances(&self, p: Vec<f64>) -> PyResult<Vec<(String, f64)>> {
+        if p.len() != 3 {
+            return Err(invalid_problem(format!("point must have 3 coordinates (x, y, z), got {}", p.len())));
+        }
+        if let Some(index) = p.iter().position(|x| !x.is_finite()) {
+            return Err(to_pyerr(PlanError::NonFinite { what: "point".into(), index }));
+        }
+        Ok(self.inner.point_distances([p[0], p[1], p[2]]))
     }
     fn end_effector(&self, q: Vec<f64>) -> PyResult<[f64; 3]> {
         check_q(&*self.inner, &q, "q")?;
         Ok(self.inner.end_effector(&q))
     }
     /// End-effector positions (m, 3) along a joint path (m, 7).
-    fn end_effector_path<'py>(&self, py: Python<'py>, path: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn end_effector_path<'py>(&self, py: Python<'py>, path: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let dof = self.inner.dim();
-        let flat = path_from_array(&path, dof, "path")?;
+        let flat = path_from_any(path, dof, "path")?;
         let ee: Vec<f64> = flat.chunks_exact(dof).flat_map(|q| self.inner.end_effector(q)).collect();
         to_array2(py, ee, 3)
     }
@@ -309,8 +340,8 @@ impl PyArmWorld {
         }
         Ok(out)
     }
-    fn check_path(&self, py: Python<'_>, path: PyReadonlyArray2<'_, f64>, resolution: f64) -> PyResult<(usize, Vec<usize>)> {
-        let flat = path_from_array(&path, self.inner.dim(), "path")?;
+    fn check_path(&self, py: Python<'_>, path: &Bound<'_, PyAny>, resolution: f64) -> PyResult<(usize, Vec<usize>)> {
+        let flat = path_from_any(path, self.inner.dim(), "path")?;
         let w = self.inner.clone();
         py.detach(move || colliding_points(&*w, &flat, resolution))
     }

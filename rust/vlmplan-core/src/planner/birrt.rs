@@ -39,6 +39,9 @@ impl Default for BiRrtSettings {
     }
 }
 
+/// Connect-loop extensions between two checks of the stop condition.
+const STOP_CHECK_EVERY: usize = 16;
+
 #[derive(PartialEq)]
 enum Extend {
     Trapped,
@@ -127,11 +130,12 @@ pub fn plan<V: Validator>(v: &V, start: &[f64], goal: &[f64], settings: &BiRrtSe
     let mut target = Vec::with_capacity(dim);
     let (lower, upper) = (v.lower().to_vec(), v.upper().to_vec());
 
+    // Extensions since the start: the stop condition is checked every STOP_CHECK_EVERY of
+    // them, in the connect loop too (a connect of many short steps must not outlive a limit).
+    let mut extensions: usize = 0;
     for iteration in 0..settings.max_iterations {
-        if iteration % 16 == 0 {
-            if let Some(status) = stop.check() {
-                return PlanOutcome::failed(status, iteration, started);
-            }
+        if let Some(status) = stop.check() {
+            return PlanOutcome::failed(status, iteration, started);
         }
         if rng.uniform() < settings.goal_bias {
             sample.copy_from_slice(b.node(0));
@@ -149,6 +153,12 @@ pub fn plan<V: Validator>(v: &V, start: &[f64], goal: &[f64], settings: &BiRrtSe
             target.extend_from_slice(a.node(new));
             // Connect: extend b towards the new node until it is reached or trapped.
             loop {
+                extensions += 1;
+                if extensions % STOP_CHECK_EVERY == 0 {
+                    if let Some(status) = stop.check() {
+                        return PlanOutcome::failed(status, iteration, started);
+                    }
+                }
                 match extend(v, &mut b, &target, settings.step_size, &mut scratch) {
                     Extend::Advanced(_) => continue,
                     Extend::Trapped => break,
