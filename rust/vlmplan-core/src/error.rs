@@ -33,6 +33,10 @@ pub enum PlanError {
     #[error("invalid settings: {0}")]
     InvalidSettings(String),
 
+    /// A bug in vlmplan (a panic caught at the batch boundary).
+    #[error("internal error in vlmplan (please report it): {0}")]
+    Internal(String),
+
     /// The run was cancelled (Ctrl-C) before it finished.
     #[error("cancelled")]
     Cancelled,

@@ -33,6 +33,7 @@ fn to_pyerr(e: PlanError) -> PyErr {
         PlanError::InvalidScene(_) => "SceneError",
         PlanError::InvalidRobot(_) => "RobotModelError",
         PlanError::InvalidSettings(_) => "SettingsError",
+        PlanError::Internal(_) => "VlmplanError",
         PlanError::Cancelled => return PyKeyboardInterrupt::new_err("planning was interrupted"),
     };
     let message = e.to_string();
@@ -503,13 +504,14 @@ fn run_interruptible<V: Validator + Send + 'static>(
     py.detach(|| {
         let (tx, rx) = mpsc::channel();
         let flag = cancel.clone();
+        // A panic in the planners ends this thread without sending: reported as Internal below.
         let worker = std::thread::Builder::new()
             .name("vlmplan-batch".into())
             .spawn(move || {
                 let r = run_batch(&*world, &start, &goal, &specs, seed, threads, time_limit, Some(&flag));
                 let _ = tx.send(r);
             })
-            .map_err(|e| settings_error(format!("cannot start the planning thread: {e}")))?;
+            .map_err(|e| to_pyerr(PlanError::Internal(format!("cannot start the planning thread: {e}"))))?;
         let mut interrupted: Option<PyErr> = None;
         let result = loop {
             match rx.recv_timeout(Duration::from_millis(50)) {
@@ -523,7 +525,7 @@ fn run_interruptible<V: Validator + Send + 'static>(
                     }
                 }
                 Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    break Err(PlanError::InvalidSettings("the planning thread stopped without a result (a bug: please report it)".into()))
+                    break Err(PlanError::Internal("the planning job stopped without a result".into()))
                 }
             }
         };
