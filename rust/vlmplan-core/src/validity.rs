@@ -13,6 +13,11 @@ pub trait Validator: Sync {
     fn is_free(&self, q: &[f64]) -> bool;
     /// Is the straight-line motion from `a` to `b` collision-free? `a` is assumed valid.
     fn is_free_motion(&self, a: &[f64], b: &[f64]) -> bool;
+    /// A check for random samples (PRM roadmap nodes): may be stricter than [`Self::is_free`]
+    /// (never looser) when a stricter check is cheaper. Defaults to `is_free`.
+    fn is_free_sample(&self, q: &[f64]) -> bool {
+        self.is_free(q)
+    }
     /// Distance between two configurations (the metric planners use).
     fn distance(&self, a: &[f64], b: &[f64]) -> f64 {
         a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()

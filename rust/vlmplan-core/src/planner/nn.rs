@@ -169,6 +169,8 @@ impl Grid2 {
         let (cx, cy) = self.coords(qx, qy);
         let (cx, cy) = (cx as isize, cy as isize);
         let max_ring = self.nx.max(self.ny) as isize;
+        // Gather every point of the rings searched so far, then keep the k nearest: cheaper
+        // than keeping a sorted list while scanning.
         let scan = |gx: isize, gy: isize, out: &mut Vec<(f64, u32)>| {
             if gx < 0 || gy < 0 || gx >= self.nx as isize || gy >= self.ny as isize {
                 return;
@@ -180,30 +182,37 @@ impl Grid2 {
                 }
                 let dx = self.points[2 * j as usize] - qx;
                 let dy = self.points[2 * j as usize + 1] - qy;
-                insert(out, k, (dx * dx + dy * dy, j));
+                out.push((dx * dx + dy * dy, j));
             }
         };
+        let order = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         for r in 0..=max_ring {
-            if out.len() == k {
-                // Everything in ring r is at least (r - 1) cells away.
-                let lb = (r - 1).max(0) as f64 * self.cell;
+            if r == 0 {
+                scan(cx, cy, out);
+            } else {
+                for gx in cx - r..=cx + r {
+                    scan(gx, cy - r, out);
+                    scan(gx, cy + r, out);
+                }
+                for gy in cy - r + 1..=cy + r - 1 {
+                    scan(cx - r, gy, out);
+                    scan(cx + r, gy, out);
+                }
+            }
+            if out.len() >= k {
+                // Everything in ring r + 1 is at least r cells away.
+                out.select_nth_unstable_by(k - 1, order);
+                let lb = r as f64 * self.cell;
                 if lb * lb > out[k - 1].0 {
                     break;
                 }
             }
-            if r == 0 {
-                scan(cx, cy, out);
-                continue;
-            }
-            for gx in cx - r..=cx + r {
-                scan(gx, cy - r, out);
-                scan(gx, cy + r, out);
-            }
-            for gy in cy - r + 1..=cy + r - 1 {
-                scan(cx - r, gy, out);
-                scan(cx + r, gy, out);
-            }
         }
+        if out.len() > k {
+            out.select_nth_unstable_by(k - 1, order);
+            out.truncate(k);
+        }
+        out.sort_unstable_by(order);
     }
 }
 

@@ -328,33 +328,44 @@ impl Ord for QueueItem {
     }
 }
 
-/// Dijkstra from node 0 (start) to node 1 (goal) over edges not known to be blocked. Returns the
-/// node sequence and the edges used (as state indices).
+/// The shortest path from node 0 (start) to node 1 (goal) over edges not known to be blocked,
+/// by Dijkstra's algorithm guided towards the goal (A*): every edge costs at least its length, so
+/// the straight-line distance to the goal is a consistent lower bound and the search returns the
+/// same shortest path as plain Dijkstra while settling far fewer nodes. Returns the node
+/// sequence, the edges used (as state indices) and the path's cost.
 fn dijkstra(map: &Roadmap) -> Option<(Vec<usize>, Vec<u32>, f64)> {
     let n = map.len();
+    let goal = map.node(1);
+    let heuristic = |v: usize| dist2(map.node(v), goal).sqrt();
     let mut dist = vec![f64::INFINITY; n];
+    let mut closed = vec![false; n];
     let mut prev: Vec<(u32, u32)> = vec![(u32::MAX, u32::MAX); n];
     let mut heap = BinaryHeap::new();
     dist[0] = 0.0;
-    heap.push(QueueItem(0.0, 0));
-    while let Some(QueueItem(d, u)) = heap.pop() {
+    heap.push(QueueItem(heuristic(0), 0));
+    while let Some(QueueItem(_, u)) = heap.pop() {
         let u = u as usize;
-        if d > dist[u] {
+        if closed[u] {
             continue;
         }
+        closed[u] = true;
         if u == 1 {
             break;
         }
+        let d = dist[u];
         for e in &map.adjacency[u] {
             if map.states[e.state as usize] == EdgeState::Blocked {
                 continue;
             }
-            let nd = d + e.cost;
             let v = e.to as usize;
+            if closed[v] {
+                continue;
+            }
+            let nd = d + e.cost;
             if nd < dist[v] {
                 dist[v] = nd;
                 prev[v] = (u as u32, e.state);
-                heap.push(QueueItem(nd, e.to));
+                heap.push(QueueItem(nd + heuristic(v), e.to));
             }
         }
     }
@@ -392,7 +403,7 @@ fn add_samples<V: Validator>(v: &V, map: &mut Roadmap, count: usize, rng: &mut R
         for k in 0..dim {
             q[k] = rng.range(lower[k], upper[k]);
         }
-        if v.is_free(&q) {
+        if v.is_free_sample(&q) {
             map.nodes.extend_from_slice(&q);
             added += 1;
         }

@@ -463,6 +463,11 @@ impl Validator for ArmWorld {
     fn is_free(&self, q: &[f64]) -> bool {
         self.within_limits(q) && self.collision_free_with(q, &self.link_shapes, &self.exact_pads)
     }
+    /// Samples are checked with the padded hulls (a superset of the true hulls, and cheaper):
+    /// a roadmap node is then free with room to spare.
+    fn is_free_sample(&self, q: &[f64]) -> bool {
+        self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads)
+    }
     /// `b` is checked exactly, the points every `resolution` between `a` and `b` with the links
     /// dilated by `margin`: an arm point moves at most a few centimetres between two checked
     /// configurations, and the margin keeps what it sweeps clear of obstacles.
