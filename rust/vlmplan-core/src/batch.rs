@@ -2,9 +2,7 @@
 //! [`crate::rng::derive_seed`]`(seed, i)` and results come back in run order, so the same seed
 //! gives the same candidates whatever the thread count (unless a time limit cuts runs short).
 
-use std::collections::HashMap;
 use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
@@ -62,24 +60,20 @@ pub fn check_configuration<V: Validator>(v: &V, what: &str, q: &[f64], hint: &st
     Ok(())
 }
 
-fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
-    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
-    let pools = POOLS.get_or_init(Default::default);
-    let mut map = pools.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = map.get(&threads) {
-        return Ok(p.clone());
-    }
-    let p = rayon::ThreadPoolBuilder::new()
+/// A thread pool for one batch. Fresh threads each call, on purpose: on Linux a sleeping pool
+/// worker woken by the thread that queued work tends to be woken on that busy CPU and only
+/// migrates milliseconds later (measured here: the second of two workers of a kept pool started
+/// 2 ms late, i.e. after the first had finished), while a new thread starts on an idle CPU in
+/// ~30 µs. For batches of a few milliseconds the spawn is the cheaper price.
+fn pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .thread_name(|i| format!("vlmplan-{i}"))
         .build()
-        .map_err(|e| PlanError::InvalidSettings(format!("cannot start {threads} threads: {e}")))?;
-    let p = Arc::new(p);
-    map.insert(threads, p.clone());
-    Ok(p)
+        .map_err(|e| PlanError::InvalidSettings(format!("cannot start {threads} threads: {e}")))
 }
 
-/// Most worker threads a batch may ask for (each pool is kept for reuse).
+/// Most worker threads a batch may ask for.
 pub const MAX_THREADS: usize = 256;
 
 /// The number of threads to use: `threads`, else `VLMPLAN_NUM_THREADS`, else all cores.
