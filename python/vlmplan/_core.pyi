@@ -76,4 +76,6 @@ def plan(
     time_limit: float | None = None,
     birrt: dict[str, Any] | None = None,
     prm: dict[str, Any] | None = None,
-) -> list[dict[str, Any]]: ...
+) -> list[dict[str, Any]]:
+    """One dict per run, in run order: index, run, seed, status, iterations, cost, seconds,
+    length, path (float64 (m, dof); empty unless status is "solved")."""

@@ -327,7 +327,7 @@ def sample(
             failed.append(FailedRun(r["index"], planner, cost_name, r["seed"], r["status"], r["seconds"], r["iterations"]))
             continue
         path = r["path"]
-        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        length = r["length"]
         ee = world.end_effector_path(path) if problem.task == "manipulation" else None
         candidates.append(Candidate(r["index"], path, planner, cost_name, r["seed"], length, r["seconds"],
                                     r["iterations"], r["cost"], ee))

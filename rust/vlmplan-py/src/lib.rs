@@ -611,6 +611,7 @@ fn plan<'py>(
         d.set_item("iterations", r.outcome.iterations)?;
         d.set_item("cost", r.outcome.cost)?;
         d.set_item("seconds", r.outcome.seconds)?;
+        d.set_item("length", path::length(&r.outcome.path, dim))?;
         d.set_item("path", to_array2(py, r.outcome.path, dim)?)?;
         out.append(d)?;
     }
