@@ -1,15 +1,17 @@
 """vlmplan: robot motion planning with language preferences.
 
-Stage 1 (this release): diverse collision-free candidate paths from a Rust core::
+Stages: diverse collision-free candidate paths from a Rust core, then clustering::
 
     import vlmplan
     problem = vlmplan.scenes.problem("two_room_flat/sofa_to_bed")
     candidates = vlmplan.sample(problem, n=50, seed=0)
     print(candidates.summary())
+    shown = vlmplan.cluster(candidates, k=6, seed=0)   # one real candidate per cluster
 """
 
 from . import errors, scenes
 from ._core import __version__
+from .cluster import Clusters, cluster
 from .errors import (
     CollisionError,
     InvalidProblemError,
@@ -44,6 +46,8 @@ __all__ = [
     "ArmProblem",
     "sample",
     "check_path",
+    "cluster",
+    "Clusters",
     "Candidates",
     "Candidate",
     "FailedRun",
