@@ -186,11 +186,21 @@ impl EdgeCost {
     /// The cost of a long straight segment: the sum of the costs of pieces no longer than the
     /// curve's width w (so a long edge cannot cut across the wave at the price of its midpoint).
     fn segment_cost(&self, a: &[f64], b: &[f64]) -> f64 {
+        let pieces = (dist2(a, b).sqrt() / (SHAPE_WIDTH * self.length)).ceil() as usize;
+        self.cost_in_pieces(a, b, pieces.max(1))
+    }
+
+    /// The edge cost of the module docs, evaluated at the edge's midpoint.
+    fn cost(&self, a: &[f64], b: &[f64]) -> f64 {
+        self.cost_in_pieces(a, b, 1)
+    }
+
+    /// Σ over `pieces` equal pieces of a→b of |piece| · (1 + λ · (deviation of its midpoint / w)²).
+    fn cost_in_pieces(&self, a: &[f64], b: &[f64], pieces: usize) -> f64 {
         let len = dist2(a, b).sqrt();
         if matches!(self.profile, Profile::None) || self.length == 0.0 {
             return len;
         }
-        let pieces = ((len / (SHAPE_WIDTH * self.length)).ceil() as usize).max(1);
         let piece_len = len / pieces as f64;
         let w = SHAPE_WIDTH * self.length;
         let mut stack = [0.0; MAX_DIM];
@@ -203,32 +213,12 @@ impl EdgeCost {
         };
         let mut total = 0.0;
         for k in 0..pieces {
-            // midpoint of piece k
             let t = (k as f64 + 0.5) / pieces as f64;
             m.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (x, y))| *o = x + t * (y - x));
             let dev = self.deviation(m) / w;
             total += piece_len * (1.0 + SHAPE_WEIGHT * dev * dev);
         }
         total
-    }
-
-    fn cost(&self, a: &[f64], b: &[f64]) -> f64 {
-        let len = dist2(a, b).sqrt();
-        if matches!(self.profile, Profile::None) || self.length == 0.0 {
-            return len;
-        }
-        let mut stack = [0.0; MAX_DIM];
-        let mut heap = Vec::new();
-        let m: &mut [f64] = if a.len() <= MAX_DIM {
-            &mut stack[..a.len()]
-        } else {
-            heap.resize(a.len(), 0.0);
-            &mut heap
-        };
-        m.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (x, y))| *o = 0.5 * (x + y));
-        let w = SHAPE_WIDTH * self.length;
-        let dev = self.deviation(m) / w;
-        len * (1.0 + SHAPE_WEIGHT * dev * dev)
     }
 }
 
