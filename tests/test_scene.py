@@ -226,7 +226,10 @@ def test_non_string_id_rejected():
 
 
 def test_builtin_scene_names_and_load():
-    assert scenes.names() == ["panda_tabletop", "two_room_flat"]
+    names = scenes.names()
+    assert names == sorted(names) and {"panda_tabletop", "two_room_flat"} <= set(names)
+    nav = [n for n in names if not n.startswith("panda_")]
+    assert len(nav) >= 5 and len(names) - len(nav) >= 3
     flat = scenes.load("two_room_flat")
     assert isinstance(flat, Scene) and flat.name == "two_room_flat"
     ids = [o.id for o in flat.objects]
