@@ -9,7 +9,7 @@ Stages: diverse collision-free candidate paths from a Rust core, then clustering
     shown = vlmplan.cluster(candidates, k=6, seed=0)   # one real candidate per cluster
 """
 
-from . import errors, scenes
+from . import errors, render, scenes
 from ._core import __version__
 from .cluster import Clusters, cluster
 from .errors import (
@@ -37,6 +37,7 @@ __all__ = [
     "__version__",
     "errors",
     "scenes",
+    "render",
     "Scene",
     "Box",
     "Cylinder",

@@ -96,16 +96,25 @@ def _aabb_overlap(a: tuple, b: tuple, pad: float) -> bool:
 
 
 def _hull_triangles(vertices: Sequence[Sequence[float]]) -> list[int] | None:
-    """Triangle indices of the convex hull (for the visual shape), or None without scipy."""
+    """Triangle indices of the convex hull (for the visual shape), each wound counter-clockwise
+    seen from outside (renderers cull back faces), or None without scipy."""
     try:
-        from scipy.spatial import ConvexHull  # optional: only the visual mesh needs it
+        from scipy.spatial import ConvexHull  # scipy comes with scikit-learn; only visuals need it
     except ImportError:  # pragma: no cover - scipy is optional
         return None
+    pts = np.asarray(vertices, dtype=float)
     try:
-        hull = ConvexHull(np.asarray(vertices, dtype=float))
+        hull = ConvexHull(pts)
     except Exception:  # degenerate (flat) hulls: no visual
         return None
-    return [int(i) for tri in hull.simplices for i in tri]
+    centre = pts[hull.vertices].mean(axis=0)
+    out: list[int] = []
+    for tri in hull.simplices:
+        a, b, c = pts[tri]
+        if np.dot(np.cross(b - a, c - a), a - centre) < 0:
+            tri = tri[[0, 2, 1]]
+        out += [int(i) for i in tri]
+    return out
 
 
 class PyBulletWorld:

@@ -1,0 +1,358 @@
+"""The 2D overlay drawn on rendered images with Pillow: dotted trails, start/goal markers, labels.
+
+Everything here is deterministic (integer-free float maths in numpy, Pillow's rasteriser, the font
+embedded in Pillow), so the same inputs give the same pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from .camera import Camera
+
+RGB = tuple[int, int, int]
+
+OUTLINE: RGB = (20, 20, 20)
+WHITE: RGB = (255, 255, 255)
+
+
+@lru_cache(maxsize=32)
+def font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+    """Pillow's embedded font (the same on every machine) at ``size`` px."""
+    size = max(6, int(size))
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, OSError):  # pragma: no cover - Pillow without FreeType
+        return ImageFont.load_default()
+
+
+@dataclass(frozen=True)
+class Style:
+    """Sizes of the overlay in pixels, scaled to the image (``unit`` = 1 at 480 px short side)."""
+
+    unit: float
+
+    @classmethod
+    def for_size(cls, width: int, height: int) -> "Style":
+        return cls(max(0.45, min(width, height) / 480.0))
+
+    @property
+    def dot_radius(self) -> float:
+        return min(9.0, max(2.2, 3.6 * self.unit))
+
+    @property
+    def dot_spacing(self) -> float:
+        return 3.1 * self.dot_radius
+
+    @property
+    def line_width(self) -> int:
+        return max(1, int(round(1.2 * self.unit)))
+
+    @property
+    def marker_radius(self) -> float:
+        return max(4.0, 8.0 * self.unit)
+
+    @property
+    def font_size(self) -> int:
+        return max(9, int(round(15 * self.unit)))
+
+
+# ------------------------------------------------------------------------------------ projection
+@dataclass
+class ScreenTrail:
+    """A world polyline projected into an image: pixel coordinates and clip ``w`` per vertex (NaN
+    for vertices behind the near plane)."""
+
+    pix: np.ndarray  # (n, 2) pixel-index coordinates
+    w: np.ndarray  # (n,) distance along the viewing axis
+
+    @classmethod
+    def of(cls, camera: Camera, points: np.ndarray) -> "ScreenTrail":
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        w = camera.depth(pts)
+        pix = camera.pixels(pts)
+        bad = w <= camera.near
+        pix[bad] = np.nan
+        w = np.where(bad, np.nan, w)
+        return cls(pix, w)
+
+
+def dots_along(trail: ScreenTrail, spacing: float, phase: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ``spacing`` pixels of image-space arc length along the trail (starting
+    ``phase`` pixels in, the trail's last point always included, no two closer than 0.65 ·
+    ``spacing``). Returns ``(xy (m, 2), w (m,))``;
+    ``w`` is interpolated perspective-correctly (1/w is linear on screen)."""
+    pix, w = trail.pix, trail.w
+    out_xy: list[np.ndarray] = []
+    out_w: list[float] = []
+    carry = phase
+    n = len(pix)
+    if n == 1 and np.all(np.isfinite(pix[0])):
+        return pix.copy(), w.copy()
+    for i in range(n - 1):
+        a, b = pix[i], pix[i + 1]
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            carry = phase
+            continue
+        seg = float(np.hypot(*(b - a)))
+        s = carry
+        while s <= seg + 1e-9:
+            t = s / seg if seg > 0 else 0.0
+            out_xy.append(a + t * (b - a))
+            inv = (1 - t) / w[i] + t / w[i + 1]
+            out_w.append(1.0 / inv)
+            s += spacing
+        carry = s - seg
+    if n and np.all(np.isfinite(pix[-1])):  # end exactly on the trail's end point
+        last = pix[-1]
+        if out_xy and float(np.hypot(*(out_xy[-1] - last))) < 0.65 * spacing:
+            out_xy.pop()
+            out_w.pop()
+        out_xy.append(last.copy())
+        out_w.append(float(w[-1]))
+    if not out_xy:
+        return np.zeros((0, 2)), np.zeros(0)
+    return np.array(out_xy), np.array(out_w)
+
+
+def place_dots(trails: Sequence[ScreenTrail], spacing: float, radius: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Dots for several trails such that every colour stays visible where trails overlap.
+
+    Each trail gets dots every ``spacing`` px (phase-shifted by ``i / k`` of the spacing). The dots
+    are then admitted round-robin by their index along the trail; a dot closer than ~1.8 radii to
+    an admitted dot of *another* trail is dropped, and the trail that lost a dot goes first at the
+    next index. On a stretch that several trails share, the colours therefore take turns (red,
+    blue, green, red, ...) instead of the last one drawn covering the rest. Returns, per trail, the
+    kept dot positions and their depths.
+    """
+    k = len(trails)
+    raw = [dots_along(t, spacing, phase=(i / max(k, 1)) * spacing) for i, t in enumerate(trails)]
+    if k <= 1:
+        return raw
+    min_d = 1.8 * radius
+    cell = max(min_d, 1.0)
+    grid: dict[tuple[int, int], list[tuple[float, float, int]]] = {}
+    kept: list[list[int]] = [[] for _ in range(k)]
+    debt = [0] * k
+    longest = max(len(xy) for xy, _ in raw)
+    for j in range(longest):
+        order = sorted(range(k), key=lambda i: (-debt[i], i))
+        for i in order:
+            xy = raw[i][0]
+            if j >= len(xy):
+                continue
+            x, y = float(xy[j, 0]), float(xy[j, 1])
+            gx, gy = int(math.floor(x / cell)), int(math.floor(y / cell))
+            clash = False
+            for ox in (-1, 0, 1):
+                for oy in (-1, 0, 1):
+                    for (px, py, owner) in grid.get((gx + ox, gy + oy), ()):
+                        if owner != i and (px - x) ** 2 + (py - y) ** 2 < min_d * min_d:
+                            clash = True
+                            break
+                    if clash:
+                        break
+                if clash:
+                    break
+            if clash:
+                debt[i] += 1
+                continue
+            debt[i] = 0
+            kept[i].append(j)
+            grid.setdefault((gx, gy), []).append((x, y, i))
+    return [(raw[i][0][kept[i]], raw[i][1][kept[i]]) for i in range(k)]
+
+
+def hidden_mask(xy: np.ndarray, w: np.ndarray, occluder_depth: np.ndarray | None) -> np.ndarray:
+    """True for dots behind scene geometry: the occluder depth buffer (metres along the viewing
+    axis, ``inf`` where nothing but the floor, sky or robot is) is nearer than the dot by more than
+    5 cm + 2 % of its distance."""
+    if occluder_depth is None or len(xy) == 0:
+        return np.zeros(len(xy), dtype=bool)
+    h, wd = occluder_depth.shape
+    cols = np.clip(np.round(xy[:, 0]).astype(int), 0, wd - 1)
+    rows = np.clip(np.round(xy[:, 1]).astype(int), 0, h - 1)
+    occ = occluder_depth[rows, cols]
+    return occ < w - (0.05 + 0.02 * w)
+
+
+def sample_mask(mask: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``mask`` at the (rounded) pixels ``xy``; points outside the image read False."""
+    h, w = mask.shape
+    cols = np.round(xy[:, 0]).astype(int)
+    rows = np.round(xy[:, 1]).astype(int)
+    inside = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    out = np.zeros(len(xy), dtype=bool)
+    out[inside] = mask[rows[inside], cols[inside]]
+    return out
+
+
+# ---------------------------------------------------------------------------------------- drawing
+def draw_line(draw: ImageDraw.ImageDraw, trail: ScreenTrail, color: RGB, width: int) -> None:
+    """A thin solid line under the dots, so a trail can be followed through gaps."""
+    pts: list[tuple[float, float]] = []
+    for p in trail.pix:
+        if np.all(np.isfinite(p)):
+            pts.append((float(p[0]), float(p[1])))
+        else:
+            if len(pts) >= 2:
+                draw.line(pts, fill=color, width=width, joint="curve")
+            pts = []
+    if len(pts) >= 2:
+        draw.line(pts, fill=color, width=width, joint="curve")
+
+
+def draw_dots(draw: ImageDraw.ImageDraw, xy: np.ndarray, hidden: np.ndarray, color: RGB, radius: float) -> None:
+    """Filled dots with a thin dark outline; hidden ones (behind an object) as hollow rings."""
+    ow = max(1, int(round(radius / 3.5)))
+    for (x, y), hid in zip(xy, hidden):
+        box = [x - radius, y - radius, x + radius, y + radius]
+        if hid:
+            draw.ellipse(box, fill=None, outline=OUTLINE, width=ow + 2)
+            inner = [x - radius + 1, y - radius + 1, x + radius - 1, y + radius - 1]
+            draw.ellipse(inner, fill=None, outline=color, width=max(1, ow + 1))
+        else:
+            draw.ellipse(box, fill=color, outline=OUTLINE, width=ow)
+
+
+def _text(draw: ImageDraw.ImageDraw, xy: tuple[float, float], text: str, size: int, fill: RGB = OUTLINE,
+          stroke: RGB = WHITE, anchor: str = "lm") -> None:
+    draw.text(xy, text, font=font(size), fill=fill, anchor=anchor, stroke_width=max(1, size // 7), stroke_fill=stroke)
+
+
+def _label_beside(draw: ImageDraw.ImageDraw, x: float, y: float, r: float, text: str, size: int, width: int) -> None:
+    f = font(size)
+    tw = draw.textlength(text, font=f)
+    if x + r + 4 + tw < width - 2:
+        _text(draw, (x + r + 4, y), text, size, anchor="lm")
+    else:
+        _text(draw, (x - r - 4, y), text, size, anchor="rm")
+
+
+def draw_start(draw: ImageDraw.ImageDraw, xy: Sequence[float], style: Style, width: int, label: bool = True,
+               radius: float | None = None) -> None:
+    """The start: a white ring with black edges (hollow, so the robot standing there shows through)
+    and a black centre point, labelled "start". ``radius`` defaults to the style's marker radius."""
+    x, y = float(xy[0]), float(xy[1])
+    r = max(style.marker_radius, radius or 0.0)
+    t = max(2.0, r / 3.2)  # ring thickness
+    draw.ellipse([x - r, y - r, x + r, y + r], fill=None, outline=OUTLINE, width=int(round(t + 2)))
+    draw.ellipse([x - r + 1, y - r + 1, x + r - 1, y + r - 1], fill=None, outline=WHITE, width=int(round(t)))
+    # the centre point is pixel-aligned: a (2c+1)-pixel square disc centred on the start's pixel
+    xi, yi = int(round(x)), int(round(y))
+    c = max(1, int(round(style.marker_radius / 4)))
+    draw.ellipse([xi - c - 1, yi - c - 1, xi + c + 1, yi + c + 1], fill=WHITE)
+    draw.ellipse([xi - c, yi - c, xi + c, yi + c], fill=OUTLINE)
+    if label:
+        _label_beside(draw, x, y, r, "start", style.font_size, width)
+
+
+def _star(x: float, y: float, r: float) -> list[tuple[float, float]]:
+    pts = []
+    for i in range(10):
+        rad = r if i % 2 == 0 else r * 0.45
+        a = -math.pi / 2 + i * math.pi / 5
+        pts.append((x + rad * math.cos(a), y + rad * math.sin(a)))
+    return pts
+
+
+def draw_goal(draw: ImageDraw.ImageDraw, xy: Sequence[float], style: Style, width: int, label: bool = True) -> None:
+    """The goal: a white star with a black outline, labelled "goal"."""
+    x, y = float(xy[0]), float(xy[1])
+    r = style.marker_radius * 1.45
+    draw.polygon(_star(x, y, r), fill=WHITE, outline=OUTLINE, width=max(2, int(round(r / 6))))
+    if label:
+        _label_beside(draw, x, y, r, "goal", style.font_size, width)
+
+
+def draw_ring(draw: ImageDraw.ImageDraw, xy: Sequence[float], r: float, color: RGB) -> None:
+    """A ring in the trail's colour (dark-edged) around the robot's current point in a gallery frame."""
+    x, y = float(xy[0]), float(xy[1])
+    w = max(2, int(round(r / 5)))
+    draw.ellipse([x - r - 1, y - r - 1, x + r + 1, y + r + 1], outline=OUTLINE, width=w + 2)
+    draw.ellipse([x - r, y - r, x + r, y + r], outline=color, width=w)
+
+
+def legend_size(draw: ImageDraw.ImageDraw, names: Sequence[str], style: Style, max_width: int) -> tuple[int, int, list[list[int]]]:
+    """Size of the legend box and its rows (indices into ``names``), wrapping at ``max_width``."""
+    f = font(style.font_size)
+    pad = int(round(5 * style.unit)) + 2
+    sw = int(round(2 * style.dot_radius)) + 4
+    widths = [sw + int(math.ceil(draw.textlength(n, font=f))) + pad for n in names]
+    rows: list[list[int]] = [[]]
+    cur = pad
+    for i, wdt in enumerate(widths):
+        if rows[-1] and cur + wdt > max_width - pad:
+            rows.append([])
+            cur = pad
+        rows[-1].append(i)
+        cur += wdt
+    line_h = int(round(style.font_size * 1.35))
+    box_w = max(pad + sum(widths[i] for i in row) for row in rows)
+    box_h = pad + line_h * len(rows) + pad // 2
+    return box_w, box_h, rows
+
+
+def draw_legend(draw: ImageDraw.ImageDraw, entries: Sequence[tuple[str, RGB]], style: Style, corner: tuple[int, int],
+                max_width: int) -> tuple[int, int, int, int]:
+    """A white box listing each colour as a dot and its name; ``corner`` is its top-left pixel.
+    Returns the box."""
+    names = [n for n, _ in entries]
+    bw, bh, rows = legend_size(draw, names, style, max_width)
+    x0, y0 = corner
+    draw.rectangle([x0, y0, x0 + bw - 1, y0 + bh - 1], fill=WHITE, outline=(90, 90, 90), width=1)
+    f = font(style.font_size)
+    pad = int(round(5 * style.unit)) + 2
+    r = style.dot_radius
+    line_h = int(round(style.font_size * 1.35))
+    for ri, row in enumerate(rows):
+        cy = y0 + pad + line_h * ri + line_h / 2 - 1
+        cx = x0 + pad
+        for i in row:
+            name, color = entries[i]
+            draw.ellipse([cx, cy - r, cx + 2 * r, cy + r], fill=color, outline=OUTLINE, width=max(1, int(round(r / 3.5))))
+            tx = cx + 2 * r + 4
+            draw.text((tx, cy), name, font=f, fill=OUTLINE, anchor="lm")
+            cx = tx + int(math.ceil(draw.textlength(name, font=f))) + pad
+    return (x0, y0, x0 + bw - 1, y0 + bh - 1)
+
+
+def best_corner(size: tuple[int, int], box: tuple[int, int], avoid: np.ndarray, margin: int) -> tuple[int, int]:
+    """The image corner (top-left, top-right, bottom-left, bottom-right, in that order of
+    preference) where a ``box`` covers the fewest of the ``avoid`` points."""
+    W, H = size
+    bw, bh = box
+    corners = [(margin, margin), (W - bw - margin, margin), (margin, H - bh - margin), (W - bw - margin, H - bh - margin)]
+    best, best_n = corners[0], None
+    for c in corners:
+        if len(avoid):
+            inside = ((avoid[:, 0] >= c[0] - 6) & (avoid[:, 0] <= c[0] + bw + 6)
+                      & (avoid[:, 1] >= c[1] - 6) & (avoid[:, 1] <= c[1] + bh + 6))
+            n = int(inside.sum())
+        else:
+            n = 0
+        if best_n is None or n < best_n:
+            best, best_n = c, n
+    return (int(best[0]), int(best[1]))
+
+
+def draw_row_label(img: Image.Image, box: tuple[int, int, int, int], name: str, color: RGB, style_size: int) -> None:
+    """The colour name written in that colour (dark outline) in ``box``, with a dot above it."""
+    draw = ImageDraw.Draw(img)
+    x0, y0, x1, y1 = box
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    f = font(style_size)
+    while style_size > 8 and draw.textlength(name, font=f) > (x1 - x0) - 6:
+        style_size -= 1
+        f = font(style_size)
+    r = max(4.0, style_size * 0.45)
+    draw.ellipse([cx - r, cy - style_size * 0.9 - r, cx + r, cy - style_size * 0.9 + r], fill=color, outline=OUTLINE,
+                 width=max(1, int(round(r / 4))))
+    draw.text((cx, cy + style_size * 0.35), name, font=f, fill=color, anchor="mm",
+              stroke_width=max(1, style_size // 8), stroke_fill=OUTLINE)

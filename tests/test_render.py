@@ -1,0 +1,339 @@
+"""Tests of vlmplan.render: projection, markers, layouts, sizes, colours, determinism.
+
+Headless (PyBullet DIRECT + TinyRenderer). Images are kept small where the size does not matter,
+so the whole module runs in a few seconds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+pytest.importorskip("PIL")
+
+import vlmplan  # noqa: E402
+from vlmplan import Box, NavigationProblem, Scene, Sphere  # noqa: E402
+from vlmplan.render import (  # noqa: E402
+    PALETTE,
+    TRAIL_HEIGHT,
+    Camera,
+    Renderer,
+    camera_presets,
+    delta_e,
+    image_size,
+    palette_for,
+    render,
+    save_images,
+    scene_colors,
+    trail_colors,
+)
+from vlmplan.render.overlay import OUTLINE, ScreenTrail, dots_along, place_dots  # noqa: E402
+
+K = 4  # trails per test image
+
+
+def _pick(candidates, k=K):
+    """k candidates spread over the batch (stand-in for clustering, which these tests do not need)."""
+    items = list(candidates)
+    step = max(1, len(items) // k)
+    return items[::step][:k]
+
+
+@pytest.fixture(scope="module")
+def nav_renderer(nav_problem):
+    with Renderer(nav_problem) as r:
+        yield r
+
+
+@pytest.fixture(scope="module")
+def arm_renderer(arm_problem):
+    with Renderer(arm_problem) as r:
+        yield r
+
+
+@pytest.fixture(scope="module")
+def nav_shown(nav_candidates):
+    return _pick(nav_candidates)
+
+
+@pytest.fixture(scope="module")
+def arm_shown(arm_candidates):
+    return _pick(arm_candidates)
+
+
+def _pixels(img) -> np.ndarray:
+    return np.asarray(img.convert("RGB"))
+
+
+def _count(arr: np.ndarray, rgb) -> int:
+    return int(np.all(arr == np.array(rgb, dtype=np.uint8), axis=-1).sum())
+
+
+# ------------------------------------------------------------------------------------ camera maths
+
+
+def test_project_formula_and_pybullet_matrices():
+    cam = Camera(eye=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), fov=90.0, near=0.1, far=20.0,
+                 width=200, height=100)
+    # the look-at point is the image centre; +x is to the right and +y up for this camera
+    uv = cam.project([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    assert uv[0] == pytest.approx([100.0, 50.0])
+    assert uv[1][0] > 100.0 and uv[1][1] == pytest.approx(50.0)
+    assert uv[2][1] < 50.0 and uv[2][0] == pytest.approx(100.0)
+    # hand-written clip = P·V·p from PyBullet's column-major tuples
+    v = np.array(cam.view).reshape(4, 4).T
+    p = np.array(cam.projection).reshape(4, 4).T
+    pt = np.array([0.3, -0.7, 1.2, 1.0])
+    clip = p @ v @ pt
+    ndc = clip[:3] / clip[3]
+    want = [(ndc[0] + 1) / 2 * 200, (1 - ndc[1]) / 2 * 100]
+    assert cam.project(pt[:3])[0] == pytest.approx(want)
+    # a point 5 m in front at 45° is on the image's top edge (fov 90°)
+    assert cam.project([[0.0, 5.0, 0.0]])[0][1] == pytest.approx(0.0, abs=1e-4)  # PyBullet matrices are float32
+    # behind the eye: NaN
+    assert np.all(np.isnan(cam.project([[0.0, 0.0, 6.0]])))
+
+
+def test_tinyrenderer_draws_points_where_pixels_says():
+    """A small red ball rendered by TinyRenderer is centred on ``Camera.pixels`` of its centre."""
+    centre = (2.3, 1.7, 0.08)
+    scene = Scene("probe", ((0.0, 0.0), (5.0, 4.0)),
+                  [Sphere("ball", centre, radius=0.04, color=(1.0, 0.0, 0.0, 1.0))])
+    problem = NavigationProblem(scene, start=(0.6, 0.6), goal=(4.4, 3.4), robot_radius=0.2)
+    with Renderer(problem) as r:
+        for size in ((640, 480), (333, 211)):
+            for name in ("perspective", "top"):
+                cam = r.cameras(*size)[name]
+                rgb = r.background(cam).rgb.astype(int)
+                red = (rgb[:, :, 0] > 120) & (rgb[:, :, 1] < 60) & (rgb[:, :, 2] < 60)
+                assert red.sum() >= 4, (size, name)
+                rows, cols = np.nonzero(red)
+                want = cam.pixels([centre])[0]
+                assert cols.mean() == pytest.approx(want[0], abs=0.75), (size, name)
+                assert rows.mean() == pytest.approx(want[1], abs=0.75), (size, name)
+
+
+def test_start_marker_lands_on_projected_start(nav_renderer, arm_renderer, nav_shown, arm_shown):
+    for r, shown in ((nav_renderer, nav_shown), (arm_renderer, arm_shown)):
+        img = _pixels(r.render(shown, "single", width=480, height=360, legend=False)[0])
+        cam = r.cameras(480, 360, shown)["perspective"]
+        start, goal = r.endpoints()
+        if r.task == "navigation":
+            assert start == pytest.approx([*r.problem.start, TRAIL_HEIGHT])
+        else:
+            assert start == pytest.approx(r.problem.world.end_effector(list(r.problem.start)))
+        x, y = (int(round(v)) for v in cam.pixels([start])[0])
+        # the marker's black centre point sits on the projected pixel, inside a white ring
+        assert np.all(img[y - 1:y + 2, x - 1:x + 2] == np.array(OUTLINE, dtype=np.uint8))
+        assert _count(img[y - 12:y + 13, x - 12:x + 13], (255, 255, 255)) > 20
+
+
+# ------------------------------------------------------------------------------------------ layouts
+
+
+@pytest.mark.parametrize("which", ["nav", "arm"])
+def test_single_and_multi_sizes_and_colours(which, nav_renderer, arm_renderer, nav_shown, arm_shown):
+    r, shown = (nav_renderer, nav_shown) if which == "nav" else (arm_renderer, arm_shown)
+    colours = r.trail_colors(len(shown))
+    for camera in ("perspective", "top"):
+        single = r.render(shown, "single", camera=camera, width=400, height=300)
+        assert len(single) == 1 and single[0].size == (400, 300) and single[0].mode == "RGB"
+        px = _pixels(single[0])
+        for name, rgb in colours:
+            assert _count(px, rgb) > 30, (camera, name)
+        multi = r.render(shown, "multi", camera=camera, width=400, height=300)
+        assert len(multi) == len(shown)
+        for i, img in enumerate(multi):
+            assert img.size == (400, 300)
+            px = _pixels(img)
+            assert _count(px, colours[i][1]) > 30
+            for j, (_, other) in enumerate(colours):
+                if j != i:
+                    assert _count(px, other) < 5, (camera, i, j)
+
+
+@pytest.mark.parametrize("which", ["nav", "arm"])
+def test_gallery_size_rows_and_colours(which, nav_renderer, arm_renderer, nav_shown, arm_shown):
+    r, shown = (nav_renderer, nav_shown) if which == "nav" else (arm_renderer, arm_shown)
+    shown = shown[:3]
+    colours = r.trail_colors(len(shown))
+    (img,) = r.render(shown, "gallery", width=600, frames=4)
+    g = r.gallery_geometry(len(shown), 4, 600, None, None)
+    assert img.size == (600, g["height"])
+    assert g["frame_width"] * 4 + g["label"] <= 600
+    px = _pixels(img)
+    for i, (name, rgb) in enumerate(colours):
+        y0 = g["gap"] + i * (g["frame_height"] + g["gap"])
+        band = px[y0:y0 + g["frame_height"]]
+        label, frames = band[:, :g["label"]], band[:, g["label"]:]
+        assert _count(label, rgb) > 20, name  # the row label is written in the row's colour
+        assert _count(frames, rgb) > 30, name  # and the row's trail is drawn on its frames
+        for j, (_, other) in enumerate(colours):
+            if j != i:
+                assert _count(frames, other) < 5
+    # an explicit size is exact
+    (fixed,) = r.render(shown, "gallery", width=640, height=400, frames=5)
+    assert fixed.size == (640, 400)
+
+
+def test_max_pixels_budget(nav_renderer, arm_renderer, nav_shown, arm_shown):
+    assert image_size(640, 480, 100_000) == (365, 273)
+    assert image_size(640, 480, None) == (640, 480)
+    assert image_size(640, 480, 10**6) == (640, 480)
+    for r, shown in ((nav_renderer, nav_shown), (arm_renderer, arm_shown)):
+        (img,) = r.render(shown, "single", max_pixels=100_000)
+        w, h = img.size
+        assert w * h <= 100_000 and (w, h) == (365, 273)
+        (gal,) = r.render(shown[:2], "gallery", width=800, max_pixels=150_000)
+        gw, gh = gal.size
+        assert gw * gh <= 150_000 and gw < 800
+
+
+def test_render_function_and_presets(nav_problem, nav_shown):
+    imgs = render(nav_problem, nav_shown, layout="multi", width=320, height=240)
+    assert [im.size for im in imgs] == [(320, 240)] * len(nav_shown)
+    cams = camera_presets(nav_problem, 320, 240, candidates=nav_shown)
+    assert set(cams) == {"perspective", "top"}
+    top = cams["top"]
+    assert top.eye[0] == pytest.approx(top.target[0]) and top.eye[1] == pytest.approx(top.target[1])
+    assert top.eye[2] > 10.0  # high up with a narrow field of view: close to a floor plan
+    persp = cams["perspective"]
+    assert 1.7 <= persp.eye[2] <= 7.0 and persp.fov <= 75.0
+    assert [n for n, _ in trail_colors(nav_problem, 3)] == [n for n, _ in palette_for(nav_problem.scene, 3, extra_colors=[(71, 74, 79), (199, 201, 204)])]
+    # a Camera object can be passed and keeps its own size
+    (im,) = render(nav_problem, nav_shown, camera=top.resized(300, 200))
+    assert im.size == (300, 200)
+
+
+def test_bad_arguments(nav_renderer, arm_renderer, nav_shown, arm_shown):
+    with pytest.raises(ValueError, match="layout"):
+        nav_renderer.render(nav_shown, "mosaic")
+    with pytest.raises(ValueError, match="preset"):
+        nav_renderer.render(nav_shown, camera="ceiling")
+    with pytest.raises(ValueError, match="gallery"):
+        nav_renderer.render(nav_shown, "single", camera="follow")
+    with pytest.raises(ValueError, match="navigation"):
+        arm_renderer.render(arm_shown, "gallery", camera="follow")
+    with pytest.raises(ValueError, match="2 frames"):
+        nav_renderer.render(nav_shown, "gallery", frames=1)
+    with pytest.raises(ValueError, match="colour"):
+        nav_renderer.render(nav_shown, colors=["red"])
+    with pytest.raises(ValueError, match="colour name"):
+        nav_renderer.render(nav_shown[:1], colors=["chartreuse-ish"])
+
+
+# ----------------------------------------------------------------------------------- determinism
+
+
+def test_same_inputs_same_bytes(nav_problem, arm_problem, nav_shown, arm_shown, tmp_path):
+    digests = []
+    for run in range(2):
+        out = []
+        for problem, shown in ((nav_problem, nav_shown), (arm_problem, arm_shown)):
+            with Renderer(problem) as r:  # a fresh world each run
+                images = (r.render(shown, "single", width=320, height=240)
+                          + r.render(shown, "multi", camera="top", width=320, height=240)
+                          + r.render(shown[:2], "gallery", width=480))
+            paths = save_images(images, tmp_path / f"run{run}", prefix=problem.task)
+            out.append([hashlib.sha256(p.read_bytes()).hexdigest() for p in paths])
+        digests.append(out)
+    assert digests[0] == digests[1]
+    names = sorted(p.name for p in (tmp_path / "run0").iterdir())
+    assert names[0] == "manipulation_0.png" and "navigation_5.png" in names and len(names) == 12
+
+
+def test_save_images_naming(tmp_path, nav_renderer, nav_shown):
+    (one,) = nav_renderer.render(nav_shown, width=64, height=48)
+    assert [p.name for p in save_images([one], tmp_path, "solo")] == ["solo.png"]
+    many = save_images([one] * 11, tmp_path, "m")
+    assert many[0].name == "m_00.png" and many[-1].name == "m_10.png"
+
+
+# ------------------------------------------------------------------------------------ overlay bits
+
+
+def test_dots_evenly_spaced_along_a_two_waypoint_path():
+    cam = Camera((0.0, 0.0, 10.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 60.0, 1.0, 20.0, 400, 300)
+    trail = ScreenTrail.of(cam, np.array([[-2.0, 0.0, 0.0], [2.0, 0.0, 0.0]]))
+    xy, w = dots_along(trail, spacing=10.0)
+    gaps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    assert len(xy) > 10
+    assert np.allclose(gaps[:-1], 10.0) and 6.5 <= gaps[-1] <= 16.5  # the last dot is the end point
+    assert np.allclose(w, 10.0)
+
+
+def test_overlapping_trails_take_turns():
+    cam = Camera((0.0, 0.0, 10.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 60.0, 1.0, 20.0, 400, 300)
+    pts = np.array([[-2.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    trails = [ScreenTrail.of(cam, pts) for _ in range(3)]  # three identical trails
+    dots = place_dots(trails, spacing=10.0, radius=3.5)
+    counts = [len(xy) for xy, _ in dots]
+    assert min(counts) >= 0.25 * sum(counts)  # every colour keeps a fair share of the dots
+    allxy = np.vstack([xy for xy, _ in dots])
+    d = np.linalg.norm(allxy[:, None] - allxy[None], axis=-1) + np.eye(len(allxy)) * 1e9
+    assert d.min() >= 1.8 * 3.5 - 1e-9  # and no dot covers another
+
+
+def test_palette_names_and_scene_avoidance():
+    names = [n for n, _ in PALETTE]
+    assert len(names) >= 8 and len(set(names)) == len(names)
+    assert {"red", "blue", "green", "yellow", "purple", "orange"} <= set(names)
+    rgb = np.array([c for _, c in PALETTE], dtype=float)
+    d = delta_e(rgb[:, None], rgb[None]) + np.eye(len(rgb)) * 1e9
+    assert d.min() > 25.0  # every pair clearly apart
+    table = vlmplan.scenes.load("panda_tabletop")
+    chosen = palette_for(table, 6)
+    assert len({n for n, _ in chosen}) == 6
+    scene = np.array(scene_colors(table), dtype=float)
+    # the mug is red: red is skipped while enough other colours remain
+    assert "red" not in [n for n, _ in chosen]
+    for _, c in chosen:
+        assert delta_e(np.array(c, float)[None], scene).min() >= 25.0
+    # more trails than palette colours: cycle, never fail
+    assert len(palette_for(table, 30)) == 30
+    # deterministic
+    assert palette_for(table, 6) == chosen
+
+
+def test_hidden_dots_behind_a_wall_are_rings():
+    """A trail running behind a wall (seen from the other side) is drawn with hollow rings there."""
+    scene = Scene("wall", ((0.0, 0.0), (6.0, 4.0)),
+                  [Box("wall", (3.0, 2.0, 1.0), size=(0.2, 2.0, 2.0), color=(0.8, 0.8, 0.8, 1.0))])
+    problem = NavigationProblem(scene, start=(4.0, 0.5), goal=(4.0, 3.5), robot_radius=0.2)
+    path = np.array([[4.0, 0.5], [4.0, 3.5]])
+    cam = Camera((0.0, 2.0, 1.0), (4.0, 2.0, 0.0), (0.0, 0.0, 1.0), 70.0, 0.1, 20.0, 320, 240)
+    with Renderer(problem) as r:
+        frame = r.background(cam)
+        screen = ScreenTrail.of(cam, r.trail(path).points)
+        from vlmplan.render.overlay import hidden_mask
+
+        xy, w = dots_along(screen, 8.0)
+        hidden = hidden_mask(xy, w, frame.occluder_depth)
+    assert hidden.any() and (~hidden).any()  # the middle is behind the wall, the ends are not
+    assert not hidden[0] and not hidden[-1]
+
+
+def test_gallery_poses_follow_the_path(arm_renderer, arm_shown):
+    """Gallery frames are real renders of the robot along its path: the first and last frame of
+    an arm row differ (the arm moved), and start/goal frames are shared between rows."""
+    r = arm_renderer
+    shown = arm_shown[:2]
+    cam = r.cameras(160, 120, shown)["perspective"]
+    first = r.frame(cam, r.trail(shown[0]).configs[0]).rgb
+    last = r.frame(cam, r.trail(shown[0]).configs[-1]).rgb
+    assert np.abs(first.astype(int) - last.astype(int)).sum() > 1000
+    assert np.array_equal(first, r.background(cam).rgb)  # the start pose is the background's
+
+
+def test_navigation_robot_is_a_husky_of_the_robot_size(nav_renderer):
+    import pybullet
+
+    r = nav_renderer
+    lo, hi = np.array(pybullet.getAABB(r.robot_body, 0, physicsClientId=r.world.client))
+    length = max(hi[0] - lo[0], hi[1] - lo[1])
+    assert length == pytest.approx(2 * r.problem.robot_radius, rel=0.1)
+    assert math.isfinite(length)
