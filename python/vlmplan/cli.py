@@ -1,8 +1,10 @@
 """The ``vlmplan`` command.
 
 ``vlmplan plan`` (the main job) plans n candidates for a built-in problem (default
-``two_room_flat/sofa_to_bed``) or for a scene file, prints a summary, and writes a top-down map
-(``candidates.png``) and the paths (``candidates.npz``) to an output folder.
+``two_room_flat/sofa_to_bed``) or for a scene file, clusters them to k, renders every image
+layout (single image from the perspective and top cameras, one image per trail, the screenshot
+gallery) and writes the PNGs, a top-down map of all candidates (``candidates.png``), the paths
+(``candidates.npz``) and a JSON summary (``candidates.json``) to an output folder.
 ``vlmplan problems`` lists the built-in problems.
 """
 
@@ -19,6 +21,7 @@ import numpy as np
 from . import scenes
 from .errors import VlmplanError
 from .planning import NavigationProblem, Problem, sample
+from .cluster import Clusters, cluster
 from .plot import draw_map
 
 
@@ -31,7 +34,7 @@ def _problem_from_args(args: argparse.Namespace) -> Problem:
     return NavigationProblem(scene, start=tuple(args.start), goal=tuple(args.goal), robot_radius=args.radius)
 
 
-def _write_outputs(problem: Problem, candidates, out: Path) -> list[Path]:
+def _write_outputs(problem: Problem, candidates, clusters: Clusters, colors: list[str], out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     written = []
     if problem.task == "navigation":
@@ -47,6 +50,7 @@ def _write_outputs(problem: Problem, candidates, out: Path) -> list[Path]:
         arrays.update({f"ee_path_{c.index:03d}": c.ee_path for c in candidates})
     np.savez(out / "candidates.npz", **arrays)
     written.append(out / "candidates.npz")
+    shown = {c.index: (colors[i], clusters.sizes[i]) for i, c in enumerate(clusters)}
     meta = {
         "task": problem.task,
         "scene": problem.scene.to_dict(),
@@ -55,7 +59,8 @@ def _write_outputs(problem: Problem, candidates, out: Path) -> list[Path]:
         "wall_time_s": candidates.wall_time,
         "candidates": [
             {"index": c.index, "planner": c.planner, "cost": c.cost_name, "seed": c.seed, "length": c.length,
-             "waypoints": len(c.path), "planning_time_s": c.planning_time}
+             "waypoints": len(c.path), "planning_time_s": c.planning_time,
+             "shown_as": shown.get(c.index, (None, 0))[0], "cluster_size": shown.get(c.index, (None, 0))[1]}
             for c in candidates
         ],
         "failed": [
@@ -68,6 +73,22 @@ def _write_outputs(problem: Problem, candidates, out: Path) -> list[Path]:
     return written
 
 
+def _render_layouts(problem: Problem, clusters: Clusters, out: Path, width: int, height: int) -> tuple[list[Path], list[str]]:
+    from .render import Renderer, save_images
+
+    paths: list[Path] = []
+    with Renderer(problem) as r:
+        colors = [name for name, _ in r.trail_colors(clusters.k)]
+        paths += save_images(r.render(clusters, "single", camera="perspective", width=width, height=height),
+                             out, prefix="single_perspective")
+        paths += save_images(r.render(clusters, "single", camera="top", width=width, height=height),
+                             out, prefix="single_top")
+        paths += save_images(r.render(clusters, "multi", camera="perspective", width=width, height=height),
+                             out, prefix="multi")
+        paths += save_images(r.render(clusters, "gallery"), out, prefix="gallery")
+    return paths, colors
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     problem = _problem_from_args(args)
     candidates = sample(problem, n=args.n, seed=args.seed, threads=args.threads, time_limit=args.time_limit)
@@ -75,7 +96,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
     print(f"{problem.task} problem {name}: start {tuple(round(v, 3) for v in problem.start)} → "
           f"goal {tuple(round(v, 3) for v in problem.goal)}")
     print(candidates.summary())
-    for path in _write_outputs(problem, candidates, Path(args.out)):
+    clusters = cluster(candidates, k=args.k, seed=args.seed)
+    out = Path(args.out)
+    images: list[Path] = []
+    colors = [f"trail_{i}" for i in range(clusters.k)]
+    if not args.no_images:
+        images, colors = _render_layouts(problem, clusters, out, args.width, args.height)
+    print(f"{clusters.k} clusters shown: " + ", ".join(
+        f"{color} = {c.planner}:{c.cost_name} run {c.index} (stands for {n})"
+        for color, c, n in zip(colors, clusters, clusters.sizes)))
+    for path in images + _write_outputs(problem, candidates, clusters, colors, out):
         print(f"wrote {path}")
     return 0
 
@@ -90,7 +120,7 @@ def cmd_problems(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vlmplan", description="Robot motion planning with language preferences.")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("plan", help="plan diverse candidate paths and write a map of them")
+    p = sub.add_parser("plan", help="plan diverse candidate paths, cluster them and render the images")
     p.add_argument("--problem", default=scenes.DEFAULT_PROBLEM, help=f"built-in problem (default {scenes.DEFAULT_PROBLEM}); see `vlmplan problems`")
     p.add_argument("--scene-file", help="a scene JSON file (navigation) instead of a built-in problem")
     p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"))
@@ -100,6 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     p.add_argument("--time-limit", type=float, default=None, help="seconds for the whole batch")
+    p.add_argument("-k", type=int, default=6, help="clusters, i.e. trails shown in the images (default 6)")
+    p.add_argument("--width", type=int, default=640, help="single/multi image width in pixels (default 640)")
+    p.add_argument("--height", type=int, default=480, help="single/multi image height in pixels (default 480)")
+    p.add_argument("--no-images", action="store_true", help="skip rendering (plan and cluster only)")
     p.add_argument("--out", default="vlmplan-out", help="output folder (default ./vlmplan-out)")
     p.set_defaults(func=cmd_plan)
     q = sub.add_parser("problems", help="list the built-in problems")
