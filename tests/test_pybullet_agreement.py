@@ -182,3 +182,41 @@ def test_arm_self_collision_pairs_are_pybullet_link_pairs(arm_problem):
         rust_pairs = [frozenset(p) for p in arm_problem.world.self_collision_pairs]
     assert rust_pairs and len(set(rust_pairs)) == len(rust_pairs)
     assert set(rust_pairs) <= pb_pairs
+
+
+NAV_SCENES = [n for n in vlmplan.scenes.names() if not n.startswith("panda_")]
+ARM_SCENES = [n for n in vlmplan.scenes.names() if n.startswith("panda_")]
+
+
+def _first_problem(scene: str):
+    return vlmplan.scenes.problem(next(p for p in vlmplan.scenes.problem_names() if p.startswith(scene + "/")))
+
+
+@pytest.mark.parametrize("scene", NAV_SCENES)
+def test_every_home_agrees_with_pybullet(scene):
+    problem = _first_problem(scene)
+    lo, hi = map(np.array, problem.world.limits)
+    points = np.random.default_rng(3).uniform(lo, hi, size=(600, 2))
+    compared, excluded, colliding = _compare_nav(problem, points)
+    assert excluded < 0.02 * len(points) and colliding > 30, (excluded, colliding)
+
+
+@pytest.mark.parametrize("scene", ARM_SCENES)
+def test_every_table_agrees_with_pybullet_on_objects(scene):
+    problem = _first_problem(scene)
+    w = problem.world
+    configs = _arm_configurations(w, np.random.default_rng(4))[:300]
+    mismatches, hits = [], 0
+    with PyBulletWorld(problem.scene, arm_base=problem.base, arm_base_yaw=problem.base_yaw,
+                       finger_opening=problem.finger_opening) as pb:
+        for q in configs:
+            q = [float(v) for v in q]
+            mine = {h for h in w.collisions(q) if not h.startswith("self:")}
+            theirs = {h for h in pb.arm_collisions(q, support_ids=w.support_ids) if not h.startswith("self:")}
+            hits += bool(mine - {"table"})
+            if mine != theirs:
+                rust_d = dict(w.distances(q))
+                if not all(rust_d[o] < ARM_BOUNDARY for o in mine ^ theirs):
+                    mismatches.append((q, sorted(mine), sorted(theirs)))
+    assert not mismatches, mismatches[:3]
+    assert hits >= 10, hits  # the sample reaches the objects on the table
