@@ -198,9 +198,8 @@ def _check_common(n: int, time_limit: float, resolution: float, range_: float | 
         raise SettingsError(f"seed must be an integer >= 1 (OMPL ignores 0), got {seed!r}")
 
 
-def _run_rrtconnect(lower: Sequence[float], upper: Sequence[float], is_valid: Callable[[Any], bool],
-                    start: np.ndarray, goal: np.ndarray, *, n: int, time_limit: float, range_: float | None,
-                    resolution: float, seed: int, simplify: bool) -> list[dict[str, Any]]:
+def real_vector_space(lower: Sequence[float], upper: Sequence[float]) -> Any:
+    """An OMPL ``RealVectorStateSpace`` with these bounds."""
     dim = len(lower)
     space = ob.RealVectorStateSpace(dim)
     bounds = ob.RealVectorBounds(dim)
@@ -208,6 +207,14 @@ def _run_rrtconnect(lower: Sequence[float], upper: Sequence[float], is_valid: Ca
         bounds.setLow(i, float(lower[i]))
         bounds.setHigh(i, float(upper[i]))
     space.setBounds(bounds)
+    return space
+
+
+def _run_rrtconnect(lower: Sequence[float], upper: Sequence[float], is_valid: Callable[[Any], bool],
+                    start: np.ndarray, goal: np.ndarray, *, n: int, time_limit: float, range_: float | None,
+                    resolution: float, seed: int, simplify: bool) -> list[dict[str, Any]]:
+    dim = len(lower)
+    space = real_vector_space(lower, upper)
     si = ob.SpaceInformation(space)
     si.setStateValidityChecker(is_valid)
     si.setStateValidityCheckingResolution(float(resolution))

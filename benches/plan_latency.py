@@ -305,16 +305,9 @@ def measure_ompl(job: Callable[..., list[dict[str, Any]]], n: int, repeats: int,
 
 def ompl_extent(lower: Sequence[float], upper: Sequence[float]) -> float:
     """OMPL's ``getMaximumExtent()`` of a ``RealVectorStateSpace`` with these bounds (asked of OMPL)."""
-    import ompl.base as ob
+    from ompl_peer import real_vector_space
 
-    dim = len(lower)
-    space = ob.RealVectorStateSpace(dim)
-    bounds = ob.RealVectorBounds(dim)
-    for i in range(dim):
-        bounds.setLow(i, float(lower[i]))
-        bounds.setHigh(i, float(upper[i]))
-    space.setBounds(bounds)
-    return float(space.getMaximumExtent())
+    return float(real_vector_space(lower, upper).getMaximumExtent())
 
 
 def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
