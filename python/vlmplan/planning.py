@@ -34,7 +34,7 @@ NAVIGATION_SETTINGS: dict[str, dict[str, Any]] = {
 ARM_SETTINGS: dict[str, dict[str, Any]] = {
     "birrt": {"step_size": 0.4, "goal_bias": 0.05, "max_iterations": 20_000, "time_limit": 10.0,
               "smooth": True, "shortcut_iterations": 20},
-    "prm": {"samples": 200, "k_neighbors": 10, "max_samples": 1600, "time_limit": 10.0, "shortcut_iterations": 20},
+    "prm": {"samples": 100, "k_neighbors": 10, "max_samples": 1600, "time_limit": 10.0, "shortcut_iterations": 20},
 }
 
 
