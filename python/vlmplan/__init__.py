@@ -9,7 +9,8 @@ Stages: diverse collision-free candidate paths from a Rust core, then clustering
     shown = vlmplan.cluster(candidates, k=6, seed=0)   # one real candidate per cluster
 """
 
-from . import errors, render, scenes
+from . import errors, sim  # noqa: F401  (sim first: it imports pybullet quietly)
+from . import render, scenes
 from ._core import __version__
 from .cluster import Clusters, cluster
 from .errors import (

@@ -42,8 +42,12 @@ import os
 from typing import Any, Iterable, Sequence
 
 import numpy as np
-import pybullet
-import pybullet_data
+
+from ._util import quiet_output
+
+with quiet_output(1, 2):  # pybullet prints its build time (to stderr) on first import
+    import pybullet
+import pybullet_data  # noqa: E402
 
 from .errors import InvalidProblemError, RobotModelError, SceneError, SettingsError
 from .scene import Box, Cylinder, Mesh, Scene, SceneObject, Sphere

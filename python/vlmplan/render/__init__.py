@@ -60,22 +60,21 @@ without metadata, so the same inputs give the same bytes (checked across process
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import math
 import os
-import sys
 import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 import pybullet
 import pybullet_data
 from PIL import Image, ImageDraw
 
+from .._util import quiet_output
 from ..scene import Scene
 from ..sim import PyBulletWorld
 from . import overlay as _ov
@@ -245,7 +244,7 @@ class Renderer:
     def _load_husky(self, radius: float) -> int:
         cid = self.world.client
         scale = 2.0 * radius / HUSKY_LENGTH
-        with _quiet_stdout():  # the Husky URDF has links without inertia: Bullet prints a warning each
+        with quiet_output():  # the Husky URDF has links without inertia: Bullet prints a warning each
             body = pybullet.loadURDF(HUSKY_URDF, [0.0, 0.0, 0.0], useFixedBase=True, globalScaling=scale,
                                      physicsClientId=cid)
         if body < 0:  # pragma: no cover - pybullet_data ships it
@@ -624,27 +623,6 @@ class Renderer:
                                     spare_robot=True)
                 canvas.paste(img, (label + gap + j * (fw + gap), y))
         return canvas
-
-
-@contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence C-level writes to stdout (Bullet's URDF importer warnings) for the block; a no-op
-    where file descriptor 1 cannot be redirected."""
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError, AttributeError):
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            try:
-                yield
-            finally:
-                os.dup2(saved, 1)
-    finally:
-        os.close(saved)
 
 
 # ------------------------------------------------------------------------------------ module API
