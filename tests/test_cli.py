@@ -32,3 +32,11 @@ def test_plan_arm_without_images(tmp_path, capsys):
 def test_bad_problem_is_a_clear_error(tmp_path, capsys):
     assert main(["plan", "--problem", "nowhere/nothing", "--out", str(tmp_path)]) == 2
     assert "no built-in problem 'nowhere/nothing'" in capsys.readouterr().err
+
+
+def test_import_prints_nothing():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import vlmplan"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout == "" and r.stderr == "", (r.stdout, r.stderr)
