@@ -10,6 +10,7 @@
 
 pub mod batch;
 pub mod error;
+pub mod features;
 pub mod path;
 pub mod planner;
 pub mod rng;

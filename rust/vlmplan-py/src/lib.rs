@@ -179,6 +179,68 @@ fn colliding_points<V: Validator>(v: &V, flat: &[f64], resolution: f64) -> PyRes
     Ok((dense.len() / v.dim(), bad))
 }
 
+/// A trail (m, 2) or (m, 3) as (flat, dim).
+fn trail_from_any(obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, usize)> {
+    let py = obj.py();
+    let array = py
+        .import("numpy")?
+        .call_method1("ascontiguousarray", (obj, "float64"))
+        .map_err(|_| invalid_problem("trail must be an array of numbers, shape (m, 2) or (m, 3)".into()))?;
+    let shape: Vec<usize> = array.getattr("shape")?.extract()?;
+    match shape.as_slice() {
+        [_, d] if *d == 2 || *d == 3 => Ok((path_from_any(&array, *d, "trail")?, *d)),
+        _ => Err(invalid_problem(format!("trail must have shape (m, 2) or (m, 3), got {shape:?}"))),
+    }
+}
+
+fn clearances_to_py<'py>(py: Python<'py>, items: Vec<vlmplan_core::features::ObjectClearance>) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    for c in items {
+        let d = PyDict::new(py);
+        d.set_item("min", c.min)?;
+        d.set_item("mean", c.mean)?;
+        d.set_item("over", c.over)?;
+        out.set_item(c.id, d)?;
+    }
+    Ok(out)
+}
+
+fn check_resolution(resolution: f64) -> PyResult<()> {
+    if resolution.is_finite() && resolution > 0.0 {
+        Ok(())
+    } else {
+        Err(settings_error(format!("resolution must be positive, got {resolution}")))
+    }
+}
+
+/// Length, chord, turning and turn-direction changes of a trail (m, 2) or (m, 3).
+#[pyfunction]
+fn trail_features<'py>(py: Python<'py>, trail: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+    let (flat, dim) = trail_from_any(trail)?;
+    let f = vlmplan_core::features::trail_features(&flat, dim);
+    let d = PyDict::new(py);
+    d.set_item("length", f.length)?;
+    d.set_item("chord", f.chord)?;
+    d.set_item("total_turning", f.total_turning)?;
+    d.set_item("max_turn", f.max_turn)?;
+    d.set_item("turn_sign_changes", f.turn_sign_changes)?;
+    Ok(d)
+}
+
+/// +1 if `point` (x, y) is on the left of the motion at the trail's closest approach, −1 right.
+#[pyfunction]
+fn side_of(trail: &Bound<'_, PyAny>, point: [f64; 2]) -> PyResult<f64> {
+    let (flat, dim) = trail_from_any(trail)?;
+    Ok(vlmplan_core::features::side_of(&flat, dim, point))
+}
+
+/// How many times the trail (xy) crosses the segment a–b.
+#[pyfunction]
+fn segment_crossings(trail: &Bound<'_, PyAny>, a: [f64; 2], b: [f64; 2]) -> PyResult<usize> {
+    let (flat, dim) = trail_from_any(trail)?;
+    Ok(vlmplan_core::features::segment_crossings(&flat, dim, a, b))
+}
+
 // ---------------------------------------------------------------------------------- worlds
 
 /// Collision world of a disc robot among object footprints (navigation).
@@ -227,6 +289,13 @@ impl PyNavWorld {
     fn clearance(&self, q: Vec<f64>) -> PyResult<f64> {
         check_q(&*self.inner, &q, "q")?;
         Ok(self.inner.clearance(&q))
+    }
+    /// {object id: {"min", "mean", "over"}} for a base trail (m, 2) densified to `resolution` m.
+    #[pyo3(signature = (trail, resolution=0.05))]
+    fn trail_clearances<'py>(&self, py: Python<'py>, trail: &Bound<'py, PyAny>, resolution: f64) -> PyResult<Bound<'py, PyDict>> {
+        check_resolution(resolution)?;
+        let flat = path_from_any(trail, 2, "trail")?;
+        clearances_to_py(py, self.inner.trail_clearances(&flat, resolution))
     }
     /// (number of points checked, indices of colliding points) of the path densified to `resolution`.
     fn check_path(&self, py: Python<'_>, path: &Bound<'_, PyAny>, resolution: f64) -> PyResult<(usize, Vec<usize>)> {
@@ -316,6 +385,13 @@ impl PyArmWorld {
             return Err(to_pyerr(PlanError::NonFinite { what: "point".into(), index }));
         }
         Ok(self.inner.point_distances([p[0], p[1], p[2]]))
+    }
+    /// {object id: {"min", "mean", "over"}} for an end-effector trail (m, 3) densified to `resolution` m.
+    #[pyo3(signature = (trail, resolution=0.01))]
+    fn trail_clearances<'py>(&self, py: Python<'py>, trail: &Bound<'py, PyAny>, resolution: f64) -> PyResult<Bound<'py, PyDict>> {
+        check_resolution(resolution)?;
+        let flat = path_from_any(trail, 3, "trail")?;
+        clearances_to_py(py, self.inner.trail_clearances(&flat, resolution))
     }
     fn end_effector(&self, q: Vec<f64>) -> PyResult<[f64; 3]> {
         check_q(&*self.inner, &q, "q")?;
@@ -623,6 +699,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyNavWorld>()?;
     m.add_class::<PyArmWorld>()?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
+    m.add_function(wrap_pyfunction!(trail_features, m)?)?;
+    m.add_function(wrap_pyfunction!(side_of, m)?)?;
+    m.add_function(wrap_pyfunction!(segment_crossings, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

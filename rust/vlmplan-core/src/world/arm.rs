@@ -444,6 +444,30 @@ impl ArmWorld {
         self.objects.iter().map(|o| (o.id.clone(), o.shape.distance_to_point(&o.pose, pt, true))).collect()
     }
 
+    /// For every object: how an end-effector trail (x, y, z), densified to `resolution` metres,
+    /// relates to it (distance from the tool point; "over" = above the object's top and within
+    /// its outline at mid-height, seen from above).
+    pub fn trail_clearances(&self, trail: &[f64], resolution: f64) -> Vec<crate::features::ObjectClearance> {
+        let dense = crate::path::densify(trail, 3, resolution);
+        self.objects
+            .iter()
+            .zip(&self.aabbs)
+            .map(|(o, aabb)| {
+                let (top, middle) = (aabb.maxs.z, 0.5 * (aabb.mins.z + aabb.maxs.z));
+                crate::features::summarize(
+                    &o.id,
+                    dense.chunks_exact(3).map(|p| {
+                        let d = o.shape.distance_to_point(&o.pose, Vector::new(p[0], p[1], p[2]), true);
+                        // over: above the top, and the vertical through the point meets the object
+                        // (tested at the object's mid-height)
+                        let inside = o.shape.distance_to_point(&o.pose, Vector::new(p[0], p[1], middle), true) == 0.0;
+                        (d, p[2] >= top && inside)
+                    }),
+                )
+            })
+            .collect()
+    }
+
     pub fn end_effector(&self, q: &[f64]) -> [f64; 3] {
         self.model.end_effector(&self.base, q)
     }

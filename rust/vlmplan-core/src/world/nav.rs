@@ -149,6 +149,23 @@ impl NavWorld {
             .collect()
     }
 
+    /// For every object: how the base trail (x, y), densified to `resolution`, relates to it.
+    pub fn trail_clearances(&self, trail: &[f64], resolution: f64) -> Vec<crate::features::ObjectClearance> {
+        let dense = crate::path::densify(trail, 2, resolution);
+        self.footprints
+            .iter()
+            .map(|f| {
+                crate::features::summarize(
+                    &f.id,
+                    dense.chunks_exact(2).map(|q| {
+                        let d = f.shape.distance_to_point(&f.pose, Vector::new(q[0], q[1]), true);
+                        (d - self.radius, d == 0.0)
+                    }),
+                )
+            })
+            .collect()
+    }
+
     /// Distance from the disc centre to the nearest obstacle footprint, minus the radius
     /// (`f64::INFINITY` when there are no obstacles).
     pub fn clearance(&self, q: &[f64]) -> f64 {
