@@ -88,7 +88,7 @@ def plan(
     length, path (float64 (m, dof); empty unless status is "solved")."""
 
 def trail_features(trail: npt.ArrayLike) -> dict[str, float]:
-    """length, chord, total_turning, max_turn (radians, in xy) and turn_sign_changes of a trail."""
+    """length, chord, total_turning, net_turning, max_turn (radians, in xy) and turn_sign_changes."""
 def side_of(trail: npt.ArrayLike, point: Sequence[float]) -> float:
     """+1 if the point is on the left of the motion at the closest approach, -1 on the right."""
 def segment_crossings(trail: npt.ArrayLike, a: Sequence[float], b: Sequence[float]) -> int:

@@ -46,6 +46,9 @@ pub struct TrailFeatures {
     pub chord: f64,
     /// Sum of absolute heading changes (radians), in the xy plane.
     pub total_turning: f64,
+    /// |sum of signed heading changes| (radians): an arc turns one way (net = total), a
+    /// zigzag or a wave turns back (net ≈ 0).
+    pub net_turning: f64,
     /// Largest single heading change (radians).
     pub max_turn: f64,
     /// How often the turn direction flips between significant turns (a zigzag or wave flips often).
@@ -105,6 +108,7 @@ pub fn trail_features(trail: &[f64], dim: usize) -> TrailFeatures {
         .map(|(a, b)| (b[1] - a[1]).atan2(b[0] - a[0]))
         .collect();
     let mut total_turning = 0.0;
+    let mut signed_turning = 0.0;
     let mut max_turn: f64 = 0.0;
     let mut turn_sign_changes = 0;
     let mut last_sign = 0.0;
@@ -117,6 +121,7 @@ pub fn trail_features(trail: &[f64], dim: usize) -> TrailFeatures {
             d += std::f64::consts::TAU;
         }
         total_turning += d.abs();
+        signed_turning += d;
         max_turn = max_turn.max(d.abs());
         if d.abs() >= TURN_THRESHOLD {
             let sign = d.signum();
@@ -126,7 +131,7 @@ pub fn trail_features(trail: &[f64], dim: usize) -> TrailFeatures {
             last_sign = sign;
         }
     }
-    TrailFeatures { length, chord, total_turning, max_turn, turn_sign_changes }
+    TrailFeatures { length, chord, total_turning, net_turning: signed_turning.abs(), max_turn, turn_sign_changes }
 }
 
 /// Which side of the motion `point` (x, y) is on, seen along the trail at its closest approach:
@@ -161,7 +166,8 @@ pub fn segment_crossings(trail: &[f64], dim: usize, a: [f64; 2], b: [f64; 2]) ->
             let q = [trail[(i + 1) * dim], trail[(i + 1) * dim + 1]];
             let (d1, d2) = (orient(a, b, p), orient(a, b, q));
             let (d3, d4) = (orient(p, q, a), orient(p, q, b));
-            d1 * d2 < 0.0 && d3 * d4 < 0.0
+            // half-open sides: a trail vertex exactly on the segment's line counts once
+            (d1 > 0.0) != (d2 > 0.0) && (d3 > 0.0) != (d4 > 0.0)
         })
         .count()
 }
@@ -194,6 +200,7 @@ mod tests {
         let a = trail_features(&arc, 2);
         assert_eq!(a.turn_sign_changes, 0, "{a:?}");
         assert!(a.total_turning > 2.0 && a.length > a.chord * 1.2);
+        assert!((a.net_turning - a.total_turning).abs() < 1e-9 && z.net_turning < 0.5 * z.total_turning);
     }
 
     #[test]
@@ -203,6 +210,8 @@ mod tests {
         assert_eq!(side_of(&line, 2, [5.0, -1.0]), -1.0);
         assert_eq!(segment_crossings(&line, 2, [5.0, -1.0], [5.0, 1.0]), 1);
         assert_eq!(segment_crossings(&line, 2, [5.0, 1.0], [6.0, 2.0]), 0);
+        // a vertex exactly on the segment counts once, not zero or twice
+        assert_eq!(segment_crossings(&[0.0, 0.0, 5.0, 0.0, 10.0, 0.0], 2, [5.0, -1.0], [5.0, 1.0]), 1);
         // 3-D trails use their xy
         assert_eq!(side_of(&[0.0, 0.0, 1.0, 10.0, 0.0, 1.0], 3, [5.0, -2.0]), -1.0);
     }

@@ -222,6 +222,7 @@ fn trail_features<'py>(py: Python<'py>, trail: &Bound<'py, PyAny>) -> PyResult<B
     d.set_item("length", f.length)?;
     d.set_item("chord", f.chord)?;
     d.set_item("total_turning", f.total_turning)?;
+    d.set_item("net_turning", f.net_turning)?;
     d.set_item("max_turn", f.max_turn)?;
     d.set_item("turn_sign_changes", f.turn_sign_changes)?;
     Ok(d)

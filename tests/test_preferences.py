@@ -1,0 +1,107 @@
+"""Each preference's geometric score ranks hand-made paths the way the words mean, instructions
+written from the templates parse back to their preference, and unknown instructions are clear
+errors."""
+
+import numpy as np
+import pytest
+
+import vlmplan
+from vlmplan.planning import Candidate
+from vlmplan.preferences import VOCABULARY, InstructionError, Preference, parse, score_candidates, write_instruction
+
+SCENE = vlmplan.Scene("room", ((0.0, 0.0), (10.0, 8.0)), [
+    vlmplan.Cylinder("lamp", center=(5.0, 4.0, 0.8), radius=0.2, height=1.6),
+    vlmplan.Box("sofa", center=(5.0, 1.0, 0.4), size=(2.0, 0.8, 0.8)),
+    vlmplan.Box("shelf", center=(5.0, 7.0, 1.0), size=(2.0, 0.5, 2.0)),
+    vlmplan.Box("rug", center=(2.5, 4.0, 0.005), size=(1.0, 1.0, 0.01), obstacle=False),
+])
+PROBLEM = vlmplan.NavigationProblem(SCENE, start=(1.0, 4.0), goal=(9.0, 4.0), robot_radius=0.2)
+
+
+def _cand(i, pts):
+    pts = np.asarray(pts, dtype=float)
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    return Candidate(i, pts, "test", "test", i, length, 0.0, 0, length)
+
+
+def _arc(bulge, n=21):
+    x = np.linspace(1.0, 9.0, n)
+    return np.column_stack([x, 4.0 + bulge * np.sin(np.pi * (x - 1.0) / 8.0)])
+
+
+HUG_LAMP_ABOVE = _arc(0.5)     # passes 0.5 m north of the lamp (lamp on its right)
+FAR_ABOVE = _arc(2.2)          # swings wide north, between lamp and shelf
+BELOW = _arc(-1.6)             # passes south of the lamp, between lamp and sofa
+ZIGZAG = np.column_stack([np.linspace(1, 9, 17), 4.0 + np.where(np.arange(17) % 2, 1.3, -1.3) * (np.arange(17) % 16 != 0)])
+ZIGZAG[0], ZIGZAG[-1] = (1.0, 4.0), (9.0, 4.0)
+AROUND_STRAIGHTISH = np.array([[1.0, 4.0], [4.0, 4.0], [5.0, 4.6], [6.0, 4.0], [9.0, 4.0]])
+
+
+def _best(pref, paths):
+    cands = [_cand(i, p) for i, p in enumerate(paths)]
+    return int(np.argmax(score_candidates(PROBLEM, cands, [pref])))
+
+
+def test_away_from_and_close_to_the_lamp():
+    paths = [HUG_LAMP_ABOVE, FAR_ABOVE]
+    assert _best(Preference("away_from", ("lamp",)), paths) == 1
+    assert _best(Preference("close_to", ("lamp",)), paths) == 0
+
+
+def test_left_and_right_of_the_lamp_as_seen_along_the_motion():
+    # moving east (+x): passing north of the lamp keeps it on the right = going left of it
+    paths = [HUG_LAMP_ABOVE, BELOW]
+    assert _best(Preference("left_of", ("lamp",)), paths) == 0
+    assert _best(Preference("right_of", ("lamp",)), paths) == 1
+
+
+def test_between_two_objects():
+    paths = [FAR_ABOVE, BELOW]  # FAR_ABOVE crosses the lamp-shelf gap, BELOW the lamp-sofa gap
+    assert _best(Preference("between", ("lamp", "shelf")), paths) == 0
+    assert _best(Preference("between", ("lamp", "sofa")), paths) == 1
+
+
+def test_not_over_the_rug():
+    over = np.array([[1.0, 4.0], [2.5, 4.0], [4.0, 5.0], [9.0, 4.0]])
+    around = np.array([[1.0, 4.0], [2.5, 5.5], [4.0, 5.0], [9.0, 4.0]])
+    assert _best(Preference("not_over", ("rug",)), [over, around]) == 1
+
+
+def test_style_preferences():
+    paths = [AROUND_STRAIGHTISH, FAR_ABOVE, ZIGZAG]
+    assert _best(Preference("zigzag"), paths) == 2
+    assert _best(Preference("straight"), paths) == 0
+    assert _best(Preference("shortest"), paths) == 0
+    assert _best(Preference("longest"), paths) == 2
+    assert _best(Preference("curved"), paths) == 1
+    assert _best(Preference("smooth"), [FAR_ABOVE, ZIGZAG]) == 0
+
+
+@pytest.mark.parametrize("kind", sorted(k for k in VOCABULARY if k != "not_over"))
+def test_written_instructions_parse_back(kind):
+    entry = VOCABULARY[kind]
+    objs = ("lamp", "shelf")[: entry.objects]
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        text = write_instruction(Preference(kind, objs), PROBLEM, rng)
+        parsed = parse(text, SCENE)
+        assert Preference(kind, objs) in parsed, (text, parsed)
+
+
+def test_goal_is_named_by_its_nearest_object():
+    text = write_instruction(Preference("straight"), PROBLEM, np.random.default_rng(1))
+    assert "lamp" in text or "shelf" in text or "sofa" in text
+
+
+def test_unknown_instruction_and_object_are_clear_errors():
+    with pytest.raises(InstructionError, match="no known preference"):
+        parse("do a little dance", SCENE)
+    with pytest.raises(InstructionError):
+        parse("stay away from the piano", SCENE)
+    assert issubclass(InstructionError, vlmplan.VlmplanError)
+
+
+def test_planned_candidates_can_be_scored():
+    cands = vlmplan.sample(PROBLEM, 12, seed=0)
+    scores = score_candidates(PROBLEM, list(cands), parse("Go to the shelf, staying away from the lamp.", SCENE))
+    assert scores.shape == (len(cands),) and scores.max() == 100.0 and scores.min() == 0.0
