@@ -78,6 +78,13 @@ class PreferenceKind:
     patterns: tuple[str, ...] = ()
     navigation_only: bool = False
     manipulation_only: bool = False
+    #: Ground truth needs the best candidate to beat the runner-up by at least this much of the
+    #: score (navigation units: metres, radians, counts) ...
+    margin: float = 0.0
+    #: ... (the same for the arm, whose trails are shorter) ...
+    arm_margin: float = 0.0
+    #: ... and by at least this share of the best-to-worst spread.
+    relative_margin: float = 0.25
 
 
 def _between(ctx: TrailContext, objs: Sequence[str]) -> float:
@@ -108,38 +115,45 @@ VOCABULARY: dict[str, PreferenceKind] = {
              "stay away from the {x} on the way"),
             (r"(?:stay|keep|keeping|staying) (?:well )?(?:away|clear|far) from the {x}", r"keep(?:ing)? clear of the {x}",
              r"avoid(?:ing)? (?:going near |getting close to )?the {x}"),
+            margin=0.25, arm_margin=0.04,
         ),
         PreferenceKind(
             "close_to", PROXIMITY, 1, lambda c, o: -c.clearance(o[0]),
             ("{go}, passing close to the {x}", "{go} and pass by the {x} on the way", "{go}, staying near the {x}"),
             (r"(?:pass|passing|go|going|stay|staying|move|moving) (?:close to|near|by) the {x}",
              r"close to the {x}", r"near the {x}"),
+            margin=0.25, arm_margin=0.04,
         ),
         PreferenceKind(
             "between", PROXIMITY, 2, _between,
             ("{go}, passing between the {x} and the {y}", "{go} through the gap between the {x} and the {y}"),
             (r"between the {x} and the {y}",),
+            margin=0.5, arm_margin=0.5,
         ),
         PreferenceKind(
             "left_of", PROXIMITY, 1, _side(+1.0),
             ("{go}, passing to the left of the {x}", "{go}, keeping the {x} on your right"),
             (r"(?:to the )?left (?:side )?of the {x}", r"keep(?:ing)? the {x} on (?:your|the) right"),
+            margin=1.0, arm_margin=1.0,
         ),
         PreferenceKind(
             "right_of", PROXIMITY, 1, _side(-1.0),
             ("{go}, passing to the right of the {x}", "{go}, keeping the {x} on your left"),
             (r"(?:to the )?right (?:side )?of the {x}", r"keep(?:ing)? the {x} on (?:your|the) left"),
+            margin=1.0, arm_margin=1.0,
         ),
         PreferenceKind(
             "not_over", PROXIMITY, 1, lambda c, o: -max(c.clearances[i]["over"] for i in c.ids(o[0])),
             ("{go} without moving the hand over the {x}", "{go}, avoiding passing over the {x}"),
             (r"(?:not|never|without|avoid(?:ing)?) (?:\w+ ){0,3}over the {x}",),
             manipulation_only=True,
+            margin=0.15, arm_margin=0.15,
         ),
         PreferenceKind(
             "straight", STYLE, 0, lambda c, o: _straightness(c.features) - 0.02 * c.features["total_turning"],
             ("{go} in a straight line", "{go} as straight as you can"),
             (r"straight",),
+            margin=0.04, arm_margin=0.04,
         ),
         PreferenceKind(
             "curved", STYLE, 0,
@@ -147,26 +161,31 @@ VOCABULARY: dict[str, PreferenceKind] = {
             lambda c, o: c.features["net_turning"] - 0.1 * (c.features["total_turning"] - c.features["net_turning"]),
             ("{go} along a curved path", "{go} in a smooth arc"),
             (r"\bcurv", r"\barc\b"),
+            margin=0.4, arm_margin=0.4,
         ),
         PreferenceKind(
             "zigzag", STYLE, 0, lambda c, o: c.features["turn_sign_changes"] + 0.01 * c.features["total_turning"],
             ("{go} in a zigzag", "{go} along a wavy path", "{go}, weaving from side to side"),
             (r"zig-?zag", r"wav(?:y|e)", r"weav"),
+            margin=1.5, arm_margin=1.5,
         ),
         PreferenceKind(
             "shortest", STYLE, 0, lambda c, o: -c.features["length"],
             ("{go} by the shortest path", "{go} as directly as possible"),
             (r"shortest", r"as directly as"),
+            margin=0.8, arm_margin=0.1,
         ),
         PreferenceKind(
             "longest", STYLE, 0, lambda c, o: c.features["length"],
             ("{go} by the longest route", "{go}, taking the long way round"),
             (r"longest", r"long way"),
+            margin=0.8, arm_margin=0.1,
         ),
         PreferenceKind(
             "smooth", STYLE, 0, lambda c, o: -c.features["max_turn"],
             ("{go} smoothly, without sharp turns", "{go} with gentle turns only"),
             (r"smooth", r"without sharp turns", r"gentle turns"),
+            margin=0.15, arm_margin=0.15,
         ),
     ]
 }
@@ -261,8 +280,14 @@ def goal_landmark(problem: Problem) -> str:
     else:
         dists = problem.world.point_distances(list(problem.world.end_effector(list(problem.goal))))
     by_id = {o.id: o for o in problem.scene.objects}
-    best = min((d, i) for i, d in dists if by_id[i].label not in _NOT_LANDMARKS)
-    return by_id[best[1]].label
+    counts: dict[str, int] = {}
+    for o in problem.scene.objects:
+        counts[o.label] = counts.get(o.label, 0) + 1
+    # a landmark names one thing: labels that repeat ("chair") are not used
+    usable = [(d, i) for i, d in dists if by_id[i].label not in _NOT_LANDMARKS and counts[by_id[i].label] == 1]
+    if not usable:
+        return "goal"
+    return by_id[min(usable)[1]].label
 
 
 def write_instruction(pref: Preference, problem: Problem, rng: np.random.Generator) -> str:

@@ -1,0 +1,164 @@
+"""Automatic ground truth: instructions whose best candidate is clear.
+
+For a problem's k shown candidates, every preference of the vocabulary that applies to the scene
+(proximity to each uniquely labelled object, gaps between nearby pairs, and every path style) is
+scored on every candidate with its geometric score (:mod:`vlmplan.preferences`). A preference is
+kept only when its best candidate beats the runner-up by the preference's margin (absolute, and
+relative to the best-to-worst spread); it is then written as an instruction from a template, with
+the best candidate as its ground truth. Human annotations (CSV or JSONL with problem id,
+instruction and colour) can be imported to override or extend the automatic ones.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from itertools import combinations
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .errors import VlmplanError
+from .planning import Candidate, Problem
+from .preferences import PROXIMITY, VOCABULARY, Preference, context, write_instruction
+
+#: Labels never used as the object of a proximity preference.
+NOT_PREFERENCE_OBJECTS = {"wall", "table", "floor"}
+#: Objects further apart than this (m; arm: 0.5 m) are not offered as a "between" pair.
+BETWEEN_MAX_GAP = 3.0
+BETWEEN_MAX_GAP_ARM = 0.5
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """An instruction and the shown candidate it describes."""
+
+    preference: Preference
+    instruction: str
+    truth: int                 # position of the true candidate among the shown ones
+    scores: tuple[float, ...]  # the preference's raw geometric score of every shown candidate
+    margin: float              # best minus runner-up
+
+    @property
+    def type(self) -> str:
+        return self.preference.type
+
+
+def candidate_preferences(problem: Problem) -> list[Preference]:
+    """Every preference of the vocabulary that applies to the problem's scene and task."""
+    scene = problem.scene
+    counts: dict[str, int] = {}
+    for o in scene.objects:
+        counts[o.label] = counts.get(o.label, 0) + 1
+    unique = [o for o in scene.objects if counts[o.label] == 1 and o.label not in NOT_PREFERENCE_OBJECTS]
+    arm = problem.task == "manipulation"
+    max_gap = BETWEEN_MAX_GAP_ARM if arm else BETWEEN_MAX_GAP
+    out: list[Preference] = []
+    for kind in VOCABULARY.values():
+        if (kind.manipulation_only and not arm) or (kind.navigation_only and arm):
+            continue
+        if kind.objects == 0:
+            out.append(Preference(kind.name))
+        elif kind.objects == 1:
+            out += [Preference(kind.name, (o.label,)) for o in unique
+                    if kind.name != "not_over" or not o.obstacle or arm]
+        else:
+            for a, b in combinations(unique, 2):
+                if a.obstacle and b.obstacle and np.hypot(a.center[0] - b.center[0], a.center[1] - b.center[1]) <= max_gap:
+                    out.append(Preference(kind.name, (a.label, b.label)))
+    return out
+
+
+def clear_winner(pref: Preference, scores: np.ndarray, task: str) -> tuple[int, float] | None:
+    """(best position, margin) when the best beats the runner-up by the preference's margins."""
+    if len(scores) < 2:
+        return None
+    order = np.argsort(-scores, kind="stable")
+    best, second = scores[order[0]], scores[order[1]]
+    margin = float(best - second)
+    absolute = pref.entry.arm_margin if task == "manipulation" else pref.entry.margin
+    spread = float(scores.max() - scores.min())
+    if margin >= absolute and spread > 0 and margin >= pref.entry.relative_margin * spread:
+        return int(order[0]), margin
+    return None
+
+
+def annotate(problem: Problem, shown: Sequence[Candidate], *, seed: int = 0,
+             max_items: int | None = None, types: Iterable[str] = ("proximity", "style")) -> list[GroundTruth]:
+    """Ground-truth instructions for the shown candidates, in a seeded order (at most
+    ``max_items``; each preference kind at most once per problem, so a problem's items differ)."""
+    rng = np.random.default_rng(seed)
+    wanted = set(types)
+    ctxs = [context(problem, c) for c in shown]
+    found: list[GroundTruth] = []
+    for pref in candidate_preferences(problem):
+        if pref.type not in wanted:
+            continue
+        scores = np.array([pref.score(x) for x in ctxs])
+        win = clear_winner(pref, scores, problem.task)
+        if win is None:
+            continue
+        found.append(GroundTruth(pref, "", win[0], tuple(float(v) for v in scores), win[1]))
+    order = rng.permutation(len(found))
+    out: list[GroundTruth] = []
+    used_kinds: set[str] = set()
+    for i in order:
+        g = found[i]
+        if g.preference.kind in used_kinds:
+            continue
+        used_kinds.add(g.preference.kind)
+        text = write_instruction(g.preference, problem, rng)
+        out.append(GroundTruth(g.preference, text, g.truth, g.scores, g.margin))
+        if max_items is not None and len(out) >= max_items:
+            break
+    return out
+
+
+def colour_order(k: int, truth: int, target_position: int, rng: np.random.Generator) -> list[int]:
+    """A seeded order of the k shown candidates (which gets palette colour 0, 1, …) that puts
+    the true candidate at ``target_position``: cycling the target over a dataset spreads the
+    true colours evenly over palette positions, so "always answer red" scores 1/k."""
+    others = [i for i in range(k) if i != truth]
+    rng.shuffle(others)
+    others.insert(target_position % k, truth)
+    return others
+
+
+@dataclass(frozen=True)
+class HumanAnnotation:
+    problem_id: str
+    instruction: str
+    colour: str
+
+
+def load_human_annotations(path: str | Path) -> list[HumanAnnotation]:
+    """Reads annotations from CSV (header ``problem_id,instruction,colour``) or JSONL (one
+    object with those keys per line). Errors name the file, line and field."""
+    p = Path(path)
+    if p.suffix.lower() not in (".csv", ".jsonl"):
+        raise VlmplanError(f"annotations file {p} must be .csv or .jsonl")
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise VlmplanError(f"cannot read annotations file {p}: {e.strerror}") from None
+    rows: list[tuple[int, dict]] = []
+    if p.suffix.lower() == ".jsonl":
+        for n, line in enumerate(text.splitlines(), 1):
+            if line.strip():
+                try:
+                    rows.append((n, json.loads(line)))
+                except json.JSONDecodeError as e:
+                    raise VlmplanError(f"{p} line {n}: not valid JSON ({e.msg})") from None
+    else:
+        rows = [(n, r) for n, r in enumerate(csv.DictReader(text.splitlines()), 2)]
+    out = []
+    for n, row in rows:
+        if not isinstance(row, dict):
+            raise VlmplanError(f"{p} line {n}: expected an object with problem_id, instruction, colour")
+        for key in ("problem_id", "instruction", "colour"):
+            if not isinstance(row.get(key), str) or not row[key].strip():
+                raise VlmplanError(f"{p} line {n}: field '{key}' is missing or empty")
+        out.append(HumanAnnotation(row["problem_id"].strip(), row["instruction"].strip(), row["colour"].strip().lower()))
+    return out

@@ -1,0 +1,62 @@
+"""Automatic ground truth: every kept instruction has a unique best candidate by its margin, the
+instruction parses back to its preference, colour positions can be balanced, and human
+annotation files are read with clear errors."""
+
+import numpy as np
+import pytest
+
+import vlmplan
+from vlmplan.annotate import annotate, clear_winner, colour_order, load_human_annotations
+from vlmplan.preferences import Preference, context, parse
+
+
+@pytest.fixture(scope="module")
+def shown_flat():
+    p = vlmplan.scenes.problem("two_room_flat/sofa_to_bed")
+    return p, list(vlmplan.cluster(vlmplan.sample(p, 50, seed=0), k=6, seed=0))
+
+
+def test_every_item_has_a_unique_best_by_margin(shown_flat):
+    problem, shown = shown_flat
+    items = annotate(problem, shown, seed=0)
+    assert len(items) >= 3 and {g.type for g in items} == {"proximity", "style"}
+    ctxs = [context(problem, c) for c in shown]
+    for g in items:
+        scores = np.array([g.preference.score(x) for x in ctxs])  # recomputed independently
+        order = np.argsort(-scores)
+        assert order[0] == g.truth
+        entry = g.preference.entry
+        assert scores[order[0]] - scores[order[1]] >= entry.margin
+        assert scores[order[0]] - scores[order[1]] >= entry.relative_margin * (scores.max() - scores.min())
+        assert g.preference in parse(g.instruction, problem.scene), g.instruction
+    assert len({g.preference.kind for g in items}) == len(items)
+    assert annotate(problem, shown, seed=0) == items  # deterministic
+    assert len(annotate(problem, shown, seed=0, max_items=2)) == 2
+
+
+def test_ties_are_not_ground_truth():
+    pref = Preference("shortest")
+    assert clear_winner(pref, np.array([-8.0, -8.1, -12.0]), "navigation") is None   # 0.1 m apart
+    assert clear_winner(pref, np.array([-8.0, -9.5, -12.0]), "navigation") == (0, pytest.approx(1.5))
+
+
+def test_colour_order_puts_the_truth_where_asked_and_balances():
+    rng = np.random.default_rng(0)
+    positions = []
+    for item in range(60):
+        order = colour_order(6, truth=item % 4, target_position=item % 6, rng=rng)
+        assert sorted(order) == list(range(6))
+        positions.append(order.index(item % 4))
+    assert np.bincount(positions, minlength=6).tolist() == [10] * 6
+
+
+def test_human_annotations(tmp_path):
+    csv_file = tmp_path / "a.csv"
+    csv_file.write_text("problem_id,instruction,colour\np1,Stay away from the lamp,Red\n")
+    assert load_human_annotations(csv_file)[0].colour == "red"
+    jl = tmp_path / "a.jsonl"
+    jl.write_text('{"problem_id": "p1", "instruction": "go straight", "colour": "blue"}\n{"problem_id": "p2"}\n')
+    with pytest.raises(vlmplan.VlmplanError, match="line 2: field 'instruction'"):
+        load_human_annotations(jl)
+    with pytest.raises(vlmplan.VlmplanError, match="must be .csv or .jsonl"):
+        load_human_annotations(tmp_path / "a.txt")
