@@ -5,6 +5,8 @@
 layout (single image from the perspective and top cameras, one image per trail, the screenshot
 gallery) and writes the PNGs, a top-down map of all candidates (``candidates.png``), the paths
 (``candidates.npz``) and a JSON summary (``candidates.json``) to an output folder.
+``vlmplan select --instruction "..."`` does the same and then scores the shown candidates against
+the instruction (``--scorer geometric``, offline, or ``random``) and writes the chosen path's image.
 ``vlmplan problems`` lists the built-in problems.
 """
 
@@ -110,6 +112,46 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_select(args: argparse.Namespace) -> int:
+    from PIL import ImageDraw
+
+    from .render import Renderer, save_images
+    from .scoring import get_scorer
+
+    problem = _problem_from_args(args)
+    scorer = get_scorer(args.scorer)
+    candidates = sample(problem, n=args.n, seed=args.seed, threads=args.threads, time_limit=args.time_limit)
+    clusters = cluster(candidates, k=args.k, seed=args.seed)
+    out = Path(args.out)
+    with Renderer(problem) as r:
+        palette = r.trail_colors(clusters.k)
+        colours = [name for name, _ in palette]
+        answer = scorer.answer(problem, list(clusters), colours, args.instruction)
+        print(f"instruction: {args.instruction}")
+        print(f"scorer {scorer.name}" + (f" read: {', '.join(answer.preferences)}" if answer.preferences else ""))
+        print(answer.text)
+        view = r.camera("perspective", args.width, args.height, list(clusters))  # one view for both images
+        images = r.render(clusters, "single", camera=view)
+        paths = save_images(images, out, prefix="candidates_single")
+        if answer.best is None:
+            for path in paths:
+                print(f"wrote {path}")
+            return 3
+        chosen = colours.index(answer.best)
+        marked = r.render([clusters[chosen]], "single", camera=view, colors=[palette[chosen]])[0]
+        draw = ImageDraw.Draw(marked)
+        label = f"chosen: {answer.best} ({answer.scores[answer.best]:.0f}/100) - {args.instruction}"
+        draw.rectangle([0, marked.height - 22, marked.width, marked.height], fill=(255, 255, 255))
+        draw.text((6, marked.height - 17), label[:110], fill=palette[chosen][1])
+        paths += save_images([marked], out, prefix="choice")
+    c = clusters[chosen]
+    print(f"chosen: {answer.best} = {c.planner}:{c.cost_name} run {c.index}, length {c.length:.2f}")
+    np.save(out / "choice_path.npy", c.path)
+    for path in paths + [out / "choice_path.npy"]:
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_problems(args: argparse.Namespace) -> int:
     for name in scenes.problem_names():
         p = scenes.problem(name)
@@ -136,6 +178,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-images", action="store_true", help="skip rendering (plan and cluster only)")
     p.add_argument("--out", default="vlmplan-out", help="output folder (default ./vlmplan-out)")
     p.set_defaults(func=cmd_plan)
+    sel = sub.add_parser("select", help="plan, cluster, render, and choose the path that matches an instruction")
+    sel.add_argument("--instruction", required=True, help='e.g. "go to the bed, staying away from the lamp"')
+    sel.add_argument("--problem", default=scenes.DEFAULT_PROBLEM, help="built-in problem (see `vlmplan problems`)")
+    sel.add_argument("--scene-file", help="a scene JSON file (navigation) instead of a built-in problem")
+    sel.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"))
+    sel.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"))
+    sel.add_argument("--radius", type=float, default=0.3)
+    sel.add_argument("--scorer", default="geometric", help="geometric (default, offline) or random")
+    sel.add_argument("-n", type=int, default=50)
+    sel.add_argument("-k", type=int, default=6)
+    sel.add_argument("--seed", type=int, default=0)
+    sel.add_argument("--threads", type=int, default=None)
+    sel.add_argument("--time-limit", type=float, default=None)
+    sel.add_argument("--width", type=int, default=640)
+    sel.add_argument("--height", type=int, default=480)
+    sel.add_argument("--out", default="vlmplan-out")
+    sel.set_defaults(func=cmd_select)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)
     return parser
