@@ -66,7 +66,8 @@ def test_select_command_writes_the_choice(tmp_path, capsys):
                  "--width", "320", "--height", "240", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "read: zigzag" in out and "chosen:" in out
-    assert (tmp_path / "choice.png").exists() and (tmp_path / "candidates_single.png").exists()
+    assert (tmp_path / "choice.png").exists() and (tmp_path / "single_perspective.png").exists()
+    assert (tmp_path / "gallery.png").exists() and (tmp_path / "choice.json").exists()
     chosen = np.load(tmp_path / "choice_path.npy")
     assert chosen.shape[1] == 2
     assert main(["select", "--instruction", "dance", "-n", "8", "-k", "2", "--out", str(tmp_path / "x")]) == 3

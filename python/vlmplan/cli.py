@@ -75,24 +75,24 @@ def _write_outputs(problem: Problem, candidates, clusters: Clusters, colors: lis
     return written
 
 
-def _render_layouts(problem: Problem, clusters: Clusters, out: Path, width: int, height: int) -> tuple[list[Path], list[str]]:
-    from .render import Renderer, save_images
+def _render_layouts(r, clusters: Clusters, out: Path, width: int, height: int) -> list[Path]:
+    """Every layout of the shown candidates, written as PNGs (``r`` is a vlmplan.render.Renderer)."""
+    from .render import save_images
 
     paths: list[Path] = []
-    with Renderer(problem) as r:
-        colors = [name for name, _ in r.trail_colors(clusters.k)]
-        paths += save_images(r.render(clusters, "single", camera="perspective", width=width, height=height),
-                             out, prefix="single_perspective")
-        paths += save_images(r.render(clusters, "single", camera="top", width=width, height=height),
-                             out, prefix="single_top")
-        paths += save_images(r.render(clusters, "multi", camera="perspective", width=width, height=height),
-                             out, prefix="multi")
-        paths += save_images(r.render(clusters, "gallery"), out, prefix="gallery")
-    return paths, colors
+    paths += save_images(r.render(clusters, "single", camera="perspective", width=width, height=height),
+                         out, prefix="single_perspective")
+    paths += save_images(r.render(clusters, "single", camera="top", width=width, height=height),
+                         out, prefix="single_top")
+    paths += save_images(r.render(clusters, "multi", camera="perspective", width=width, height=height),
+                         out, prefix="multi")
+    paths += save_images(r.render(clusters, "gallery"), out, prefix="gallery")
+    return paths
 
 
-def cmd_plan(args: argparse.Namespace) -> int:
-    problem = _problem_from_args(args)
+def _plan_and_render(args: argparse.Namespace, problem: Problem, r) -> tuple:
+    """The main job's common part: plan, cluster, print, render every layout (unless
+    ``--no-images``), write the outputs. Returns (candidates, clusters, colours, written paths)."""
     candidates = sample(problem, n=args.n, seed=args.seed, threads=args.threads, time_limit=args.time_limit)
     name = args.problem if args.scene_file is None else f"{args.scene_file}"
     print(f"{problem.task} problem {name}: start {tuple(round(v, 3) for v in problem.start)} → "
@@ -101,13 +101,26 @@ def cmd_plan(args: argparse.Namespace) -> int:
     clusters = cluster(candidates, k=args.k, seed=args.seed)
     out = Path(args.out)
     images: list[Path] = []
-    colors = [f"trail_{i}" for i in range(clusters.k)]
-    if not args.no_images:
-        images, colors = _render_layouts(problem, clusters, out, args.width, args.height)
+    colours = [f"trail_{i}" for i in range(clusters.k)]
+    if r is not None:
+        colours = [name for name, _ in r.trail_colors(clusters.k)]
+        images = _render_layouts(r, clusters, out, args.width, args.height)
     print(f"{clusters.k} clusters shown: " + ", ".join(
-        f"{color} = {c.planner}:{c.cost_name} run {c.index} (stands for {n})"
-        for color, c, n in zip(colors, clusters, clusters.sizes)))
-    for path in images + _write_outputs(problem, candidates, clusters, colors, out):
+        f"{colour} = {c.planner}:{c.cost_name} run {c.index} (stands for {n})"
+        for colour, c, n in zip(colours, clusters, clusters.sizes)))
+    return candidates, clusters, colours, images + _write_outputs(problem, candidates, clusters, colours, out)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from .render import Renderer
+
+    problem = _problem_from_args(args)
+    if args.no_images:
+        written = _plan_and_render(args, problem, None)[3]
+    else:
+        with Renderer(problem) as r:
+            written = _plan_and_render(args, problem, r)[3]
+    for path in written:
         print(f"wrote {path}")
     return 0
 
@@ -120,34 +133,33 @@ def cmd_select(args: argparse.Namespace) -> int:
 
     problem = _problem_from_args(args)
     scorer = get_scorer(args.scorer)
-    candidates = sample(problem, n=args.n, seed=args.seed, threads=args.threads, time_limit=args.time_limit)
-    clusters = cluster(candidates, k=args.k, seed=args.seed)
     out = Path(args.out)
     with Renderer(problem) as r:
+        _, clusters, colours, written = _plan_and_render(args, problem, r)
         palette = r.trail_colors(clusters.k)
-        colours = [name for name, _ in palette]
         answer = scorer.answer(problem, list(clusters), colours, args.instruction)
         print(f"instruction: {args.instruction}")
         print(f"scorer {scorer.name}" + (f" read: {', '.join(answer.preferences)}" if answer.preferences else ""))
         print(answer.text)
-        view = r.camera("perspective", args.width, args.height, list(clusters))  # one view for both images
-        images = r.render(clusters, "single", camera=view)
-        paths = save_images(images, out, prefix="candidates_single")
         if answer.best is None:
-            for path in paths:
+            for path in written:
                 print(f"wrote {path}")
             return 3
         chosen = colours.index(answer.best)
+        view = r.camera("perspective", args.width, args.height, list(clusters))  # the single image's view
         marked = r.render([clusters[chosen]], "single", camera=view, colors=[palette[chosen]])[0]
         draw = ImageDraw.Draw(marked)
         label = f"chosen: {answer.best} ({answer.scores[answer.best]:.0f}/100) - {args.instruction}"
         draw.rectangle([0, marked.height - 22, marked.width, marked.height], fill=(255, 255, 255))
         draw.text((6, marked.height - 17), label[:110], fill=palette[chosen][1])
-        paths += save_images([marked], out, prefix="choice")
+        written += save_images([marked], out, prefix="choice")
     c = clusters[chosen]
     print(f"chosen: {answer.best} = {c.planner}:{c.cost_name} run {c.index}, length {c.length:.2f}")
     np.save(out / "choice_path.npy", c.path)
-    for path in paths + [out / "choice_path.npy"]:
+    (out / "choice.json").write_text(json.dumps({
+        "instruction": args.instruction, "scorer": scorer.name, "preferences": list(answer.preferences),
+        "scores": answer.scores, "chosen_colour": answer.best, "chosen_run": c.index}, indent=2))
+    for path in written + [out / "choice_path.npy", out / "choice.json"]:
         print(f"wrote {path}")
     return 0
 
@@ -194,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     sel.add_argument("--width", type=int, default=640)
     sel.add_argument("--height", type=int, default=480)
     sel.add_argument("--out", default="vlmplan-out")
-    sel.set_defaults(func=cmd_select)
+    sel.set_defaults(func=cmd_select, no_images=False)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)
     return parser
