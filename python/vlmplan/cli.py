@@ -207,6 +207,9 @@ def build_parser() -> argparse.ArgumentParser:
     sel.add_argument("--height", type=int, default=480)
     sel.add_argument("--out", default="vlmplan-out")
     sel.set_defaults(func=cmd_select, no_images=False)
+    from .dataset import add_cli as _add_dataset_cli
+
+    _add_dataset_cli(sub)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)
     return parser

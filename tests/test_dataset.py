@@ -1,0 +1,219 @@
+"""Dataset regeneration (`vlmplan.dataset`): composition, balanced true colours, determinism across
+executors, resume after a kill, human annotations and config errors — on a tiny config."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from vlmplan import VlmplanError
+from vlmplan.dataset import DEFAULT_CONFIG, DatasetConfig, DatasetConfigError, build, load_manifest
+
+#: Every layout, at small sizes; 14 navigation + 9 manipulation items (≈ 9 problems).
+TINY = {
+    "name": "tiny", "seed": 3, "n_candidates": 24, "k": 6,
+    "quotas": {"navigation": {"proximity": 9, "style": 5}, "manipulation": {"proximity": 5, "style": 4}},
+    "max_items_per_problem": 3,
+    "layouts": ["single", "single_top", "multi", "gallery"],
+    "width": 128, "height": 96, "gallery_width": 256, "gallery_frames": 2,
+}
+
+
+def _write_config(path: Path, cfg: dict) -> Path:
+    path.write_text(json.dumps(cfg))
+    return path
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes()
+            for p in sorted((root / "images").rglob("*.png"))}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The tiny dataset built once, uninterrupted, on 2 worker processes."""
+    out = tmp_path_factory.mktemp("tiny")
+    manifest = build(TINY, out, executor="process", workers=2, progress=False)
+    return out, manifest
+
+
+def test_composition_and_schema(tiny):
+    out, manifest = tiny
+    items = load_manifest(manifest)
+    comp = Counter((i["task"], i["preference_type"]) for i in items)
+    assert comp == {("navigation", "proximity"): 9, ("navigation", "style"): 5,
+                    ("manipulation", "proximity"): 5, ("manipulation", "style"): 4}
+    per_problem = Counter(i["problem_key"] for i in items)
+    assert max(per_problem.values()) <= TINY["max_items_per_problem"]
+    assert len({i["id"] for i in items}) == len(items)
+    for i in items:
+        assert i["colours"][i["truth_position"]] == i["truth_colour"]
+        assert len(i["colours"]) == len(i["candidates"]) == len(i["scores"]) == 6
+        best = max(range(6), key=lambda p: i["scores"][p])
+        assert best == i["truth_position"]  # the scores are in colour order too
+        imgs = i["images"]
+        assert len(imgs["multi"]) == 6
+        for rel in [imgs["single"], imgs["single_top"], imgs["gallery"], *imgs["multi"]]:
+            assert (out / rel).is_file()
+    assert (out / "manifest.parquet").exists() or pytest.importorskip("pyarrow") is None
+
+
+def test_true_colour_positions_are_balanced(tiny):
+    items = load_manifest(tiny[1])
+    for task in ("navigation", "manipulation"):
+        counts = Counter(i["truth_position"] for i in items if i["task"] == task)
+        per_pos = [counts.get(p, 0) for p in range(6)]
+        assert max(per_pos) - min(per_pos) <= 1, (task, per_pos)
+
+
+def test_manifest_loads_with_datasets(tiny):
+    datasets = pytest.importorskip("datasets")
+    ds = datasets.load_dataset("json", data_files=str(tiny[1]))["train"]
+    assert ds.num_rows == len(load_manifest(tiny[1]))
+    assert set(ds[0]["images"]) == {"single", "single_top", "multi", "gallery"}
+    if (tiny[0] / "manifest.parquet").exists():
+        pq = datasets.load_dataset("parquet", data_files=str(tiny[0] / "manifest.parquet"))["train"]
+        assert pq["instruction"] == ds["instruction"]
+
+
+def test_resume_after_kill_gives_the_same_dataset(tiny, tmp_path):
+    ref_out, ref_manifest = tiny
+    cfg = _write_config(tmp_path / "tiny.json", TINY)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "vlmplan.dataset", "build", "--config", str(cfg), "--out", str(out),
+                             "--executor", "serial", "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    items_dir = out / "records" / "items"
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if items_dir.is_dir() and len(list(items_dir.glob("*.json"))) >= 2:
+                break
+            time.sleep(0.02)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the build finished before it could be killed"
+    assert not (out / "manifest.jsonl").exists()
+    done_before = {p.name: p.stat().st_mtime_ns for p in items_dir.glob("*.json")}
+    manifest = build(cfg, out, executor="serial", progress=False)
+    stats = json.loads((out / "build_stats.json").read_text())
+    assert stats["reused_renders"] >= len(done_before) >= 2
+    for name, mtime in done_before.items():  # finished problems were not redone
+        assert (items_dir / name).stat().st_mtime_ns == mtime
+    assert manifest.read_bytes() == ref_manifest.read_bytes()
+    assert _files(out) == _files(ref_out)
+    # A finished build run again does nothing and writes the same manifest.
+    build(cfg, out, executor="serial", progress=False)
+    assert json.loads((out / "build_stats.json").read_text())["rendered"] == 0
+    assert manifest.read_bytes() == ref_manifest.read_bytes()
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_ray_executor_builds_the_same_dataset(tiny, tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        manifest = build(TINY, tmp_path, executor="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert manifest.read_bytes() == tiny[1].read_bytes()
+
+
+def test_human_annotations_override_and_extend(tmp_path):
+    cfg = {**TINY, "quotas": {"navigation": {"proximity": 2, "style": 1}}, "layouts": ["single"],
+           "problems": ["two_room_flat/sofa_to_bed"]}
+    plain = load_manifest(build(cfg, tmp_path / "plain", executor="serial", progress=False))
+    first = plain[0]
+    other = next(c for c in first["colours"] if c != first["truth_colour"])
+    ann = tmp_path / "human.jsonl"
+    ann.write_text(json.dumps({"problem_id": first["problem_id"], "instruction": first["instruction"], "colour": other})
+                   + "\n" + json.dumps({"problem_id": first["problem_id"], "instruction": "Take the blue one.",
+                                        "colour": first["colours"][1]}) + "\n")
+    cfg_path = _write_config(tmp_path / "cfg.json", {**cfg, "annotations": "human.jsonl"})
+    items = load_manifest(build(cfg_path, tmp_path / "human", executor="serial", progress=False))
+    assert len(items) == len(plain) + 1
+    assert items[0]["truth_colour"] == other and items[0]["source"] == "human"
+    assert items[0]["truth_position"] == first["colours"].index(other)
+    extra = items[-1]
+    assert extra["instruction"] == "Take the blue one." and extra["preference_type"] == "human"
+    assert extra["truth_position"] == 1 and extra["preference"] is None
+    ann.write_text(json.dumps({"problem_id": "nowhere@0", "instruction": "x", "colour": "red"}) + "\n")
+    with pytest.raises(VlmplanError, match="nowhere@0"):
+        build(cfg_path, tmp_path / "human2", executor="serial", progress=False)
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"colour_order": 1}, "colour_order"),
+    ({"k": 1}, "'k'"),
+    ({"k": 60}, "'k'"),
+    ({"seed": -1}, "'seed'"),
+    ({"seed": "zero"}, "'seed'"),
+    ({"quotas": {"navigation": {"proximity": 2, "shape": 3}}}, "quotas.navigation"),
+    ({"quotas": {"flying": {"style": 3}}}, "flying"),
+    ({"quotas": {"navigation": {"style": -3}}}, "quotas.navigation.style"),
+    ({"quotas": {"navigation": {"style": 0}}}, "'quotas'"),
+    ({"layouts": ["single", "panorama"]}, "panorama"),
+    ({"layouts": []}, "'layouts'"),
+    ({"problems": ["two_room_flat/nowhere"]}, "two_room_flat/nowhere"),
+    ({"jitter": {"position": -0.1}}, "jitter.position"),
+    ({"jitter": {"yaw": 0.1}}, "yaw"),
+    ({"width": 0}, "'width'"),
+    ({"max_items_per_problem": 0}, "max_items_per_problem"),
+])
+def test_bad_configs_name_the_field(change, field):
+    with pytest.raises(DatasetConfigError, match=field.replace(".", r"\.")):
+        DatasetConfig.from_dict({**DEFAULT_CONFIG, **change})
+
+
+def test_bad_config_files_and_dirs(tmp_path):
+    with pytest.raises(DatasetConfigError, match="cannot read"):
+        DatasetConfig.from_file(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"seed": 1,}')
+    with pytest.raises(DatasetConfigError, match="not valid JSON"):
+        DatasetConfig.from_file(bad)
+    bad.write_text("[1, 2]")
+    with pytest.raises(DatasetConfigError, match="JSON object"):
+        DatasetConfig.from_file(bad)
+    arm_only = {**TINY, "problems": ["panda_desk/mug_to_book"]}
+    with pytest.raises(DatasetConfigError, match="no navigation problem"):
+        build(arm_only, tmp_path / "x", executor="serial", progress=False)
+    with pytest.raises(VlmplanError, match="max_problems"):
+        build({**TINY, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},
+              tmp_path / "y", executor="serial", progress=False)
+    with pytest.raises(VlmplanError, match="another config"):
+        build({**TINY, "seed": 4, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},
+              tmp_path / "y", executor="serial", progress=False)
+    with pytest.raises(VlmplanError, match="executor"):
+        build(TINY, tmp_path / "z", executor="threads")
+
+
+def test_default_config_composition():
+    cfg = DatasetConfig.default()
+    assert cfg.quota("navigation") == {"proximity": 90, "style": 36}
+    assert cfg.quota("manipulation") == {"proximity": 258, "style": 174}
+    assert DatasetConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_cli_registration(tmp_path, capsys):
+    import argparse
+
+    from vlmplan.dataset import add_cli
+    parser = argparse.ArgumentParser()
+    add_cli(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["dataset", "build", "--out", str(tmp_path), "--executor", "serial", "--workers", "1"])
+    assert args.config is None and args.executor == "serial" and args.workers == 1 and callable(args.func)
+    bad = _write_config(tmp_path / "bad.json", {"sed": 1})
+    args = parser.parse_args(["dataset", "build", "--config", str(bad), "--out", str(tmp_path / "o")])
+    assert args.func(args) == 2
+    assert "unknown config field(s) ['sed']" in capsys.readouterr().err
