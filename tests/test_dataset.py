@@ -4,6 +4,7 @@ executors, resume after a kill, human annotations and config errors — on a tin
 from __future__ import annotations
 
 import json
+import numpy as np
 import os
 import signal
 import subprocess
@@ -217,3 +218,32 @@ def test_cli_registration(tmp_path, capsys):
     args = parser.parse_args(["dataset", "build", "--config", str(bad), "--out", str(tmp_path / "o")])
     assert args.func(args) == 2
     assert "unknown config field(s) ['sed']" in capsys.readouterr().err
+
+
+def test_geometric_is_consistent_and_random_is_chance_on_a_built_dataset(tiny):
+    """On generated data geometric must score 100% (it shares the ground truth's scores: a
+    consistency check of the build, not a result) and random about 1/k."""
+    from vlmplan.dataset import _problem_from_record
+    from vlmplan.planning import Candidate
+    from vlmplan.scoring import GeometricScorer, RandomScorer
+
+    out, manifest = tiny
+    items = load_manifest(manifest)
+    geo, rnd = GeometricScorer(), RandomScorer(seed=1)
+    geo_hits = rnd_hits = 0
+    for item in items:
+        plan_rec = json.loads((out / "records" / "plan" / f"{item['problem_key']}.json").read_text())
+        problem = _problem_from_record(plan_rec)
+        by_run = {s["run"]: s for s in plan_rec["shown"]}
+        cands = []
+        for c in item["candidates"]:
+            path = np.asarray(by_run[c["run"]]["path"], dtype=float)
+            ee = problem.world.end_effector_path(path) if problem.task == "manipulation" else None
+            cands.append(Candidate(c["run"], path, c["planner"], c["cost"], int(c["seed"]), c["length"], 0.0, 0,
+                                   c["planner_cost"], ee))
+        a = geo.answer(problem, cands, item["colours"], item["instruction"])
+        geo_hits += a.best == item["truth_colour"]
+        rnd_hits += sum(rnd.answer(problem, cands, item["colours"], item["instruction"]).best == item["truth_colour"]
+                        for _ in range(30))
+    assert geo_hits == len(items)
+    assert abs(rnd_hits / (30 * len(items)) - 1 / 6) < 0.05

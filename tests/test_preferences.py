@@ -85,7 +85,7 @@ def test_written_instructions_parse_back(kind):
     for _ in range(8):
         text = write_instruction(Preference(kind, objs), PROBLEM, rng)
         parsed = parse(text, SCENE)
-        assert Preference(kind, objs) in parsed, (text, parsed)
+        assert parsed == [Preference(kind, objs)], (text, parsed)  # exactly that one preference
 
 
 def test_goal_is_named_by_its_nearest_object():

@@ -159,7 +159,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             "curved", STYLE, 0,
             # an arc keeps turning one way: its net turning is its whole turning
             lambda c, o: c.features["net_turning"] - 0.1 * (c.features["total_turning"] - c.features["net_turning"]),
-            ("{go} along a curved path", "{go} in a smooth arc"),
+            ("{go} along a curved path", "{go} in a wide arc"),
             (r"\bcurv", r"\barc\b"),
             margin=0.4, arm_margin=0.4,
         ),
