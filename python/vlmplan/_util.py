@@ -43,3 +43,20 @@ def quiet_output(*fds: int) -> Iterator[None]:
     finally:
         for copy in saved:
             os.close(copy)
+
+
+def read_json_file(path, what: str, error: type[Exception]):
+    """Parses a JSON file; a missing/unreadable file or bad JSON raises ``error`` with a message
+    naming ``what`` ("scene file"), the path and, for bad JSON, the line."""
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise error(f"cannot read {what} {p}: {e.strerror}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise error(f"{what} {p} is not valid JSON (line {e.lineno}: {e.msg})") from None

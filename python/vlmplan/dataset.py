@@ -227,15 +227,10 @@ class DatasetConfig:
 
     @classmethod
     def from_file(cls, path: str | Path) -> "DatasetConfig":
+        from ._util import read_json_file
+
         p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as e:
-            raise DatasetConfigError(f"cannot read dataset config {p}: {e.strerror}") from None
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise DatasetConfigError(f"dataset config {p} is not valid JSON (line {e.lineno}: {e.msg})") from None
+        d = read_json_file(p, "dataset config", DatasetConfigError)
         return cls.from_dict(d, base_dir=str(p.resolve().parent))
 
     def to_dict(self) -> dict[str, Any]:

@@ -15,11 +15,11 @@ collision world and PyBullet. ``names()`` lists the scenes, ``load(name)`` retur
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Callable
 
+from ._util import read_json_file
 from .errors import SceneError
 from .planning import ArmProblem, NavigationProblem, Problem
 from .scene import Box, Cylinder, Mesh, Scene, Sphere
@@ -593,14 +593,7 @@ def problem(name: str) -> Problem:
 def load_file(path: str | Path) -> Scene:
     """Reads a scene from a JSON file (``Scene.to_json`` writes the same schema)."""
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise SceneError(f"cannot read scene file {p}: {e.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise SceneError(f"scene file {p} is not valid JSON: {e}") from None
+    data = read_json_file(p, "scene file", SceneError)
     try:
         return Scene.from_dict(data)
     except SceneError as e:
