@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import VlmplanError
 from .planning import Candidate, Problem
-from .preferences import PROXIMITY, VOCABULARY, Preference, context, write_instruction
+from .preferences import VOCABULARY, Preference, context, write_instruction
 
 #: Labels never used as the object of a proximity preference.
 NOT_PREFERENCE_OBJECTS = {"wall", "table", "floor"}
