@@ -149,7 +149,8 @@ def cmd_select(args: argparse.Namespace) -> int:
         view = r.camera("perspective", args.width, args.height, list(clusters))  # the single image's view
         marked = r.render([clusters[chosen]], "single", camera=view, colors=[palette[chosen]])[0]
         draw = ImageDraw.Draw(marked)
-        label = f"chosen: {answer.best} ({answer.scores[answer.best]:.0f}/100) - {args.instruction}"
+        score = answer.scores.get(answer.best)
+        label = f"chosen: {answer.best}" + (f" ({score:.0f}/100)" if score is not None else "") + f" - {args.instruction}"
         draw.rectangle([0, marked.height - 22, marked.width, marked.height], fill=(255, 255, 255))
         draw.text((6, marked.height - 17), label[:110], fill=palette[chosen][1])
         written += save_images([marked], out, prefix="choice")
