@@ -1,0 +1,148 @@
+"""Query methods: which images and prompts a VLM gets for one instruction, and how its answers
+become one :class:`~vlmplan.scoring.Answer`.
+
+- ``single`` — one image with all trails and the study's prompt (``templates/single.txt``);
+- ``multi`` — one query per trail image; the per-image scores are compared;
+- ``context`` — first ask for a structured description of the image, then the single-image
+  question with that description as context;
+- ``gallery`` — the screenshot gallery (one row per trail); choose the row;
+- ``geometry`` (ours) — the single image plus a table of each trail's measured features.
+
+Templates are plain text files with ``{instruction}``, ``{colours}``, ``{colour}``,
+``{context}`` and ``{features}`` fields; pass ``templates_dir`` to use your own.
+A method is a sequence of *steps*; each step is a list of :class:`Request` (sent in parallel),
+and the next step may use the previous step's answers (``context``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from ..errors import SettingsError
+from ..scoring import Answer
+from .parse import parse_answer
+
+TEMPLATES_DIR = Path(__file__).with_name("templates")
+METHODS = ("single", "multi", "context", "gallery", "geometry")
+
+
+@dataclass(frozen=True)
+class Request:
+    """One VLM query: a text prompt and the images (PNG bytes) that go with it."""
+
+    prompt: str
+    images: tuple[bytes, ...]
+    role: str = "rate"  # "rate" or "describe"
+    colour: str | None = None  # multi: the one trail this image shows
+
+
+def load_template(name: str, templates_dir: str | Path | None = None) -> str:
+    path = Path(templates_dir or TEMPLATES_DIR) / f"{name}.txt"
+    try:
+        return path.read_text().strip()
+    except OSError as e:
+        raise SettingsError(f"cannot read prompt template {path}: {e.strerror}") from None
+
+
+def features_table(rows: Sequence[tuple[str, dict[str, Any]]]) -> str:
+    """A plain-text table, one line per colour: ``red: length 8.2 m, turning 95°, nearest lamp 0.4 m``."""
+    lines = []
+    for colour, f in rows:
+        parts = [f"{k} {v}" for k, v in f.items()]
+        lines.append(f"- {colour}: " + ", ".join(parts))
+    return "\n".join(lines)
+
+
+_SCORE = re.compile(r"score\s*[:=]?\s*(\d+(?:\.\d+)?)\s*(?:/\s*100|out of 100|%)?", re.I)
+_ANY = re.compile(r"(\d+(?:\.\d+)?)\s*(?:/\s*100|out of 100)", re.I)
+
+
+def single_score(text: str) -> float | None:
+    """The score of a one-trail answer ("Score: 85/100", "85 out of 100"); None when absent."""
+    m = list(_SCORE.finditer(text)) or list(_ANY.finditer(text))
+    if not m:
+        return None
+    v = float(m[-1].group(1))
+    return v if 0.0 <= v <= 100.0 else None
+
+
+@dataclass
+class QueryMethod:
+    """Builds the requests of one method and combines the answers."""
+
+    name: str
+    templates_dir: str | Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in METHODS:
+            raise SettingsError(f"unknown query method '{self.name}'; use one of {', '.join(METHODS)}")
+
+    def first_step(self, instruction: str, colours: Sequence[str], images: dict[str, Any],
+                   features: Sequence[tuple[str, dict[str, Any]]] | None = None) -> list[Request]:
+        """``images``: layout → PNG bytes ("single", "gallery") or list of PNG bytes ("multi")."""
+        t = lambda n: load_template(n, self.templates_dir)  # noqa: E731
+        cs = ", ".join(colours)
+        if self.name == "single":
+            return [Request(t("single").format(instruction=instruction, colours=cs), (_need(images, "single"),))]
+        if self.name == "multi":
+            multi = _need(images, "multi")
+            if len(multi) != len(colours):
+                raise SettingsError(f"multi needs one image per colour: {len(multi)} images, {len(colours)} colours")
+            return [Request(t("multi").format(instruction=instruction, colour=c, colours=cs), (img,), colour=c)
+                    for c, img in zip(colours, multi)]
+        if self.name == "context":
+            return [Request(t("context").format(colours=cs), (_need(images, "single"),), role="describe")]
+        if self.name == "gallery":
+            return [Request(t("gallery").format(instruction=instruction, colours=cs), (_need(images, "gallery"),))]
+        if features is None:
+            raise SettingsError("the geometry method needs the trails' measured features")
+        return [Request(t("geometry").format(instruction=instruction, colours=cs, features=features_table(features)),
+                        (_need(images, "single"),))]
+
+    def next_step(self, instruction: str, colours: Sequence[str], images: dict[str, Any],
+                  previous: Sequence[str]) -> list[Request]:
+        """The second step's requests (``context`` only; empty for the other methods)."""
+        if self.name != "context":
+            return []
+        prompt = load_template("context_rate", self.templates_dir).format(
+            instruction=instruction, colours=", ".join(colours), context=previous[0].strip())
+        return [Request(prompt, (_need(images, "single"),))]
+
+    def combine(self, colours: Sequence[str], requests: Sequence[Request], texts: Sequence[str]) -> Answer:
+        """One answer from the final step's texts."""
+        if self.name == "multi":
+            scores = {r.colour: single_score(text) for r, text in zip(requests, texts)}
+            got = {c: s for c, s in scores.items() if s is not None and c is not None}
+            if not got:
+                return Answer({}, None, understood=False, message="no score in any of the per-image answers")
+            top = max(got.values())
+            best = [c for c, s in got.items() if s == top]
+            if len(best) != 1:
+                return Answer(got, None, understood=False, message=f"a tie between {', '.join(best)}")
+            return Answer(got, best[0])
+        return parse_answer(texts[-1], list(colours)).to_answer()
+
+
+def _need(images: dict[str, Any], layout: str) -> Any:
+    if images.get(layout) is None:
+        raise SettingsError(f"this query method needs the '{layout}' image(s)")
+    return images[layout]
+
+
+def run_method(method: QueryMethod, instruction: str, colours: Sequence[str], images: dict[str, Any],
+               send: Callable[[list[Request]], list[str]],
+               features: Sequence[tuple[str, dict[str, Any]]] | None = None) -> tuple[Answer, list[Request]]:
+    """Runs a method's steps with ``send`` (requests → answer texts, e.g. a VLM client's batch
+    call) and returns the combined answer and every request sent."""
+    sent: list[Request] = []
+    requests = method.first_step(instruction, colours, images, features)
+    texts = send(requests)
+    sent += requests
+    follow = method.next_step(instruction, colours, images, texts)
+    if follow:
+        requests, texts = follow, send(follow)
+        sent += follow
+    return method.combine(colours, requests, texts), sent
