@@ -1,0 +1,138 @@
+"""A response cache for VLM queries: an embedded SQLite file, so a rerun pays for nothing twice.
+
+Keys are :func:`key_for` hashes of everything that decides an answer (model, prompting method,
+prompt, image bytes, sampling parameters); the API key and the server's address are not part of
+a key. Every :meth:`ResponseCache.put` is committed at once (SQLite in WAL mode), so a run killed
+at any moment loses no answer it had already received, and a rerun on the same file resumes.
+
+One connection is shared under a lock, so a cache may be used from several threads and from an
+event loop (each call is a short local transaction).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sqlite3
+import threading
+import time
+from dataclasses import dataclass
+from os import PathLike
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+#: Version of the key encoding; bump it when :func:`key_for` changes so old entries stop matching.
+KEY_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS responses (
+    key TEXT PRIMARY KEY,
+    model TEXT NOT NULL,
+    text TEXT NOT NULL,
+    prompt_tokens INTEGER NOT NULL,
+    completion_tokens INTEGER NOT NULL,
+    created REAL NOT NULL
+)
+"""
+
+
+def key_for(model: str, method: str, prompt: str, images: Sequence[bytes],
+            params: Mapping[str, Any]) -> str:
+    """The cache key (hex sha256) of one query: a canonical JSON encoding of the model, the
+    prompting ``method`` label, the prompt, the sha256 of each image (order matters) and
+    ``params`` (sorted keys; values must be JSON-encodable)."""
+    doc = {
+        "v": KEY_VERSION,
+        "model": str(model),
+        "method": str(method),
+        "prompt": str(prompt),
+        "images": [hashlib.sha256(bytes(b)).hexdigest() for b in images],
+        "params": params,
+    }
+    blob = json.dumps(doc, sort_keys=True, ensure_ascii=True, separators=(",", ":"),
+                      allow_nan=False)
+    return hashlib.sha256(blob.encode("ascii")).hexdigest()
+
+
+@dataclass(frozen=True)
+class CachedResponse:
+    """One stored answer."""
+
+    model: str
+    text: str
+    prompt_tokens: int
+    completion_tokens: int
+    created: float
+
+
+class ResponseCache:
+    """SQLite-backed store of VLM answers at ``path`` (created with its directory if missing).
+
+    Use as a context manager or call :meth:`close`. ``put`` accepts a
+    :class:`vlmplan.vlm.client.Completion` or anything with ``model``, ``text``,
+    ``prompt_tokens`` and ``completion_tokens`` attributes.
+    """
+
+    def __init__(self, path: str | PathLike[str]) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        # isolation_level=None: autocommit; each statement is its own committed transaction.
+        self._conn: sqlite3.Connection | None = sqlite3.connect(
+            str(self.path), check_same_thread=False, isolation_level=None, timeout=30.0)
+        try:
+            self._conn.execute("PRAGMA journal_mode=WAL")
+            self._conn.execute("PRAGMA synchronous=NORMAL")
+            self._conn.execute(_SCHEMA)
+        except BaseException:
+            self._conn.close()
+            self._conn = None
+            raise
+
+    def __repr__(self) -> str:
+        return f"ResponseCache({str(self.path)!r})"
+
+    def _connection(self) -> sqlite3.Connection:
+        if self._conn is None:
+            raise ValueError("the response cache is closed")
+        return self._conn
+
+    def get(self, key: str) -> CachedResponse | None:
+        """The stored answer for ``key``, or None."""
+        with self._lock:
+            row = self._connection().execute(
+                "SELECT model, text, prompt_tokens, completion_tokens, created FROM responses"
+                " WHERE key = ?", (key,)).fetchone()
+        return None if row is None else CachedResponse(*row)
+
+    def put(self, key: str, completion: Any) -> None:
+        """Store (or replace) the answer for ``key``; committed before this returns."""
+        with self._lock:
+            self._connection().execute(
+                "INSERT OR REPLACE INTO responses"
+                " (key, model, text, prompt_tokens, completion_tokens, created)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                (key, str(completion.model), str(completion.text),
+                 int(completion.prompt_tokens), int(completion.completion_tokens), time.time()))
+
+    def __contains__(self, key: object) -> bool:
+        with self._lock:
+            return self._connection().execute(
+                "SELECT 1 FROM responses WHERE key = ?", (key,)).fetchone() is not None
+
+    def __len__(self) -> int:
+        with self._lock:
+            return int(self._connection().execute("SELECT COUNT(*) FROM responses").fetchone()[0])
+
+    def close(self) -> None:
+        """Close the database (idempotent)."""
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
+
+    def __enter__(self) -> "ResponseCache":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

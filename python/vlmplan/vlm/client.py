@@ -1,0 +1,566 @@
+"""An OpenAI-compatible chat-completions client (``POST /v1/chat/completions``), the API that vLLM,
+SGLang, Ollama, LM Studio and OpenAI serve.
+
+* :class:`AsyncVLMClient` — one pooled ``httpx.AsyncClient``; :meth:`~AsyncVLMClient.complete_many`
+  keeps up to ``concurrency`` queries in flight. The transport is httpx-aiohttp's
+  ``AiohttpTransport`` when that package is installed (httpx's own async transport loses most of
+  its throughput at high concurrency), else httpx's default; pass ``transport=`` to override.
+  Proxies are not read from the environment (pass a transport that uses one).
+* :class:`VLMClient` — the same, synchronously, for scripts (an event loop in a private thread).
+* Requests use the configured temperature (0 by default) and ``max_tokens``; images go as base64
+  data URLs (PNG or JPEG, detected from their bytes); :attr:`Query.json_colours` adds a
+  ``response_format`` JSON schema that only admits the colours shown (vLLM and OpenAI honour it).
+* Retries: 408, 409, 429, 5xx, timeouts and connection errors are retried up to ``max_retries``
+  times with capped exponential backoff and full jitter; a ``Retry-After`` header (seconds or an
+  HTTP date) replaces the backoff, capped at ``backoff_cap``. Other 4xx and bad response bodies are
+  not retried. ``timeout`` bounds each attempt as a whole.
+* Errors: :meth:`AsyncVLMClient.complete` *raises* a :class:`VLMError` once retries are spent;
+  :meth:`AsyncVLMClient.complete_many` never raises for a single query — its result list holds the
+  :class:`VLMError` instance in that query's place (like ``asyncio.gather(return_exceptions=True)``).
+* The API key is read from the environment variable ``api_key_env`` when the client is built and is
+  sent as ``Authorization: Bearer``; it is never logged, shown in a repr, or part of a cache key.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import email.utils
+import json
+import logging
+import math
+import os
+import random
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Awaitable, Callable, Coroutine, Sequence, TypeVar
+
+import httpx
+
+from ..errors import VlmplanError
+from .cache import ResponseCache, key_for
+
+logger = logging.getLogger(__name__)
+
+#: Defaults of :class:`ClientConfig`.
+DEFAULT_API_KEY_ENV = "OPENAI_API_KEY"
+DEFAULT_TIMEOUT_S = 60.0
+DEFAULT_MAX_RETRIES = 5
+DEFAULT_BACKOFF_BASE_S = 0.5
+DEFAULT_BACKOFF_CAP_S = 20.0
+DEFAULT_CONCURRENCY = 16
+DEFAULT_MAX_TOKENS = 512
+DEFAULT_TEMPERATURE = 0.0
+#: Timeout of :meth:`AsyncVLMClient.health` (one attempt, no retries).
+HEALTH_TIMEOUT_S = 10.0
+#: HTTP statuses that are retried (besides every 5xx).
+RETRY_STATUSES = frozenset({408, 409, 429})
+#: The ``method`` part of cache keys for plain chat completions.
+DEFAULT_METHOD = "chat"
+
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+_JPEG_MAGIC = b"\xff\xd8\xff"
+_BODY_EXCERPT = 300
+
+
+# --------------------------------------------------------------------------------------- errors
+
+class VLMError(VlmplanError):
+    """A VLM request that failed (after its retries, for retryable failures)."""
+
+    #: Attempts made before giving up (0 when the query never went out).
+    attempts: int = 0
+
+
+class VLMQueryError(VLMError, ValueError):
+    """A query that cannot be sent (an image that is neither PNG nor JPEG, an empty colour list)."""
+
+
+class VLMHTTPError(VLMError):
+    """The server answered with an HTTP error status (:attr:`status`)."""
+
+    def __init__(self, message: str, status: int) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class VLMTimeout(VLMError, TimeoutError):
+    """An attempt took longer than the per-request timeout (or the connection timed out)."""
+
+
+class VLMBadResponse(VLMError, ValueError):
+    """A 2xx response whose body is not a chat completion: malformed or truncated JSON, no
+    choices, no message content."""
+
+
+# ---------------------------------------------------------------------------------- data types
+
+@dataclass(frozen=True)
+class ClientConfig:
+    """Where and how to query. ``api_key_env`` names the environment variable holding the key
+    (unset or empty: no ``Authorization`` header, as local servers need none)."""
+
+    base_url: str
+    model: str
+    api_key_env: str = DEFAULT_API_KEY_ENV
+    timeout: float = DEFAULT_TIMEOUT_S
+    max_retries: int = DEFAULT_MAX_RETRIES
+    backoff_base: float = DEFAULT_BACKOFF_BASE_S
+    backoff_cap: float = DEFAULT_BACKOFF_CAP_S
+    concurrency: int = DEFAULT_CONCURRENCY
+    max_tokens: int = DEFAULT_MAX_TOKENS
+    temperature: float = DEFAULT_TEMPERATURE
+
+    def __post_init__(self) -> None:
+        if not self.base_url:
+            raise ValueError("base_url is empty")
+        if not self.model:
+            raise ValueError("model is empty")
+        if not (self.timeout > 0 and math.isfinite(self.timeout)):
+            raise ValueError(f"timeout must be a positive number of seconds, got {self.timeout}")
+        if self.max_retries < 0:
+            raise ValueError(f"max_retries must be >= 0, got {self.max_retries}")
+        if self.backoff_base < 0 or self.backoff_cap < 0:
+            raise ValueError("backoff_base and backoff_cap must be >= 0")
+        if self.concurrency < 1:
+            raise ValueError(f"concurrency must be >= 1, got {self.concurrency}")
+        if self.max_tokens < 1:
+            raise ValueError(f"max_tokens must be >= 1, got {self.max_tokens}")
+
+    @property
+    def api_root(self) -> str:
+        """``base_url`` without a trailing ``/`` or ``/v1``; paths are joined as ``/v1/...``."""
+        root = self.base_url.rstrip("/")
+        return root[:-3] if root.endswith("/v1") else root
+
+
+def image_mime(data: bytes) -> str:
+    """``image/png`` or ``image/jpeg`` from the leading bytes; :class:`VLMQueryError` otherwise."""
+    if data.startswith(_PNG_MAGIC):
+        return "image/png"
+    if data.startswith(_JPEG_MAGIC):
+        return "image/jpeg"
+    raise VLMQueryError(f"an image must be PNG or JPEG bytes (starts with {bytes(data[:8])!r})")
+
+
+def colour_schema(colours: Sequence[str]) -> dict[str, Any]:
+    """The JSON schema of an answer that scores ``colours`` and names one of them as best."""
+    cs = [str(c) for c in colours]
+    return {
+        "type": "object",
+        "properties": {
+            "scores": {"type": "object", "properties": {c: {"type": "number"} for c in cs}},
+            "best": {"enum": cs},
+        },
+        "required": ["best"],
+    }
+
+
+@dataclass(frozen=True)
+class Query:
+    """One chat request: a user ``prompt`` with ``images`` (PNG or JPEG bytes, in order), an
+    optional ``system`` prompt, and ``json_colours`` to constrain the answer to JSON naming one of
+    those colours. ``method`` labels the prompting method in the cache key only."""
+
+    prompt: str
+    images: Sequence[bytes] = ()
+    system: str | None = None
+    json_colours: Sequence[str] | None = None
+    method: str = DEFAULT_METHOD
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "images", tuple(bytes(b) for b in self.images))
+        for b in self.images:
+            image_mime(b)
+        if self.json_colours is not None:
+            cs = tuple(str(c) for c in self.json_colours)
+            if not cs:
+                raise VLMQueryError("json_colours is empty")
+            object.__setattr__(self, "json_colours", cs)
+
+    def messages(self) -> list[dict[str, Any]]:
+        """The OpenAI ``messages`` list."""
+        out: list[dict[str, Any]] = []
+        if self.system is not None:
+            out.append({"role": "system", "content": self.system})
+        content: list[dict[str, Any]] = [{"type": "text", "text": self.prompt}]
+        for b in self.images:
+            url = f"data:{image_mime(b)};base64,{base64.b64encode(b).decode('ascii')}"
+            content.append({"type": "image_url", "image_url": {"url": url}})
+        out.append({"role": "user", "content": content})
+        return out
+
+    def response_format(self) -> dict[str, Any] | None:
+        if self.json_colours is None:
+            return None
+        return {"type": "json_schema",
+                "json_schema": {"name": "colour_scores", "schema": colour_schema(self.json_colours),
+                                "strict": False}}
+
+
+@dataclass(frozen=True)
+class Completion:
+    """A model's answer. ``latency_s`` is the wall time of the successful attempt (0 from the
+    cache); ``attempts`` counts the HTTP attempts made (0 from the cache)."""
+
+    text: str
+    prompt_tokens: int
+    completion_tokens: int
+    latency_s: float
+    attempts: int
+    cached: bool
+    model: str
+
+
+@dataclass
+class Usage:
+    """Running totals of one client. Tokens count answers received from the server (not cache
+    hits); ``requests`` counts HTTP attempts, ``retries`` the attempts after a first one."""
+
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    requests: int = 0
+    retries: int = 0
+    cache_hits: int = 0
+    completed: int = 0
+    failed: int = 0
+
+
+Result = Completion | VLMError
+T = TypeVar("T")
+
+
+def default_transport() -> httpx.AsyncBaseTransport:
+    """httpx-aiohttp's ``AiohttpTransport`` if installed, else ``httpx.AsyncHTTPTransport``."""
+    limits = httpx.Limits(max_connections=None, max_keepalive_connections=None)
+    try:
+        from httpx_aiohttp import AiohttpTransport
+    except ImportError:
+        return httpx.AsyncHTTPTransport(limits=limits, trust_env=False)
+    return AiohttpTransport(limits=limits, trust_env=False)
+
+
+def retry_after_seconds(value: str | None, now: float | None = None) -> float | None:
+    """A ``Retry-After`` header value (delta seconds or an HTTP date) in seconds from now, or None
+    when absent or unreadable. Never negative."""
+    if value is None:
+        return None
+    value = value.strip()
+    try:
+        secs = float(value)
+    except ValueError:
+        try:
+            when = email.utils.parsedate_to_datetime(value)
+        except (TypeError, ValueError, IndexError):
+            return None
+        if when is None:
+            return None
+        secs = when.timestamp() - (time.time() if now is None else now)
+    if not math.isfinite(secs):
+        return None
+    return max(0.0, secs)
+
+
+# ------------------------------------------------------------------------------------- client
+
+class AsyncVLMClient:
+    """An asynchronous OpenAI-compatible client; use ``async with``.
+
+    ``cache``: a :class:`ResponseCache` (not closed by the client). ``transport``: an
+    ``httpx.AsyncBaseTransport`` (default: :func:`default_transport`). ``rng``: the jitter source
+    (a seeded :class:`random.Random` makes backoff reproducible).
+    """
+
+    def __init__(self, config: ClientConfig, cache: ResponseCache | None = None,
+                 transport: httpx.AsyncBaseTransport | None = None,
+                 rng: random.Random | None = None) -> None:
+        self.config = config
+        self.cache = cache
+        self.usage = Usage()
+        self._rng = rng if rng is not None else random.Random()
+        key = os.environ.get(config.api_key_env) if config.api_key_env else None
+        headers = {"Accept": "application/json"}
+        if key:
+            headers["Authorization"] = f"Bearer {key}"
+        del key
+        self._http = httpx.AsyncClient(
+            base_url=config.api_root, headers=headers,
+            transport=transport if transport is not None else default_transport(),
+            timeout=httpx.Timeout(config.timeout), trust_env=False)
+        self._closed = False
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"AsyncVLMClient(base_url={c.base_url!r}, model={c.model!r}, "
+                f"api_key_env={c.api_key_env!r}, cache={self.cache!r})")
+
+    @property
+    def has_api_key(self) -> bool:
+        """Whether an API key was found in the environment."""
+        return "Authorization" in self._http.headers
+
+    async def aclose(self) -> None:
+        if not self._closed:
+            self._closed = True
+            await self._http.aclose()
+
+    async def __aenter__(self) -> "AsyncVLMClient":
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    # ---------------------------------------------------------------- health
+    async def health(self) -> list[str]:
+        """Check that the server answers ``GET /v1/models`` and serves the configured model;
+        return the served model ids. Raises :class:`VLMError` (or a subclass) with a clear
+        message otherwise. One attempt, at most :data:`HEALTH_TIMEOUT_S`."""
+        url = f"{self.config.api_root}/v1/models"
+        timeout = min(self.config.timeout, HEALTH_TIMEOUT_S)
+        try:
+            resp = await asyncio.wait_for(self._http.get("/v1/models", timeout=timeout), timeout)
+        except (asyncio.TimeoutError, httpx.TimeoutException) as e:
+            raise VLMTimeout(f"health check: {url} did not answer within {timeout:g} s") from e
+        except httpx.TransportError as e:
+            raise VLMError(f"health check: cannot reach {url}: {type(e).__name__}: {e}") from e
+        if resp.status_code != 200:
+            raise VLMHTTPError(f"health check: GET {url} answered HTTP {resp.status_code}: "
+                               f"{resp.text[:_BODY_EXCERPT]!r}", resp.status_code)
+        try:
+            ids = [str(m["id"]) for m in resp.json()["data"]]
+        except (ValueError, KeyError, TypeError) as e:
+            raise VLMBadResponse(f"health check: GET {url} is not an OpenAI model list: "
+                                 f"{resp.text[:_BODY_EXCERPT]!r}") from e
+        if self.config.model not in ids:
+            raise VLMError(f"health check: {url} does not serve model {self.config.model!r}; "
+                           f"it serves {ids}")
+        return ids
+
+    # ---------------------------------------------------------------- requests
+    def _params(self, query: Query) -> dict[str, Any]:
+        return {"system": query.system,
+                "json_colours": list(query.json_colours) if query.json_colours else None,
+                "temperature": self.config.temperature, "max_tokens": self.config.max_tokens}
+
+    def cache_key(self, query: Query) -> str:
+        """The :func:`~vlmplan.vlm.cache.key_for` key of ``query`` under this configuration."""
+        return key_for(self.config.model, query.method, query.prompt, query.images,
+                       self._params(query))
+
+    def request_body(self, query: Query) -> dict[str, Any]:
+        """The JSON body sent for ``query``."""
+        body: dict[str, Any] = {"model": self.config.model, "messages": query.messages(),
+                                "temperature": self.config.temperature,
+                                "max_tokens": self.config.max_tokens}
+        rf = query.response_format()
+        if rf is not None:
+            body["response_format"] = rf
+        return body
+
+    def _backoff(self, retry: int, retry_after: float | None) -> float:
+        cap = self.config.backoff_cap
+        if retry_after is not None:
+            return min(cap, retry_after)
+        return self._rng.uniform(0.0, min(cap, self.config.backoff_base * (2.0 ** retry)))
+
+    async def _attempt(self, body: bytes) -> Completion:
+        """One HTTP attempt; raises a VLMError. ``attempts`` is filled in by the caller."""
+        t0 = time.perf_counter()
+        timeout = self.config.timeout
+
+        async def go() -> tuple[httpx.Response, bytes]:
+            r = await self._http.post("/v1/chat/completions", content=body,
+                                      headers={"Content-Type": "application/json"})
+            return r, r.content
+
+        try:
+            resp, raw = await asyncio.wait_for(go(), timeout)
+        except (asyncio.TimeoutError, httpx.TimeoutException) as e:
+            raise VLMTimeout(f"no complete answer within {timeout:g} s") from e
+        except httpx.TransportError as e:
+            raise VLMError(f"connection failed: {type(e).__name__}: {e}") from e
+        latency = time.perf_counter() - t0
+        if resp.status_code >= 300:
+            err = VLMHTTPError(f"HTTP {resp.status_code} from {resp.request.url}: "
+                               f"{raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}",
+                               resp.status_code)
+            err.retry_after = retry_after_seconds(resp.headers.get("Retry-After"))  # type: ignore[attr-defined]
+            raise err
+        try:
+            doc = json.loads(raw)
+        except ValueError as e:
+            raise VLMBadResponse(f"the response body is not JSON (malformed or truncated): "
+                                 f"{raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}") from e
+        try:
+            choices = doc["choices"]
+            if not choices:
+                raise VLMBadResponse("the response has no choices")
+            text = choices[0]["message"]["content"]
+            if not isinstance(text, str):
+                raise VLMBadResponse(f"the message content is not a string: {text!r}")
+            usage = doc.get("usage") or {}
+            pt = int(usage.get("prompt_tokens") or 0)
+            ct = int(usage.get("completion_tokens") or 0)
+            model = str(doc.get("model") or self.config.model)
+        except VLMBadResponse:
+            raise
+        except (KeyError, IndexError, TypeError, ValueError, AttributeError) as e:
+            raise VLMBadResponse(f"not a chat completion: {raw[:_BODY_EXCERPT]!r}") from e
+        return Completion(text=text, prompt_tokens=pt, completion_tokens=ct, latency_s=latency,
+                          attempts=0, cached=False, model=model)
+
+    @staticmethod
+    def _retryable(err: VLMError) -> bool:
+        if isinstance(err, VLMHTTPError):
+            return err.status in RETRY_STATUSES or 500 <= err.status < 600
+        if isinstance(err, VLMBadResponse):
+            return False
+        return True  # timeouts and connection errors
+
+    async def complete(self, query: Query) -> Completion:
+        """Answer ``query`` (from the cache if it holds it); raises :class:`VLMError` once the
+        retries are spent (its ``attempts`` says how many were made)."""
+        if self._closed:
+            raise VLMError("the client is closed")
+        key = self.cache_key(query) if self.cache is not None else None
+        if key is not None:
+            hit = self.cache.get(key)  # type: ignore[union-attr]
+            if hit is not None:
+                self.usage.cache_hits += 1
+                self.usage.completed += 1
+                return Completion(text=hit.text, prompt_tokens=hit.prompt_tokens,
+                                  completion_tokens=hit.completion_tokens, latency_s=0.0,
+                                  attempts=0, cached=True, model=hit.model)
+        body = json.dumps(self.request_body(query), separators=(",", ":")).encode("utf-8")
+        attempts = 0
+        while True:
+            attempts += 1
+            self.usage.requests += 1
+            if attempts > 1:
+                self.usage.retries += 1
+            try:
+                done = await self._attempt(body)
+            except VLMError as err:
+                err.attempts = attempts
+                if attempts > self.config.max_retries or not self._retryable(err):
+                    self.usage.failed += 1
+                    raise
+                delay = self._backoff(attempts - 1, getattr(err, "retry_after", None))
+                logger.info("VLM attempt %d failed (%s); retrying in %.2f s", attempts, err, delay)
+                await asyncio.sleep(delay)
+                continue
+            done = Completion(text=done.text, prompt_tokens=done.prompt_tokens,
+                              completion_tokens=done.completion_tokens, latency_s=done.latency_s,
+                              attempts=attempts, cached=False, model=done.model)
+            self.usage.prompt_tokens += done.prompt_tokens
+            self.usage.completion_tokens += done.completion_tokens
+            self.usage.completed += 1
+            if key is not None:
+                self.cache.put(key, done)  # type: ignore[union-attr]
+            return done
+
+    async def complete_many(self, queries: Sequence[Query],
+                            on_result: Callable[[int, Result], Any] | None = None
+                            ) -> list[Result]:
+        """Answer ``queries`` with up to ``concurrency`` in flight; results in input order. A
+        query that fails is *returned* as its :class:`VLMError` (the batch never raises for one
+        query). ``on_result(index, result)`` is called as each finishes (an exception it raises
+        does propagate and cancels the rest)."""
+        sem = asyncio.Semaphore(self.config.concurrency)
+        results: list[Result | None] = [None] * len(queries)
+
+        async def one(i: int, q: Query) -> None:
+            async with sem:
+                try:
+                    r: Result = await self.complete(q)
+                except VLMError as err:
+                    r = err
+            results[i] = r
+            if on_result is not None:
+                on_result(i, r)
+
+        tasks = [asyncio.ensure_future(one(i, q)) for i, q in enumerate(queries)]
+        try:
+            await asyncio.gather(*tasks)
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+        return results  # type: ignore[return-value]
+
+
+class VLMClient:
+    """A synchronous wrapper of :class:`AsyncVLMClient` for scripts: an event loop runs in a
+    private daemon thread and keeps one pooled connection set across calls. Use ``with`` or call
+    :meth:`close`."""
+
+    def __init__(self, config: ClientConfig, cache: ResponseCache | None = None,
+                 transport: httpx.AsyncBaseTransport | None = None,
+                 rng: random.Random | None = None) -> None:
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="vlmplan-vlm-client",
+                                        daemon=True)
+        self._thread.start()
+        self._closed = False
+
+        async def make() -> AsyncVLMClient:
+            return AsyncVLMClient(config, cache=cache, transport=transport, rng=rng)
+
+        try:
+            self._client = self._run(make())
+        except BaseException:
+            self._stop_loop()
+            raise
+
+    def __repr__(self) -> str:
+        return "VLMClient(" + repr(self._client)[len("AsyncVLMClient("):]
+
+    @property
+    def config(self) -> ClientConfig:
+        return self._client.config
+
+    @property
+    def usage(self) -> Usage:
+        return self._client.usage
+
+    def _run(self, coro: Coroutine[Any, Any, T]) -> T:
+        return asyncio.run_coroutine_threadsafe(coro, self._loop).result()
+
+    def health(self) -> list[str]:
+        return self._run(self._client.health())
+
+    def complete(self, query: Query) -> Completion:
+        return self._run(self._client.complete(query))
+
+    def complete_many(self, queries: Sequence[Query],
+                      on_result: Callable[[int, Result], Any] | None = None) -> list[Result]:
+        """As :meth:`AsyncVLMClient.complete_many`; ``on_result`` runs in the client's thread."""
+        return self._run(self._client.complete_many(queries, on_result))
+
+    def _stop_loop(self) -> None:
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join()
+        self._loop.run_until_complete(self._loop.shutdown_asyncgens())
+        self._loop.close()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._run(self._client.aclose())
+        finally:
+            self._stop_loop()
+
+    def __enter__(self) -> "VLMClient":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["ClientConfig", "Query", "Completion", "Usage", "Result", "AsyncVLMClient", "VLMClient",
+           "VLMError", "VLMQueryError", "VLMHTTPError", "VLMTimeout", "VLMBadResponse",
+           "colour_schema", "image_mime", "retry_after_seconds", "default_transport",
+           "RETRY_STATUSES", "HEALTH_TIMEOUT_S"]
