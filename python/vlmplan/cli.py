@@ -211,6 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .dataset import add_cli as _add_dataset_cli
 
     _add_dataset_cli(sub)
+    from .evaluate import add_cli as _add_eval_cli
+
+    _add_eval_cli(sub)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)
     return parser

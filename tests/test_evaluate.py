@@ -1,0 +1,81 @@
+"""vlmplan eval over a built dataset: offline scorers, an OpenAI-compatible model served by a
+real HTTP server on 127.0.0.1, records, resume after a kill without paying twice."""
+
+import json
+
+import pytest
+
+from vlmplan.cli import main
+from vlmplan.dataset import build
+from vlmplan.evaluate import evaluate, summarize
+from vlm_server import Ok, VLMTestServer
+
+TINY = {
+    "name": "tiny-eval", "seed": 5, "n_candidates": 16, "k": 4,
+    "quotas": {"navigation": {"proximity": 3, "style": 2}, "manipulation": {"proximity": 2, "style": 1}},
+    "max_items_per_problem": 3, "layouts": ["single", "multi", "gallery"],
+    "width": 96, "height": 72, "gallery_width": 192, "gallery_frames": 2,
+}
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds")
+    build(TINY, out, executor="serial", progress=False)
+    return out
+
+
+def _rows(path):
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_offline_scorers(dataset, tmp_path):
+    geo = summarize(evaluate(dataset, tmp_path / "geo.jsonl", scorer="geometric", progress=False))
+    assert geo["items"] == 8 and geo["accuracy"] == 1.0  # consistency check: shares the truth's scores
+    rnd = summarize(evaluate(dataset, tmp_path / "rnd.jsonl", scorer="random", progress=False))
+    assert rnd["accuracy"] < 1.0 and rnd["parse_failure_rate"] == 0.0
+
+
+def test_model_over_http_records_tokens_and_resumes_from_cache(dataset, tmp_path):
+    out = tmp_path / "vlm.jsonl"
+    with VLMTestServer(default=Ok("Red: 90/100\nBlue: 10/100\nThe color with the highest score is red.",
+                                  prompt_tokens=700, completion_tokens=20)) as srv:
+        evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model,
+                 progress=False)
+        rows = _rows(out)
+        assert len(rows) == 8 and srv.chat_count == 8
+        assert all(r["best"] == "red" and r["prompt_tokens"] == 700 for r in rows)
+        assert sum(r["correct"] for r in rows) == sum(r["truth_colour"] == "red" for r in rows)
+        first = srv.requests[-1].body
+        assert first["temperature"] == 0 and first["messages"][-1]["content"][0]["type"] in ("text", "image_url")
+        # a kill after 3 items: the records file keeps 3 lines (one cut off); the rerun redoes the
+        # rest from the cache, so the server sees no new request
+        lines = out.read_text().splitlines()
+        out.write_text("\n".join(lines[:3]) + "\n" + lines[3][:20])
+        evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model,
+                 progress=False)
+        assert srv.chat_count == 8
+        again = _rows(out)  # every line parses again
+        assert sorted(r["id"] for r in again) == sorted(r["id"] for r in rows)
+        assert [r["best"] for r in again] == ["red"] * 8
+
+
+def test_multi_and_hallucination(dataset, tmp_path):
+    with VLMTestServer(default=Ok("It is violet. Score: 50/100")) as srv:
+        out = evaluate(dataset, tmp_path / "m.jsonl", scorer="openai", method="multi", base_url=srv.base_url,
+                       model=srv.model, progress=False, limit=2, max_image_tokens=16)
+        rows = _rows(out)
+        assert srv.chat_count == 2 * 4  # one query per trail image
+        assert all(not r["correct"] and r["best"] is None for r in rows)  # a 4-way tie is no answer
+    with VLMTestServer(default=Ok("The color with the highest score is violet.")) as srv:
+        rows = _rows(evaluate(dataset, tmp_path / "h.jsonl", scorer="openai", base_url=srv.base_url,
+                              model=srv.model, progress=False, limit=3))
+        assert all(r["hallucination"] and not r["correct"] for r in rows)
+
+
+def test_cli_and_errors(dataset, tmp_path, capsys):
+    assert main(["eval", "--dataset", str(dataset), "--out", str(tmp_path / "c.jsonl"), "--no-progress"]) == 0
+    assert "accuracy: 1.000" in capsys.readouterr().out
+    assert main(["eval", "--dataset", str(dataset), "--out", str(tmp_path / "d.jsonl"), "--scorer", "openai",
+                 "--no-progress"]) == 2
+    assert "needs --base-url and --model" in capsys.readouterr().err
