@@ -73,6 +73,21 @@ def test_multi_and_hallucination(dataset, tmp_path):
         assert all(r["hallucination"] and not r["correct"] for r in rows)
 
 
+def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
+    from vlmplan.dataset import load_manifest
+    from vlmplan.preferences import parse
+    from vlmplan.scenes import load
+
+    item = load_manifest(dataset)[0]  # limit=1 below evaluates this one
+    assert item["preference_type"] == "proximity"
+    obj = parse(item["instruction"], load(item["scene"]))[0].objects[0]
+    with VLMTestServer() as srv:
+        evaluate(dataset, tmp_path / "g.jsonl", scorer="openai", method="geometry", base_url=srv.base_url,
+                 model=srv.model, progress=False, limit=1)
+        text = json.dumps(srv.requests[-1].body)
+    assert f"clearance to {obj}" in text and "length" in text
+
+
 def test_cli_and_errors(dataset, tmp_path, capsys):
     assert main(["eval", "--dataset", str(dataset), "--out", str(tmp_path / "c.jsonl"), "--no-progress"]) == 0
     assert "accuracy: 1.000" in capsys.readouterr().out

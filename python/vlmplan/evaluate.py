@@ -67,18 +67,25 @@ def _png(path: Path, budget: tuple[str, int] | None) -> bytes:
     return buf.getvalue()
 
 
-def _features(problem: Any, cands: Sequence, colours: Sequence[str]) -> list[tuple[str, dict[str, str]]]:
-    """The geometry method's table: length, turning and the three nearest objects per trail."""
-    from .preferences import context
+def _features(problem: Any, cands: Sequence, colours: Sequence[str], instruction: str = "") -> list[tuple[str, dict[str, str]]]:
+    """The geometry method's table: length, turning, and the clearance to the objects the
+    instruction names (or, when it names none, to the three objects nearest each trail)."""
+    from .preferences import InstructionError, context, parse
 
-    unit = "m"
+    try:
+        named = [o for p in parse(instruction, problem.scene) for o in p.objects]
+    except InstructionError:
+        named = []
     rows = []
     for colour, c in zip(colours, cands):
         ctx = context(problem, c)
-        near = sorted((v["min"], k) for k, v in ctx.clearances.items() if not k.startswith("wall"))[:3]
-        f = {"length": f"{ctx.features['length']:.2f} {unit}",
+        f = {"length": f"{ctx.features['length']:.2f} m",
              "turning": f"{np.degrees(ctx.features['total_turning']):.0f} deg"}
-        f.update({f"clearance to {k}": f"{d:.2f} {unit}" for d, k in near})
+        if named:
+            f.update({f"clearance to {o}": f"{ctx.clearance(o):.2f} m" for o in dict.fromkeys(named)})
+        else:
+            near = sorted((v["min"], k) for k, v in ctx.clearances.items() if not k.startswith("wall"))[:3]
+            f.update({f"clearance to {k}": f"{d:.2f} m" for d, k in near})
         rows.append((colour, f))
     return rows
 
@@ -177,7 +184,7 @@ def _evaluate_item(ds: Path, item: dict, qmethod: Any, client: Any, offline: Any
         features = None
         if qmethod.name == "geometry":
             problem, cands = item_candidates(ds, item)
-            features = _features(problem, cands, colours)
+            features = _features(problem, cands, colours, item["instruction"])
         texts_all: list[str] = []
 
         def send(requests: list) -> list[str]:
