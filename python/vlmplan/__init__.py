@@ -33,6 +33,7 @@ from .planning import (
     sample,
 )
 from .scene import Box, Cylinder, Mesh, Scene, Sphere
+from .selection import Selection, select
 
 __all__ = [
     "__version__",
@@ -50,6 +51,8 @@ __all__ = [
     "check_path",
     "cluster",
     "Clusters",
+    "select",
+    "Selection",
     "Candidates",
     "Candidate",
     "FailedRun",

@@ -1,0 +1,419 @@
+"""Reports over evaluation runs: tables and plots comparing several runs side by side.
+
+``vlmplan report RUN [RUN ...] --out DIR [--dataset DIR]``
+
+Each RUN is a records file written by ``vlmplan eval`` (JSONL). Records are grouped by run label
+``f"{model}/{method}"`` (in the order first seen), so one file may hold several runs and several
+files may add to one run (an item id repeated within a label is counted once, the first time).
+
+Written to ``DIR``:
+
+- ``report.json``: every figure below, per run: accuracy overall and per method, preference type,
+  task and scene, each with its Wilson 95 % interval and the chance level; tokens per query;
+  hallucination and parse-failure rates; confusion matrices (with ``--dataset``);
+- ``report.csv``: one row per (run, breakdown, group) with n, correct, accuracy, interval, chance;
+- ``report.md``: the same as tables, with the plots linked;
+- PNG plots (matplotlib, Agg, fixed dpi, no timestamps or software tag, so reruns are byte-equal):
+  ``accuracy_method.png``, ``accuracy_preference_type.png``, ``accuracy_task.png``,
+  ``accuracy_scene.png``, ``tokens.png``, ``failures.png`` and, with ``--dataset``,
+  ``confusion.png`` (chosen vs true colour position, a k x k heatmap per run).
+
+The chance level of a group is the mean of ``1/k`` over its items, ``k`` the number of colours
+shown: from the dataset manifest when given, else the number of keys of the record's ``scores``,
+else 6. The scene of an item is the manifest's ``scene`` when a dataset is given, else the part
+of ``problem_id`` before the first ``/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from .errors import VlmplanError
+
+#: Default number of colours when neither the dataset nor the record's scores say.
+DEFAULT_K = 6
+#: Breakdowns of accuracy, in report order: (key in report.json, title).
+BREAKDOWNS = (("method", "method"), ("preference_type", "preference type"), ("task", "task"), ("scene", "scene"))
+REQUIRED = ("id", "problem_id", "task", "preference_type", "method", "model", "correct", "hallucination",
+            "parse_failure", "prompt_tokens", "completion_tokens")
+DPI = 100
+_PNG_META = {"Software": None}
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    r"""The Wilson score interval of a binomial proportion: ``k`` successes out of ``n`` trials.
+
+    With :math:`\hat p = k/n`,
+
+    .. math::
+
+        \text{centre} = \frac{\hat p + \frac{z^2}{2n}}{1 + \frac{z^2}{n}}, \qquad
+        \text{half-width} = \frac{z}{1 + \frac{z^2}{n}} \sqrt{\frac{\hat p (1 - \hat p)}{n} + \frac{z^2}{4n^2}},
+
+    and the interval is ``(centre - half-width, centre + half-width)``, clipped to [0, 1]
+    (``z = 1.96`` gives 95 %). Unlike the normal approximation it stays inside [0, 1] and is not
+    empty at ``k = 0`` or ``k = n``: ``wilson(0, 10) = (0, 0.278)``, ``wilson(8, 10) = (0.490, 0.943)``.
+    ``n = 0`` gives ``(0, 1)`` (nothing is known).
+    """
+    if n < 0 or k < 0 or k > n:
+        raise VlmplanError(f"wilson needs 0 <= k <= n, got k={k}, n={n}")
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    z2 = z * z
+    denom = 1 + z2 / n
+    centre = (p + z2 / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+# ------------------------------------------------------------------ reading
+
+def _read_records(path: Path) -> list[dict]:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise VlmplanError(f"records file {path} does not exist") from None
+    except OSError as e:
+        raise VlmplanError(f"cannot read records file {path}: {e.strerror}") from None
+    rows = []
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise VlmplanError(f"{path} line {n}: not valid JSON ({e.msg})") from None
+        if not isinstance(rec, dict):
+            raise VlmplanError(f"{path} line {n}: expected an eval record (a JSON object)")
+        missing = [k for k in REQUIRED if k not in rec]
+        if missing:
+            raise VlmplanError(f"{path} line {n}: not an eval record, missing {', '.join(missing)}")
+        rows.append(rec)
+    if not rows:
+        raise VlmplanError(f"no records in {path}")
+    return rows
+
+
+def label_of(rec: dict) -> str:
+    """The run label of a record: ``model/method``."""
+    return f"{rec['model']}/{rec['method']}"
+
+
+def _scene_of(rec: dict, manifest: dict[str, dict] | None) -> str:
+    if manifest is not None and rec["id"] in manifest and manifest[rec["id"]].get("scene"):
+        return str(manifest[rec["id"]]["scene"])
+    return str(rec["problem_id"]).split("/", 1)[0].split("@", 1)[0]
+
+
+def _k_of(rec: dict, manifest: dict[str, dict] | None) -> int:
+    if manifest is not None and rec["id"] in manifest and manifest[rec["id"]].get("colours"):
+        return len(manifest[rec["id"]]["colours"])
+    scores = rec.get("scores")
+    if isinstance(scores, dict) and scores:
+        return len(scores)
+    return DEFAULT_K
+
+
+# ------------------------------------------------------------------ figures
+
+def _acc(rows: Sequence[dict]) -> dict[str, Any]:
+    n = len(rows)
+    k = sum(bool(r["correct"]) for r in rows)
+    lo, hi = wilson(k, n)
+    return {"n": n, "correct": k, "accuracy": k / n if n else float("nan"), "ci_low": lo, "ci_high": hi,
+            "chance": sum(1 / r["_k"] for r in rows) / n if n else float("nan")}
+
+
+def _run_figures(rows: list[dict], manifest: dict[str, dict] | None) -> dict[str, Any]:
+    n = len(rows)
+    tokens = [r["prompt_tokens"] + r["completion_tokens"] for r in rows]
+    out: dict[str, Any] = {
+        "model": rows[0]["model"], "method": rows[0]["method"], "scorer": rows[0].get("scorer"),
+        "overall": _acc(rows),
+        "tokens_per_query": sum(tokens) / n,
+        "prompt_tokens_per_query": sum(r["prompt_tokens"] for r in rows) / n,
+        "completion_tokens_per_query": sum(r["completion_tokens"] for r in rows) / n,
+        "hallucination_rate": sum(bool(r["hallucination"]) for r in rows) / n,
+        "parse_failure_rate": sum(bool(r["parse_failure"]) for r in rows) / n,
+        "hallucination": dict(zip(("ci_low", "ci_high"), wilson(sum(bool(r["hallucination"]) for r in rows), n))),
+        "parse_failure": dict(zip(("ci_low", "ci_high"), wilson(sum(bool(r["parse_failure"]) for r in rows), n))),
+    }
+    for key, _ in BREAKDOWNS:
+        groups: dict[str, list[dict]] = {}
+        for r in rows:
+            groups.setdefault(str(r[key]), []).append(r)
+        out[key] = {g: _acc(groups[g]) for g in sorted(groups)}
+    if manifest is not None:
+        out["confusion"] = _confusion(rows, manifest)
+    return out
+
+
+def _confusion(rows: list[dict], manifest: dict[str, dict]) -> dict[str, Any]:
+    """Counts of (true position, chosen position); a row per true position, a column per chosen."""
+    known = [r for r in rows if r["id"] in manifest and manifest[r["id"]].get("colours")]
+    k = max((len(manifest[r["id"]]["colours"]) for r in known), default=0)
+    matrix = [[0] * k for _ in range(k)]
+    unanswered = [0] * k
+    missing = len(rows) - len(known)
+    for r in known:
+        item = manifest[r["id"]]
+        colours = list(item["colours"])
+        truth = item.get("truth_position")
+        if truth is None:
+            truth = colours.index(r["truth_colour"]) if r.get("truth_colour") in colours else None
+        if truth is None:
+            missing += 1
+            continue
+        best = r.get("best")
+        if best in colours:
+            matrix[truth][colours.index(best)] += 1
+        else:
+            unanswered[truth] += 1
+    return {"k": k, "matrix": matrix, "unanswered": unanswered, "not_in_dataset": missing}
+
+
+# ------------------------------------------------------------------ plots
+
+def _figure(width: float, height: float) -> Any:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Any, path: Path) -> None:
+    fig.savefig(path, format="png", dpi=DPI, metadata=_PNG_META)
+
+
+def _grouped_bars(ax: Any, groups: list[str], labels: list[str], value: Any, err: Any | None = None) -> None:
+    """Bars per group (x) and label (side by side); value(label, group) -> float or None."""
+    nl = max(len(labels), 1)
+    width = 0.8 / nl
+    for j, lab in enumerate(labels):
+        xs, ys, lo, hi = [], [], [], []
+        for i, g in enumerate(groups):
+            v = value(lab, g)
+            if v is None:
+                continue
+            xs.append(i - 0.4 + width * (j + 0.5))
+            ys.append(v)
+            if err is not None:
+                a, b = err(lab, g)
+                lo.append(max(0.0, v - a))
+                hi.append(max(0.0, b - v))
+        kw = {"yerr": [lo, hi], "capsize": 3} if err is not None and xs else {}
+        ax.bar(xs, ys, width=width, label=lab, color=f"C{j % 10}", **kw)
+    ax.set_xticks(range(len(groups)))
+    ax.set_xticklabels(groups, rotation=30 if max((len(g) for g in groups), default=0) > 12 else 0,
+                       ha="right" if max((len(g) for g in groups), default=0) > 12 else "center")
+
+
+def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> None:
+    labels = list(figs)
+    groups = sorted({g for f in figs.values() for g in f[key]})
+    fig = _figure(max(5.0, 1.2 + 0.9 * len(groups) * max(1, len(labels)) * 0.6), 4.0)
+    ax = fig.add_subplot()
+    _grouped_bars(ax, groups, labels,
+                  lambda lab, g: figs[lab][key][g]["accuracy"] if g in figs[lab][key] else None,
+                  lambda lab, g: (figs[lab][key][g]["ci_low"], figs[lab][key][g]["ci_high"]))
+    chance = _pooled_chance(figs)
+    ax.axhline(chance, color="0.3", linestyle="--", linewidth=1, label=f"chance {chance:.2f}")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("accuracy (Wilson 95 %)")
+    ax.set_title(f"accuracy by {title}")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _pooled_chance(figs: dict[str, Any]) -> float:
+    n = sum(f["overall"]["n"] for f in figs.values())
+    return sum(f["overall"]["chance"] * f["overall"]["n"] for f in figs.values()) / n
+
+
+def _plot_tokens(figs: dict[str, Any], path: Path) -> None:
+    labels = list(figs)
+    fig = _figure(max(4.0, 1.5 + 0.8 * len(labels)), 4.0)
+    ax = fig.add_subplot()
+    xs = list(range(len(labels)))
+    prompt = [figs[lab]["prompt_tokens_per_query"] for lab in labels]
+    comp = [figs[lab]["completion_tokens_per_query"] for lab in labels]
+    ax.bar(xs, prompt, color="C0", label="prompt")
+    ax.bar(xs, comp, bottom=prompt, color="C1", label="completion")
+    ax.set_xticks(xs)
+    ax.set_xticklabels(labels, rotation=30, ha="right")
+    ax.set_ylabel("tokens per query (mean)")
+    ax.set_title("tokens per query")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _plot_failures(figs: dict[str, Any], path: Path) -> None:
+    labels = list(figs)
+    groups = ["hallucination", "parse_failure"]
+    fig = _figure(max(4.5, 2.0 + 0.6 * len(labels)), 4.0)
+    ax = fig.add_subplot()
+    _grouped_bars(ax, groups, labels, lambda lab, g: figs[lab][f"{g}_rate"],
+                  lambda lab, g: (figs[lab][g]["ci_low"], figs[lab][g]["ci_high"]))
+    ax.set_xticklabels(["hallucination", "parse failure"])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("rate (Wilson 95 %)")
+    ax.set_title("hallucination and parse-failure rates")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _plot_confusion(figs: dict[str, Any], path: Path) -> None:
+    labels = [lab for lab in figs if figs[lab].get("confusion", {}).get("k")]
+    fig = _figure(3.2 * len(labels) + 0.5, 3.6)
+    for j, lab in enumerate(labels):
+        c = figs[lab]["confusion"]
+        ax = fig.add_subplot(1, len(labels), j + 1)
+        ax.imshow(c["matrix"], cmap="Blues", vmin=0, interpolation="nearest")
+        k = c["k"]
+        peak = max((v for row in c["matrix"] for v in row), default=0)
+        for t in range(k):
+            for s in range(k):
+                v = c["matrix"][t][s]
+                if v:
+                    ax.text(s, t, str(v), ha="center", va="center", fontsize=7,
+                            color="white" if v > peak / 2 else "black")
+        ax.set_xticks(range(k))
+        ax.set_yticks(range(k))
+        ax.set_xlabel("chosen position")
+        ax.set_ylabel("true position")
+        ax.set_title(lab, fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+# ------------------------------------------------------------------ writing
+
+def _fmt(a: dict) -> str:
+    return f"{a['accuracy']:.3f} [{a['ci_low']:.3f}, {a['ci_high']:.3f}] (n={a['n']})"
+
+
+def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, plots: dict[str, str]) -> str:
+    labels = list(figs)
+    lines = ["# vlmplan evaluation report", "",
+             "Runs: " + ", ".join(f"`{p}`" for p in runs) + ".",
+             f"Dataset: `{dataset}`." if dataset else "Dataset: not given (scene from problem_id; no confusion view).",
+             "Accuracy with Wilson 95 % intervals; chance = mean 1/k over the items.", "",
+             "## Overview", "",
+             "| run | items | accuracy [95 % CI] | chance | tokens/query | hallucination | parse failure |",
+             "|---|---|---|---|---|---|---|"]
+    for lab in labels:
+        f = figs[lab]
+        lines.append(f"| {lab} | {f['overall']['n']} | {_fmt(f['overall'])} | {f['overall']['chance']:.3f} | "
+                     f"{f['tokens_per_query']:.1f} | {f['hallucination_rate']:.3f} | {f['parse_failure_rate']:.3f} |")
+    for key, title in BREAKDOWNS:
+        groups = sorted({g for f in figs.values() for g in f[key]})
+        lines += ["", f"## Accuracy by {title}", "", "| run | " + " | ".join(groups) + " |",
+                  "|---|" + "---|" * len(groups)]
+        for lab in labels:
+            cells = [_fmt(figs[lab][key][g]) if g in figs[lab][key] else "–" for g in groups]
+            lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+        if key in plots:
+            lines += ["", f"![accuracy by {title}]({plots[key]})"]
+    lines += ["", "## Tokens and failures", "", f"![tokens per query]({plots['tokens']})", "",
+              f"![failure rates]({plots['failures']})"]
+    if "confusion" in plots:
+        lines += ["", "## Chosen vs true colour position", ""]
+        for lab in labels:
+            c = figs[lab].get("confusion")
+            if c and c["k"]:
+                lines.append(f"- {lab}: unanswered per true position {c['unanswered']}"
+                             + (f", {c['not_in_dataset']} records not matched to the dataset" if c["not_in_dataset"] else ""))
+        lines += ["", f"![confusion]({plots['confusion']})"]
+    return "\n".join(lines) + "\n"
+
+
+def _csv_rows(figs: dict[str, Any]) -> Iterable[list]:
+    yield ["run", "model", "method", "breakdown", "group", "n", "correct", "accuracy", "ci_low", "ci_high", "chance"]
+    for lab, f in figs.items():
+        entries = [("overall", "all", f["overall"])] + [(key, g, a) for key, _ in BREAKDOWNS for g, a in f[key].items()]
+        for key, g, a in entries:
+            yield [lab, f["model"], f["method"], key, g, a["n"], a["correct"], f"{a['accuracy']:.6f}",
+                   f"{a['ci_low']:.6f}", f"{a['ci_high']:.6f}", f"{a['chance']:.6f}"]
+
+
+def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path | None = None) -> Path:
+    """Writes report.md, report.json, report.csv and PNG plots for the runs into ``out_dir``;
+    returns the path of report.md."""
+    if not runs:
+        raise VlmplanError("report needs at least one records file")
+    paths = [Path(p) for p in runs]
+    manifest: dict[str, dict] | None = None
+    if dataset is not None:
+        from .dataset import load_manifest
+
+        manifest = {item["id"]: item for item in load_manifest(dataset)}
+        if not manifest:
+            raise VlmplanError(f"dataset {dataset} has no items")
+    by_label: dict[str, list[dict]] = {}
+    seen: set[tuple[str, str]] = set()
+    duplicates = 0
+    for p in paths:
+        for rec in _read_records(p):
+            lab = label_of(rec)
+            if (lab, rec["id"]) in seen:
+                duplicates += 1
+                continue
+            seen.add((lab, rec["id"]))
+            rec = dict(rec, scene=_scene_of(rec, manifest), _k=_k_of(rec, manifest))
+            by_label.setdefault(lab, []).append(rec)
+    figs = {lab: _run_figures(rows, manifest) for lab, rows in by_label.items()}
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plots: dict[str, str] = {}
+    for key, title in BREAKDOWNS:
+        plots[key] = f"accuracy_{key}.png"
+        _plot_accuracy(figs, key, title, out / plots[key])
+    plots["tokens"] = "tokens.png"
+    _plot_tokens(figs, out / plots["tokens"])
+    plots["failures"] = "failures.png"
+    _plot_failures(figs, out / plots["failures"])
+    if manifest is not None and any(f.get("confusion", {}).get("k") for f in figs.values()):
+        plots["confusion"] = "confusion.png"
+        _plot_confusion(figs, out / plots["confusion"])
+
+    summary = {"runs": [str(p) for p in paths], "dataset": str(dataset) if dataset is not None else None,
+               "labels": list(figs), "duplicates_skipped": duplicates, "plots": plots, "results": figs}
+    (out / "report.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
+    with open(out / "report.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows(_csv_rows(figs))
+    md = out / "report.md"
+    md.write_text(_markdown(figs, paths, Path(dataset) if dataset is not None else None, plots))
+    return md
+
+
+# ------------------------------------------------------------------ CLI
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    try:
+        md = report(args.runs, args.out, dataset=args.dataset)
+    except VlmplanError as e:
+        print(f"vlmplan: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {md}")
+    return 0
+
+
+def add_cli(subparsers: Any) -> None:
+    p = subparsers.add_parser("report", help="tables and plots comparing evaluation runs")
+    p.add_argument("runs", nargs="+", metavar="RUN", help="records files written by `vlmplan eval` (JSONL)")
+    p.add_argument("--out", required=True, help="directory for report.md, report.json, report.csv and plots")
+    p.add_argument("--dataset", help="the dataset directory (scenes, colour counts, confusion view)")
+    p.set_defaults(func=_cmd_report)
