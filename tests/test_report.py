@@ -75,16 +75,16 @@ def test_figures_match_a_hand_count(two_runs, tmp_path):
         for key in ("task", "preference_type"):
             for value in {r[key] for r in rows}:
                 sel = [r for r in rows if r[key] == value]
-                got = res[key][value]
+                got = res["by"][key][value]
                 assert got["n"] == len(sel) and got["correct"] == sum(r["correct"] for r in sel)
                 assert got["accuracy"] == pytest.approx(got["correct"] / len(sel))
                 assert (got["ci_low"], got["ci_high"]) == pytest.approx(wilson(got["correct"], len(sel)))
                 assert got["chance"] == pytest.approx(1 / 6)  # six score keys, no dataset
         scenes = {r["problem_id"].split("/")[0] for r in rows}
-        assert set(res["scene"]) == scenes
+        assert set(res["by"]["scene"]) == scenes
         for s in scenes:
             sel = [r for r in rows if r["problem_id"].startswith(s + "/")]
-            assert res["scene"][s]["correct"] == sum(r["correct"] for r in sel)
+            assert res["by"]["scene"][s]["correct"] == sum(r["correct"] for r in sel)
         tokens = sum(r["prompt_tokens"] + r["completion_tokens"] for r in rows) / len(rows)
         assert res["tokens_per_query"] == pytest.approx(tokens)
         assert res["hallucination_rate"] == pytest.approx(sum(r["hallucination"] for r in rows) / len(rows))
@@ -93,7 +93,7 @@ def test_figures_match_a_hand_count(two_runs, tmp_path):
     lines = (out / "report.csv").read_text().splitlines()
     assert lines[0].startswith("run,model,method,breakdown,group,n,correct")
     overall = [line.split(",") for line in lines[1:] if line.split(",")[3] == "overall"]
-    assert [(c[0], int(c[5])) for c in overall] == [("qwen/single", 40), ("gpt/multi", 30)]
+    assert [(c[0], c[2], int(c[5])) for c in overall] == [("qwen/single", "single", 40), ("gpt/multi", "multi", 30)]
     text = md.read_text()
     assert "qwen/single" in text and "gpt/multi" in text and "accuracy_task.png" in text
 
@@ -117,7 +117,7 @@ def test_one_file_with_two_runs_and_duplicates(tmp_path):
     summary = json.loads((tmp_path / "out" / "report.json").read_text())
     assert summary["labels"] == ["m/single", "m/context"]
     assert summary["duplicates_skipped"] == 22
-    assert set(summary["results"]["m/single"]["method"]) == {"single"}
+    assert set(summary["results"]["m/single"]["by"]["method"]) == {"single"}
     assert summary["results"]["m/context"]["overall"]["n"] == 12
 
 
@@ -137,7 +137,7 @@ def test_dataset_gives_scene_chance_and_confusion(tmp_path):
     run = _write(tmp_path / "run.jsonl", rows)
     report([run], tmp_path / "out", dataset=ds)
     res = json.loads((tmp_path / "out" / "report.json").read_text())["results"]["m/single"]
-    assert list(res["scene"]) == ["lab"]
+    assert list(res["by"]["scene"]) == ["lab"]
     assert res["overall"]["chance"] == pytest.approx((6 * (1 / 4) + 6 * (1 / 6)) / 12)
     c = res["confusion"]
     assert c["k"] == 6 and len(c["matrix"]) == 6

@@ -214,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .evaluate import add_cli as _add_eval_cli
 
     _add_eval_cli(sub)
+    from .report import add_cli as _add_report_cli
+
+    _add_report_cli(sub)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)
     return parser

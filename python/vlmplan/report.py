@@ -8,7 +8,7 @@ files may add to one run (an item id repeated within a label is counted once, th
 
 Written to ``DIR``:
 
-- ``report.json``: every figure below, per run: accuracy overall and per method, preference type,
+- ``report.json``: every figure below, per run (``results[label]``; breakdowns under ``by``): accuracy overall and per method, preference type,
   task and scene, each with its Wilson 95 % interval and the chance level; tokens per query;
   hallucination and parse-failure rates; confusion matrices (with ``--dataset``);
 - ``report.csv``: one row per (run, breakdown, group) with n, correct, accuracy, interval, chance;
@@ -144,12 +144,13 @@ def _run_figures(rows: list[dict], manifest: dict[str, dict] | None) -> dict[str
         "parse_failure_rate": sum(bool(r["parse_failure"]) for r in rows) / n,
         "hallucination": dict(zip(("ci_low", "ci_high"), wilson(sum(bool(r["hallucination"]) for r in rows), n))),
         "parse_failure": dict(zip(("ci_low", "ci_high"), wilson(sum(bool(r["parse_failure"]) for r in rows), n))),
+        "by": {},
     }
     for key, _ in BREAKDOWNS:
         groups: dict[str, list[dict]] = {}
         for r in rows:
             groups.setdefault(str(r[key]), []).append(r)
-        out[key] = {g: _acc(groups[g]) for g in sorted(groups)}
+        out["by"][key] = {g: _acc(groups[g]) for g in sorted(groups)}
     if manifest is not None:
         out["confusion"] = _confusion(rows, manifest)
     return out
@@ -219,12 +220,12 @@ def _grouped_bars(ax: Any, groups: list[str], labels: list[str], value: Any, err
 
 def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> None:
     labels = list(figs)
-    groups = sorted({g for f in figs.values() for g in f[key]})
+    groups = sorted({g for f in figs.values() for g in f["by"][key]})
     fig = _figure(max(5.0, 1.2 + 0.9 * len(groups) * max(1, len(labels)) * 0.6), 4.0)
     ax = fig.add_subplot()
     _grouped_bars(ax, groups, labels,
-                  lambda lab, g: figs[lab][key][g]["accuracy"] if g in figs[lab][key] else None,
-                  lambda lab, g: (figs[lab][key][g]["ci_low"], figs[lab][key][g]["ci_high"]))
+                  lambda lab, g: figs[lab]["by"][key][g]["accuracy"] if g in figs[lab]["by"][key] else None,
+                  lambda lab, g: (figs[lab]["by"][key][g]["ci_low"], figs[lab]["by"][key][g]["ci_high"]))
     chance = _pooled_chance(figs)
     ax.axhline(chance, color="0.3", linestyle="--", linewidth=1, label=f"chance {chance:.2f}")
     ax.set_ylim(0, 1.05)
@@ -318,11 +319,11 @@ def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, 
         lines.append(f"| {lab} | {f['overall']['n']} | {_fmt(f['overall'])} | {f['overall']['chance']:.3f} | "
                      f"{f['tokens_per_query']:.1f} | {f['hallucination_rate']:.3f} | {f['parse_failure_rate']:.3f} |")
     for key, title in BREAKDOWNS:
-        groups = sorted({g for f in figs.values() for g in f[key]})
+        groups = sorted({g for f in figs.values() for g in f["by"][key]})
         lines += ["", f"## Accuracy by {title}", "", "| run | " + " | ".join(groups) + " |",
                   "|---|" + "---|" * len(groups)]
         for lab in labels:
-            cells = [_fmt(figs[lab][key][g]) if g in figs[lab][key] else "–" for g in groups]
+            cells = [_fmt(figs[lab]["by"][key][g]) if g in figs[lab]["by"][key] else "–" for g in groups]
             lines.append(f"| {lab} | " + " | ".join(cells) + " |")
         if key in plots:
             lines += ["", f"![accuracy by {title}]({plots[key]})"]
@@ -342,7 +343,7 @@ def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, 
 def _csv_rows(figs: dict[str, Any]) -> Iterable[list]:
     yield ["run", "model", "method", "breakdown", "group", "n", "correct", "accuracy", "ci_low", "ci_high", "chance"]
     for lab, f in figs.items():
-        entries = [("overall", "all", f["overall"])] + [(key, g, a) for key, _ in BREAKDOWNS for g, a in f[key].items()]
+        entries = [("overall", "all", f["overall"])] + [(key, g, a) for key, _ in BREAKDOWNS for g, a in f["by"][key].items()]
         for key, g, a in entries:
             yield [lab, f["model"], f["method"], key, g, a["n"], a["correct"], f"{a['accuracy']:.6f}",
                    f"{a['ci_low']:.6f}", f"{a['ci_high']:.6f}", f"{a['chance']:.6f}"]
