@@ -94,3 +94,30 @@ def test_cli_and_errors(dataset, tmp_path, capsys):
     assert main(["eval", "--dataset", str(dataset), "--out", str(tmp_path / "d.jsonl"), "--scorer", "openai",
                  "--no-progress"]) == 2
     assert "needs --base-url and --model" in capsys.readouterr().err
+
+
+def test_token_budget_sweep_hits_its_budgets(dataset, tmp_path):
+    import base64
+    import io
+
+    from PIL import Image
+
+    from vlmplan.evaluate import sweep
+    from vlmplan.vlm.tokens import image_tokens
+
+    with VLMTestServer() as srv:
+        summary = sweep(dataset, tmp_path / "s.jsonl", [8, 20], scorer="openai", base_url=srv.base_url,
+                        model=srv.model, progress=False, limit=2)
+        sent = []
+        for req in srv.requests:
+            for part in req.body["messages"][-1]["content"]:
+                if part.get("type") == "image_url":
+                    data = base64.b64decode(part["image_url"]["url"].split(",", 1)[1])
+                    with Image.open(io.BytesIO(data)) as im:
+                        sent.append(im.size)
+    points = json.loads(summary.read_text())
+    assert [p["budget"] for p in points] == [8, 20] and all(p["n"] == 2 for p in points)
+    assert (tmp_path / "s_sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(sent) == 4
+    for (w, h), budget in zip(sent, [8, 8, 20, 20]):
+        assert image_tokens("qwen2.5-vl", w, h) <= budget

@@ -232,11 +232,63 @@ def summarize(records: str | Path) -> dict[str, Any]:
     return out
 
 
+def sweep(dataset: str | Path, out: str | Path, budgets: Sequence[int], **kwargs: Any) -> Path:
+    """Token-budget sweep: one eval run per image-token budget (records ``<out>_tokens<B>.jsonl``,
+    cached answers shared), then ``<out>_sweep.json`` and ``<out>_sweep.png``: accuracy (Wilson 95%)
+    against the prompt tokens actually used per query."""
+    from .report import _figure, _save, wilson
+
+    if not budgets or any(int(b) < 1 for b in budgets):
+        raise SettingsError(f"token budgets must be positive integers, got {list(budgets)}")
+    base = Path(out)
+    stem = base.with_suffix("")
+    points = []
+    for b in budgets:
+        rec = evaluate(dataset, f"{stem}_tokens{int(b)}.jsonl", max_image_tokens=int(b), **kwargs)
+        rows = [json.loads(x) for x in rec.read_text().splitlines() if x.strip()]
+        k = sum(r["correct"] for r in rows)
+        lo, hi = wilson(k, len(rows))
+        points.append({"budget": int(b), "records": rec.name, "n": len(rows), "accuracy": k / len(rows),
+                       "ci_low": lo, "ci_high": hi,
+                       "prompt_tokens": sum(r["prompt_tokens"] for r in rows) / len(rows)})
+    summary = Path(f"{stem}_sweep.json")
+    summary.write_text(json.dumps(points, indent=2))
+    fig = _figure(6.0, 4.0)
+    ax = fig.add_subplot(111)
+    xs = [p["prompt_tokens"] if p["prompt_tokens"] > 0 else p["budget"] for p in points]
+    ys = [p["accuracy"] for p in points]
+    err = [[y - p["ci_low"] for y, p in zip(ys, points)], [p["ci_high"] - y for y, p in zip(ys, points)]]
+    ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3)
+    for x, y, p in zip(xs, ys, points):
+        ax.annotate(f"{p['budget']}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax.set_xlabel("prompt tokens per query (image budget labelled)")
+    ax.set_ylabel("accuracy")
+    ax.set_ylim(0, 1)
+    ax.set_title("accuracy vs image-token budget")
+    _save(fig, Path(f"{stem}_sweep.png"))
+    return summary
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
+    budgets = [int(b) for b in str(args.max_image_tokens).split(",")] if args.max_image_tokens else []
+    if len(budgets) > 1:
+        try:
+            summary = sweep(args.dataset, args.out, budgets, scorer=args.scorer, method=args.method,
+                            base_url=args.base_url, model=args.model, api_key_env=args.api_key_env, cache=args.cache,
+                            token_family=args.token_family, concurrency=args.concurrency, seed=args.seed,
+                            progress=not args.no_progress, limit=args.limit)
+        except VlmplanError as e:
+            print(f"vlmplan: error: {e}", file=sys.stderr)
+            return 2
+        for p in json.loads(summary.read_text()):
+            print(f"budget {p['budget']}: accuracy {p['accuracy']:.3f} [{p['ci_low']:.3f}, {p['ci_high']:.3f}], "
+                  f"{p['prompt_tokens']:.0f} prompt tokens/query")
+        print(f"wrote {summary} and {summary.with_suffix('.png')}")
+        return 0
     try:
         records = evaluate(args.dataset, args.out, scorer=args.scorer, method=args.method, base_url=args.base_url,
                            model=args.model, api_key_env=args.api_key_env, cache=args.cache,
-                           max_image_tokens=args.max_image_tokens, token_family=args.token_family,
+                           max_image_tokens=budgets[0] if budgets else None, token_family=args.token_family,
                            concurrency=args.concurrency, seed=args.seed, progress=not args.no_progress,
                            limit=args.limit)
         for k, v in summarize(records).items():
@@ -258,7 +310,8 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--model")
     p.add_argument("--api-key-env", default="OPENAI_API_KEY", help="environment variable holding the API key")
     p.add_argument("--cache", help="SQLite answer cache (default: beside the records)")
-    p.add_argument("--max-image-tokens", type=int, help="resize images to this many image tokens first")
+    p.add_argument("--max-image-tokens", help="resize images to this many image tokens first; a list "
+                   "(200,400,800) runs a sweep and plots accuracy against tokens used")
     p.add_argument("--token-family", default="qwen2.5-vl", help="token formula for --max-image-tokens: qwen2.5-vl or gpt-4o")
     p.add_argument("--concurrency", type=int, default=16)
     p.add_argument("--seed", type=int, default=0)
