@@ -217,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .report import add_cli as _add_report_cli
 
     _add_report_cli(sub)
+    from .export import add_cli as _add_export_cli
+
+    _add_export_cli(sub)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)
     return parser
