@@ -4,7 +4,6 @@ executors, resume after a kill, human annotations and config errors — on a tin
 from __future__ import annotations
 
 import json
-import numpy as np
 import os
 import signal
 import subprocess
@@ -223,8 +222,7 @@ def test_cli_registration(tmp_path, capsys):
 def test_geometric_is_consistent_and_random_is_chance_on_a_built_dataset(tiny):
     """On generated data geometric must score 100% (it shares the ground truth's scores: a
     consistency check of the build, not a result) and random about 1/k."""
-    from vlmplan.dataset import _problem_from_record
-    from vlmplan.planning import Candidate
+    from vlmplan.evaluate import item_candidates
     from vlmplan.scoring import GeometricScorer, RandomScorer
 
     out, manifest = tiny
@@ -232,15 +230,7 @@ def test_geometric_is_consistent_and_random_is_chance_on_a_built_dataset(tiny):
     geo, rnd = GeometricScorer(), RandomScorer(seed=1)
     geo_hits = rnd_hits = 0
     for item in items:
-        plan_rec = json.loads((out / "records" / "plan" / f"{item['problem_key']}.json").read_text())
-        problem = _problem_from_record(plan_rec)
-        by_run = {s["run"]: s for s in plan_rec["shown"]}
-        cands = []
-        for c in item["candidates"]:
-            path = np.asarray(by_run[c["run"]]["path"], dtype=float)
-            ee = problem.world.end_effector_path(path) if problem.task == "manipulation" else None
-            cands.append(Candidate(c["run"], path, c["planner"], c["cost"], int(c["seed"]), c["length"], 0.0, 0,
-                                   c["planner_cost"], ee))
+        problem, cands = item_candidates(out, item)
         a = geo.answer(problem, cands, item["colours"], item["instruction"])
         geo_hits += a.best == item["truth_colour"]
         rnd_hits += sum(rnd.answer(problem, cands, item["colours"], item["instruction"]).best == item["truth_colour"]
