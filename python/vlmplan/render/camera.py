@@ -56,6 +56,20 @@ ARM_EYE_ABOVE_BASE = 1.0
 ARM_FOV = 45.0
 
 
+
+def _smallest_fitting(fov_at, fov: float, lo: float, hi: float, *, grow: float, steps: int) -> float:
+    """The smallest distance (to bisection precision) at which the field of view the points need,
+    ``fov_at(d)`` (decreasing in d), fits within ``fov``: grow ``hi`` until it fits, then bisect."""
+    while fov_at(hi) > fov:
+        lo, hi = hi, hi * grow
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        if fov_at(mid) > fov:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
 def _vec3(v: Sequence[float]) -> tuple[float, float, float]:
     a = tuple(float(x) for x in v)
     if len(a) != 3 or not all(math.isfinite(x) for x in a):
@@ -239,15 +253,7 @@ def top_camera(points: np.ndarray, width: int, height: int, *, up: Sequence[floa
         eye = np.array([cx, cy, h])
         return fit_view(eye, pts, aspect, up=up, margin=margin, target=np.array([cx, cy, ground_z]))[1]
 
-    lo_h, hi_h = top + 0.1, top + 1.0
-    while fov_at(hi_h) > fov:
-        lo_h, hi_h = hi_h, hi_h * 2.0
-    for _ in range(30):
-        mid = (lo_h + hi_h) / 2
-        if fov_at(mid) > fov:
-            lo_h = mid
-        else:
-            hi_h = mid
+    hi_h = _smallest_fitting(fov_at, fov, top + 0.1, top + 1.0, grow=2.0, steps=30)
     eye = (cx, cy, hi_h)
     near = max(0.05, hi_h - max(top, scene_top if scene_top is not None else top) - 0.5)
     far = hi_h - min(float(lo[2]), ground_z) + 2.0
@@ -436,15 +442,7 @@ def arm_perspective(base: Sequence[float], base_yaw: float, fit_points: np.ndarr
             eye = np.array([centre[0] + d[0] * dist, centre[1] + d[1] * dist, z])
             return fit_view(eye, pts, aspect)[1]
 
-        lo_d, hi_d = 0.3, 2.0
-        while fov_at(hi_d) > fov:
-            lo_d, hi_d = hi_d, hi_d * 1.5
-        for _ in range(24):
-            mid = (lo_d + hi_d) / 2
-            if fov_at(mid) > fov:
-                lo_d = mid
-            else:
-                hi_d = mid
+        hi_d = _smallest_fitting(fov_at, fov, 0.3, 2.0, grow=1.5, steps=24)
         eye = np.array([centre[0] + d[0] * hi_d, centre[1] + d[1] * hi_d, z])
         target, f = fit_view(eye, pts, aspect)
         near, far = _clip_planes(eye, target, pts, float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))))
