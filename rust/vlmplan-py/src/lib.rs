@@ -157,6 +157,20 @@ fn check_q<V: Validator>(v: &V, q: &[f64], what: &str) -> PyResult<()> {
     Ok(())
 }
 
+/// Checks `q` (dimension, finiteness) and runs a world query on it: the shared body of the
+/// per-configuration methods of both worlds.
+fn query_q<V: Validator, T>(w: &V, q: &[f64], f: impl FnOnce(&[f64]) -> T) -> PyResult<T> {
+    check_q(w, q, "q")?;
+    Ok(f(q))
+}
+
+/// Is the motion a→b free (both ends checked)? Shared by both worlds.
+fn free_motion<V: Validator>(w: &V, a: &[f64], b: &[f64]) -> PyResult<bool> {
+    check_q(w, a, "a")?;
+    check_q(w, b, "b")?;
+    Ok(w.is_free(a) && w.is_free_motion(a, b))
+}
+
 /// Most shortcut attempts a run may ask for.
 const MAX_SHORTCUT_ITERATIONS: i64 = 1_000_000;
 
@@ -271,25 +285,19 @@ impl PyNavWorld {
         (self.inner.lower().to_vec(), self.inner.upper().to_vec())
     }
     fn is_free(&self, q: Vec<f64>) -> PyResult<bool> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.is_free(&q))
+        query_q(&*self.inner, &q, |q| self.inner.is_free(q))
     }
     fn is_free_motion(&self, a: Vec<f64>, b: Vec<f64>) -> PyResult<bool> {
-        check_q(&*self.inner, &a, "a")?;
-        check_q(&*self.inner, &b, "b")?;
-        Ok(self.inner.is_free(&a) && self.inner.is_free_motion(&a, &b))
+        free_motion(&*self.inner, &a, &b)
     }
     fn colliding_objects(&self, q: Vec<f64>) -> PyResult<Vec<String>> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.colliding_objects(&q))
+        query_q(&*self.inner, &q, |q| self.inner.colliding_objects(q))
     }
     fn distances(&self, q: Vec<f64>) -> PyResult<Vec<(String, f64)>> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.distances(&q))
+        query_q(&*self.inner, &q, |q| self.inner.distances(q))
     }
     fn clearance(&self, q: Vec<f64>) -> PyResult<f64> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.clearance(&q))
+        query_q(&*self.inner, &q, |q| self.inner.clearance(q))
     }
     /// {object id: {"min", "mean", "over"}} for a base trail (m, 2) densified to `resolution` m.
     #[pyo3(signature = (trail, resolution=0.05))]
@@ -361,22 +369,17 @@ impl PyArmWorld {
         self.inner.model().self_collision_pairs().iter().map(|&(i, j)| (links[i].name.clone(), links[j].name.clone())).collect()
     }
     fn is_free(&self, q: Vec<f64>) -> PyResult<bool> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.is_free(&q))
+        query_q(&*self.inner, &q, |q| self.inner.is_free(q))
     }
     fn is_free_motion(&self, a: Vec<f64>, b: Vec<f64>) -> PyResult<bool> {
-        check_q(&*self.inner, &a, "a")?;
-        check_q(&*self.inner, &b, "b")?;
-        Ok(self.inner.is_free(&a) && self.inner.is_free_motion(&a, &b))
+        free_motion(&*self.inner, &a, &b)
     }
     /// Everything in collision at q: object ids and "self:<link>|<link>".
     fn collisions(&self, q: Vec<f64>) -> PyResult<Vec<String>> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.collisions(&q))
+        query_q(&*self.inner, &q, |q| self.inner.collisions(q))
     }
     fn distances(&self, q: Vec<f64>) -> PyResult<Vec<(String, f64)>> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.distances(&q))
+        query_q(&*self.inner, &q, |q| self.inner.distances(q))
     }
     fn point_distances(&self, p: Vec<f64>) -> PyResult<Vec<(String, f64)>> {
         if p.len() != 3 {
@@ -395,8 +398,7 @@ impl PyArmWorld {
         clearances_to_py(py, self.inner.trail_clearances(&flat, resolution))
     }
     fn end_effector(&self, q: Vec<f64>) -> PyResult<[f64; 3]> {
-        check_q(&*self.inner, &q, "q")?;
-        Ok(self.inner.end_effector(&q))
+        query_q(&*self.inner, &q, |q| self.inner.end_effector(q))
     }
     /// End-effector positions (m, 3) along a joint path (m, 7).
     fn end_effector_path<'py>(&self, py: Python<'py>, path: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
