@@ -30,10 +30,9 @@ import numpy as np
 
 from .dataset import load_manifest
 from .errors import SettingsError, VlmplanError
+from .vlm.methods import METHOD_LAYOUTS
 
 SCORERS = ("geometric", "random", "openai")
-#: The image layout each query method reads from a dataset item.
-METHOD_LAYOUTS = {"single": "single", "context": "single", "geometry": "single", "multi": "multi", "gallery": "gallery"}
 
 
 def item_candidates(dataset_dir: Path, item: dict) -> tuple[Any, list]:

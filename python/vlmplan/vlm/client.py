@@ -33,8 +33,8 @@ import os
 import random
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import Any, Awaitable, Callable, Coroutine, Sequence, TypeVar
+from dataclasses import dataclass
+from typing import Any, Callable, Coroutine, Sequence, TypeVar
 
 import httpx
 

@@ -27,6 +27,8 @@ from .parse import parse_answer
 
 TEMPLATES_DIR = Path(__file__).with_name("templates")
 METHODS = ("single", "multi", "context", "gallery", "geometry")
+#: The image layout each method shows the model.
+METHOD_LAYOUTS = {"single": "single", "context": "single", "geometry": "single", "multi": "multi", "gallery": "gallery"}
 
 
 @dataclass(frozen=True)

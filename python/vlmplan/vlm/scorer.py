@@ -11,10 +11,7 @@ from typing import Any, Sequence
 from ..planning import Candidate, Problem
 from ..scoring import Answer
 from .client import Query
-from .methods import QueryMethod, run_method
-
-#: The layout each method renders.
-LAYOUT = {"single": "single", "context": "single", "geometry": "single", "multi": "multi", "gallery": "gallery"}
+from .methods import METHOD_LAYOUTS, QueryMethod, run_method
 
 
 def _png(img: Any) -> bytes:
@@ -35,7 +32,7 @@ class VLMScorer:
     def answer(self, problem: Problem, shown: Sequence[Candidate], colours: Sequence[str], instruction: str) -> Answer:
         from ..render import Renderer
 
-        layout = LAYOUT[self.method.name]
+        layout = METHOD_LAYOUTS[self.method.name]
         with Renderer(problem) as r:
             palette = dict(r.trail_colors(len(colours)))
             named = [(c, palette[c]) if c in palette else c for c in colours]
