@@ -220,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .export import add_cli as _add_export_cli
 
     _add_export_cli(sub)
+    from .viewer import add_cli as _add_viewer_cli
+
+    _add_viewer_cli(sub)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)
     return parser

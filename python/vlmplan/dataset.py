@@ -67,9 +67,13 @@ source             str, ``"auto"`` or ``"human"``
 =================  ======================================================================
 
 Human annotations (``annotations``: a CSV/JSONL file read by
-:func:`vlmplan.annotate.load_human_annotations`, path relative to the config file) are matched by
-``problem_id``; one whose instruction equals an automatic item's replaces that item's truth (its
-``source`` becomes ``"human"``), any other is appended to the problem's items as a ``"human"`` item.
+:func:`vlmplan.annotate.load_human_annotations`, path relative to the config file; when the config
+names none, ``<out>/annotations.jsonl`` if it exists — the file ``vlmplan serve`` writes) are
+matched by ``problem_id``; one whose instruction equals an automatic item's replaces that item's
+truth (its ``source`` becomes ``"human"``), any other is appended to the problem's items as a
+``"human"`` item; of two annotations of one problem with the same instruction the later counts.
+Annotations never invalidate planned or rendered records: re-running ``vlmplan dataset build
+--out DIR`` (which reuses the directory's own config) only re-assembles the manifest.
 """
 
 from __future__ import annotations
@@ -97,6 +101,9 @@ TASK_KEY = {"navigation": "nav", "manipulation": "arm"}
 LAYOUT_NAMES = ("single", "single_top", "multi", "gallery")
 STAGES = ("plan", "cluster", "annotate", "render", "write")
 MANIFEST = "manifest.jsonl"
+#: The annotations file a dataset directory imports when its config names none (written by
+#: ``vlmplan serve``).
+ANNOTATIONS = "annotations.jsonl"
 
 #: The reference study's composition: 126 navigation items (90 proximity, 36 style) over the five
 #: homes and 432 manipulation items (258 proximity, 174 style) over the three tables.
@@ -588,6 +595,28 @@ def _fingerprint(cfg: DatasetConfig) -> dict:
     return d
 
 
+def _same_build(stored: dict, fp: dict) -> bool:
+    """Whether a stored config builds the same problems and images: every field but
+    ``annotations``, which only changes the assembled manifest (re-done on every build)."""
+    strip = lambda d: {k: v for k, v in d.items() if k != "annotations"}  # noqa: E731
+    return isinstance(stored, dict) and strip(stored) == strip(fp)
+
+
+def stored_config(dataset_dir: str | Path) -> DatasetConfig | None:
+    """The config a dataset directory was built from (its ``config.json``), or None."""
+    stored = _read_json(Path(dataset_dir) / "config.json")
+    return DatasetConfig.from_dict(stored) if isinstance(stored, dict) else None
+
+
+def annotations_file(dataset_dir: str | Path) -> Path:
+    """The human-annotations file the builder imports for ``dataset_dir``: the file its config
+    names, else ``<dataset_dir>/annotations.jsonl``."""
+    cfg = stored_config(dataset_dir)
+    if cfg is not None and cfg.annotations_path() is not None:
+        return cfg.annotations_path()
+    return Path(dataset_dir) / ANNOTATIONS
+
+
 def _read_json(path: Path) -> Any | None:
     try:
         return json.loads(path.read_text())
@@ -605,18 +634,19 @@ def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise VlmplanError(f"workers must be a positive integer, got {workers!r}")
     workers = workers or (os.cpu_count() or 1)
-    human = []
-    if cfg.annotations_path() is not None:
-        from .annotate import load_human_annotations
-        human = load_human_annotations(cfg.annotations_path())
     out = Path(out_dir)
+    human = []
+    ann_path = cfg.annotations_path() or (out / ANNOTATIONS)
+    if cfg.annotations_path() is not None or ann_path.is_file():
+        from .annotate import load_human_annotations
+        human = load_human_annotations(ann_path)
     out.mkdir(parents=True, exist_ok=True)
     fp = _fingerprint(cfg)
     stored = _read_json(out / "config.json")
-    if stored is not None and stored != fp:
+    if stored is not None and not _same_build(stored, fp):
         raise VlmplanError(f"{out} holds a dataset built from another config; use a new --out directory "
                            f"(or delete {out})")
-    if stored is None:
+    if stored != fp:
         _atomic_write(out / "config.json", fp)
     cfg_dict = cfg.to_dict()
     cfg_dict["annotations"] = None  # workers never read the annotations
@@ -659,8 +689,10 @@ def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "
             for s in streams:
                 while s.active and n_plan < window and s.next_submit < cfg.max_problems:
                     j = s.next_submit
-                    s.next_submit += 1
                     rec = _read_json(out / "records" / "plan" / f"{TASK_KEY[s.task]}_{j:04d}.json")
+                    if rec is None and progressed:
+                        break  # select the reused plans first: they may fill the quotas
+                    s.next_submit += 1
                     if rec is not None:
                         s.plans[j] = rec
                         counts["reused_plans"] += 1
@@ -738,7 +770,11 @@ def _merge_human(items: list[dict], annotations: list, key: str) -> list[dict]:
     items = [dict(i) for i in items]
     colours = items[0]["colours"]
     by_text = {i["instruction"].strip().lower(): i for i in items}
-    for a in annotations:
+    latest: dict[str, Any] = {}
+    for a in annotations:  # the same instruction annotated twice: the later line wins
+        latest.pop(a.instruction.lower(), None)
+        latest[a.instruction.lower()] = a
+    for a in latest.values():
         if a.colour not in colours:
             raise VlmplanError(f"annotation for {a.problem_id}: colour '{a.colour}' is not shown; colours are {colours}")
         pos = colours.index(a.colour)
@@ -769,13 +805,16 @@ def load_manifest(path: str | Path) -> list[dict]:
 
 def _cmd_build(args: argparse.Namespace) -> int:
     try:
-        manifest = build(args.config, args.out, executor=args.executor, workers=args.workers,
+        config = args.config
+        if config is None:  # re-running a built directory (e.g. to import annotations): its own config
+            config = stored_config(args.out)
+        manifest = build(config, args.out, executor=args.executor, workers=args.workers,
                          progress=not args.no_progress)
     except VlmplanError as e:
         print(f"vlmplan: error: {e}", file=sys.stderr)
         return 2
     stats = json.loads((Path(args.out) / "build_stats.json").read_text())
-    print(f"wrote {manifest} ({sum(1 for _ in open(manifest))} items) in {stats['wall_seconds']:.1f} s")
+    print(f"wrote {manifest} ({len(load_manifest(manifest))} items) in {stats['wall_seconds']:.1f} s")
     return 0
 
 
@@ -784,7 +823,8 @@ def add_cli(subparsers: Any) -> None:
     p = subparsers.add_parser("dataset", help="build the evaluation dataset (problems, images, instructions)")
     sub = p.add_subparsers(dest="dataset_command", required=True)
     b = sub.add_parser("build", help="build (or resume building) a dataset from a config")
-    b.add_argument("--config", default=None, help="dataset config JSON (default: the built-in 558-item config)")
+    b.add_argument("--config", default=None, help="dataset config JSON (default: the config --out was built "
+                   "from, else the built-in 558-item config)")
     b.add_argument("--out", required=True, help="output directory (re-run to resume)")
     b.add_argument("--executor", choices=("process", "serial", "ray"), default="process")
     b.add_argument("--workers", type=int, default=None, help="parallel workers (default: all cores)")
