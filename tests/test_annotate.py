@@ -60,3 +60,18 @@ def test_human_annotations(tmp_path):
         load_human_annotations(jl)
     with pytest.raises(vlmplan.VlmplanError, match="must be .csv or .jsonl"):
         load_human_annotations(tmp_path / "a.txt")
+
+
+@pytest.mark.parametrize("name", vlmplan.scenes.problem_names())
+def test_the_goal_is_never_also_the_preference_object(name):
+    """'Head to the island, passing close to the island' says nothing every path does not do."""
+    from vlmplan.annotate import candidate_preferences
+    from vlmplan.preferences import goal_landmark
+
+    problem = vlmplan.scenes.problem(name)
+    goal = goal_landmark(problem)
+    prefs = candidate_preferences(problem)
+    assert prefs, name
+    assert all(goal not in p.objects for p in prefs), (goal, [p for p in prefs if goal in p.objects])
+    # the exclusion only drops the goal: other unique objects are still offered
+    assert any(p.objects for p in prefs)

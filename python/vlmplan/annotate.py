@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import VlmplanError
 from .planning import Candidate, Problem
-from .preferences import VOCABULARY, Preference, context, write_instruction
+from .preferences import VOCABULARY, Preference, context, goal_landmark, write_instruction
 
 #: Labels never used as the object of a proximity preference.
 NOT_PREFERENCE_OBJECTS = {"wall", "table", "floor"}
@@ -47,12 +47,16 @@ class GroundTruth:
 
 
 def candidate_preferences(problem: Problem) -> list[Preference]:
-    """Every preference of the vocabulary that applies to the problem's scene and task."""
+    """Every preference of the vocabulary that applies to the problem's scene and task. The object
+    the instruction names as the goal is not also a preference's object ("head to the island,
+    passing close to the island" says nothing every path does not do)."""
     scene = problem.scene
     counts: dict[str, int] = {}
     for o in scene.objects:
         counts[o.label] = counts.get(o.label, 0) + 1
-    unique = [o for o in scene.objects if counts[o.label] == 1 and o.label not in NOT_PREFERENCE_OBJECTS]
+    goal = goal_landmark(problem)
+    unique = [o for o in scene.objects
+              if counts[o.label] == 1 and o.label not in NOT_PREFERENCE_OBJECTS and o.label != goal]
     arm = problem.task == "manipulation"
     max_gap = BETWEEN_MAX_GAP_ARM if arm else BETWEEN_MAX_GAP
     out: list[Preference] = []

@@ -640,7 +640,10 @@ def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "
     if cfg.annotations_path() is not None or ann_path.is_file():
         from .annotate import load_human_annotations
         human = load_human_annotations(ann_path)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise VlmplanError(f"cannot create the output directory {out}: {e.strerror}") from None
     fp = _fingerprint(cfg)
     stored = _read_json(out / "config.json")
     if stored is not None and not _same_build(stored, fp):
