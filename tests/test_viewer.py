@@ -446,3 +446,181 @@ def test_browser_loads_filters_and_saves_an_annotation(dataset_copy, browser, se
     browser.find_element(By.LINK_TEXT, "runs").click()
     wait.until(lambda d: d.find_elements(By.ID, "runs"))
     assert "random/single" in browser.find_element(By.ID, "runs").text
+
+
+# ------------------------------------------------------------------ review findings, kept fixed
+
+def test_scene_text_and_source_filters_give_exactly_the_matching_items(viewer_dataset, served):
+    s = served(viewer_dataset)
+    items = load_manifest(viewer_dataset)
+    scene = items[-1]["scene"]
+    assert _row_ids(s.get("/?scene=" + urllib.parse.quote(scene))[1]) == [i["id"] for i in items if i["scene"] == scene]
+    for q in ("left", "STRAIGHT", items[2]["id"], "nothing-matches-this"):
+        want = [i["id"] for i in items if q.lower() in (i["instruction"] + " " + i["id"] + " " + i["problem_id"]).lower()]
+        assert _row_ids(s.get("/?q=" + urllib.parse.quote(q))[1]) == want, q
+    assert _row_ids(s.get("/?source=auto")[1]) == [i["id"] for i in items]
+    assert _row_ids(s.get("/?source=human")[1]) == []
+    assert _row_ids(s.get("/?method=single&outcome=missing")[1]) == []
+
+
+def test_pages_split_the_list(viewer_dataset, served):
+    s = served(viewer_dataset, page_size=3)
+    ids = [i["id"] for i in load_manifest(viewer_dataset)]
+    assert len(ids) > 6
+    assert _row_ids(s.get("/")[1]) == ids[:3]
+    assert _row_ids(s.get("/?page=2")[1]) == ids[3:6]
+    last = (len(ids) + 2) // 3
+    assert _row_ids(s.get(f"/?page={last + 5}")[1]) == ids[(last - 1) * 3:]
+    assert 'href="/?page=2"' in s.get("/")[1]
+
+
+def test_localhost_names_are_served_and_may_post(dataset_copy, served):
+    s = served(dataset_copy)
+    port = s.server.server_address[1]
+    item = load_manifest(dataset_copy)[0]
+    for host in (f"localhost:{port}", f"127.0.0.1:{port}", f"LOCALHOST:{port}"):
+        assert s.get("/", headers={"Host": host})[0] == 200, host
+    assert s.get("/", headers={"Host": "127.0.0.1"})[0] == 403  # port 80 is not ours
+    status, _, _ = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "Via localhost."},
+                          headers={"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"})
+    assert status == 303
+    for origin in ("null", f"http://localhost:{port + 1}", "file://"):
+        status, _, _ = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "x"},
+                              headers={"Host": f"localhost:{port}", "Origin": origin})
+        assert status == 403, origin
+    assert [a["instruction"] for a in _records(dataset_copy / "annotations.jsonl")] == ["Via localhost."]
+    status, page = s.get("/")
+    assert status == 200
+
+
+def test_frames_and_injected_headers_are_refused(dataset_copy, served):
+    s = served(dataset_copy)
+    with urllib.request.urlopen(s.url + "/", timeout=10) as r:
+        assert r.headers["X-Frame-Options"] == "DENY" and "frame-ancestors 'none'" in r.headers["Content-Security-Policy"]
+    item = load_manifest(dataset_copy)[0]
+    status, _, location = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "a",
+                                  "back": "task=navigation&evil=1\r\nSet-Cookie: pwned=1"})
+    assert status == 303 and "\r" not in location and "\n" not in location and "evil" not in location
+    assert location == f"/item/{item['id']}?task=navigation&saved=1"
+    status, _, location = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "b",
+                                  "back": "q=€uro"})
+    assert status == 303 and location == f"/item/{item['id']}?q=%E2%82%ACuro&saved=1"
+    assert s.get("/files/images%00x")[0] == 404
+
+
+def test_edited_annotations_keep_item_ids_and_runs_are_regraded(dataset_copy, served):
+    from vlmplan.cli import main
+
+    s = served(dataset_copy)
+    items = load_manifest(dataset_copy)
+    item = items[0]
+    c = item["colours"]
+    for text, colour in (("Instruction A.", c[0]), ("Instruction B.", c[1])):
+        assert s.post({"item_id": item["id"], "colour": colour, "instruction": text})[0] == 303
+    assert main(["dataset", "build", "--out", str(dataset_copy), "--no-progress"]) == 0
+    ids = {m["instruction"]: m["id"] for m in load_manifest(dataset_copy) if m["source"] == "human"}
+    assert set(ids) == {"Instruction A.", "Instruction B."}
+    # re-annotating A (another colour) keeps both ids and A's place in the file
+    assert s.post({"item_id": item["id"], "colour": c[2], "instruction": "instruction  a."})[0] == 303
+    assert [r["colour"] for r in _records(dataset_copy / "annotations.jsonl")] == [c[2], c[1]]
+    assert main(["dataset", "build", "--out", str(dataset_copy), "--no-progress"]) == 0
+    merged = {m["id"]: m for m in load_manifest(dataset_copy)}
+    assert merged[ids["Instruction A."]]["truth_colour"] == c[2]
+    assert merged[ids["Instruction B."]]["truth_colour"] == c[1]
+    # correct an automatic item's truth: the viewer grades the old run against the new truth
+    geo = {r["id"]: r for r in _records(dataset_copy / "runs" / "geometric.jsonl")}
+    target = items[1]
+    assert geo[target["id"]]["correct"]
+    new_truth = next(x for x in target["colours"] if x != target["truth_colour"])
+    assert s.post({"item_id": target["id"], "colour": new_truth, "instruction": target["instruction"]})[0] == 303
+    assert main(["dataset", "build", "--out", str(dataset_copy), "--no-progress"]) == 0
+    got = s.json("/api/items?run=geometric/single&q=" + urllib.parse.quote(target["id"]))["items"]
+    assert [g["id"] for g in got] == [target["id"]]
+    assert got[0]["truth_colour"] == new_truth and got[0]["answers"]["geometric/single"]["correct"] is False
+    runs = {r["label"]: r for r in s.json("/api/runs")}
+    assert runs["geometric/single"]["regraded"] == 1
+    assert "re-graded" in s.get("/runs")[1]
+    # resuming the eval re-grades that record in the file itself
+    evaluate(dataset_copy, dataset_copy / "runs" / "geometric.jsonl", scorer="geometric", progress=False)
+    recs = _records(dataset_copy / "runs" / "geometric.jsonl")
+    assert len({r["id"] for r in recs}) == len(recs) == len(load_manifest(dataset_copy))
+    again = next(r for r in recs if r["id"] == target["id"])
+    assert again["truth_colour"] == new_truth and again["correct"] is False
+    assert {r["label"]: r for r in s.json("/api/runs")}["geometric/single"]["regraded"] == 0
+
+
+def test_non_utf8_and_bom_annotation_files(dataset_copy, served):
+    ann = dataset_copy / "annotations.jsonl"
+    ann.write_bytes(b'{"problem_id": "x", "instruction": "caf\xe9", "colour": "red"}\n')
+    s = served(dataset_copy)
+    status, page = s.get("/")
+    assert status == 200 and "not UTF-8" in page
+    item = load_manifest(dataset_copy)[0]
+    status, page, _ = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "x"})
+    assert status == 400 and "not UTF-8" in page
+    assert ann.read_bytes() == b'{"problem_id": "x", "instruction": "caf\xe9", "colour": "red"}\n'
+    csv_file = dataset_copy / "sheet.csv"
+    csv_file.write_text("\ufeffproblem_id,instruction,colour\nsomeone/else@0,Café.,red\n", encoding="utf-8")
+    s2 = served(dataset_copy, annotations=csv_file)
+    assert s2.post({"item_id": item["id"], "colour": item["colours"][1], "instruction": "Niño."})[0] == 303
+    from vlmplan.annotate import load_human_annotations
+
+    assert [a.instruction for a in load_human_annotations(csv_file)] == ["Café.", "Niño."]
+    status, page = s2.get(f"/item/{item['id']}?saved=1")
+    assert "not this file" in page  # the builder would not import it: the banner says how
+
+
+def test_two_viewers_saving_at_once_lose_nothing(dataset_copy):
+    from vlmplan.viewer import ViewerData
+
+    item = load_manifest(dataset_copy)[0]
+    viewers = [ViewerData(dataset_copy), ViewerData(dataset_copy)]
+    errors = []
+
+    def save(v, tag):
+        try:
+            for n in range(15):
+                v.save_annotation(item["id"], item["colours"][n % 3], f"{tag} {n}.")
+        except Exception as e:  # noqa: BLE001
+            errors.append(e)
+
+    threads = [threading.Thread(target=save, args=(v, f"viewer{k}")) for k, v in enumerate(viewers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not errors
+    rows = _records(dataset_copy / "annotations.jsonl")
+    assert sorted(r["instruction"] for r in rows) == sorted(f"viewer{k} {n}." for k in range(2) for n in range(15))
+    assert not list(dataset_copy.glob(".annotations.jsonl.*.tmp"))
+
+
+def test_a_symlinked_annotations_file_is_written_through(dataset_copy, served, tmp_path):
+    shared = tmp_path / "shared.jsonl"
+    shared.write_text(json.dumps({"problem_id": "a@0", "instruction": "b", "colour": "red"}) + "\n")
+    shared.chmod(0o640)
+    (dataset_copy / "annotations.jsonl").symlink_to(shared)
+    s = served(dataset_copy)
+    item = load_manifest(dataset_copy)[0]
+    assert s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "Linked."})[0] == 303
+    assert (dataset_copy / "annotations.jsonl").is_symlink()
+    assert [r["instruction"] for r in _records(shared)] == ["b", "Linked."]
+    assert shared.stat().st_mode & 0o777 == 0o640
+
+
+def test_odd_records_and_manifest_values_do_not_break_pages(dataset_copy, served, tmp_path):
+    items = load_manifest(dataset_copy)
+    first = dict(items[0], scores=[None] * len(items[0]["colours"]), margin=None, source=None)
+    first["candidates"] = [dict(c, length=None) for c in first["candidates"]]
+    lines = [json.dumps(first)] + [json.dumps(i) for i in items[1:]]
+    (dataset_copy / "manifest.jsonl").write_text("\n".join(lines) + "\n")
+    rec = _records(dataset_copy / "runs" / "random.jsonl")[0]
+    odd = dict(rec, model="odd", prompt_tokens=None, best=["red", "blue"], scores=None)
+    (dataset_copy / "runs" / "odd.jsonl").write_text(json.dumps(odd) + "\n")
+    empty = tmp_path / "started.jsonl"
+    empty.write_text("")  # an eval that has not written its first record yet
+    s = served(dataset_copy, runs=[empty])
+    for path in ("/", f"/item/{first['id']}", "/runs", "/api/runs", "/api/items", "/?source=auto"):
+        status, body = s.get(path)
+        assert status == 200, (path, body[-300:])
+    assert first["id"] in _row_ids(s.get("/?source=auto")[1])

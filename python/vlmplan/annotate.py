@@ -144,9 +144,11 @@ def load_human_annotations(path: str | Path) -> list[HumanAnnotation]:
     if p.suffix.lower() not in (".csv", ".jsonl"):
         raise VlmplanError(f"annotations file {p} must be .csv or .jsonl")
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8-sig")  # a spreadsheet's CSV may start with a BOM
     except OSError as e:
         raise VlmplanError(f"cannot read annotations file {p}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise VlmplanError(f"annotations file {p} is not UTF-8 text (byte {e.start}); save it as UTF-8") from None
     rows: list[tuple[int, dict]] = []
     if p.suffix.lower() == ".jsonl":
         for n, line in enumerate(text.splitlines(), 1):

@@ -43,7 +43,8 @@ human annotations (config ``annotations``) merged in, and ``build_stats.json`` h
 Manifest schema (one JSON object per line; image paths relative to the manifest's directory)
 -------------------------------------------------------------------------------------------
 =================  ======================================================================
-id                 str, ``"<key>_<n>"``, e.g. ``"nav_0007_2"``
+id                 str, ``"<key>_<n>"``, e.g. ``"nav_0007_2"``; a human item with a new
+                   instruction: ``"<key>_h<8 hex digits of its instruction's hash>"``
 problem_id         str, ``"<built-in problem>@<variant>"``, e.g. ``"two_room_flat/sofa_to_bed@2"``
 problem_key        str, ``"nav_0007"`` / ``"arm_0012"`` (image directory name)
 scene              str, scene name
@@ -610,11 +611,25 @@ def stored_config(dataset_dir: str | Path) -> DatasetConfig | None:
 
 def annotations_file(dataset_dir: str | Path) -> Path:
     """The human-annotations file the builder imports for ``dataset_dir``: the file its config
-    names, else ``<dataset_dir>/annotations.jsonl``."""
-    cfg = stored_config(dataset_dir)
-    if cfg is not None and cfg.annotations_path() is not None:
-        return cfg.annotations_path()
+    names (stored resolved in ``config.json``), else ``<dataset_dir>/annotations.jsonl``."""
+    stored = _read_json(Path(dataset_dir) / "config.json")
+    if isinstance(stored, dict) and isinstance(stored.get("annotations"), str):
+        return Path(stored["annotations"])
     return Path(dataset_dir) / ANNOTATIONS
+
+
+def _same_text(instruction: str) -> str:
+    """An instruction as annotations are matched: case and runs of whitespace ignored."""
+    return " ".join(instruction.split()).lower()
+
+
+def human_item_id(key: str, instruction: str) -> str:
+    """The id of a human item (an annotation with a new instruction): stable under edits and
+    reordering of the annotations file, so eval records keep pointing at the same item."""
+    import hashlib
+
+    digest = hashlib.sha1(_same_text(instruction).encode()).hexdigest()[:8]
+    return f"{key}_h{digest}"
 
 
 def _read_json(path: Path) -> Any | None:
@@ -772,21 +787,20 @@ def _assemble(out: Path, streams: list[_Stream], human: list) -> Path:
 def _merge_human(items: list[dict], annotations: list, key: str) -> list[dict]:
     items = [dict(i) for i in items]
     colours = items[0]["colours"]
-    by_text = {i["instruction"].strip().lower(): i for i in items}
+    by_text = {_same_text(i["instruction"]): i for i in items}
     latest: dict[str, Any] = {}
-    for a in annotations:  # the same instruction annotated twice: the later line wins
-        latest.pop(a.instruction.lower(), None)
-        latest[a.instruction.lower()] = a
+    for a in annotations:  # the same instruction annotated twice: the later line wins (first place kept)
+        latest[_same_text(a.instruction)] = a
     for a in latest.values():
         if a.colour not in colours:
             raise VlmplanError(f"annotation for {a.problem_id}: colour '{a.colour}' is not shown; colours are {colours}")
         pos = colours.index(a.colour)
-        hit = by_text.get(a.instruction.lower())
+        hit = by_text.get(_same_text(a.instruction))
         if hit is not None:
             hit.update(truth_colour=a.colour, truth_position=pos, source="human")
             continue
         new = dict(items[0])
-        new.update(id=f"{key}_{len(items)}", preference_type="human", preference=None, instruction=a.instruction,
+        new.update(id=human_item_id(key, a.instruction), preference_type="human", preference=None, instruction=a.instruction,
                    truth_colour=a.colour, truth_position=pos, scores=[], margin=None, source="human")
         items.append(new)
     return items

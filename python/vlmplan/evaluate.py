@@ -89,15 +89,20 @@ def _features(problem: Any, cands: Sequence, colours: Sequence[str], instruction
     return rows
 
 
-def _done_ids(records: Path) -> set[str]:
+def _done_ids(records: Path, truths: dict[str, str]) -> set[str]:
     """Ids already recorded; a last line cut off by a kill is dropped from the file (its item is
-    redone, from the answer cache)."""
+    redone, from the answer cache), and so is a record graded against another truth than the
+    manifest's ``truths`` now holds (a human annotation corrected it: the item is re-graded)."""
     if not records.exists():
         return set()
     done, keep = set(), []
     for line in records.read_text().splitlines():
         try:
-            done.add(json.loads(line)["id"])
+            rec = json.loads(line)
+            rid = rec["id"]
+            if rid in truths and rec.get("truth_colour") != truths[rid]:
+                continue
+            done.add(rid)
             keep.append(line)
         except (json.JSONDecodeError, KeyError, TypeError):
             continue
@@ -122,7 +127,7 @@ def evaluate(dataset: str | Path, out: str | Path, *, scorer: str = "geometric",
     items = load_manifest(ds)[:limit]
     records = Path(out)
     records.parent.mkdir(parents=True, exist_ok=True)
-    done = _done_ids(records)
+    done = _done_ids(records, {i["id"]: i["truth_colour"] for i in items})
     todo = [i for i in items if i["id"] not in done]
     budget = (token_family, int(max_image_tokens)) if max_image_tokens else None
     client = offline = None

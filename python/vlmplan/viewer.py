@@ -26,14 +26,21 @@ Annotations
 The form appends ``{"problem_id", "instruction", "colour", "item_id", "annotator", "saved_at"}``
 to the annotations file the dataset builder imports (:func:`vlmplan.dataset.annotations_file`:
 the file the dataset's config names, else ``DIR/annotations.jsonl``; ``--annotations`` overrides).
-An annotation of the same problem and instruction replaces the earlier line. Writes are atomic
-(temporary file, fsync, rename), so a crash never leaves a torn file; a file that does not parse
-is never overwritten (the viewer says which line to fix). Re-run ``vlmplan dataset build --out
-DIR`` to merge the annotations into the manifest: an annotation with an item's own instruction
-replaces that item's truth, a new instruction becomes a new ``"human"`` item.
+An annotation of the same problem and instruction replaces the earlier line in place. Writes are
+atomic (temporary file, fsync, rename) under an exclusive lock on ``.<file>.lock``, re-reading the
+file first, so a crash never leaves a torn file and two viewers never drop each other's lines; a
+file that does not parse is never overwritten (the viewer says which line to fix). Re-run
+``vlmplan dataset build --out DIR`` to merge the annotations into the manifest: an annotation with
+an item's own instruction replaces that item's truth, a new instruction becomes a new ``"human"``
+item with a stable id (:func:`vlmplan.dataset.human_item_id`).
 
-The server binds 127.0.0.1 by default and accepts requests only with a ``Host`` of the address it
-serves (and, for the form, a matching ``Origin``), so other web pages cannot post annotations.
+Records are graded against the manifest's current truth (``correct`` is recomputed from ``best``;
+the record's own truth is kept as ``record_truth`` and such records are counted as re-graded).
+
+Bound to a loopback address (the default 127.0.0.1), the server answers only requests whose
+``Host`` is a loopback name with its port (no DNS rebinding); a form post must carry an ``Origin``
+equal to its ``Host`` (when the browser sends one), and pages may not be framed, so other web
+pages cannot post annotations.
 """
 
 from __future__ import annotations
@@ -79,6 +86,12 @@ ITEM_FILTERS = {"task": "task", "type": "preference_type", "scene": "scene", "so
 FILTER_KEYS = (*ITEM_FILTERS, "run", "method", "outcome", "q")
 
 
+def _field(item: dict, name: str) -> str:
+    """An item's value of a filtered field as the filter menus show it."""
+    v = item.get(name)
+    return "auto" if v is None and name == "source" else str(v)
+
+
 class ViewerError(VlmplanError):
     """Bad viewer input: a dataset directory without a manifest, a bad runs file, a bad form."""
 
@@ -94,6 +107,7 @@ class Run:
     records: dict[str, dict] = field(default_factory=dict)
     unmatched: int = 0
     skipped_lines: int = 0
+    stale: int = 0  # records graded against another truth than the manifest's (re-graded here)
 
 
 def _read_jsonl_tolerant(path: Path) -> tuple[list[dict], int]:
@@ -102,7 +116,7 @@ def _read_jsonl_tolerant(path: Path) -> tuple[list[dict], int]:
 
     rows, skipped = [], 0
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as e:
         raise ViewerError(f"cannot read runs file {path}: {e.strerror}") from None
     for line in text.splitlines():
@@ -173,11 +187,14 @@ class ViewerData:
         self.items: list[dict] = []
         self.by_id: dict[str, dict] = {}
         self.runs: dict[str, Run] = {}
+        self.file_stats: dict[str, tuple[int, int]] = {}
         self.annotations: list[dict] = []
         self.annotation_error: str | None = None
+        self.builder_annotations = annotations_file(self.root).resolve()
         self.refresh()
         for p in self.explicit_runs:
-            if not any(str(p) in r.files for r in self.runs.values()):
+            n, skipped = self.file_stats.get(str(p), (0, 0))
+            if n == 0 and skipped > 0:  # an empty file is a run that has not written yet
                 raise ViewerError(f"runs file {p} holds no eval records (written by `vlmplan eval`)")
 
     # -- loading
@@ -204,21 +221,33 @@ class ViewerData:
 
             self.items = load_manifest(self.manifest_path)
             self.by_id = {i["id"]: i for i in self.items}
+            from .report import label_of
+
             runs: dict[str, Run] = {}
+            self.file_stats = {}
             for p in files:
                 rows, skipped = _read_jsonl_tolerant(p)
+                self.file_stats[str(p)] = (len(rows), skipped)
                 for rec in rows:
-                    from .report import label_of
-
                     lab = label_of(rec)
                     run = runs.setdefault(lab, Run(lab, str(rec["model"]), str(rec["method"])))
                     if str(p) not in run.files:
                         run.files.append(str(p))
-                    if rec["id"] in run.records:
+                    rid = str(rec["id"])
+                    if rid in run.records:
                         continue
-                    if rec["id"] not in self.by_id:
+                    item = self.by_id.get(rid)
+                    if item is None:
                         run.unmatched += 1
-                    run.records[rec["id"]] = rec
+                    else:
+                        # graded against the manifest's truth now (a human annotation may have
+                        # corrected it since the run); the record's own is kept as record_truth
+                        truth = item["truth_colour"]
+                        if rec.get("truth_colour") != truth:
+                            run.stale += 1
+                        rec = dict(rec, record_truth=rec.get("truth_colour"), truth_colour=truth,
+                                   correct=isinstance(rec.get("best"), str) and rec["best"] == truth)
+                    run.records[rid] = rec
                 for run in runs.values():
                     if str(p) in run.files:
                         run.skipped_lines += skipped
@@ -240,7 +269,7 @@ class ViewerData:
 
     # -- queries
     def scenes(self) -> list[str]:
-        return sorted({i["scene"] for i in self.items})
+        return sorted({_field(i, "scene") for i in self.items})
 
     def methods(self) -> list[str]:
         return sorted({r.method for r in self.runs.values()})
@@ -254,7 +283,7 @@ class ViewerData:
         out = self.items
         for key, fld in ITEM_FILTERS.items():
             if f.get(key):
-                out = [i for i in out if str(i.get(fld)) == f[key]]
+                out = [i for i in out if _field(i, fld) == f[key]]
         if f.get("q"):
             q = f["q"].lower()
             out = [i for i in out if q in i["instruction"].lower() or q in i["id"].lower()
@@ -294,25 +323,74 @@ class ViewerData:
             row = {"problem_id": item["problem_id"], "instruction": instruction, "colour": colour,
                    "item_id": item_id, "annotator": annotator,
                    "saved_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-            rows = [a for a in self.annotations
-                    if not (a.get("problem_id") == row["problem_id"]
-                            and str(a.get("instruction", "")).strip().lower() == instruction.lower())]
-            rows.append(row)
-            _write_annotation_rows(self.annotations_path, rows)
+            target = self.annotations_path.resolve()  # through a symlink: the file it names
+            with _file_lock(target):  # another viewer (process) on the same file waits here
+                rows = self._current_rows(target)
+                same = [k for k, a in enumerate(rows) if a.get("problem_id") == row["problem_id"]
+                        and _same_text(str(a.get("instruction", ""))) == _same_text(instruction)]
+                if same:  # replaced where it stood: human item ids and order do not move
+                    rows[same[0]] = row
+                    rows = [a for k, a in enumerate(rows) if k not in same[1:]]
+                else:
+                    rows.append(row)
+                _write_annotation_rows(target, rows)
             self._stamp = None
             self.refresh()
             return row
 
+    def _current_rows(self, path: Path) -> list[dict]:
+        """The file's rows as they are on disk now (another process may have written since)."""
+        from .annotate import load_human_annotations
+
+        if not path.exists():
+            return []
+        try:
+            load_human_annotations(path)
+        except VlmplanError as e:
+            raise ViewerError(f"the annotations file does not parse, so it is left as it is: {e}") from None
+        return _read_annotation_rows(path)
+
 
 def _read_annotation_rows(path: Path) -> list[dict]:
-    text = path.read_text()
+    """The rows of an annotations file that :func:`load_human_annotations` accepted."""
+    text = path.read_text(encoding="utf-8-sig")
     if path.suffix.lower() == ".csv":
-        return [dict(r) for r in csv.DictReader(io.StringIO(text))]
+        # columns beyond the header (restkey None) are not ours to keep
+        return [{k: v for k, v in r.items() if k is not None} for r in csv.DictReader(io.StringIO(text))]
     return [json.loads(line) for line in text.splitlines() if line.strip()]
 
 
+def _same_text(text: str) -> str:
+    from .dataset import _same_text as same
+
+    return same(text)
+
+
+class _file_lock:
+    """An exclusive ``flock`` on ``<file>.lock`` beside the file (POSIX; elsewhere a no-op)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path.with_name(f".{path.name}.lock")
+        self.fh: Any = None
+
+    def __enter__(self) -> "_file_lock":
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.fh = open(self.path, "a")
+        fcntl.flock(self.fh, fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.fh is not None:
+            self.fh.close()  # closing releases the lock
+
+
 def _write_annotation_rows(path: Path, rows: list[dict]) -> None:
-    """Writes the annotations file atomically (temporary file, fsync, rename)."""
+    """Writes the annotations file atomically (a temporary file of this thread, fsync, rename),
+    keeping the file's permissions."""
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".csv":
         names = ["problem_id", "instruction", "colour"]
@@ -325,12 +403,18 @@ def _write_annotation_rows(path: Path, rows: list[dict]) -> None:
         text = buf.getvalue()
     else:
         text = "".join(json.dumps(r, ensure_ascii=False) + "\n" for r in rows)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if path.exists():
+            os.chmod(tmp, path.stat().st_mode & 0o7777)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 # ------------------------------------------------------------------ figures
@@ -344,6 +428,18 @@ def _accuracy(records: list[dict]) -> dict[str, Any]:
     return {"n": n, "correct": k, "accuracy": k / n if n else None, "ci_low": lo, "ci_high": hi}
 
 
+def _count(v: Any) -> float:
+    """A token count from a record; anything not a number counts 0."""
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else 0.0
+
+
+def _fmt(v: Any, spec: str) -> str:
+    """A number formatted with ``spec``; anything else (a null from a hand-made file) as text."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return format(v, spec)
+    return "" if v is None else _e(v)
+
+
 def run_summary(data: ViewerData, run: Run, items: Sequence[dict] | None = None) -> dict[str, Any]:
     """A run's figures over ``items`` (default: every dataset item it answered)."""
     ids = [i["id"] for i in (data.items if items is None else items)]
@@ -351,6 +447,7 @@ def run_summary(data: ViewerData, run: Run, items: Sequence[dict] | None = None)
     n = len(recs)
     out: dict[str, Any] = {"label": run.label, "model": run.model, "method": run.method, "files": run.files,
                            "answered": n, "unmatched": run.unmatched, "skipped_lines": run.skipped_lines,
+                           "regraded": run.stale,
                            "overall": _accuracy(recs), "by": {}}
     for key in ("task", "preference_type"):
         groups: dict[str, list[dict]] = {}
@@ -358,7 +455,7 @@ def run_summary(data: ViewerData, run: Run, items: Sequence[dict] | None = None)
             groups.setdefault(str(r[key]), []).append(r)
         out["by"][key] = {g: _accuracy(groups[g]) for g in sorted(groups)}
     if n:
-        out["tokens_per_query"] = sum(r["prompt_tokens"] + r["completion_tokens"] for r in recs) / n
+        out["tokens_per_query"] = sum(_count(r.get("prompt_tokens")) + _count(r.get("completion_tokens")) for r in recs) / n
         out["hallucination_rate"] = sum(bool(r["hallucination"]) for r in recs) / n
         out["parse_failure_rate"] = sum(bool(r["parse_failure"]) for r in recs) / n
     return out
@@ -390,11 +487,12 @@ def _e(x: Any) -> str:
     return html.escape(str(x), quote=True)
 
 
-def _swatch(colour: str | None) -> str:
+def _swatch(colour: Any) -> str:
     if not colour:
         return '<span class="muted">none</span>'
     from .render.palette import PALETTE
 
+    colour = colour if isinstance(colour, str) else json.dumps(colour)
     rgb = dict(PALETTE).get(colour)
     fill = f"rgb{tuple(rgb)}" if rgb else "transparent"
     return f'<span class="sw" style="background:{fill}"></span>{_e(colour)}'
@@ -426,10 +524,10 @@ def _select(name: str, label: str, options: Sequence[str], current: str, all_lab
 
 def _filters_form(data: ViewerData, f: dict[str, str]) -> str:
     parts = [
-        _select("task", "task", sorted({i["task"] for i in data.items}), f.get("task", "")),
-        _select("type", "preference type", sorted({i["preference_type"] for i in data.items}), f.get("type", "")),
+        _select("task", "task", sorted({_field(i, "task") for i in data.items}), f.get("task", "")),
+        _select("type", "preference type", sorted({_field(i, "preference_type") for i in data.items}), f.get("type", "")),
         _select("scene", "scene", data.scenes(), f.get("scene", "")),
-        _select("source", "source", sorted({i.get("source", "auto") for i in data.items}), f.get("source", "")),
+        _select("source", "source", sorted({_field(i, "source") for i in data.items}), f.get("source", "")),
         _select("run", "run", list(data.runs), f.get("run", ""), "all runs"),
         _select("method", "method", data.methods(), f.get("method", ""), "all methods"),
         _select("outcome", "outcome (any selected run)", list(OUTCOMES), f.get("outcome", ""), "any"),
@@ -449,21 +547,23 @@ def _answer_cell(rec: dict | None) -> str:
     if rec is None:
         return '<td class="muted">–</td>'
     mark = '<span class="ok">✓</span>' if rec["correct"] else '<span class="bad">✗</span>'
+    if rec.get("record_truth") not in (None, rec["truth_colour"]):
+        mark += '<span class="muted" title="re-graded against the corrected truth">*</span>'
     flags = (" <span class='bad' title='hallucinated colour'>H</span>" if rec["hallucination"] else "") + \
             (" <span class='bad' title='parse failure'>?</span>" if rec["parse_failure"] else "")
     return f'<td class="answer" data-correct="{int(bool(rec["correct"]))}">{mark} {_swatch(rec.get("best"))}{flags}</td>'
 
 
-def page_index(data: ViewerData, f: dict[str, str]) -> bytes:
+def page_index(data: ViewerData, f: dict[str, str], page_size: int = PAGE_SIZE) -> bytes:
     items = data.filter(f)
     runs = data.selected_runs(f)
     try:
         page = max(1, int(f.get("page") or 1))
     except ValueError:
         page = 1
-    pages = max(1, math.ceil(len(items) / PAGE_SIZE))
+    pages = max(1, math.ceil(len(items) / page_size))
     page = min(page, pages)
-    shown = items[(page - 1) * PAGE_SIZE: page * PAGE_SIZE]
+    shown = items[(page - 1) * page_size: page * page_size]
     body = [_filters_form(data, f)]
     if data.annotation_error:
         body.append(f'<div class="banner error">annotations file: {_e(data.annotation_error)}</div>')
@@ -507,8 +607,13 @@ def page_item(data: ViewerData, item_id: str, f: dict[str, str], saved: bool = F
             nav.append(f'<a id="next" href="/item/{quote(ids[k + 1])}?{_qs(f)}">next</a>')
     body = [f'<p>{" · ".join(nav)}</p><h2 id="title">{_e(it["id"])}</h2>']
     if saved:
-        body.append(f'<div class="banner saved" id="saved">Annotation saved to {_e(data.annotations_path)}. '
-                    f'Run <code>vlmplan dataset build --out {_e(data.root)}</code> to merge it into the manifest.</div>')
+        if data.annotations_path.resolve() == data.builder_annotations:
+            how = f'Run <code>vlmplan dataset build --out {_e(data.root)}</code> to merge it into the manifest.'
+        else:
+            how = (f'The builder imports {_e(data.builder_annotations)} for this dataset, not this file: set the '
+                   f'config\'s <code>"annotations"</code> to it and run <code>vlmplan dataset build --config '
+                   f'CONFIG --out {_e(data.root)}</code>.')
+        body.append(f'<div class="banner saved" id="saved">Annotation saved to {_e(data.annotations_path)}. {how}</div>')
     if error:
         body.append(f'<div class="banner error" id="error">{_e(error)}</div>')
     if data.annotation_error:
@@ -519,15 +624,15 @@ def page_item(data: ViewerData, item_id: str, f: dict[str, str], saved: bool = F
         f'<tr><th>truth</th><td id="truth">{_swatch(it["truth_colour"])} (position {it["truth_position"]}, '
         f'source {_e(it.get("source", "auto"))})</td></tr>'
         f'<tr><th>preference</th><td>{_e(it.get("preference"))} ({_e(it["preference_type"])})'
-        f'{"" if margin is None else f", margin {margin:.3g}"}</td></tr>'
+        f'{"" if margin is None else ", margin " + _fmt(margin, ".3g")}</td></tr>'
         f'<tr><th>problem</th><td>{_e(it["problem_id"])} · {_e(it["task"])} · scene {_e(it["scene"])}</td></tr></table>')
     cand_rows = []
     scores = it.get("scores") or []
     for pos, (c, cand) in enumerate(zip(it["colours"], it.get("candidates", []))):
-        sc = f"{scores[pos]:.3g}" if pos < len(scores) else ""
+        sc = _fmt(scores[pos], ".3g") if pos < len(scores) else ""
         cand_rows.append(f'<tr><td>{pos}</td><td>{_swatch(c)}</td><td>{sc}</td><td>{_e(cand.get("planner"))} / '
-                         f'{_e(cand.get("cost"))}</td><td>{cand.get("length", 0):.2f}</td>'
-                         f'<td>{cand.get("cluster_size", "")}</td></tr>')
+                         f'{_e(cand.get("cost"))}</td><td>{_fmt(cand.get("length"), ".2f")}</td>'
+                         f'<td>{_fmt(cand.get("cluster_size"), "d")}</td></tr>')
     cands = ('<h3>Shown candidates</h3><table id="candidates"><tr><th>#</th><th>colour</th><th>geometric score</th>'
              f'<th>planner / cost</th><th>length</th><th>cluster size</th></tr>{"".join(cand_rows)}</table>')
     imgs = it["images"]
@@ -549,16 +654,17 @@ def page_item(data: ViewerData, item_id: str, f: dict[str, str], saved: bool = F
             answers.append(f'<tr><td>{_e(r.label)}</td><td colspan="4" class="muted">not answered</td></tr>')
             continue
         sc = rec.get("scores") or {}
-        sc_txt = ", ".join(f"{_e(c)} {v:g}" if isinstance(v, (int, float)) else f"{_e(c)} {_e(v)}"
-                           for c, v in sc.items()) if isinstance(sc, dict) else _e(sc)
+        sc_txt = ", ".join(f"{_e(c)} {_fmt(v, 'g')}" for c, v in sc.items()) if isinstance(sc, dict) else _e(sc)
         flags = []
         if rec["hallucination"]:
             flags.append("hallucinated colour")
         if rec["parse_failure"]:
             flags.append("parse failure")
+        if rec.get("record_truth") not in (None, rec["truth_colour"]):
+            flags.append(f"re-graded: the run was graded against {_e(rec['record_truth'])}")
         answers.append(
             f'<tr class="run-answer" data-run="{_e(r.label)}"><td>{_e(r.label)}</td>{_answer_cell(rec)}'
-            f'<td>{sc_txt}</td><td>{rec["prompt_tokens"]} + {rec["completion_tokens"]}'
+            f'<td>{sc_txt}</td><td>{_fmt(rec["prompt_tokens"], "g")} + {_fmt(rec["completion_tokens"], "g")}'
             f'{"<br>" + ", ".join(flags) if flags else ""}</td>'
             f'<td><details><summary>answer text</summary><pre>{_e(rec.get("answer", ""))}</pre></details></td></tr>')
     answers_html = ""
@@ -603,18 +709,34 @@ def page_runs(data: ViewerData) -> bytes:
             warn.append(f'{s["unmatched"]} records name items not in this dataset')
         if s["skipped_lines"]:
             warn.append(f'{s["skipped_lines"]} unreadable lines skipped')
+        if s["regraded"]:
+            warn.append(f'{s["regraded"]} records re-graded against corrected truths (re-run `vlmplan eval` '
+                        'on the same --out to update the file)')
         rows.append(
             f'<tr><td><a href="/?{urlencode({"run": r.label})}">{_e(r.label)}</a><br>'
             f'<span class="muted">{"<br>".join(_e(p) for p in r.files)}</span></td>'
             f'<td>{s["answered"]} / {len(data.items)}</td><td>{_pct(s["overall"])}</td>'
             f'<td>{by("task")}</td><td>{by("preference_type")}</td>'
             f'<td>{s.get("tokens_per_query", 0):.0f}</td><td>{s.get("hallucination_rate", 0):.1%}</td>'
-            f'<td>{s.get("parse_failure_rate", 0):.1%}</td><td class="bad">{"<br>".join(warn)}</td></tr>')
+            f'<td>{s.get("parse_failure_rate", 0):.1%}</td><td class="bad">{"<br>".join(_e(w) for w in warn)}</td></tr>')
     return _page("runs", '<table id="runs"><tr><th>run</th><th>answered</th><th>accuracy</th><th>by task</th>'
                  '<th>by preference type</th><th>tokens / query</th><th>hallucination</th><th>parse failure</th>'
                  f'<th>warnings</th></tr>{"".join(rows)}</table>'
                  '<p class="muted">For plots and the full breakdown run <code>vlmplan report RUN... --out DIR '
                  '--dataset DATASET</code>.</p>')
+
+
+#: Names of this machine on the loopback interface.
+LOOPBACK_NAMES = {"127.0.0.1", "localhost", "::1"}
+
+
+def _split_host(netloc: str, default_port: int) -> tuple[str, int] | None:
+    """``("host", port)`` of a Host header or URL netloc, lower-cased, brackets of IPv6 removed."""
+    try:
+        parts = urlsplit("//" + netloc.strip())
+        return (parts.hostname or "").lower(), parts.port or default_port
+    except ValueError:
+        return None
 
 
 def _error_page(status: int, message: str) -> bytes:
@@ -639,6 +761,8 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Content-Type", ctype)
         self.send_header("Content-Length", str(len(body)))
         self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("X-Frame-Options", "DENY")  # no framing: a framed form would carry our Origin
+        self.send_header("Content-Security-Policy", "frame-ancestors 'none'")
         for k, v in (headers or {}).items():
             self.send_header(k, v)
         self.end_headers()
@@ -649,14 +773,24 @@ class _Handler(BaseHTTPRequestHandler):
         self._send(status, json.dumps(obj, ensure_ascii=False).encode(), "application/json")
 
     def _host_ok(self) -> bool:
-        host = (self.headers.get("Host") or "").lower()
-        return host in self.server.allowed_hosts
+        """Bound to loopback, the Host must name loopback and our port (no DNS rebinding); bound
+        to another address, the user chose to be reachable by any name."""
+        if not self.server.loopback:
+            return True
+        host = _split_host(self.headers.get("Host") or "", 80)
+        return host is not None and host[0] in LOOPBACK_NAMES and host[1] == self.server.server_address[1]
 
     def _origin_ok(self) -> bool:
+        """A form post must come from a page of this server: Origin (sent by browsers on POST)
+        equal to the Host the request was sent to."""
         origin = self.headers.get("Origin")
         if origin is None:
-            return True  # not a browser cross-site form (browsers send Origin on POST)
-        return urlsplit(origin).netloc.lower() in self.server.allowed_hosts
+            return True  # not a browser (curl, scripts)
+        parts = urlsplit(origin)
+        if parts.scheme not in ("http", "https"):
+            return False  # "null" (sandboxed frames, file://) and other schemes
+        default = 443 if parts.scheme == "https" else 80
+        return _split_host(parts.netloc, default) == _split_host(self.headers.get("Host") or "", 80)
 
     def _filters(self, query: str) -> dict[str, str]:
         q = parse_qs(query, keep_blank_values=False)
@@ -693,7 +827,7 @@ class _Handler(BaseHTTPRequestHandler):
         path, f = unquote(url.path), self._filters(url.query)
         data = self.server.data
         if path == "/":
-            self._send(200, page_index(data, f))
+            self._send(200, page_index(data, f, self.server.page_size))
         elif path.startswith("/item/"):
             item_id = path[len("/item/"):]
             if item_id not in data.by_id:
@@ -724,8 +858,12 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _file(self, rel: str) -> None:
         root = self.server.data.root
-        target = (root / rel).resolve()
-        if not target.is_relative_to(root) or not target.is_file():
+        try:
+            target = (root / rel).resolve()
+            found = target.is_relative_to(root) and target.is_file()
+        except (ValueError, OSError):  # a NUL byte, a name too long
+            found = False
+        if not found:
             self._send(HTTPStatus.NOT_FOUND, _error_page(404, f"no file {rel} in the dataset"))
             return
         body = target.read_bytes()
@@ -749,7 +887,7 @@ class _Handler(BaseHTTPRequestHandler):
         form = {k: v[-1] for k, v in parse_qs(self.rfile.read(length).decode("utf-8", "replace")).items()}
         data = self.server.data
         item_id = form.get("item_id", "")
-        back = form.get("back", "")
+        back = _qs(self._filters(form.get("back", "")))  # only our filters, re-encoded: no header injection
         if item_id not in data.by_id:
             raise ViewerError(f"no item '{item_id}' in this dataset")
         try:
@@ -767,25 +905,35 @@ class ViewerServer(ThreadingHTTPServer):
 
     daemon_threads = True
 
-    def __init__(self, data: ViewerData, host: str = "127.0.0.1", port: int = 8000, verbose: bool = False) -> None:
+    def __init__(self, data: ViewerData, host: str = "127.0.0.1", port: int = 8000, verbose: bool = False,
+                 page_size: int = PAGE_SIZE) -> None:
+        import ipaddress
+        import socket
+
         self.data = data
         self.verbose = verbose
+        self.page_size = max(1, int(page_size))
+        if ":" in host:
+            self.address_family = socket.AF_INET6
+        try:
+            self.loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            self.loopback = False
         try:
             super().__init__((host, port), _Handler)
         except OSError as e:
             if e.errno == errno.EADDRINUSE:
                 raise ViewerError(f"port {port} on {host} is in use; pass another --port (0 picks a free one)") from None
             raise ViewerError(f"cannot serve on {host}:{port}: {e.strerror or e}") from None
-        h, p = self.server_address[:2]
-        names = {f"{h}:{p}", f"127.0.0.1:{p}", f"localhost:{p}", f"[::1]:{p}", f"{host}:{p}"}
-        self.allowed_hosts = {n.lower() for n in names}
+        p = self.server_address[1]
         self.url = f"http://{host if ':' not in host else f'[{host}]'}:{p}/"
 
 
 def make_server(dataset_dir: str | Path, runs: Sequence[str | Path] = (), annotations: str | Path | None = None,
-                host: str = "127.0.0.1", port: int = 8000, verbose: bool = False) -> ViewerServer:
+                host: str = "127.0.0.1", port: int = 8000, verbose: bool = False,
+                page_size: int = PAGE_SIZE) -> ViewerServer:
     """A viewer server for ``dataset_dir`` (not yet serving: call ``serve_forever()``, e.g. in a thread)."""
-    return ViewerServer(ViewerData(dataset_dir, runs, annotations), host, port, verbose)
+    return ViewerServer(ViewerData(dataset_dir, runs, annotations), host, port, verbose, page_size)
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
@@ -795,7 +943,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         print(f"vlmplan: error: {e}", file=sys.stderr)
         return 2
     d = server.data
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
+    if not server.loopback:
         print(f"vlmplan serve: warning: serving on {args.host}; anyone who can reach it can read the dataset "
               "and write annotations (there is no login)", file=sys.stderr)
     print(f"vlmplan serve: {server.url}  ({len(d.items)} items, {len(d.runs)} run{'s' * (len(d.runs) != 1)}; annotations -> "
