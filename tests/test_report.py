@@ -177,3 +177,19 @@ def test_cli_parser(two_runs, tmp_path, capsys):
     args = parser.parse_args(["report", str(tmp_path / "nope.jsonl"), "--out", str(tmp_path / "o")])
     assert args.func(args) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_dataset_truth_corrected_after_the_run_is_used(tmp_path):
+    rows = _records("m", "single", 10, 3, 1.0)  # every answer right against the record's truth
+    items = [{"id": r["id"], "scene": "lab", "colours": COLOURS, "truth_colour": r["truth_colour"]} for r in rows]
+    items[0]["truth_colour"] = next(c for c in COLOURS if c != rows[0]["best"])  # a human corrected it
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    _write(ds / "manifest.jsonl", items)
+    run = _write(tmp_path / "run.jsonl", rows)
+    report([run], tmp_path / "out", dataset=ds)
+    out = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert out["regraded"] == 1
+    assert out["results"]["m/single"]["overall"]["correct"] == 9
+    report([run], tmp_path / "plain")  # without the dataset the records' own grading stands
+    assert json.loads((tmp_path / "plain" / "report.json").read_text())["results"]["m/single"]["overall"]["correct"] == 10

@@ -18,6 +18,9 @@ Written to ``DIR``:
   ``accuracy_scene.png``, ``tokens.png``, ``failures.png`` and, with ``--dataset``,
   ``confusion.png`` (chosen vs true colour position, a k x k heatmap per run).
 
+With ``--dataset``, a record whose true colour differs from the manifest's (a human annotation
+corrected it after the run) is graded against the manifest's (``regraded`` in report.json counts them).
+
 The chance level of a group is the mean of ``1/k`` over its items, ``k`` the number of colours
 shown: from the dataset manifest when given, else the number of keys of the record's ``scores``,
 else 6. The scene of an item is the manifest's ``scene`` when a dataset is given, else the part
@@ -364,7 +367,7 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
             raise VlmplanError(f"dataset {dataset} has no items")
     by_label: dict[str, list[dict]] = {}
     seen: set[tuple[str, str]] = set()
-    duplicates = 0
+    duplicates = regraded = 0
     for p in paths:
         for rec in _read_records(p):
             lab = label_of(rec)
@@ -373,6 +376,12 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
                 continue
             seen.add((lab, rec["id"]))
             rec = dict(rec, scene=_scene_of(rec, manifest), _k=_k_of(rec, manifest))
+            item = manifest.get(rec["id"]) if manifest is not None else None
+            if item is not None and item.get("truth_colour") and rec.get("truth_colour") != item["truth_colour"]:
+                # a human annotation corrected the truth after the run: grade against the new one
+                regraded += 1
+                rec.update(truth_colour=item["truth_colour"],
+                           correct=isinstance(rec.get("best"), str) and rec["best"] == item["truth_colour"])
             by_label.setdefault(lab, []).append(rec)
     figs = {lab: _run_figures(rows, manifest) for lab, rows in by_label.items()}
 
@@ -391,7 +400,7 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
         _plot_confusion(figs, out / plots["confusion"])
 
     summary = {"runs": [str(p) for p in paths], "dataset": str(dataset) if dataset is not None else None,
-               "labels": list(figs), "duplicates_skipped": duplicates, "plots": plots, "results": figs}
+               "labels": list(figs), "duplicates_skipped": duplicates, "regraded": regraded, "plots": plots, "results": figs}
     (out / "report.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
     with open(out / "report.csv", "w", newline="") as fh:
         csv.writer(fh).writerows(_csv_rows(figs))
