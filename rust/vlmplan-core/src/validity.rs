@@ -18,6 +18,12 @@ pub trait Validator: Sync {
     fn is_free_sample(&self, q: &[f64]) -> bool {
         self.is_free(q)
     }
+    /// `true` when [`Self::is_free_motion`] is cheap next to a graph search over a roadmap
+    /// (closed-form checks, as for a disc in the plane): PRM then checks edges as its search
+    /// reaches them instead of only along candidate paths. Defaults to `false`.
+    fn cheap_motion_checks(&self) -> bool {
+        false
+    }
     /// Distance between two configurations (the metric planners use).
     fn distance(&self, a: &[f64], b: &[f64]) -> f64 {
         a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()

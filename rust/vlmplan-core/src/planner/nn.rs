@@ -66,17 +66,29 @@ impl KdTree {
     }
 }
 
+/// Order of (squared distance, index) pairs: nearer first, ties by index.
+#[inline]
+fn less(a: &(f64, u32), b: &(f64, u32)) -> bool {
+    a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
+}
+
+/// Inserts `item` into `out`, a list sorted by [`less`] holding at most `k` items.
 #[inline]
 fn insert(out: &mut Vec<(f64, u32)>, k: usize, item: (f64, u32)) {
-    let less = |a: &(f64, u32), b: &(f64, u32)| a.0 < b.0 || (a.0 == b.0 && a.1 < b.1);
     if out.len() == k {
         if !less(&item, &out[k - 1]) {
             return;
         }
         out.pop();
     }
-    let pos = out.partition_point(|x| less(x, &item));
-    out.insert(pos, item);
+    // Insertion from the back: k is small and most items land near the end.
+    let mut pos = out.len();
+    out.push(item);
+    while pos > 0 && less(&item, &out[pos - 1]) {
+        out[pos] = out[pos - 1];
+        pos -= 1;
+    }
+    out[pos] = item;
 }
 
 fn build(points: &[f64], dim: usize, order: &mut [u32], depth: usize) {
@@ -109,7 +121,7 @@ pub struct Grid2 {
 }
 
 /// Average points per grid cell.
-pub const GRID_POINTS_PER_CELL: f64 = 2.0;
+pub const GRID_POINTS_PER_CELL: f64 = 3.0;
 
 impl Grid2 {
     pub fn new(points: &[f64]) -> Self {
@@ -160,6 +172,12 @@ impl Grid2 {
     }
 
     /// The `k` nearest points to point `i` (not itself), nearest first, ties by index.
+    ///
+    /// Rings of cells are scanned outwards from the query's cell, keeping the `k` best so far in
+    /// a sorted list (most candidates are rejected by one comparison with the k-th best). The
+    /// scan stops once the k-th best is nearer than anything outside the rings scanned: the
+    /// bound is the query's distance to the nearest side of the scanned block of cells, sides on
+    /// the grid's border excluded (nothing lies beyond them).
     pub fn k_nearest_of(&self, i: usize, k: usize, out: &mut Vec<(f64, u32)>) {
         out.clear();
         if k == 0 {
@@ -167,12 +185,11 @@ impl Grid2 {
         }
         let (qx, qy) = (self.points[2 * i], self.points[2 * i + 1]);
         let (cx, cy) = self.coords(qx, qy);
+        let (nx, ny) = (self.nx as isize, self.ny as isize);
         let (cx, cy) = (cx as isize, cy as isize);
-        let max_ring = self.nx.max(self.ny) as isize;
-        // Gather every point of the rings searched so far, then keep the k nearest: cheaper
-        // than keeping a sorted list while scanning.
+        let max_ring = nx.max(ny);
         let scan = |gx: isize, gy: isize, out: &mut Vec<(f64, u32)>| {
-            if gx < 0 || gy < 0 || gx >= self.nx as isize || gy >= self.ny as isize {
+            if gx < 0 || gy < 0 || gx >= nx || gy >= ny {
                 return;
             }
             let c = gy as usize * self.nx + gx as usize;
@@ -182,10 +199,9 @@ impl Grid2 {
                 }
                 let dx = self.points[2 * j as usize] - qx;
                 let dy = self.points[2 * j as usize + 1] - qy;
-                out.push((dx * dx + dy * dy, j));
+                insert(out, k, (dx * dx + dy * dy, j));
             }
         };
-        let order = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         for r in 0..=max_ring {
             if r == 0 {
                 scan(cx, cy, out);
@@ -199,20 +215,30 @@ impl Grid2 {
                     scan(cx + r, gy, out);
                 }
             }
-            if out.len() >= k {
-                // Everything in ring r + 1 is at least r cells away.
-                out.select_nth_unstable_by(k - 1, order);
-                let lb = r as f64 * self.cell;
-                if lb * lb > out[k - 1].0 {
-                    break;
-                }
+            // Distance from the query to the nearest side of the block of cells
+            // cx - r ..= cx + r, cy - r ..= cy + r that has cells beyond it.
+            let mut lb = f64::INFINITY;
+            if cx - r > 0 {
+                lb = lb.min(qx - (self.origin.0 + (cx - r) as f64 * self.cell));
+            }
+            if cx + r + 1 < nx {
+                lb = lb.min(self.origin.0 + (cx + r + 1) as f64 * self.cell - qx);
+            }
+            if cy - r > 0 {
+                lb = lb.min(qy - (self.origin.1 + (cy - r) as f64 * self.cell));
+            }
+            if cy + r + 1 < ny {
+                lb = lb.min(self.origin.1 + (cy + r + 1) as f64 * self.cell - qy);
+            }
+            if lb == f64::INFINITY {
+                break; // every cell scanned
+            }
+            // `coords` clamps, so a point can sit a rounding error outside its cell.
+            let lb = lb.max(0.0);
+            if out.len() == k && lb * lb > out[k - 1].0 {
+                break;
             }
         }
-        if out.len() > k {
-            out.select_nth_unstable_by(k - 1, order);
-            out.truncate(k);
-        }
-        out.sort_unstable_by(order);
     }
 }
 
@@ -235,6 +261,15 @@ mod tests {
             brute.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             assert_eq!(out, brute[..10].to_vec());
         }
+    }
+
+    #[test]
+    fn grid_with_fewer_points_than_k_returns_them_all() {
+        let pts = [0.0, 0.0, 1.0, 0.0, 0.0, 2.0];
+        let grid = Grid2::new(&pts);
+        let mut out = Vec::new();
+        grid.k_nearest_of(0, 10, &mut out);
+        assert_eq!(out, vec![(1.0, 1), (4.0, 2)]);
     }
 
     #[test]

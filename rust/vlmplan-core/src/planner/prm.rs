@@ -1,9 +1,12 @@
 //! PRM with a fresh roadmap per run (Kavraki, Švestka, Latombe & Overmars, "Probabilistic
 //! roadmaps for path planning in high-dimensional configuration spaces", 1996), checked lazily
 //! (Bohlin & Kavraki, "Path planning using lazy PRM", ICRA 2000): seeded free samples, k-nearest
-//! connections whose motions are only checked when Dijkstra's shortest path uses them; a blocked
-//! edge is removed and the search repeated. When the roadmap holds no path, it grows by another
-//! batch of samples, up to `max_samples`.
+//! connections whose motions are only checked when the cheapest path (A*) uses them; a blocked
+//! edge is removed and the search repeated. Where motion checks are cheap (see
+//! [`Validator::cheap_motion_checks`]) the one search checks edges as it reaches them instead
+//! (Lazy Weighted A*), which ends with the same path. When the roadmap holds no path, it grows by
+//! another batch of samples, up to `max_samples`. Edge costs are computed when a search first
+//! reaches an edge.
 //!
 //! ## Edge costs
 //! Let S be the start, G the goal, L = |G − S|, u = (G − S)/L, and n a unit vector orthogonal to
@@ -183,6 +186,22 @@ impl EdgeCost {
         d2.sqrt()
     }
 
+    /// [`Self::deviation`] in the plane, written out (the same operations in the same order, so
+    /// the same result to the bit, at a fraction of the cost of the loops over slices).
+    #[inline]
+    fn deviation2(&self, p: [f64; 2]) -> f64 {
+        if self.length == 0.0 {
+            return 0.0;
+        }
+        let (st, un, no) = (&self.start[..2], &self.unit[..2], &self.normal[..2]);
+        let along = (p[0] - st[0]) * un[0] + (p[1] - st[1]) * un[1];
+        let s = (along / self.length).clamp(0.0, 1.0);
+        let t = self.offset(s);
+        let c0 = st[0] + s * self.length * un[0] + t * no[0];
+        let c1 = st[1] + s * self.length * un[1] + t * no[1];
+        ((p[0] - c0) * (p[0] - c0) + (p[1] - c1) * (p[1] - c1)).sqrt()
+    }
+
     /// The cost of a long straight segment: the sum of the costs of pieces no longer than the
     /// curve's width w (so a long edge cannot cut across the wave at the price of its midpoint).
     fn segment_cost(&self, a: &[f64], b: &[f64]) -> f64 {
@@ -203,6 +222,15 @@ impl EdgeCost {
         }
         let piece_len = len / pieces as f64;
         let w = SHAPE_WIDTH * self.length;
+        if let ([a0, a1], [b0, b1]) = (a, b) {
+            let mut total = 0.0;
+            for k in 0..pieces {
+                let t = (k as f64 + 0.5) / pieces as f64;
+                let dev = self.deviation2([a0 + t * (b0 - a0), a1 + t * (b1 - a1)]) / w;
+                total += piece_len * (1.0 + SHAPE_WEIGHT * dev * dev);
+            }
+            return total;
+        }
         let mut stack = [0.0; MAX_DIM];
         let mut heap = Vec::new();
         let m: &mut [f64] = if a.len() <= MAX_DIM {
@@ -229,18 +257,30 @@ enum EdgeState {
     Blocked,
 }
 
+/// An undirected roadmap edge.
 struct Edge {
-    to: u32,
+    /// The node that was being connected, and its neighbour (the cost is evaluated from `a`
+    /// to `b`).
+    a: u32,
+    b: u32,
+    state: EdgeState,
+    /// The edge cost, computed when a search first reaches the edge (NaN until then): a
+    /// search reaches only part of the roadmap.
     cost: f64,
-    /// Index into the shared edge-state table (one entry per undirected edge).
-    state: u32,
 }
 
 struct Roadmap {
     dim: usize,
     nodes: Vec<f64>,
-    adjacency: Vec<Vec<Edge>>,
-    states: Vec<EdgeState>,
+    edges: Vec<Edge>,
+    /// Each node's k nearest neighbours as found when it was connected: node i's are
+    /// `near[near_start[i]..near_start[i + 1]]` (to avoid adding an edge twice).
+    near: Vec<u32>,
+    near_start: Vec<u32>,
+    /// Adjacency in compressed form: node i's (neighbour, edge) pairs are
+    /// `adjacency[adjacency_start[i]..adjacency_start[i + 1]]`, in the order the edges were made.
+    adjacency: Vec<(u32, u32)>,
+    adjacency_start: Vec<u32>,
 }
 
 impl Roadmap {
@@ -250,25 +290,23 @@ impl Roadmap {
     fn len(&self) -> usize {
         self.nodes.len() / self.dim
     }
-    fn add_edge(&mut self, a: usize, b: usize, cost: f64) {
-        if a == b || self.adjacency[a].iter().any(|e| e.to as usize == b) {
-            return;
-        }
-        let s = self.states.len() as u32;
-        self.states.push(EdgeState::Unknown);
-        self.adjacency[a].push(Edge { to: b as u32, cost, state: s });
-        self.adjacency[b].push(Edge { to: a as u32, cost, state: s });
+    fn near_of(&self, i: usize) -> &[u32] {
+        &self.near[self.near_start[i] as usize..self.near_start[i + 1] as usize]
     }
     /// Connects nodes `from..len` to their k nearest neighbours among all nodes.
-    fn connect(&mut self, from: usize, k: usize, costs: &EdgeCost) {
+    fn connect(&mut self, from: usize, k: usize) {
         let n = self.len();
         let k = k.min(n.saturating_sub(1));
-        self.adjacency.resize_with(n, || Vec::with_capacity(2 * k));
+        if self.near_start.is_empty() {
+            self.near_start.push(0);
+        }
         // In the plane a uniform grid, in 3-D a k-d tree; in 7-D with a few
         // hundred nodes a linear scan is fastest.
         let grid = (self.dim == 2).then(|| Grid2::new(&self.nodes));
         let tree = (self.dim > 2 && self.dim <= KD_TREE_MAX_DIM).then(|| KdTree::new(&self.nodes, self.dim));
         let mut near = Vec::with_capacity(k);
+        self.edges.reserve((n - from) * k);
+        self.near.reserve((n - from) * k);
         for i in from..n {
             match (&grid, &tree) {
                 (Some(s), _) => s.k_nearest_of(i, k, &mut near),
@@ -276,11 +314,47 @@ impl Roadmap {
                 (None, None) => brute_force_k_nearest(&self.nodes, self.dim, i, k, &mut near),
             }
             for &(_, j) in &near {
-                let j = j as usize;
-                let c = costs.cost(self.node(i), self.node(j));
-                self.add_edge(i, j, c);
+                // Node j connected earlier in this batch already made the edge if i is among
+                // its nearest (older nodes never got edges to the new ones).
+                let ju = j as usize;
+                if ju >= from && ju < i && self.near_of(ju).contains(&(i as u32)) {
+                    continue;
+                }
+                self.edges.push(Edge { a: i as u32, b: j, state: EdgeState::Unknown, cost: f64::NAN });
+            }
+            self.near.extend(near.iter().map(|&(_, j)| j));
+            self.near_start.push(self.near.len() as u32);
+        }
+        // Rebuild the adjacency over all edges (counting sort by node).
+        let mut start = vec![0u32; n + 1];
+        for e in &self.edges {
+            start[e.a as usize + 1] += 1;
+            start[e.b as usize + 1] += 1;
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        self.adjacency.clear();
+        self.adjacency.resize(2 * self.edges.len(), (0, 0));
+        for (ei, e) in self.edges.iter().enumerate() {
+            for (u, w) in [(e.a, e.b), (e.b, e.a)] {
+                self.adjacency[fill[u as usize] as usize] = (w, ei as u32);
+                fill[u as usize] += 1;
             }
         }
+        self.adjacency_start = start;
+    }
+    /// The cost of edge `e`, computed on first use.
+    fn edge_cost(&mut self, e: usize, costs: &EdgeCost) -> f64 {
+        let c = self.edges[e].cost;
+        if !c.is_nan() {
+            return c;
+        }
+        let (a, b) = (self.edges[e].a as usize, self.edges[e].b as usize);
+        let c = costs.cost(self.node(a), self.node(b));
+        self.edges[e].cost = c;
+        c
     }
 }
 
@@ -303,8 +377,16 @@ fn brute_force_k_nearest(nodes: &[f64], dim: usize, i: usize, k: usize, out: &mu
     out.sort_unstable_by(order);
 }
 
+/// A search queue entry: node `node` reached from `parent` over `edge` at cost `g`, with
+/// priority `f = g + heuristic`.
 #[derive(PartialEq)]
-struct QueueItem(f64, u32);
+struct QueueItem {
+    f: f64,
+    g: f64,
+    node: u32,
+    parent: u32,
+    edge: u32,
+}
 impl Eq for QueueItem {}
 impl PartialOrd for QueueItem {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
@@ -313,67 +395,129 @@ impl PartialOrd for QueueItem {
 }
 impl Ord for QueueItem {
     fn cmp(&self, other: &Self) -> Ordering {
-        // min-heap on cost, ties by node index for determinism
-        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
+        // min-heap on f, ties by node index then edge for determinism
+        other.f.total_cmp(&self.f).then_with(|| other.node.cmp(&self.node)).then_with(|| other.edge.cmp(&self.edge))
     }
 }
 
-/// The shortest path from node 0 (start) to node 1 (goal) over edges not known to be blocked,
-/// by Dijkstra's algorithm guided towards the goal (A*): every edge costs at least its length, so
-/// the straight-line distance to the goal is a consistent lower bound and the search returns the
-/// same shortest path as plain Dijkstra while settling far fewer nodes. Returns the node
-/// sequence, the edges used (as state indices) and the path's cost.
-fn dijkstra(map: &Roadmap) -> Option<(Vec<usize>, Vec<u32>, f64)> {
+/// Buffers of the graph search, kept across the searches of a run.
+#[derive(Default)]
+struct Search {
+    /// Lowest cost of a queued entry per node whose edge counts as usable (see `search`).
+    best: Vec<f64>,
+    closed: Vec<bool>,
+    /// (parent, edge) of each closed node.
+    prev: Vec<(u32, u32)>,
+    heap: BinaryHeap<QueueItem>,
+}
+
+/// A path found by [`search`]: its nodes, the edges between them and its cost.
+type FoundPath = (Vec<usize>, Vec<u32>, f64);
+
+/// Queue pops between two checks of the stop condition.
+const SEARCH_STOP_CHECK_EVERY: usize = 256;
+
+/// The cheapest path from node 0 (start) to node 1 (goal) over edges not known to be blocked,
+/// by A*: every edge costs at least its length, so the straight-line distance to the goal is a
+/// consistent lower bound and the search returns the same path as Dijkstra's algorithm while
+/// settling fewer nodes. Returns the nodes, the edges used and the cost, `Ok(None)` when the
+/// roadmap holds no path, `Err` when the run must stop.
+///
+/// With `check_on_reach` the search is Lazy Weighted A* (Cohen, Phillips & Likhachev, 2014, with
+/// weight 1): an unchecked edge is checked when
+/// the node it leads to comes off the queue, and dropped if blocked, so one search returns the
+/// cheapest path over free edges. It checks every edge leading to a settled node, not only the
+/// path's; worth it when motion checks are cheap (a disc in the plane), as one search replaces
+/// the many of the classic lazy loop. Without it, unchecked edges count as free and the caller
+/// checks the returned path (Bohlin & Kavraki) — both end with the cheapest free path.
+fn search<V: Validator>(
+    v: &V,
+    map: &mut Roadmap,
+    costs: &EdgeCost,
+    buf: &mut Search,
+    check_on_reach: bool,
+    stop: &Stop,
+) -> Result<Option<FoundPath>, PlanStatus> {
     let n = map.len();
-    let goal = map.node(1);
-    let heuristic = |v: usize| dist2(map.node(v), goal).sqrt();
-    let mut dist = vec![f64::INFINITY; n];
-    let mut closed = vec![false; n];
-    let mut prev: Vec<(u32, u32)> = vec![(u32::MAX, u32::MAX); n];
-    let mut heap = BinaryHeap::new();
-    dist[0] = 0.0;
-    heap.push(QueueItem(heuristic(0), 0));
-    while let Some(QueueItem(_, u)) = heap.pop() {
-        let u = u as usize;
-        if closed[u] {
+    let goal = map.node(1).to_vec();
+    let heuristic = |map: &Roadmap, v: usize| dist2(map.node(v), &goal).sqrt();
+    buf.best.clear();
+    buf.best.resize(n, f64::INFINITY);
+    buf.closed.clear();
+    buf.closed.resize(n, false);
+    buf.prev.clear();
+    buf.prev.resize(n, (u32::MAX, u32::MAX));
+    buf.heap.clear();
+    buf.best[0] = 0.0;
+    buf.heap.push(QueueItem { f: heuristic(map, 0), g: 0.0, node: 0, parent: u32::MAX, edge: u32::MAX });
+    let mut pops = 0usize;
+    let mut found = None;
+    while let Some(QueueItem { g, node, parent, edge, .. }) = buf.heap.pop() {
+        pops += 1;
+        if pops % SEARCH_STOP_CHECK_EVERY == 0 {
+            if let Some(status) = stop.check() {
+                return Err(status);
+            }
+        }
+        let u = node as usize;
+        if buf.closed[u] {
             continue;
         }
-        closed[u] = true;
+        if edge != u32::MAX {
+            let e = &mut map.edges[edge as usize];
+            if e.state == EdgeState::Unknown && check_on_reach {
+                // Checked from the parent towards the node, the direction the path goes.
+                let ok = v.is_free_motion(&map.nodes[parent as usize * map.dim..][..map.dim], &map.nodes[u * map.dim..][..map.dim]);
+                let e = &mut map.edges[edge as usize];
+                e.state = if ok { EdgeState::Free } else { EdgeState::Blocked };
+                if !ok {
+                    continue;
+                }
+            }
+        }
+        buf.closed[u] = true;
+        buf.prev[u] = (parent, edge);
         if u == 1 {
+            found = Some(g);
             break;
         }
-        let d = dist[u];
-        for e in &map.adjacency[u] {
-            if map.states[e.state as usize] == EdgeState::Blocked {
+        let range = map.adjacency_start[u] as usize..map.adjacency_start[u + 1] as usize;
+        for a in range {
+            let (w, e) = map.adjacency[a];
+            let (w, e) = (w as usize, e as usize);
+            let state = map.edges[e].state;
+            if buf.closed[w] || state == EdgeState::Blocked {
                 continue;
             }
-            let v = e.to as usize;
-            if closed[v] {
+            // Every edge costs at least its length: skip computing the cost of an edge that
+            // cannot improve on the best entry queued for its node.
+            if g + dist2(&map.nodes[u * map.dim..][..map.dim], &map.nodes[w * map.dim..][..map.dim]).sqrt() >= buf.best[w] {
                 continue;
             }
-            let nd = d + e.cost;
-            if nd < dist[v] {
-                dist[v] = nd;
-                prev[v] = (u as u32, e.state);
-                heap.push(QueueItem(nd + heuristic(v), e.to));
+            let nd = g + map.edge_cost(e, costs);
+            if nd < buf.best[w] {
+                // An entry over an unchecked edge may still turn out blocked when reached, so
+                // with `check_on_reach` it must not hide costlier entries for the same node.
+                if state == EdgeState::Free || !check_on_reach {
+                    buf.best[w] = nd;
+                }
+                buf.heap.push(QueueItem { f: nd + heuristic(map, w), g: nd, node: w as u32, parent: u as u32, edge: e as u32 });
             }
         }
     }
-    if !dist[1].is_finite() {
-        return None;
-    }
+    let Some(total) = found else { return Ok(None) };
     let mut nodes = vec![1usize];
     let mut edges = Vec::new();
     let mut cur = 1usize;
     while cur != 0 {
-        let (p, e) = prev[cur];
+        let (p, e) = buf.prev[cur];
         edges.push(e);
         cur = p as usize;
         nodes.push(cur);
     }
     nodes.reverse();
     edges.reverse();
-    Some((nodes, edges, dist[1]))
+    Ok(Some((nodes, edges, total)))
 }
 
 fn add_samples<V: Validator>(v: &V, map: &mut Roadmap, count: usize, rng: &mut Rng, stop: &Stop) -> Option<PlanStatus> {
@@ -419,9 +563,14 @@ pub fn plan<V: Validator>(
     let mut map = Roadmap {
         dim,
         nodes: Vec::with_capacity((settings.samples.min(PREALLOCATED_SAMPLES) + 2) * dim),
+        edges: Vec::new(),
+        near: Vec::new(),
+        near_start: Vec::new(),
         adjacency: Vec::new(),
-        states: Vec::new(),
+        adjacency_start: Vec::new(),
     };
+    let check_on_reach = v.cheap_motion_checks();
+    let mut buf = Search::default();
     map.nodes.extend_from_slice(start);
     map.nodes.extend_from_slice(goal);
     let batch = settings.samples.max(1);
@@ -431,20 +580,25 @@ pub fn plan<V: Validator>(
             return PlanOutcome::failed(status, map.len() - 2, started);
         }
         // The new nodes get their k nearest among all nodes (older nodes keep their edges).
-        map.connect(connected_from, settings.k_neighbors, &costs);
+        map.connect(connected_from, settings.k_neighbors);
         connected_from = map.len();
         loop {
             if let Some(status) = stop.check() {
                 return PlanOutcome::failed(status, map.len() - 2, started);
             }
-            let Some((nodes, edges, total)) = dijkstra(&map) else { break };
+            let (nodes, edges, total) = match search(v, &mut map, &costs, &mut buf, check_on_reach, &stop) {
+                Err(status) => return PlanOutcome::failed(status, map.len() - 2, started),
+                Ok(None) => break,
+                Ok(Some(found)) => found,
+            };
             // Check every unchecked edge of the path (not only up to the first blocked one): one
-            // search then learns about the whole path, and fewer searches are needed.
+            // search then learns about the whole path, and fewer searches are needed. (After a
+            // search with `check_on_reach` there are none.)
             let mut all_free = true;
             for (w, &e) in edges.iter().enumerate() {
-                if map.states[e as usize] == EdgeState::Unknown {
+                if map.edges[e as usize].state == EdgeState::Unknown {
                     let ok = v.is_free_motion(map.node(nodes[w]), map.node(nodes[w + 1]));
-                    map.states[e as usize] = if ok { EdgeState::Free } else { EdgeState::Blocked };
+                    map.edges[e as usize].state = if ok { EdgeState::Free } else { EdgeState::Blocked };
                     all_free &= ok;
                 }
             }

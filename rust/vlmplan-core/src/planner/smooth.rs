@@ -14,8 +14,8 @@ fn seg_len(p: &[f64], dim: usize, i: usize) -> f64 {
     super::dist2(a, b).sqrt()
 }
 
-/// Locates arc length `s` as (segment index, point on it).
-fn locate(p: &[f64], dim: usize, cumulative: &[f64], s: f64) -> (usize, Vec<f64>) {
+/// Locates arc length `s`: returns the segment index and writes the point into `out`.
+fn locate(p: &[f64], dim: usize, cumulative: &[f64], s: f64, out: &mut Vec<f64>) -> usize {
     let nseg = cumulative.len() - 1;
     let mut i = cumulative.partition_point(|&c| c <= s).saturating_sub(1).min(nseg - 1);
     while i + 1 < nseg && cumulative[i + 1] <= s {
@@ -25,7 +25,9 @@ fn locate(p: &[f64], dim: usize, cumulative: &[f64], s: f64) -> (usize, Vec<f64>
     let t = if len > 0.0 { ((s - cumulative[i]) / len).clamp(0.0, 1.0) } else { 0.0 };
     let a = &p[i * dim..(i + 1) * dim];
     let b = &p[(i + 1) * dim..(i + 2) * dim];
-    (i, a.iter().zip(b).map(|(x, y)| x + t * (y - x)).collect())
+    out.clear();
+    out.extend(a.iter().zip(b).map(|(x, y)| x + t * (y - x)));
+    i
 }
 
 /// Euclidean length of the straight segment a→b.
@@ -48,12 +50,13 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
     // Cost of the path up to each waypoint (recomputed only when the path changes).
     let mut cost_to = Vec::new();
     let mut dirty = true;
+    // Scratch buffers, reused across iterations.
+    let (mut p1, mut p2, mut out) = (Vec::with_capacity(dim), Vec::with_capacity(dim), Vec::with_capacity(path.len()));
     for _ in 0..iterations {
         let n = path.len() / dim;
         if n < 3 || stop.check().is_some() {
             break;
         }
-        let w = |p: &[f64], k: usize| p[k * dim..(k + 1) * dim].to_vec();
         if dirty {
             cumulative.clear();
             cumulative.push(0.0);
@@ -70,12 +73,13 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
         if s1 > s2 {
             std::mem::swap(&mut s1, &mut s2);
         }
-        let (i, p1) = locate(&path, dim, &cumulative, s1);
-        let (j, p2) = locate(&path, dim, &cumulative, s2);
+        let i = locate(&path, dim, &cumulative, s1, &mut p1);
+        let j = locate(&path, dim, &cumulative, s2, &mut p2);
         if i == j {
             continue;
         }
-        let old = cost(&p1, &w(&path, i + 1)) + (cost_to[j] - cost_to[i + 1]) + cost(&w(&path, j), &p2);
+        let waypoint = |k: usize| &path[k * dim..(k + 1) * dim];
+        let old = cost(&p1, waypoint(i + 1)) + (cost_to[j] - cost_to[i + 1]) + cost(waypoint(j), &p2);
         if cost(&p1, &p2) >= old {
             continue;
         }
@@ -83,7 +87,7 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
             continue;
         }
         // path[0..=i], p1, p2, path[j+1..]
-        let mut out = Vec::with_capacity(path.len());
+        out.clear();
         out.extend_from_slice(&path[..(i + 1) * dim]);
         if super::dist2(&p1, &path[i * dim..(i + 1) * dim]) > 0.0 {
             out.extend_from_slice(&p1);
@@ -93,7 +97,7 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
             out.extend_from_slice(&p2);
         }
         out.extend_from_slice(&path[(j + 1) * dim..]);
-        path = out;
+        std::mem::swap(&mut path, &mut out);
         dirty = true;
     }
     path

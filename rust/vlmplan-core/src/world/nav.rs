@@ -6,12 +6,17 @@
 //! at (x, y), collides when the distance from its centre to a footprint is below `r`; a motion
 //! collides when the distance from the *segment* to a footprint is below `r` (an exact swept-disc
 //! check, no discretisation). The disc must also stay inside the floor bounds.
+//!
+//! Motion checks are the planners' hot path: they use the footprints as plain geometry
+//! ([`Outline`]: a circle or a convex polygon) with closed-form segment distances instead of
+//! parry's general GJK query, after the same BVH broad phase. Configuration checks (and every
+//! re-check of a returned path) keep using parry's point queries, so the two implementations
+//! check each other in the tests.
 
 use parry2d_f64::bounding_volume::{Aabb, BoundingVolume};
 use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::partitioning::{Bvh, BvhBuildStrategy};
-use parry2d_f64::query;
-use parry2d_f64::shape::{Ball, ConvexPolygon, Cuboid, Segment, SharedShape};
+use parry2d_f64::shape::{Ball, ConvexPolygon, Cuboid, SharedShape};
 
 use crate::error::{PlanError, Result};
 use crate::scene::{validate_objects, ObjectSpec, ShapeSpec};
@@ -24,11 +29,136 @@ struct Footprint {
     obstacle: bool,
 }
 
+/// A footprint as plain geometry, for the swept-disc motion test.
+#[derive(Debug, Clone)]
+enum Outline {
+    Circle { center: [f64; 2], radius: f64 },
+    /// A convex polygon, vertices counter-clockwise (boxes and meshes).
+    Polygon { vertices: Vec<[f64; 2]> },
+}
+
+/// Motions must clear obstacles by this much more than the radius: the closed-form motion test
+/// and parry's point test round differently, and a motion accepted by one must never hold a
+/// point rejected by the other.
+const MOTION_MARGIN: f64 = 1e-9;
+
+#[inline]
+fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+#[inline]
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+/// Squared distance from `p` to the segment a→b.
+#[inline]
+fn point_segment_dist2(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let d = sub(b, a);
+    let ap = sub(p, a);
+    let len2 = d[0] * d[0] + d[1] * d[1];
+    let t = if len2 > 0.0 { ((ap[0] * d[0] + ap[1] * d[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let (x, y) = (ap[0] - t * d[0], ap[1] - t * d[1]);
+    x * x + y * y
+}
+
+impl Outline {
+    /// `true` when the segment a→b stays at least `clearance` (> 0) away from the outline.
+    fn segment_clear(&self, a: [f64; 2], b: [f64; 2], clearance: f64) -> bool {
+        match self {
+            Outline::Circle { center, radius } => {
+                let r = clearance + radius;
+                point_segment_dist2(*center, a, b) >= r * r
+            }
+            Outline::Polygon { vertices } => {
+                if segment_meets_polygon(vertices, a, b) {
+                    return false;
+                }
+                // Two disjoint convex sets in the plane are nearest at a vertex of one of them:
+                // a polygon vertex against the segment, or a segment end against a polygon edge.
+                let c2 = clearance * clearance;
+                let n = vertices.len();
+                (0..n).all(|k| {
+                    let (p, q) = (vertices[k], vertices[(k + 1) % n]);
+                    point_segment_dist2(p, a, b) >= c2
+                        && point_segment_dist2(a, p, q) >= c2
+                        && point_segment_dist2(b, p, q) >= c2
+                })
+            }
+        }
+    }
+}
+
+/// Does the segment a→b touch the convex polygon (vertices counter-clockwise)? Cyrus–Beck
+/// clipping of the segment's parameter interval against each edge's inner half-plane.
+fn segment_meets_polygon(vertices: &[[f64; 2]], a: [f64; 2], b: [f64; 2]) -> bool {
+    let d = sub(b, a);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    let n = vertices.len();
+    for k in 0..n {
+        let (v, w) = (vertices[k], vertices[(k + 1) % n]);
+        let e = sub(w, v);
+        // Inside the edge's half-plane where cross(e, p − v) >= 0; along the segment that is
+        // f0 + t·fd >= 0.
+        let f0 = cross(e, sub(a, v));
+        let fd = cross(e, d);
+        if fd == 0.0 {
+            if f0 < 0.0 {
+                return false;
+            }
+        } else {
+            let t = -f0 / fd;
+            if fd > 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+            if t0 > t1 {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// The outline of an object's footprint (see [`footprint_of`] for the shapes' conventions).
+fn outline_of(o: &ObjectSpec, shape: &SharedShape) -> Outline {
+    let c = [o.center[0], o.center[1]];
+    let mut vertices: Vec<[f64; 2]> = match &o.shape {
+        ShapeSpec::Cylinder { radius, .. } | ShapeSpec::Sphere { radius } => {
+            return Outline::Circle { center: c, radius: *radius };
+        }
+        ShapeSpec::Box { size } => {
+            let (s, co) = (o.yaw.sin(), o.yaw.cos());
+            let (hx, hy) = (size[0] / 2.0, size[1] / 2.0);
+            [[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]
+                .iter()
+                .map(|v| [c[0] + co * v[0] - s * v[1], c[1] + s * v[0] + co * v[1]])
+                .collect()
+        }
+        ShapeSpec::ConvexMesh { .. } => match shape.as_convex_polygon() {
+            // The hull is already turned by the yaw; its pose is the centre.
+            Some(poly) => poly.points().iter().map(|p| [c[0] + p.x, c[1] + p.y]).collect(),
+            // `footprint_of` makes every mesh a convex polygon; an empty outline would block
+            // every motion (conservative) rather than none.
+            None => Vec::new(),
+        },
+    };
+    let area2: f64 = (0..vertices.len()).map(|k| cross(vertices[k], vertices[(k + 1) % vertices.len()])).sum();
+    if area2 < 0.0 {
+        vertices.reverse();
+    }
+    Outline::Polygon { vertices }
+}
+
 /// A disc robot among object footprints.
 pub struct NavWorld {
     footprints: Vec<Footprint>,
     /// Indices into `footprints` of the obstacles, in BVH leaf order.
     obstacle_index: Vec<usize>,
+    /// The obstacles' outlines, in BVH leaf order.
+    outlines: Vec<Outline>,
     bvh: Bvh,
     radius: f64,
     /// Floor bounds.
@@ -90,8 +220,12 @@ impl NavWorld {
             )));
         }
         let mut footprints = Vec::with_capacity(objects.len());
+        let mut outlines = Vec::new();
         for o in objects {
             let (shape, pose) = footprint_of(o)?;
+            if o.obstacle {
+                outlines.push(outline_of(o, &shape));
+            }
             footprints.push(Footprint { id: o.id.clone(), shape, pose, obstacle: o.obstacle });
         }
         let obstacle_index: Vec<usize> = (0..footprints.len()).filter(|&i| footprints[i].obstacle).collect();
@@ -101,6 +235,7 @@ impl NavWorld {
         Ok(NavWorld {
             footprints,
             obstacle_index,
+            outlines,
             bvh,
             radius: robot_radius,
             floor_lower: lo,
@@ -206,6 +341,11 @@ impl Validator for NavWorld {
         true
     }
 
+    /// Closed-form swept-disc tests: a few hundred instructions a motion.
+    fn cheap_motion_checks(&self) -> bool {
+        true
+    }
+
     fn is_free_motion(&self, a: &[f64], b: &[f64]) -> bool {
         // The free region of the centre is a rectangle (convex): both ends inside => segment inside.
         if !self.inside(a) || !self.inside(b) {
@@ -214,16 +354,10 @@ impl Validator for NavWorld {
         let pa = Vector::new(a[0], a[1]);
         let pb = Vector::new(b[0], b[1]);
         let query_box = Aabb::new(pa.min(pb), pa.max(pb)).loosened(self.radius);
-        let segment = Segment::new(pa, pb);
-        let identity = Pose::identity();
-        for leaf in self.bvh.intersect_aabb(&query_box) {
-            let f = &self.footprints[self.obstacle_index[leaf as usize]];
-            match query::distance(&identity, &segment, &f.pose, &*f.shape) {
-                Ok(d) if d.distance >= self.radius => {}
-                _ => return false,
-            }
-        }
-        true
+        let clearance = self.radius + MOTION_MARGIN;
+        let (a, b) = ([a[0], a[1]], [b[0], b[1]]);
+        let free = self.bvh.intersect_aabb(&query_box).all(|leaf| self.outlines[leaf as usize].segment_clear(a, b, clearance));
+        free
     }
 }
 
@@ -291,6 +425,48 @@ mod tests {
         // both ends free, middle blocked: a discretised check at 1 m would miss it
         assert!(w.is_free(&[4.0, 4.0]) && w.is_free(&[6.0, 4.0]));
         assert!(!w.is_free_motion(&[4.0, 4.0], &[6.0, 4.0]));
+    }
+
+    #[test]
+    fn closed_form_motion_test_agrees_with_parry_distance() {
+        use crate::rng::Rng;
+        use parry2d_f64::query;
+        use parry2d_f64::shape::Segment;
+        let verts = vec![[-0.5, -0.2, 0.0], [0.6, 0.0, 0.0], [0.1, 0.7, 0.0], [-0.3, 0.4, 1.0]];
+        let objects = vec![
+            obj("table", ShapeSpec::Box { size: [1.4, 0.8, 0.8] }, [3.0, 3.0, 0.4], 0.0),
+            obj("bar", ShapeSpec::Box { size: [2.0, 0.3, 1.0] }, [6.5, 5.0, 0.5], 0.7),
+            obj("column", ShapeSpec::Cylinder { radius: 0.3, height: 2.0 }, [7.0, 2.0, 1.0], 0.0),
+            obj("vase", ShapeSpec::ConvexMesh { vertices: verts }, [2.5, 6.0, 0.5], -1.1),
+        ];
+        let w = world(objects, 0.3);
+        let mut rng = Rng::new(5);
+        let (mut free, mut blocked) = (0, 0);
+        for _ in 0..20_000 {
+            let a = [rng.range(0.3, 9.7), rng.range(0.3, 7.7)];
+            let len = rng.range(0.0, 3.0);
+            let th = rng.range(0.0, std::f64::consts::TAU);
+            let b = [(a[0] + len * th.cos()).clamp(0.3, 9.7), (a[1] + len * th.sin()).clamp(0.3, 7.7)];
+            let seg = Segment::new(Vector::new(a[0], a[1]), Vector::new(b[0], b[1]));
+            let d = w
+                .obstacle_index
+                .iter()
+                .map(|&i| {
+                    let f = &w.footprints[i];
+                    query::distance(&Pose::identity(), &seg, &f.pose, &*f.shape).expect("supported shapes").distance
+                })
+                .fold(f64::INFINITY, f64::min);
+            // Away from the boundary (GJK's tolerance), both must agree.
+            if (d - 0.3).abs() > 1e-6 {
+                assert_eq!(w.is_free_motion(&a, &b), d > 0.3, "segment {a:?} -> {b:?}, parry distance {d}");
+                if d > 0.3 {
+                    free += 1;
+                } else {
+                    blocked += 1;
+                }
+            }
+        }
+        assert!(free > 1000 && blocked > 1000, "{free} free, {blocked} blocked");
     }
 
     #[test]
