@@ -678,7 +678,7 @@ def page_item(data: ViewerData, item_id: str, f: dict[str, str], saved: bool = F
                        f'<td>{_e(a.get("annotator", ""))}</td><td>{_e(a.get("saved_at", ""))}</td></tr>' for a in existing)
         existing_html = (f'<h3>Human annotations of this problem</h3><table id="annotations"><tr><th>instruction</th>'
                          f'<th>colour</th><th>annotator</th><th>saved</th></tr>{rows}</table>')
-    radios = "".join(f'<label style="margin-right:10px"><input type="radio" name="colour" value="{_e(c)}" '
+    radios = "".join(f'<label style="margin-right:10px;white-space:nowrap"><input type="radio" name="colour" value="{_e(c)}" '
                      f'id="colour-{_e(c)}" required>{_swatch(c)}</label>' for c in it["colours"])
     form = (
         f'<h3>Record a human annotation</h3><form method="post" action="/annotate" id="annotate">'
