@@ -774,6 +774,87 @@ impl ArmModel {
             .translation
             .to_array()
     }
+    /// How far the points of collision link `j` can move relative to collision link `i` when the
+    /// joints change: `(joint index, metres per radian)` for every planned joint that moves `j`
+    /// in `i`'s frame, such that a change `Δq` moves no point of `j`'s hull by more than
+    /// `Σ reach · |Δq[index]|` relative to `i` (whatever the other joints). `None` unless `i` is
+    /// a proper ancestor of `j` whose chain down to `j` has only revolute motions. `dilation`
+    /// (m) extends the bound to `j`'s hull grown by that much (a round hull).
+    ///
+    /// The bound: a rotation by `δ` about an axis moves a point at distance `r` from the axis
+    /// by at most `r · |δ|`. For the last joint of the chain, `r` is the largest distance of a
+    /// hull vertex from its axis (the hull turns rigidly about that axis, so this does not
+    /// change). For an earlier joint `k` it is bounded by a sum of distances that no joint of
+    /// the chain changes: from joint `k + 1`'s origin to joint `k`'s axis, between consecutive
+    /// joint origins further down, and from the last joint's origin to the farthest vertex.
+    pub fn pair_reach(&self, i: usize, j: usize, dilation: f64) -> Option<Vec<(usize, f64)>> {
+        // The segments from i down to j.
+        let mut segments = Vec::new();
+        let mut k = j;
+        loop {
+            let seg = self.collision_segments.get(k)?;
+            segments.push(seg.steps.clone());
+            match seg.from {
+                Some(p) if p == i => break,
+                Some(p) => k = p,
+                None => return None,
+            }
+        }
+        let hull = self.collision_links.get(j)?.shape.as_convex_polyhedron()?;
+        // Walk the chain in i's frame at an arbitrary configuration (the bound holds for all).
+        let q = vec![0.0; self.dof()];
+        let mut frame = Pose::IDENTITY;
+        // (joint index, |scale|, joint origin, axis direction) of each revolute step.
+        let mut joints: Vec<(usize, f64, Vector, Vector)> = Vec::new();
+        for range in segments.iter().rev() {
+            for step in &self.steps[range.clone()] {
+                let at = frame * step.pre;
+                match step.motion {
+                    Motion::Fixed => {}
+                    Motion::Rotate { axis, value } => {
+                        if let Some(index) = value.index {
+                            joints.push((index, value.scale.abs(), at.translation, at.rotation * axis));
+                        }
+                    }
+                    Motion::Translate { value, .. } => {
+                        if value.index.is_some() {
+                            return None;
+                        }
+                    }
+                }
+                frame = step.motion.apply(at, &q);
+            }
+        }
+        let (&(_, _, last_origin, last_axis), earlier) = joints.split_last()?;
+        let vertices: Vec<Vector> = hull.points().iter().map(|p| frame.transform_point(*p)).collect();
+        let off_axis = |p: Vector, origin: Vector, axis: Vector| {
+            let d = p - origin;
+            (d - axis * d.dot(axis)).length()
+        };
+        // (Distance to a point or a line is convex: a hull's farthest point is a vertex.)
+        let farthest_from_axis =
+            dilation + vertices.iter().map(|&p| off_axis(p, last_origin, last_axis)).fold(0.0, f64::max);
+        let farthest_from_origin = dilation + vertices.iter().map(|&p| (p - last_origin).length()).fold(0.0, f64::max);
+        let mut radii = vec![0.0; joints.len()];
+        radii[earlier.len()] = farthest_from_axis;
+        // Running sum of the origin-to-origin distances below joint k + 1, plus the reach of the
+        // last origin.
+        let mut below = farthest_from_origin;
+        for k in (0..earlier.len()).rev() {
+            let (_, _, origin, axis) = joints[k];
+            let next = joints[k + 1].2;
+            radii[k] = off_axis(next, origin, axis) + below;
+            below += (next - origin).length();
+        }
+        let mut out: Vec<(usize, f64)> = Vec::new();
+        for (&(index, scale, _, _), r) in joints.iter().zip(radii) {
+            match out.iter_mut().find(|(i, _)| *i == index) {
+                Some(entry) => entry.1 += scale * r,
+                None => out.push((index, scale * r)),
+            }
+        }
+        Some(out)
+    }
     /// Pairs (i, j), i < j, of collision-link indices checked for self-collision.
     ///
     /// By default every pair except (a) parent and child in the kinematic tree, where links
@@ -1201,6 +1282,56 @@ mod tests {
                 .unwrap_or(true)
             })
             .collect()
+    }
+
+    #[test]
+    fn pair_reach_bounds_how_far_a_link_moves_relative_to_another() -> Result<()> {
+        let arm = panda(0.0)?;
+        let index = |name: &str| arm.collision_link_index(name).expect("link");
+        let (l5, l7, hand) = (index("panda_link5"), index("panda_link7"), index("panda_hand"));
+        // link7 and the hand move relative to link5 by joints 6 and 7 (indices 5, 6) only.
+        for j in [l7, hand] {
+            let mut joints: Vec<usize> = arm.pair_reach(l5, j, 0.0).expect("reach").iter().map(|r| r.0).collect();
+            joints.sort_unstable();
+            assert_eq!(joints, vec![5, 6]);
+        }
+        assert!(arm.pair_reach(l7, l5, 0.0).is_none(), "link7 is not an ancestor of link5");
+        assert!(arm.pair_reach(l5, l5, 0.0).is_none());
+        assert!(arm.pair_reach(index("panda_leftfinger"), index("panda_rightfinger"), 0.0).is_none());
+        let dilated = arm.pair_reach(l5, hand, 0.01).expect("reach");
+        for (a, b) in arm.pair_reach(l5, hand, 0.0).expect("reach").iter().zip(&dilated) {
+            assert!(b.1 > a.1);
+        }
+        // Every ancestor pair: no hull vertex moves further (in the ancestor's frame) than the bound.
+        let links = arm.collision_links();
+        let mut rng = Rng::new(11);
+        let (mut poses, mut moved) = (Vec::new(), Vec::new());
+        let mut pairs = 0;
+        for i in 0..links.len() {
+            for j in 0..links.len() {
+                let Some(reach) = arm.pair_reach(i, j, 0.0) else { continue };
+                pairs += 1;
+                let hull = links[j].shape.as_convex_polyhedron().expect("hull");
+                for trial in 0..200 {
+                    let q: Vec<f64> = (0..7).map(|k| rng.range(arm.lower()[k], arm.upper()[k])).collect();
+                    // Small and large joint changes, within the limits.
+                    let step = if trial % 2 == 0 { 0.05 } else { 2.0 };
+                    let q2: Vec<f64> = (0..7)
+                        .map(|k| (q[k] + rng.range(-step, step)).clamp(arm.lower()[k], arm.upper()[k]))
+                        .collect();
+                    arm.collision_poses(&Pose::IDENTITY, &q, &mut poses);
+                    arm.collision_poses(&Pose::IDENTITY, &q2, &mut moved);
+                    let (rel, rel2) = (poses[i].inverse() * poses[j], moved[i].inverse() * moved[j]);
+                    let bound: f64 = reach.iter().map(|&(k, r)| r * (q2[k] - q[k]).abs()).sum();
+                    for v in hull.points() {
+                        let d = (rel.transform_point(*v) - rel2.transform_point(*v)).length();
+                        assert!(d <= bound + 1e-9, "{} in {}'s frame moved {d} m > bound {bound} m", links[j].name, links[i].name);
+                    }
+                }
+            }
+        }
+        assert!(pairs >= 20, "{pairs} ancestor pairs");
+        Ok(())
     }
 
     #[test]

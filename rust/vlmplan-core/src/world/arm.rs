@@ -8,6 +8,7 @@
 //! `resolution` (radians, Euclidean in joint space) in bisection order.
 
 use std::cell::RefCell;
+use std::sync::atomic::{AtomicU8, Ordering};
 
 use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::math::{Pose, Rotation, Vector};
@@ -67,6 +68,129 @@ pub fn simplified_hull(hull: &ConvexPolyhedron, max_vertices: usize, tolerance: 
         chosen.push(worst);
     }
     best.unwrap_or_else(|| (hull.clone(), 0.0))
+}
+
+/// How far (m) the points of a link may move between the centre of a [`PairTable`] cell and
+/// any configuration in it, per joint of the table: the cells are sized to this.
+pub const PAIR_CELL_SLACK: f64 = 0.0025;
+/// Most cells of one [`PairTable`] (a table that would need more is not built).
+pub const PAIR_TABLE_MAX_CELLS: usize = 1 << 16;
+/// Extra clearance (m) a [`PairTable`] certificate demands, well above the tolerance of the
+/// distance query.
+const PAIR_CERTIFICATE_EPS: f64 = 1e-4;
+
+/// What [`ArmWorld::pair_tables`] reports of one [`PairTable`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairTableInfo {
+    /// The collision links (the ancestor first).
+    pub links: (String, String),
+    /// The joints (indices into a configuration) the pair's relative pose depends on.
+    pub joints: Vec<usize>,
+    pub cells: usize,
+    /// Cells certified free so far, and cells found not certifiable so far.
+    pub certified: usize,
+    pub uncertified: usize,
+    /// How far (m) the links may move within a cell (from its centre).
+    pub slack: f64,
+}
+
+/// Cell states of a [`PairTable`].
+const CELL_UNKNOWN: u8 = 0;
+const CELL_FREE: u8 = 1;
+const CELL_CHECK: u8 = 2;
+
+/// A self-collision pair whose relative pose depends on one or two planned joints only (on the
+/// Panda: link5 with link7 and with the hand, which move relative to link5 by joints 6 and 7
+/// alone, and sit ~2 cm apart over most of their range, so their boxes overlap and every state
+/// check ran GJK on them). The joints' box is cut into cells; a cell is *certified free* when
+/// the true hulls, at the cell's centre, are farther apart than the padded hulls' pads plus how
+/// far the links can move within the cell ([`ArmModel::pair_reach`]). Then no configuration in
+/// the cell can bring the pair (exact or padded) into contact, and the pair is skipped there.
+/// Cells are certified on first use and remembered (atomically: a cell's state is a function of
+/// the cell alone, so the order in which threads fill the table cannot change any result).
+struct PairTable {
+    /// Collision-link indices (`i` the ancestor).
+    links: (usize, usize),
+    /// The joints (indices into `q`): the first `dims` entries count.
+    dims: usize,
+    joints: [usize; 2],
+    lower: [f64; 2],
+    width: [f64; 2],
+    counts: [usize; 2],
+    /// Σ over the joints of (cell width / 2) · reach: the most a point moves from the centre.
+    slack: f64,
+    cells: Vec<AtomicU8>,
+}
+
+impl PairTable {
+    /// The table for links `(i, j)` of `model`, if their relative motion allows one.
+    fn new(model: &ArmModel, i: usize, j: usize, pads: &[f64]) -> Option<PairTable> {
+        let (a, b, reach) = match model.pair_reach(i, j, pads[j]) {
+            Some(r) => (i, j, r),
+            None => (j, i, model.pair_reach(j, i, pads[i])?),
+        };
+        if reach.is_empty() || reach.len() > 2 {
+            return None;
+        }
+        let mut t = PairTable {
+            links: (a, b),
+            dims: reach.len(),
+            joints: [0; 2],
+            lower: [0.0; 2],
+            width: [1.0; 2],
+            counts: [1; 2],
+            slack: 0.0,
+            cells: Vec::new(),
+        };
+        for (d, &(joint, r)) in reach.iter().enumerate() {
+            let (lo, hi) = (*model.lower().get(joint)?, *model.upper().get(joint)?);
+            if !(lo.is_finite() && hi.is_finite() && hi > lo && r.is_finite()) {
+                return None;
+            }
+            let count = if r > 0.0 { ((hi - lo) * r / (2.0 * PAIR_CELL_SLACK)).ceil().max(1.0) } else { 1.0 };
+            if count > PAIR_TABLE_MAX_CELLS as f64 {
+                return None;
+            }
+            t.joints[d] = joint;
+            t.lower[d] = lo;
+            t.counts[d] = count as usize;
+            t.width[d] = (hi - lo) / count;
+            t.slack += 0.5 * t.width[d] * r;
+        }
+        let total = t.counts[0] * t.counts[1];
+        if total > PAIR_TABLE_MAX_CELLS {
+            return None;
+        }
+        t.cells = (0..total).map(|_| AtomicU8::new(CELL_UNKNOWN)).collect();
+        Some(t)
+    }
+
+    /// The cell holding `q` (`None` outside the joints' limits, or for NaN).
+    #[inline]
+    fn cell(&self, q: &[f64]) -> Option<usize> {
+        let mut index = 0;
+        let mut stride = 1;
+        for d in 0..self.dims {
+            let x = (q[self.joints[d]] - self.lower[d]) / self.width[d];
+            // `x` may reach `counts` at the upper limit through rounding: that is the last cell.
+            if !(x >= 0.0 && x <= self.counts[d] as f64) {
+                return None;
+            }
+            index += (x as usize).min(self.counts[d] - 1) * stride;
+            stride *= self.counts[d];
+        }
+        Some(index)
+    }
+
+    /// Sets the table's joints in `q` to the centre of cell `index`.
+    fn centre(&self, index: usize, q: &mut [f64]) {
+        let mut rest = index;
+        for d in 0..self.dims {
+            let k = rest % self.counts[d];
+            rest /= self.counts[d];
+            q[self.joints[d]] = self.lower[d] + (k as f64 + 0.5) * self.width[d];
+        }
+    }
 }
 
 /// Most collision links an arm may have.
@@ -133,12 +257,16 @@ pub struct ArmWorld {
     exact_pads: Vec<f64>,
     /// The true link hulls (the same shapes as the model's collision links).
     link_shapes: Vec<SharedShape>,
+    /// A [`PairTable`] for each self-collision pair that allows one (by pair index).
+    pair_tables: Vec<Option<PairTable>>,
     margin: f64,
     resolution: f64,
 }
 
 thread_local! {
     static POSES: RefCell<Vec<Pose>> = const { RefCell::new(Vec::new()) };
+    /// Scratch for certifying [`PairTable`] cells (a configuration and its link poses).
+    static CELL_SCRATCH: RefCell<(Vec<f64>, Vec<Pose>)> = const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
 impl ArmWorld {
@@ -239,6 +367,7 @@ impl ArmWorld {
             }
         }
         let exact_pads = vec![0.0; padded_links.len()];
+        let pair_tables = model.self_collision_pairs().iter().map(|&(i, j)| PairTable::new(&model, i, j, &padded_pads)).collect();
         Ok(ArmWorld {
             model,
             base: base_pose,
@@ -254,6 +383,7 @@ impl ArmWorld {
             padded_pads,
             exact_pads,
             link_shapes,
+            pair_tables,
             margin,
             resolution,
         })
@@ -286,6 +416,25 @@ impl ArmWorld {
                     .or_else(|| s.as_convex_polyhedron().map(|c| c.points().len()))
                     .unwrap_or(0);
                 (l.name.clone(), n, pad - self.margin)
+            })
+            .collect()
+    }
+    /// The self-collision pairs that have a [`PairTable`], and how far their tables are filled.
+    pub fn pair_tables(&self) -> Vec<PairTableInfo> {
+        let links = self.model.collision_links();
+        self.pair_tables
+            .iter()
+            .flatten()
+            .map(|t| {
+                let count = |state| t.cells.iter().filter(|c| c.load(Ordering::Relaxed) == state).count();
+                PairTableInfo {
+                    links: (links[t.links.0].name.clone(), links[t.links.1].name.clone()),
+                    joints: t.joints[..t.dims].to_vec(),
+                    cells: t.cells.len(),
+                    certified: count(CELL_FREE),
+                    uncertified: count(CELL_CHECK),
+                    slack: t.slack,
+                }
             })
             .collect()
     }
@@ -362,8 +511,36 @@ impl ArmWorld {
         query::intersection_test(&qi, &bi, &qj, &bj).map_or(true, |r| r.intersecting)
     }
 
+    /// Is the pair of table `t` certified free at `q` (for the true and the padded hulls)? With
+    /// `fill`, the cell holding `q` is certified on first use; without, an uncertified cell
+    /// answers `false` (a certificate costs a distance query: worth it where many nearby
+    /// configurations follow, as along a motion, not for one random sample).
+    fn pair_certified_free(&self, t: &PairTable, q: &[f64], fill: bool) -> bool {
+        let Some(cell) = t.cell(q) else { return false };
+        match t.cells[cell].load(Ordering::Relaxed) {
+            CELL_FREE => return true,
+            CELL_CHECK => return false,
+            _ if !fill => return false,
+            _ => {}
+        }
+        let (i, j) = t.links;
+        let free = CELL_SCRATCH.with(|cell_scratch| {
+            let (centre, poses) = &mut *cell_scratch.borrow_mut();
+            centre.clear();
+            centre.extend_from_slice(q);
+            t.centre(cell, centre);
+            self.model.collision_poses(&self.base, centre, poses);
+            let d = query::distance(&poses[i], &*self.padded_links[i], &poses[j], &*self.padded_links[j])
+                .map_or(0.0, |d| d.distance);
+            d - t.slack > PAIR_CERTIFICATE_EPS
+        });
+        t.cells[cell].store(if free { CELL_FREE } else { CELL_CHECK }, Ordering::Relaxed);
+        free
+    }
+
     /// Collision check with the links dilated by `pad` (`shapes` are the matching link shapes).
-    fn collision_free_with(&self, q: &[f64], shapes: &[SharedShape], pads: &[f64]) -> bool {
+    /// `fill_tables`: certify the [`PairTable`] cells met (see [`Self::pair_certified_free`]).
+    fn collision_free_with(&self, q: &[f64], shapes: &[SharedShape], pads: &[f64], fill_tables: bool) -> bool {
         let base_link = self.model.base_collision_link();
         self.with_poses(q, |poses| {
             let centers: [Vector; MAX_LINKS] = std::array::from_fn(|i| {
@@ -395,9 +572,12 @@ impl ArmWorld {
                     }
                 }
             }
-            for &(i, j) in self.model.self_collision_pairs() {
+            for (&(i, j), table) in self.model.self_collision_pairs().iter().zip(&self.pair_tables) {
                 let reach = self.link_spheres[i].1 + self.link_spheres[j].1 + pads[i] + pads[j];
                 if (centers[i] - centers[j]).length_squared() > reach * reach {
+                    continue;
+                }
+                if table.as_ref().is_some_and(|t| self.pair_certified_free(t, q, fill_tables)) {
                     continue;
                 }
                 if !self.link_boxes_overlap(i, &poses[i], pads[i], j, &poses[j], pads[j]) {
@@ -485,12 +665,12 @@ impl Validator for ArmWorld {
     }
     /// Exact check of the true link hulls.
     fn is_free(&self, q: &[f64]) -> bool {
-        self.within_limits(q) && self.collision_free_with(q, &self.link_shapes, &self.exact_pads)
+        self.within_limits(q) && self.collision_free_with(q, &self.link_shapes, &self.exact_pads, false)
     }
     /// Samples are checked with the padded hulls (a superset of the true hulls, and cheaper):
     /// a roadmap node is then free with room to spare.
     fn is_free_sample(&self, q: &[f64]) -> bool {
-        self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads)
+        self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads, false)
     }
     /// `b` is checked exactly, the points every `resolution` between `a` and `b` with the links
     /// dilated by `margin`: an arm point moves at most a few centimetres between two checked
@@ -501,7 +681,7 @@ impl Validator for ArmWorld {
             b,
             self.resolution,
             |q| self.is_free(q),
-            |q| self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads),
+            |q| self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads, true),
         )
     }
 }
@@ -510,6 +690,67 @@ impl Validator for ArmWorld {
 mod tests {
     use super::*;
     use crate::rng::Rng;
+
+    fn panda_world(objects: &[ObjectSpec]) -> ArmWorld {
+        let data = match std::env::var_os("PYBULLET_DATA") {
+            Some(dir) => std::path::PathBuf::from(dir),
+            None => {
+                let script = "import pybullet_data; print(pybullet_data.getDataPath())";
+                let out = std::process::Command::new("python3").args(["-c", script]).output().expect("python3");
+                std::path::PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+            }
+        };
+        let model = ArmModel::panda(&data.join("franka_panda").join("panda.urdf"), 0.0).expect("set PYBULLET_DATA");
+        ArmWorld::new(model, objects, [0.0, 0.0, 0.75], 0.0, 0.02, 0.005).expect("world")
+    }
+
+    #[test]
+    fn pair_tables_only_certify_separated_pairs_and_change_no_answer() {
+        let table = ObjectSpec {
+            id: "table".into(),
+            label: "table".into(),
+            shape: ShapeSpec::Box { size: [1.6, 1.0, 0.75] },
+            center: [0.45, 0.0, 0.375],
+            yaw: 0.0,
+            obstacle: true,
+        };
+        let world = panda_world(std::slice::from_ref(&table));
+        let tables = world.pair_tables();
+        let names: Vec<(&str, &str)> = tables.iter().map(|t| (t.links.0.as_str(), t.links.1.as_str())).collect();
+        assert!(names.contains(&("panda_link5", "panda_link7")) && names.contains(&("panda_link5", "panda_hand")), "{names:?}");
+        let mut plain = panda_world(&[table]);
+        plain.pair_tables.iter_mut().for_each(|t| *t = None);
+
+        let (lower, upper) = (world.lower().to_vec(), world.upper().to_vec());
+        let mut rng = Rng::new(7);
+        let mut poses = Vec::new();
+        let (mut certified, mut touching) = (0, 0);
+        for _ in 0..3000 {
+            // Joints 6 and 7 over their whole range; near the limit of joint 6 link5 and the hand touch.
+            let q: Vec<f64> = (0..7).map(|k| rng.range(lower[k], upper[k])).collect();
+            world.model.collision_poses(&world.base, &q, &mut poses);
+            for (t, &(i, j)) in world.pair_tables.iter().zip(world.model.self_collision_pairs()) {
+                let Some(t) = t else { continue };
+                if !world.pair_certified_free(t, &q, true) {
+                    continue;
+                }
+                certified += 1;
+                let padded = query::intersection_test(&poses[i], &*world.padded_links[i], &poses[j], &*world.padded_links[j])
+                    .map_or(true, |r| r.intersecting);
+                assert!(!padded, "certified pair {i}-{j} overlaps at {q:?}");
+                let d = query::distance(&poses[i], &*world.link_shapes[i], &poses[j], &*world.link_shapes[j])
+                    .map_or(0.0, |d| d.distance);
+                assert!(d > world.padded_pads[i] + world.padded_pads[j], "certified pair {i}-{j} at {d} m at {q:?}");
+            }
+            touching += usize::from(!plain.is_free(&q));
+            assert_eq!(world.is_free(&q), plain.is_free(&q), "{q:?}");
+            assert_eq!(world.is_free_sample(&q), plain.is_free_sample(&q), "{q:?}");
+            let q2: Vec<f64> = (0..7).map(|k| (q[k] + rng.range(-0.5, 0.5)).clamp(lower[k], upper[k])).collect();
+            assert_eq!(world.is_free_motion(&q, &q2), plain.is_free_motion(&q, &q2), "{q:?} -> {q2:?}");
+        }
+        assert!(certified > 1000, "{certified} certified pair checks");
+        assert!(touching > 100, "{touching} colliding samples");
+    }
 
     #[test]
     fn simplified_hull_is_conservative_and_small() {
