@@ -365,16 +365,32 @@ const PREALLOCATED_SAMPLES: usize = 4096;
 const KD_TREE_MAX_DIM: usize = 3;
 
 /// The `k` nearest nodes to node `i` (not itself), nearest first, ties by index.
+///
+/// One pass keeping the `k` best so far in a sorted buffer: nodes come in index order, so a node
+/// only displaces an entry it is strictly nearer than (at equal distance the earlier index stays
+/// first), which gives exactly the order (distance, index). With k ≪ n few nodes get past the
+/// comparison with the current k-th.
 fn brute_force_k_nearest(nodes: &[f64], dim: usize, i: usize, k: usize, out: &mut Vec<(f64, u32)>) {
     let q = &nodes[i * dim..(i + 1) * dim];
     out.clear();
-    out.extend(nodes.chunks_exact(dim).enumerate().filter(|&(j, _)| j != i).map(|(j, p)| (dist2(p, q), j as u32)));
-    let order = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-    if out.len() > k {
-        out.select_nth_unstable_by(k - 1, order);
-        out.truncate(k);
+    if k == 0 {
+        return;
     }
-    out.sort_unstable_by(order);
+    for (j, p) in nodes.chunks_exact(dim).enumerate() {
+        if j == i {
+            continue;
+        }
+        let d = dist2(p, q);
+        if out.len() == k {
+            // Distances are finite and >= 0, so `>=` is the total order here.
+            if d >= out[k - 1].0 {
+                continue;
+            }
+            out.pop();
+        }
+        let at = out.partition_point(|&(e, _)| e <= d);
+        out.insert(at, (d, j as u32));
+    }
 }
 
 /// A search queue entry: node `node` reached from `parent` over `edge` at cost `g`, with
@@ -625,6 +641,35 @@ pub fn plan<V: Validator>(
         }
         if map.len() - 2 >= settings.max_samples {
             return PlanOutcome::failed(PlanStatus::LimitReached, map.len() - 2, started);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn brute_force_k_nearest_is_the_sorted_prefix() {
+        let mut rng = Rng::new(3);
+        let dim = 7;
+        // Coarse coordinates: many equal distances, to exercise the tie order.
+        let nodes: Vec<f64> = (0..150 * dim).map(|_| rng.below(3) as f64).collect();
+        let mut got = Vec::new();
+        for k in [0, 1, 5, 10, 149, 200] {
+            for i in [0, 7, 149] {
+                brute_force_k_nearest(&nodes, dim, i, k, &mut got);
+                let q = &nodes[i * dim..(i + 1) * dim];
+                let mut want: Vec<(f64, u32)> = nodes
+                    .chunks_exact(dim)
+                    .enumerate()
+                    .filter(|&(j, _)| j != i)
+                    .map(|(j, p)| (dist2(p, q), j as u32))
+                    .collect();
+                want.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                want.truncate(k);
+                assert_eq!(got, want, "k = {k}, node {i}");
+            }
         }
     }
 }
