@@ -72,9 +72,9 @@ fn less(a: &(f64, u32), b: &(f64, u32)) -> bool {
     a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
 }
 
-/// Inserts `item` into `out`, a list sorted by [`less`] holding at most `k` items.
+/// Inserts `item` into `out`, a list sorted by [`less`] holding at most `k` items (`k` ≥ 1).
 #[inline]
-fn insert(out: &mut Vec<(f64, u32)>, k: usize, item: (f64, u32)) {
+pub(crate) fn insert(out: &mut Vec<(f64, u32)>, k: usize, item: (f64, u32)) {
     if out.len() == k {
         if !less(&item, &out[k - 1]) {
             return;

@@ -32,7 +32,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::time::{Duration, Instant};
 
-use super::nn::{Grid2, KdTree};
+use super::nn::{self, Grid2, KdTree};
 use super::{dist2, smooth, PlanOutcome, PlanStatus, Stop};
 use crate::rng::Rng;
 use crate::validity::Validator;
@@ -366,10 +366,8 @@ const KD_TREE_MAX_DIM: usize = 3;
 
 /// The `k` nearest nodes to node `i` (not itself), nearest first, ties by index.
 ///
-/// One pass keeping the `k` best so far in a sorted buffer: nodes come in index order, so a node
-/// only displaces an entry it is strictly nearer than (at equal distance the earlier index stays
-/// first), which gives exactly the order (distance, index). With k ≪ n few nodes get past the
-/// comparison with the current k-th.
+/// One pass keeping the `k` best so far in a sorted buffer ([`nn::insert`], the grid's and the
+/// k-d tree's too): with k ≪ n few nodes get past the comparison with the current k-th.
 fn brute_force_k_nearest(nodes: &[f64], dim: usize, i: usize, k: usize, out: &mut Vec<(f64, u32)>) {
     let q = &nodes[i * dim..(i + 1) * dim];
     out.clear();
@@ -380,16 +378,7 @@ fn brute_force_k_nearest(nodes: &[f64], dim: usize, i: usize, k: usize, out: &mu
         if j == i {
             continue;
         }
-        let d = dist2(p, q);
-        if out.len() == k {
-            // Distances are finite and >= 0, so `>=` is the total order here.
-            if d >= out[k - 1].0 {
-                continue;
-            }
-            out.pop();
-        }
-        let at = out.partition_point(|&(e, _)| e <= d);
-        out.insert(at, (d, j as u32));
+        nn::insert(out, k, (dist2(p, q), j as u32));
     }
 }
 
