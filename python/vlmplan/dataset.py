@@ -618,7 +618,7 @@ def annotations_file(dataset_dir: str | Path) -> Path:
     return Path(dataset_dir) / ANNOTATIONS
 
 
-def _same_text(instruction: str) -> str:
+def instruction_key(instruction: str) -> str:
     """An instruction as annotations are matched: case and runs of whitespace ignored."""
     return " ".join(instruction.split()).lower()
 
@@ -628,7 +628,7 @@ def human_item_id(key: str, instruction: str) -> str:
     reordering of the annotations file, so eval records keep pointing at the same item."""
     import hashlib
 
-    digest = hashlib.sha1(_same_text(instruction).encode()).hexdigest()[:8]
+    digest = hashlib.sha1(instruction_key(instruction).encode()).hexdigest()[:8]
     return f"{key}_h{digest}"
 
 
@@ -787,15 +787,15 @@ def _assemble(out: Path, streams: list[_Stream], human: list) -> Path:
 def _merge_human(items: list[dict], annotations: list, key: str) -> list[dict]:
     items = [dict(i) for i in items]
     colours = items[0]["colours"]
-    by_text = {_same_text(i["instruction"]): i for i in items}
+    by_text = {instruction_key(i["instruction"]): i for i in items}
     latest: dict[str, Any] = {}
     for a in annotations:  # the same instruction annotated twice: the later line wins (first place kept)
-        latest[_same_text(a.instruction)] = a
+        latest[instruction_key(a.instruction)] = a
     for a in latest.values():
         if a.colour not in colours:
             raise VlmplanError(f"annotation for {a.problem_id}: colour '{a.colour}' is not shown; colours are {colours}")
         pos = colours.index(a.colour)
-        hit = by_text.get(_same_text(a.instruction))
+        hit = by_text.get(instruction_key(a.instruction))
         if hit is not None:
             hit.update(truth_colour=a.colour, truth_position=pos, source="human")
             continue

@@ -126,12 +126,27 @@ def _k_of(rec: dict, manifest: dict[str, dict] | None) -> int:
 
 # ------------------------------------------------------------------ figures
 
-def _acc(rows: Sequence[dict]) -> dict[str, Any]:
+def accuracy(rows: Sequence[dict]) -> dict[str, Any]:
+    """n, correct, accuracy (None for no rows) and its Wilson 95 % interval, of eval records."""
     n = len(rows)
     k = sum(bool(r["correct"]) for r in rows)
     lo, hi = wilson(k, n)
-    return {"n": n, "correct": k, "accuracy": k / n if n else float("nan"), "ci_low": lo, "ci_high": hi,
-            "chance": sum(1 / r["_k"] for r in rows) / n if n else float("nan")}
+    return {"n": n, "correct": k, "accuracy": k / n if n else None, "ci_low": lo, "ci_high": hi}
+
+
+def regrade(rec: dict, truth: str) -> dict:
+    """``rec`` graded against ``truth`` (the manifest's true colour now): the same record when it
+    was graded against it, else a copy with ``truth_colour`` and ``correct`` recomputed from
+    ``best`` and the truth it was graded against kept as ``record_truth``."""
+    if rec.get("truth_colour") == truth:
+        return rec
+    return dict(rec, record_truth=rec.get("truth_colour"), truth_colour=truth,
+                correct=isinstance(rec.get("best"), str) and rec["best"] == truth)
+
+
+def _acc(rows: Sequence[dict]) -> dict[str, Any]:
+    """:func:`accuracy` of a report group (never empty) with its chance level (mean 1/k)."""
+    return {**accuracy(rows), "chance": sum(1 / r["_k"] for r in rows) / len(rows)}
 
 
 def _run_figures(rows: list[dict], manifest: dict[str, dict] | None) -> dict[str, Any]:
@@ -377,11 +392,11 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
             seen.add((lab, rec["id"]))
             rec = dict(rec, scene=_scene_of(rec, manifest), _k=_k_of(rec, manifest))
             item = manifest.get(rec["id"]) if manifest is not None else None
-            if item is not None and item.get("truth_colour") and rec.get("truth_colour") != item["truth_colour"]:
-                # a human annotation corrected the truth after the run: grade against the new one
-                regraded += 1
-                rec.update(truth_colour=item["truth_colour"],
-                           correct=isinstance(rec.get("best"), str) and rec["best"] == item["truth_colour"])
+            if item is not None and item.get("truth_colour"):
+                # a human annotation may have corrected the truth after the run: grade against it
+                graded = regrade(rec, item["truth_colour"])
+                regraded += graded is not rec
+                rec = graded
             by_label.setdefault(lab, []).append(rec)
     figs = {lab: _run_figures(rows, manifest) for lab, rows in by_label.items()}
 

@@ -65,7 +65,9 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 from urllib.parse import parse_qs, quote, unquote, urlencode, urlsplit
 
+from .dataset import instruction_key
 from .errors import VlmplanError
+from .report import accuracy
 
 #: Items per page of the list.
 PAGE_SIZE = 50
@@ -221,7 +223,7 @@ class ViewerData:
 
             self.items = load_manifest(self.manifest_path)
             self.by_id = {i["id"]: i for i in self.items}
-            from .report import label_of
+            from .report import label_of, regrade
 
             runs: dict[str, Run] = {}
             self.file_stats = {}
@@ -241,12 +243,10 @@ class ViewerData:
                         run.unmatched += 1
                     else:
                         # graded against the manifest's truth now (a human annotation may have
-                        # corrected it since the run); the record's own is kept as record_truth
-                        truth = item["truth_colour"]
-                        if rec.get("truth_colour") != truth:
-                            run.stale += 1
-                        rec = dict(rec, record_truth=rec.get("truth_colour"), truth_colour=truth,
-                                   correct=isinstance(rec.get("best"), str) and rec["best"] == truth)
+                        # corrected it since the run)
+                        graded = regrade(rec, item["truth_colour"])
+                        run.stale += graded is not rec
+                        rec = graded
                     run.records[rid] = rec
                 for run in runs.values():
                     if str(p) in run.files:
@@ -256,13 +256,8 @@ class ViewerData:
             self._stamp = stamp
 
     def _load_annotations(self) -> None:
-        from .annotate import load_human_annotations
-
         self.annotations, self.annotation_error = [], None
-        if not self.annotations_path.exists():
-            return
         try:
-            load_human_annotations(self.annotations_path)  # the builder's own check
             self.annotations = _read_annotation_rows(self.annotations_path)
         except VlmplanError as e:
             self.annotation_error = str(e)
@@ -317,17 +312,17 @@ class ViewerData:
             if len(instruction) > MAX_INSTRUCTION:
                 raise ViewerError(f"the instruction is longer than {MAX_INSTRUCTION} characters")
             annotator = " ".join(annotator.split())[:MAX_ANNOTATOR]
-            if self.annotation_error is not None:
-                raise ViewerError(f"the annotations file does not parse, so it is left as it is: "
-                                  f"{self.annotation_error}")
             row = {"problem_id": item["problem_id"], "instruction": instruction, "colour": colour,
                    "item_id": item_id, "annotator": annotator,
                    "saved_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
             target = self.annotations_path.resolve()  # through a symlink: the file it names
             with _file_lock(target):  # another viewer (process) on the same file waits here
-                rows = self._current_rows(target)
+                try:  # as it is on disk now: another process may have written since
+                    rows = _read_annotation_rows(target)
+                except VlmplanError as e:
+                    raise ViewerError(f"the annotations file does not parse, so it is left as it is: {e}") from None
                 same = [k for k, a in enumerate(rows) if a.get("problem_id") == row["problem_id"]
-                        and _same_text(str(a.get("instruction", ""))) == _same_text(instruction)]
+                        and instruction_key(str(a.get("instruction", ""))) == instruction_key(instruction)]
                 if same:  # replaced where it stood: human item ids and order do not move
                     rows[same[0]] = row
                     rows = [a for k, a in enumerate(rows) if k not in same[1:]]
@@ -338,32 +333,20 @@ class ViewerData:
             self.refresh()
             return row
 
-    def _current_rows(self, path: Path) -> list[dict]:
-        """The file's rows as they are on disk now (another process may have written since)."""
-        from .annotate import load_human_annotations
-
-        if not path.exists():
-            return []
-        try:
-            load_human_annotations(path)
-        except VlmplanError as e:
-            raise ViewerError(f"the annotations file does not parse, so it is left as it is: {e}") from None
-        return _read_annotation_rows(path)
-
 
 def _read_annotation_rows(path: Path) -> list[dict]:
-    """The rows of an annotations file that :func:`load_human_annotations` accepted."""
+    """The rows of an annotations file (none if it does not exist), all their fields kept, once
+    the builder's own reader (:func:`load_human_annotations`) accepts the file; else its error."""
+    from .annotate import load_human_annotations
+
+    if not path.exists():
+        return []
+    load_human_annotations(path)
     text = path.read_text(encoding="utf-8-sig")
     if path.suffix.lower() == ".csv":
         # columns beyond the header (restkey None) are not ours to keep
         return [{k: v for k, v in r.items() if k is not None} for r in csv.DictReader(io.StringIO(text))]
     return [json.loads(line) for line in text.splitlines() if line.strip()]
-
-
-def _same_text(text: str) -> str:
-    from .dataset import _same_text as same
-
-    return same(text)
 
 
 class _file_lock:
@@ -419,15 +402,6 @@ def _write_annotation_rows(path: Path, rows: list[dict]) -> None:
 
 # ------------------------------------------------------------------ figures
 
-def _accuracy(records: list[dict]) -> dict[str, Any]:
-    from .report import wilson
-
-    n = len(records)
-    k = sum(bool(r["correct"]) for r in records)
-    lo, hi = wilson(k, n)
-    return {"n": n, "correct": k, "accuracy": k / n if n else None, "ci_low": lo, "ci_high": hi}
-
-
 def _count(v: Any) -> float:
     """A token count from a record; anything not a number counts 0."""
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else 0.0
@@ -448,12 +422,12 @@ def run_summary(data: ViewerData, run: Run, items: Sequence[dict] | None = None)
     out: dict[str, Any] = {"label": run.label, "model": run.model, "method": run.method, "files": run.files,
                            "answered": n, "unmatched": run.unmatched, "skipped_lines": run.skipped_lines,
                            "regraded": run.stale,
-                           "overall": _accuracy(recs), "by": {}}
+                           "overall": accuracy(recs), "by": {}}
     for key in ("task", "preference_type"):
         groups: dict[str, list[dict]] = {}
         for r in recs:
             groups.setdefault(str(r[key]), []).append(r)
-        out["by"][key] = {g: _accuracy(groups[g]) for g in sorted(groups)}
+        out["by"][key] = {g: accuracy(groups[g]) for g in sorted(groups)}
     if n:
         out["tokens_per_query"] = sum(_count(r.get("prompt_tokens")) + _count(r.get("completion_tokens")) for r in recs) / n
         out["hallucination_rate"] = sum(bool(r["hallucination"]) for r in recs) / n
