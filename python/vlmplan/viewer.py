@@ -190,6 +190,7 @@ class ViewerData:
         self.by_id: dict[str, dict] = {}
         self.runs: dict[str, Run] = {}
         self.file_stats: dict[str, tuple[int, int]] = {}
+        self._sniffed: dict[Path, tuple[tuple, bool]] = {}  # path -> (its stamp, is eval records)
         self.annotations: list[dict] = []
         self.annotation_error: str | None = None
         self.builder_annotations = annotations_file(self.root).resolve()
@@ -208,7 +209,11 @@ class ViewerData:
                     p = p.resolve()
                     if p in found or p == self.manifest_path or p == self.annotations_path:
                         continue
-                    if _looks_like_records(p):
+                    # sniffed once per version of the file, not on every request
+                    key = _stamp([p])
+                    if self._sniffed.get(p, (None, False))[0] != key:
+                        self._sniffed[p] = (key, _looks_like_records(p))
+                    if self._sniffed[p][1]:
                         found.append(p)
         return found
 
