@@ -16,8 +16,8 @@ from vlmplan import Box, NavigationProblem, Scene
 
 #: The repository root (tests/ lives directly below it).
 REPO_ROOT = Path(__file__).resolve().parents[1]
-#: CI puts the shared peer data beside the clone: <parent of repo>/shared/peer-data/...
-PEER_DATA = REPO_ROOT.parent / "shared" / "peer-data"
+#: Data vendored from other projects (each folder with its source and licence).
+TEST_DATA = Path(__file__).resolve().parent / "data"
 
 #: Planner limits so large that only the batch ``time_limit`` or Ctrl-C can stop a run.
 HUGE_LIMITS = {
@@ -37,15 +37,8 @@ def unreachable_problem() -> NavigationProblem:
 
 @pytest.fixture(scope="session")
 def peer_dir() -> Path:
-    d = PEER_DATA / "ompl-circles2d"
-    if not (d / "circles.tsv").is_file() or not (d / "queries.tsv").is_file():
-        pytest.fail(
-            f"OMPL circles peer data not found at {d} (expected circles.tsv and queries.tsv). "
-            "CI checks out 'shared/' beside the repository clone; put shared/peer-data/ompl-circles2d "
-            f"next to {REPO_ROOT.name}/ to run this test.",
-            pytrace=False,
-        )
-    return d
+    """OMPL's circles environment, vendored in tests/data/ompl-circles2d (BSD-3-Clause)."""
+    return TEST_DATA / "ompl-circles2d"
 
 
 @pytest.fixture(scope="session")
