@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from vlmplan import VlmplanError
-from vlmplan.dataset import DEFAULT_CONFIG, DatasetConfig, DatasetConfigError, build, load_manifest
+from vlmplan.dataset import DEFAULT_CONFIG, DatasetConfig, build, load_manifest
+from vlmplan.errors import DatasetConfigError
 
 #: Every layout, at small sizes; 14 navigation + 9 manipulation items (≈ 9 problems).
 TINY = {
@@ -88,7 +89,7 @@ def test_resume_after_kill_gives_the_same_dataset(tiny, tmp_path):
     ref_out, ref_manifest = tiny
     cfg = _write_config(tmp_path / "tiny.json", TINY)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "vlmplan.dataset", "build", "--config", str(cfg), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "vlmplan", "dataset", "build", "--config", str(cfg), "--out", str(out),
                              "--executor", "serial", "--no-progress"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     items_dir = out / "records" / "items"
@@ -206,34 +207,31 @@ def test_default_config_composition():
 
 
 def test_cli_registration(tmp_path, capsys):
-    import argparse
+    from vlmplan.cli import build_parser, main
 
-    from vlmplan.dataset import add_cli
-    parser = argparse.ArgumentParser()
-    add_cli(parser.add_subparsers(dest="command"))
+    parser = build_parser()
     args = parser.parse_args(["dataset", "build", "--out", str(tmp_path), "--executor", "serial", "--workers", "1"])
     assert args.config is None and args.executor == "serial" and args.workers == 1 and callable(args.func)
     bad = _write_config(tmp_path / "bad.json", {"sed": 1})
-    args = parser.parse_args(["dataset", "build", "--config", str(bad), "--out", str(tmp_path / "o")])
-    assert args.func(args) == 2
+    assert main(["dataset", "build", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "unknown config field(s) ['sed']" in capsys.readouterr().err
 
 
 def test_geometric_is_consistent_and_random_is_chance_on_a_built_dataset(tiny):
     """On generated data geometric must score 100% (it shares the ground truth's scores: a
     consistency check of the build, not a result) and random about 1/k."""
-    from vlmplan.evaluate import item_candidates
+    from vlmplan.dataset import Dataset
     from vlmplan.scoring import GeometricScorer, RandomScorer
 
     out, manifest = tiny
-    items = load_manifest(manifest)
+    ds = Dataset(out)
+    items = ds.items
     geo, rnd = GeometricScorer(), RandomScorer(seed=1)
     geo_hits = rnd_hits = 0
     for item in items:
-        problem, cands = item_candidates(out, item)
-        a = geo.answer(problem, cands, item["colours"], item["instruction"])
-        geo_hits += a.best == item["truth_colour"]
-        rnd_hits += sum(rnd.answer(problem, cands, item["colours"], item["instruction"]).best == item["truth_colour"]
-                        for _ in range(30))
+        shown = ds.shown(item)
+        a = geo.answer(shown, item.instruction)
+        geo_hits += a.best == item.truth_colour
+        rnd_hits += sum(rnd.answer(shown, item.instruction).best == item.truth_colour for _ in range(30))
     assert geo_hits == len(items)
     assert abs(rnd_hits / (30 * len(items)) - 1 / 6) < 0.05

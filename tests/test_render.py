@@ -31,7 +31,8 @@ from vlmplan.render import (  # noqa: E402
     scene_colors,
     trail_colors,
 )
-from vlmplan.render.overlay import OUTLINE, ScreenTrail, dots_along, place_dots  # noqa: E402
+from vlmplan.render.overlay import OUTLINE  # noqa: E402
+from vlmplan.render.screen import ScreenTrail, dots_along, place_dots  # noqa: E402
 
 K = 4  # trails per test image
 
@@ -309,7 +310,7 @@ def test_hidden_dots_behind_a_wall_are_rings():
     with Renderer(problem) as r:
         frame = r.background(cam)
         screen = ScreenTrail.of(cam, r.trail(path).points)
-        from vlmplan.render.overlay import hidden_mask
+        from vlmplan.render.screen import hidden_mask
 
         xy, w = dots_along(screen, 8.0)
         hidden = hidden_mask(xy, w, frame.occluder_depth)

@@ -1,14 +1,13 @@
 """vlmplan report: figures recomputed by hand from hand-written records, Wilson intervals against
 known values, PNG plots, several runs side by side, and bad input."""
 
-import argparse
 import json
 import random
 
 import pytest
 
 from vlmplan import VlmplanError
-from vlmplan.report import add_cli, report, wilson
+from vlmplan.report import report, wilson
 
 COLOURS = ["red", "blue", "green", "orange", "purple", "cyan"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -34,6 +33,16 @@ def _records(model, method, n, seed, p_correct):
             "completion_tokens": 20 + (i % 5), "requests": 1, "latency_s": 0.1,
         })
     return rows
+
+
+def _item(id, colours, truth_position=None, truth_colour=None, scene="lab"):
+    """A manifest line (vlmplan.records.Item) with the fields a report reads and plain others."""
+    if truth_position is None:
+        truth_position = colours.index(truth_colour)
+    return {"id": id, "problem_id": f"{scene}/p@0", "problem_key": "nav_0000", "scene": scene, "task": "navigation",
+            "start": [0.0, 0.0], "goal": [1.0, 1.0], "preference_type": "proximity", "preference": "x",
+            "instruction": "Go.", "truth_colour": colours[truth_position], "truth_position": truth_position,
+            "colours": colours, "images": {}, "candidates": []}
 
 
 def _write(path, rows):
@@ -130,7 +139,7 @@ def test_dataset_gives_scene_chance_and_confusion(tmp_path):
         r["truth_colour"] = colours[i % k]
         if r["best"] is not None:
             r["best"] = r["truth_colour"] if r["correct"] else colours[(i + 1) % k]
-        items.append({"id": r["id"], "scene": "lab", "colours": colours, "truth_position": i % k})
+        items.append(_item(r["id"], colours, truth_position=i % k))
     ds = tmp_path / "ds"
     ds.mkdir()
     _write(ds / "manifest.jsonl", items)
@@ -170,19 +179,19 @@ def test_bad_input(tmp_path):
 
 
 def test_cli_parser(two_runs, tmp_path, capsys):
-    parser = argparse.ArgumentParser()
-    add_cli(parser.add_subparsers())
-    args = parser.parse_args(["report", str(two_runs[0]), str(two_runs[1]), "--out", str(tmp_path / "out")])
-    assert args.func(args) == 0 and (tmp_path / "out" / "report.md").exists()
-    args = parser.parse_args(["report", str(tmp_path / "nope.jsonl"), "--out", str(tmp_path / "o")])
-    assert args.func(args) == 2
+    from vlmplan.cli import main
+
+    assert main(["report", str(two_runs[0]), str(two_runs[1]), "--out", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "report.md").exists()
+    assert main(["report", str(tmp_path / "nope.jsonl"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
 
 
 def test_dataset_truth_corrected_after_the_run_is_used(tmp_path):
     rows = _records("m", "single", 10, 3, 1.0)  # every answer right against the record's truth
-    items = [{"id": r["id"], "scene": "lab", "colours": COLOURS, "truth_colour": r["truth_colour"]} for r in rows]
-    items[0]["truth_colour"] = next(c for c in COLOURS if c != rows[0]["best"])  # a human corrected it
+    items = [_item(r["id"], COLOURS, truth_colour=r["truth_colour"]) for r in rows]
+    corrected = next(c for c in COLOURS if c != rows[0]["best"])  # a human corrected it
+    items[0].update(truth_colour=corrected, truth_position=COLOURS.index(corrected))
     ds = tmp_path / "ds"
     ds.mkdir()
     _write(ds / "manifest.jsonl", items)

@@ -8,7 +8,7 @@ import pytest
 import vlmplan
 from vlmplan.annotate import annotate
 from vlmplan.cli import main
-from vlmplan.scoring import GeometricScorer, RandomScorer, get_scorer
+from vlmplan.scoring import GeometricScorer, RandomScorer, Shown, get_scorer
 
 COLOURS = ["red", "blue", "green", "yellow", "purple", "orange"]
 
@@ -28,11 +28,11 @@ def test_geometric_agrees_with_ground_truth_and_random_is_near_chance(shown_sets
     for problem, shown in shown_sets:
         colours = COLOURS[: len(shown)]
         for g in annotate(problem, shown, seed=0):
-            a = geo.answer(problem, shown, colours, g.instruction)
+            a = geo.answer(Shown(problem, shown, colours), g.instruction)
             assert a.understood and set(a.scores) == set(colours)
             hits_geo += a.best == colours[g.truth]
             for rep in range(20):
-                hits_rnd += rnd.answer(problem, shown, colours, g.instruction).best == colours[g.truth]
+                hits_rnd += rnd.answer(Shown(problem, shown, colours), g.instruction).best == colours[g.truth]
             total += 1
     assert total >= 10
     assert hits_geo == total
@@ -41,14 +41,14 @@ def test_geometric_agrees_with_ground_truth_and_random_is_near_chance(shown_sets
 
 def test_unknown_instruction_is_reported(shown_sets):
     problem, shown = shown_sets[0]
-    a = GeometricScorer().answer(problem, shown, COLOURS, "sing a song")
+    a = GeometricScorer().answer(Shown(problem, shown, COLOURS), "sing a song")
     assert not a.understood and a.best is None and "no known preference" in a.message
     assert "could not rate" in a.text
 
 
 def test_answer_text_reads_like_the_prompt_asks(shown_sets):
     problem, shown = shown_sets[0]
-    a = GeometricScorer().answer(problem, shown, COLOURS, "take the shortest path to the bed")
+    a = GeometricScorer().answer(Shown(problem, shown, COLOURS), "take the shortest path to the bed")
     assert a.text.splitlines()[-1] == f"The color with the highest score is {a.best}."
     assert max(a.scores.values()) == 100.0
 
@@ -58,7 +58,7 @@ def test_bad_scorer_and_colours(shown_sets):
         get_scorer("gpt-7")
     problem, shown = shown_sets[0]
     with pytest.raises(vlmplan.SettingsError):
-        GeometricScorer().answer(problem, shown, COLOURS[:2], "go straight")
+        GeometricScorer().answer(Shown(problem, shown, COLOURS[:2]), "go straight")
 
 
 def test_select_command_writes_the_choice(tmp_path, capsys):

@@ -51,8 +51,8 @@ def test_select_with_a_vlm_over_http(problem):
     paths = [c.path for c in vlmplan.sample(problem, 12, seed=0)]
     with VLMTestServer(default=Ok("Red: 10/100\nBlue: 95/100\nThe color with the highest score is blue.")) as srv, \
             VLMClient(ClientConfig(base_url=srv.base_url, model=srv.model)) as client:
-        result = vlmplan.select(problem, paths, "Go to the bed in a zigzag", k=3,
-                                scorer=VLMScorer(client, "single", width=160, height=120))
+        result = vlmplan.select(problem, paths, "Go to the bed in a zigzag", k=3, width=160, height=120,
+                                scorer=VLMScorer(client, "single"))
         body = srv.requests[-1].body
     assert result.answer.best == "blue" and result.chosen is result.shown[result.colours.index("blue")]
     content = body["messages"][-1]["content"]

@@ -365,7 +365,7 @@ def serve_command(tmp_path):
 
     def start(dataset_dir: Path) -> str:
         log = open(tmp_path / "serve.log", "w+")
-        p = subprocess.Popen([sys.executable, "-m", "vlmplan.cli", "serve", str(dataset_dir), "--port", "0"],
+        p = subprocess.Popen([sys.executable, "-m", "vlmplan", "serve", str(dataset_dir), "--port", "0"],
                              stdout=log, stderr=subprocess.STDOUT, text=True)
         procs.append((p, log))
         deadline = time.monotonic() + 60

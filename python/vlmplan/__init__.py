@@ -24,14 +24,13 @@ from .errors import (
 from .planning import (
     ARM_SETTINGS,
     NAVIGATION_SETTINGS,
-    ArmProblem,
     Candidate,
     Candidates,
     FailedRun,
-    NavigationProblem,
     check_path,
     sample,
 )
+from .problems import ArmProblem, NavigationProblem
 from .scene import Box, Cylinder, Mesh, Scene, Sphere
 from .selection import Selection, select
 

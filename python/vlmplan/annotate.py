@@ -20,8 +20,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .errors import VlmplanError
-from .planning import Candidate, Problem
+from .errors import AnnotationError
+from .planning import Candidate
+from .problems import Problem
 from .preferences import VOCABULARY, Preference, context, goal_landmark, write_instruction
 
 #: Labels never used as the object of a proximity preference.
@@ -142,13 +143,13 @@ def load_human_annotations(path: str | Path) -> list[HumanAnnotation]:
     object with those keys per line). Errors name the file, line and field."""
     p = Path(path)
     if p.suffix.lower() not in (".csv", ".jsonl"):
-        raise VlmplanError(f"annotations file {p} must be .csv or .jsonl")
+        raise AnnotationError(f"annotations file {p} must be .csv or .jsonl")
     try:
         text = p.read_text(encoding="utf-8-sig")  # a spreadsheet's CSV may start with a BOM
     except OSError as e:
-        raise VlmplanError(f"cannot read annotations file {p}: {e.strerror}") from None
+        raise AnnotationError(f"cannot read annotations file {p}: {e.strerror}") from None
     except UnicodeDecodeError as e:
-        raise VlmplanError(f"annotations file {p} is not UTF-8 text (byte {e.start}); save it as UTF-8") from None
+        raise AnnotationError(f"annotations file {p} is not UTF-8 text (byte {e.start}); save it as UTF-8") from None
     rows: list[tuple[int, dict]] = []
     if p.suffix.lower() == ".jsonl":
         for n, line in enumerate(text.splitlines(), 1):
@@ -156,15 +157,15 @@ def load_human_annotations(path: str | Path) -> list[HumanAnnotation]:
                 try:
                     rows.append((n, json.loads(line)))
                 except json.JSONDecodeError as e:
-                    raise VlmplanError(f"{p} line {n}: not valid JSON ({e.msg})") from None
+                    raise AnnotationError(f"{p} line {n}: not valid JSON ({e.msg})") from None
     else:
         rows = [(n, r) for n, r in enumerate(csv.DictReader(text.splitlines()), 2)]
     out = []
     for n, row in rows:
         if not isinstance(row, dict):
-            raise VlmplanError(f"{p} line {n}: expected an object with problem_id, instruction, colour")
+            raise AnnotationError(f"{p} line {n}: expected an object with problem_id, instruction, colour")
         for key in ("problem_id", "instruction", "colour"):
             if not isinstance(row.get(key), str) or not row[key].strip():
-                raise VlmplanError(f"{p} line {n}: field '{key}' is missing or empty")
+                raise AnnotationError(f"{p} line {n}: field '{key}' is missing or empty")
         out.append(HumanAnnotation(row["problem_id"].strip(), row["instruction"].strip(), row["colour"].strip().lower()))
     return out

@@ -1,8 +1,35 @@
-"""vlmplan's exceptions: one tree under :class:`VlmplanError`.
+"""vlmplan's exceptions: one tree under :class:`VlmplanError`, all declared here.
 
-The Rust core raises these too (the binding imports this module when it raises), so Python and
-Rust errors are the same classes.
+The Rust core raises the planning ones too (the binding imports this module once and raises its
+classes), so Python and Rust errors are the same classes. Every message says what to fix; the CLI
+prints it as one line (``vlmplan: error: ...``) and exits with status 2.
+
+::
+
+    VlmplanError
+    ├── SceneError                a scene declaration or scene file (names the field)
+    ├── RobotModelError           a robot description (URDF, collision mesh)
+    ├── InvalidProblemError       a problem that cannot be planned (dimension, NaN, bounds)
+    │   └── CollisionError        a start or goal in collision (names the object)
+    ├── SettingsError             planner/scorer/method settings, names, sizes, options
+    │   └── RenderError           image sizes, layouts, cameras, colours
+    ├── InstructionError          an instruction that names no known preference or object
+    ├── DatasetError              a dataset directory: missing manifest, torn records, quotas
+    │   ├── DatasetConfigError    a dataset config (names the field)
+    │   └── AnnotationError       a human-annotations file (names the file, line and field)
+    ├── RecordsError              an eval-records file: unreadable, not records, another run's
+    ├── ViewerError               bad viewer input (a form, a runs file)
+    └── VLMError                  a VLM request that failed (after its retries)
+        ├── VLMQueryError         a query that cannot be sent (image format, empty colours)
+        ├── VLMHTTPError          an HTTP error status (``status``)
+        ├── VLMTimeout            no complete answer within the timeout
+        └── VLMBadResponse        a 2xx body that is not a chat completion
+
+Classes that stand for bad input also derive from :class:`ValueError` (and :class:`VLMTimeout`
+from :class:`TimeoutError`), so ``except ValueError`` keeps working for callers that use it.
 """
+
+from __future__ import annotations
 
 
 class VlmplanError(Exception):
@@ -26,4 +53,72 @@ class CollisionError(InvalidProblemError):
 
 
 class SettingsError(VlmplanError, ValueError):
-    """Planner settings, planner names or cost names that cannot be used."""
+    """Settings, names or options that cannot be used: planner settings, planner and cost names,
+    scorers, query methods, command-line options that do not go together."""
+
+
+class RenderError(SettingsError):
+    """An image that cannot be rendered as asked: size, layout, camera, colours, frames."""
+
+
+class InstructionError(VlmplanError, ValueError):
+    """An instruction that names no preference the vocabulary knows, or an unknown object."""
+
+
+class DatasetError(VlmplanError):
+    """A dataset directory that cannot be used: no manifest, a torn or missing record, quotas that
+    cannot be met, a directory built from another config."""
+
+
+class DatasetConfigError(DatasetError, ValueError):
+    """A dataset config that cannot be used (the message names the field)."""
+
+
+class AnnotationError(DatasetError, ValueError):
+    """A human-annotations file that cannot be read (the message names the file, line and field),
+    or an annotation that does not fit the dataset (an unknown problem, a colour not shown)."""
+
+
+class RecordsError(VlmplanError):
+    """An eval-records file that cannot be used: unreadable, not eval records, or written by a
+    run with another configuration than the one resuming it."""
+
+
+class ViewerError(VlmplanError):
+    """Bad viewer input: a dataset directory without a manifest, a bad runs file, a bad form."""
+
+
+class VLMError(VlmplanError):
+    """A VLM request that failed (after its retries, for retryable failures)."""
+
+    #: Attempts made before giving up (0 when the query never went out).
+    attempts: int = 0
+
+
+class VLMQueryError(VLMError, ValueError):
+    """A query that cannot be sent (an image that is neither PNG nor JPEG, an empty colour list)."""
+
+
+class VLMHTTPError(VLMError):
+    """The server answered with an HTTP error status (:attr:`status`)."""
+
+    def __init__(self, message: str, status: int) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class VLMTimeout(VLMError, TimeoutError):
+    """An attempt took longer than the per-request timeout (or the connection timed out)."""
+
+
+class VLMBadResponse(VLMError, ValueError):
+    """A 2xx response whose body is not a chat completion: malformed or truncated JSON, no
+    choices, no message content."""
+
+
+__all__ = [
+    "VlmplanError", "SceneError", "RobotModelError", "InvalidProblemError", "CollisionError",
+    "SettingsError", "RenderError", "InstructionError", "DatasetError", "DatasetConfigError",
+    "AnnotationError", "RecordsError", "ViewerError", "VLMError", "VLMQueryError", "VLMHTTPError",
+    "VLMTimeout", "VLMBadResponse",
+]

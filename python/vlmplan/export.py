@@ -16,66 +16,65 @@ preference's geometric scores, scaled) and "The color with the highest score is 
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .dataset import load_manifest
-from .errors import SettingsError, VlmplanError
+from .dataset import Dataset
+from .errors import SettingsError
+from .records import Item
 from .vlm.methods import load_template
 
 
-def expected_answer(item: dict) -> str:
+def expected_answer(item: Item) -> str:
     """Scores out of 100 per colour (min-max scaled geometric scores) and the true colour."""
-    raw = np.asarray(item.get("scores") or [0.0] * len(item["colours"]), dtype=float)
+    raw = np.asarray(item.scores or [0.0] * item.k, dtype=float)
     span = raw.max() - raw.min()
     scaled = 100.0 * (raw - raw.min()) / span if span > 0 else np.full(len(raw), 50.0)
-    lines = [f"{c.capitalize()}: {s:.0f}/100" for c, s in zip(item["colours"], scaled)]
-    return "\n".join(lines + [f"The color with the highest score is {item['truth_colour']}."])
+    lines = [f"{c.capitalize()}: {s:.0f}/100" for c, s in zip(item.colours, scaled)]
+    return "\n".join(lines + [f"The color with the highest score is {item.truth_colour}."])
 
 
-def split_by_problem(items: list[dict], train: int, test: int, seed: int = 0) -> tuple[list[dict], list[dict]]:
+def split_by_problem(items: list[Item], train: int, test: int, seed: int = 0) -> tuple[list[Item], list[Item]]:
     """Whole problems go to test (preferring ones that keep proximity/style balanced) until it
     holds ``test`` items; the rest, up to ``train`` items, to train."""
-    by_problem: dict[str, list[dict]] = defaultdict(list)
+    by_problem: dict[str, list[Item]] = defaultdict(list)
     for it in items:
-        by_problem[it["problem_key"]].append(it)
+        by_problem[it.problem_key].append(it)
     keys = sorted(by_problem)
     rng = np.random.default_rng(seed)
     rng.shuffle(keys)
-    test_items: list[dict] = []
+    test_items: list[Item] = []
     counts = {"proximity": 0, "style": 0}
     rest = []
     for k in keys:
         group = by_problem[k]
         if len(test_items) + len(group) <= test:
-            gain = sum(1 for g in group if g["preference_type"] in counts
-                       and counts[g["preference_type"]] < test / 2)
+            gain = sum(1 for g in group if g.preference_type in counts
+                       and counts[g.preference_type] < test / 2)
             if gain >= len(group) / 2:
                 test_items += group
                 for g in group:
-                    counts[g["preference_type"]] = counts.get(g["preference_type"], 0) + 1
+                    counts[g.preference_type] = counts.get(g.preference_type, 0) + 1
                 continue
         rest.append(k)
     for k in rest:  # fill up if balance left room
         group = by_problem[k]
-        if len(test_items) + len(group) <= test and k not in {t["problem_key"] for t in test_items}:
+        if len(test_items) + len(group) <= test and k not in {t.problem_key for t in test_items}:
             test_items += group
-    test_keys = {t["problem_key"] for t in test_items}
+    test_keys = {t.problem_key for t in test_items}
     train_items = [it for k in keys if k not in test_keys for it in by_problem[k]][:train]
     return train_items, test_items
 
 
 def export_sft(dataset: str | Path, out: str | Path, *, task: str | None = "navigation", train: int = 98,
                test: int = 28, seed: int = 0, layout: str = "single") -> dict[str, Any]:
-    ds, dest = Path(dataset), Path(out)
-    items = [i for i in load_manifest(ds) if task is None or i["task"] == task]
+    ds, dest = Dataset(dataset), Path(out)
+    items = [i for i in ds if task is None or i.task == task]
     if not items:
         raise SettingsError(f"the dataset has no {task or ''} items to export")
     if layout not in ("single", "single_top", "gallery"):
@@ -89,20 +88,20 @@ def export_sft(dataset: str | Path, out: str | Path, *, task: str | None = "navi
     for name, rows in splits.items():
         sharegpt, trl = [], []
         for it in rows:
-            src = it["images"].get(layout)
+            src = it.images.get(layout)
             if not src:
-                raise SettingsError(f"item {it['id']} has no '{layout}' image; build the dataset with that layout")
-            image = Path("images") / f"{it['id']}.png"
-            shutil.copyfile(ds / src, dest / image)
-            prompt = prompt_template.format(instruction=it["instruction"], colours=", ".join(it["colours"]))
+                raise SettingsError(f"item {it.id} has no '{layout}' image; build the dataset with that layout")
+            image = Path("images") / f"{it.id}.png"
+            shutil.copyfile(ds.file(str(src)), dest / image)
+            prompt = prompt_template.format(instruction=it.instruction, colours=", ".join(it.colours))
             answer = expected_answer(it)
             sharegpt.append({"messages": [{"role": "user", "content": "<image>" + prompt},
                                           {"role": "assistant", "content": answer}],
-                             "images": [f"../{image.as_posix()}"], "id": it["id"]})
+                             "images": [f"../{image.as_posix()}"], "id": it.id})
             trl.append({"messages": [{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": prompt}]},
                                      {"role": "assistant", "content": [{"type": "text", "text": answer}]}],
-                        "images": [f"../{image.as_posix()}"], "id": it["id"], "truth_colour": it["truth_colour"],
-                        "preference_type": it["preference_type"]})
+                        "images": [f"../{image.as_posix()}"], "id": it.id, "truth_colour": it.truth_colour,
+                        "preference_type": it.preference_type})
         (dest / "llamafactory" / f"{name}.json").write_text(json.dumps(sharegpt, indent=1))
         with open(dest / "trl" / f"{name}.jsonl", "w") as fh:
             for row in trl:
@@ -114,27 +113,3 @@ def export_sft(dataset: str | Path, out: str | Path, *, task: str | None = "navi
         }
     (dest / "llamafactory" / "dataset_info.json").write_text(json.dumps(info, indent=2))
     return {name: len(rows) for name, rows in splits.items()}
-
-
-def _cmd(args: argparse.Namespace) -> int:
-    try:
-        sizes = export_sft(args.dataset, args.out, task=None if args.task == "all" else args.task,
-                           train=args.train, test=args.test, seed=args.seed, layout=args.layout)
-    except VlmplanError as e:
-        print(f"vlmplan: error: {e}", file=sys.stderr)
-        return 2
-    print(f"exported {sizes['train']} train and {sizes['test']} test samples to {args.out} "
-          f"(llamafactory/ and trl/)")
-    return 0
-
-
-def add_cli(subparsers: Any) -> None:
-    p = subparsers.add_parser("export-sft", help="export a built dataset for fine-tuning (LLaMA-Factory, TRL)")
-    p.add_argument("--dataset", required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--task", default="navigation", choices=["navigation", "manipulation", "all"])
-    p.add_argument("--train", type=int, default=98)
-    p.add_argument("--test", type=int, default=28)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--layout", default="single", choices=["single", "single_top", "gallery"])
-    p.set_defaults(func=_cmd)

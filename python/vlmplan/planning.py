@@ -18,8 +18,8 @@ from typing import Any, Iterator, Mapping, Sequence, Union
 import numpy as np
 
 from . import _core
-from .errors import InvalidProblemError, RobotModelError, SettingsError
-from .scene import Scene
+from .errors import SettingsError
+from .problems import ArmProblem, NavigationProblem, Problem
 
 #: Run names the planners accept. "prm" alone spreads runs over the three costs.
 PLANNERS = ("birrt", "prm", "prm:shortest", "prm:sinusoidal", "prm:circular")
@@ -36,109 +36,8 @@ ARM_SETTINGS: dict[str, dict[str, Any]] = {
               "smooth": True, "shortcut_iterations": 20},
     "prm": {"samples": 100, "k_neighbors": 10, "max_samples": 1600, "time_limit": 10.0, "shortcut_iterations": 20},
 }
-
-
-def _finite_vector(value: Any, n: int | None, what: str) -> tuple[float, ...]:
-    try:
-        out = tuple(float(v) for v in np.asarray(value, dtype=float).ravel())
-    except (TypeError, ValueError):
-        raise InvalidProblemError(f"{what} must be a sequence of numbers, got {value!r}") from None
-    if n is not None and len(out) != n:
-        raise InvalidProblemError(f"{what} must have {n} coordinates, got {len(out)}")
-    for i, v in enumerate(out):
-        if not math.isfinite(v):
-            raise InvalidProblemError(f"{what} contains a non-finite value (NaN or infinity) at index {i}")
-    return out
-
-
-@dataclass(frozen=True)
-class NavigationProblem:
-    """A disc robot of ``robot_radius`` metres moving its base from ``start`` to ``goal`` (x, y)."""
-
-    scene: Scene
-    start: tuple[float, float]
-    goal: tuple[float, float]
-    robot_radius: float = 0.3
-
-    task = "navigation"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "start", _finite_vector(self.start, 2, "start"))
-        object.__setattr__(self, "goal", _finite_vector(self.goal, 2, "goal"))
-
-    @cached_property
-    def world(self) -> _core.NavWorld:
-        """The Rust collision world (built once per problem)."""
-        return _core.NavWorld(self.scene.core_objects(), self.scene.bounds, float(self.robot_radius))
-
-    @property
-    def default_settings(self) -> dict[str, dict[str, Any]]:
-        return NAVIGATION_SETTINGS
-
-    #: Exact swept-disc motion checks; paths are re-checked at this resolution (metres).
-    check_resolution = 0.001
-
-
-def panda_urdf_path() -> str:
-    """pybullet_data's ``franka_panda/panda.urdf`` (the pybullet package ships it)."""
-    try:
-        import pybullet_data
-    except ImportError:  # pragma: no cover - pybullet is a dependency
-        raise RobotModelError("the Panda model comes with pybullet: pip install pybullet") from None
-    path = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
-    if not os.path.exists(path):
-        raise RobotModelError(f"pybullet_data has no Panda model at {path}; reinstall pybullet")
-    return path
-
-
-@dataclass(frozen=True)
-class ArmProblem:
-    """A 7-DoF Franka Panda whose base stands at ``base`` (x, y, z; ``base_yaw`` about z) moving
-    its joints from ``start`` to ``goal``. Motions are checked every ``resolution`` radians, and
-    between the checked configurations the links keep ``margin`` metres from obstacles."""
-
-    scene: Scene
-    robot: str = "panda"
-    base: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    start: tuple[float, ...] = ()
-    goal: tuple[float, ...] = ()
-    base_yaw: float = 0.0
-    finger_opening: float = 0.0
-    resolution: float = 0.02
-    margin: float = 0.005
-
-    task = "manipulation"
-
-    def __post_init__(self) -> None:
-        if self.robot != "panda":
-            raise RobotModelError(f"unknown robot '{self.robot}'; the built-in arm is 'panda'")
-        object.__setattr__(self, "base", _finite_vector(self.base, 3, "base"))
-        object.__setattr__(self, "start", _finite_vector(self.start, 7, "start"))
-        object.__setattr__(self, "goal", _finite_vector(self.goal, 7, "goal"))
-        if not (0.0 <= float(self.finger_opening) <= 0.04):
-            raise InvalidProblemError(f"finger_opening must be in [0, 0.04] m, got {self.finger_opening}")
-        if not (math.isfinite(self.resolution) and self.resolution > 0):
-            raise SettingsError(f"resolution must be positive, got {self.resolution}")
-        if not (math.isfinite(self.margin) and self.margin >= 0):
-            raise SettingsError(f"margin must be >= 0 metres, got {self.margin}")
-
-    @cached_property
-    def world(self) -> _core.ArmWorld:
-        """The Rust collision world (URDF and convex hulls read once per problem)."""
-        return _core.ArmWorld(self.scene.core_objects(), panda_urdf_path(), list(self.base),
-                              float(self.base_yaw), float(self.finger_opening), float(self.resolution),
-                              float(self.margin))
-
-    @property
-    def default_settings(self) -> dict[str, dict[str, Any]]:
-        return ARM_SETTINGS
-
-    @property
-    def check_resolution(self) -> float:
-        return self.resolution / 10.0
-
-
-Problem = Union[NavigationProblem, ArmProblem]
+#: The planner defaults of each task type.
+DEFAULT_SETTINGS = {NavigationProblem.task: NAVIGATION_SETTINGS, ArmProblem.task: ARM_SETTINGS}
 
 
 @dataclass(frozen=True)
@@ -155,6 +54,19 @@ class Candidate:
     iterations: int
     planner_cost: float
     ee_path: np.ndarray | None = None
+
+    @classmethod
+    def from_path(cls, problem: Problem, path: Any, *, index: int = 0, planner: str = "external",
+                  cost_name: str = "external", seed: int = 0, length: float | None = None,
+                  planning_time: float = 0.0, iterations: int = 0, planner_cost: float | None = None) -> "Candidate":
+        """A candidate of ``problem`` from a configuration-space path (checked: finite, ``(m >= 2,
+        dof)``); ``length`` defaults to the path's length, ``planner_cost`` to ``length``."""
+        arr = problem.path_array(path, f"path {index}")
+        if length is None:
+            length = float(np.linalg.norm(np.diff(arr, axis=0), axis=1).sum())
+        ee = problem.waypoint_trail(arr) if isinstance(problem, ArmProblem) else None
+        return cls(int(index), arr, planner, cost_name, int(seed), float(length), float(planning_time),
+                   int(iterations), float(length if planner_cost is None else planner_cost), ee)
 
     @property
     def ee_length(self) -> float | None:
@@ -202,14 +114,14 @@ class Candidates:
     @property
     def ee_paths(self) -> list[np.ndarray]:
         """End-effector paths (m_i, 3) of an arm problem."""
-        if self.problem.task != "manipulation":
+        if not isinstance(self.problem, ArmProblem):
             raise AttributeError("ee_paths exist for arm problems only; navigation paths are base paths")
         return [c.ee_path for c in self.candidates]  # type: ignore[misc]
 
     def summary(self) -> str:
         by_run = Counter(f"{c.planner}:{c.cost_name}" if c.planner == "prm" else c.planner for c in self.candidates)
         lengths = [c.length for c in self.candidates]
-        unit = "m" if self.problem.task == "navigation" else "rad"
+        unit = self.problem.length_unit
         lines = [
             f"{len(self)} candidates ({', '.join(f'{k} {v}' for k, v in sorted(by_run.items()))}), "
             f"{len(self.failed)} failed runs, {self.wall_time * 1000:.1f} ms wall",
@@ -272,7 +184,7 @@ def run_names(n: int, planners: Sequence[str] | Mapping[str, int] | None) -> lis
 
 
 def _settings(problem: Problem, name: str, overrides: Mapping[str, Any] | None) -> dict[str, Any]:
-    merged = dict(problem.default_settings[name])
+    merged = dict(DEFAULT_SETTINGS[problem.task][name])
     if overrides:
         unknown = set(overrides) - set(merged)
         if unknown:
@@ -328,7 +240,7 @@ def sample(
             continue
         path = r["path"]
         length = r["length"]
-        ee = world.end_effector_path(path) if problem.task == "manipulation" else None
+        ee = problem.waypoint_trail(path) if isinstance(problem, ArmProblem) else None
         candidates.append(Candidate(r["index"], path, planner, cost_name, r["seed"], length, r["seconds"],
                                     r["iterations"], r["cost"], ee))
     return Candidates(problem, candidates, failed, wall)

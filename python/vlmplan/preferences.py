@@ -23,16 +23,13 @@ from typing import Callable, Sequence
 import numpy as np
 
 from . import _core
-from .errors import VlmplanError
-from .planning import Candidate, Problem
+from .errors import InstructionError
+from .planning import Candidate
+from .problems import Problem
 from .scene import Scene
 
 PROXIMITY = "proximity"
 STYLE = "style"
-
-
-class InstructionError(VlmplanError, ValueError):
-    """An instruction that names no preference the vocabulary knows, or an unknown object."""
 
 
 @dataclass
@@ -265,9 +262,11 @@ def score_candidates(problem: Problem, candidates: Sequence[Candidate], preferen
     return total / max(len(preferences), 1)
 
 
-#: How instructions say where to go; ``{goal}`` is the label of the object nearest the goal.
-GO_PHRASES = ("go to the {goal}", "head to the {goal}", "move to the {goal}", "make your way to the {goal}")
-GO_PHRASES_ARM = ("move the hand to the {goal}", "reach over to the {goal}", "bring the gripper to the {goal}")
+#: How instructions say where to go, by task; ``{goal}`` is the label of the object nearest the goal.
+GO_PHRASES = {
+    "navigation": ("go to the {goal}", "head to the {goal}", "move to the {goal}", "make your way to the {goal}"),
+    "manipulation": ("move the hand to the {goal}", "reach over to the {goal}", "bring the gripper to the {goal}"),
+}
 #: Labels never used to name a goal.
 _NOT_LANDMARKS = {"wall", "table", "rug", "floor", "door"}
 
@@ -275,10 +274,7 @@ _NOT_LANDMARKS = {"wall", "table", "rug", "floor", "door"}
 def goal_landmark(problem: Problem) -> str:
     """The label of the object nearest the goal (base position, or the hand at the goal), the
     way people name where they want to go ("the oven")."""
-    if problem.task == "navigation":
-        dists = problem.world.distances(list(problem.goal))
-    else:
-        dists = problem.world.point_distances(list(problem.world.end_effector(list(problem.goal))))
+    dists = problem.goal_distances()
     by_id = {o.id: o for o in problem.scene.objects}
     counts: dict[str, int] = {}
     for o in problem.scene.objects:
@@ -293,7 +289,7 @@ def goal_landmark(problem: Problem) -> str:
 def write_instruction(pref: Preference, problem: Problem, rng: np.random.Generator) -> str:
     """An instruction for ``pref`` from one of its templates (chosen with ``rng``), naming the
     goal by its nearest object and the preference's objects by their labels."""
-    go_phrases = GO_PHRASES if problem.task == "navigation" else GO_PHRASES_ARM
+    go_phrases = GO_PHRASES[problem.task]
     go = go_phrases[int(rng.integers(len(go_phrases)))].format(goal=goal_landmark(problem))
     template = pref.entry.templates[int(rng.integers(len(pref.entry.templates)))]
     names = [o.replace("_", " ") for o in pref.objects] + ["", ""]

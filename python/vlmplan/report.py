@@ -29,22 +29,19 @@ of ``problem_id`` before the first ``/``.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from .errors import VlmplanError
+from .errors import DatasetError, SettingsError
+from .records import EvalRecord, Item, read_eval_records
 
 #: Default number of colours when neither the dataset nor the record's scores say.
 DEFAULT_K = 6
 #: Breakdowns of accuracy, in report order: (key in report.json, title).
 BREAKDOWNS = (("method", "method"), ("preference_type", "preference type"), ("task", "task"), ("scene", "scene"))
-REQUIRED = ("id", "problem_id", "task", "preference_type", "method", "model", "correct", "hallucination",
-            "parse_failure", "prompt_tokens", "completion_tokens")
 DPI = 100
 _PNG_META = {"Software": None}
 
@@ -65,7 +62,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     ``n = 0`` gives ``(0, 1)`` (nothing is known).
     """
     if n < 0 or k < 0 or k > n:
-        raise VlmplanError(f"wilson needs 0 <= k <= n, got k={k}, n={n}")
+        raise SettingsError(f"wilson needs 0 <= k <= n, got k={k}, n={n}")
     if n == 0:
         return (0.0, 1.0)
     p = k / n
@@ -78,78 +75,34 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 # ------------------------------------------------------------------ reading
 
-def _read_records(path: Path) -> list[dict]:
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise VlmplanError(f"records file {path} does not exist") from None
-    except OSError as e:
-        raise VlmplanError(f"cannot read records file {path}: {e.strerror}") from None
-    rows = []
-    for n, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise VlmplanError(f"{path} line {n}: not valid JSON ({e.msg})") from None
-        if not isinstance(rec, dict):
-            raise VlmplanError(f"{path} line {n}: expected an eval record (a JSON object)")
-        missing = [k for k in REQUIRED if k not in rec]
-        if missing:
-            raise VlmplanError(f"{path} line {n}: not an eval record, missing {', '.join(missing)}")
-        rows.append(rec)
-    if not rows:
-        raise VlmplanError(f"no records in {path}")
-    return rows
+def _scene_of(rec: EvalRecord, manifest: dict[str, Item] | None) -> str:
+    if manifest is not None and rec.id in manifest and manifest[rec.id].scene:
+        return manifest[rec.id].scene
+    return rec.problem_id.split("/", 1)[0].split("@", 1)[0]
 
 
-def label_of(rec: dict) -> str:
-    """The run label of a record: ``model/method``."""
-    return f"{rec['model']}/{rec['method']}"
-
-
-def _scene_of(rec: dict, manifest: dict[str, dict] | None) -> str:
-    if manifest is not None and rec["id"] in manifest and manifest[rec["id"]].get("scene"):
-        return str(manifest[rec["id"]]["scene"])
-    return str(rec["problem_id"]).split("/", 1)[0].split("@", 1)[0]
-
-
-def _k_of(rec: dict, manifest: dict[str, dict] | None) -> int:
-    if manifest is not None and rec["id"] in manifest and manifest[rec["id"]].get("colours"):
-        return len(manifest[rec["id"]]["colours"])
-    scores = rec.get("scores")
-    if isinstance(scores, dict) and scores:
-        return len(scores)
-    return DEFAULT_K
+def _k_of(rec: EvalRecord, manifest: dict[str, Item] | None) -> int:
+    if manifest is not None and rec.id in manifest and manifest[rec.id].colours:
+        return manifest[rec.id].k
+    return len(rec.scores) if rec.scores else DEFAULT_K
 
 
 # ------------------------------------------------------------------ figures
 
-def accuracy(rows: Sequence[dict]) -> dict[str, Any]:
-    """n, correct, accuracy (None for no rows) and its Wilson 95 % interval, of eval records."""
-    n = len(rows)
-    k = sum(bool(r["correct"]) for r in rows)
+def accuracy(correct: Sequence[bool]) -> dict[str, Any]:
+    """n, correct, accuracy (None for none) and its Wilson 95 % interval, of graded answers."""
+    n = len(correct)
+    k = sum(bool(c) for c in correct)
     lo, hi = wilson(k, n)
     return {"n": n, "correct": k, "accuracy": k / n if n else None, "ci_low": lo, "ci_high": hi}
 
 
-def regrade(rec: dict, truth: str) -> dict:
-    """``rec`` graded against ``truth`` (the manifest's true colour now): the same record when it
-    was graded against it, else a copy with ``truth_colour`` and ``correct`` recomputed from
-    ``best`` and the truth it was graded against kept as ``record_truth``."""
-    if rec.get("truth_colour") == truth:
-        return rec
-    return dict(rec, record_truth=rec.get("truth_colour"), truth_colour=truth,
-                correct=isinstance(rec.get("best"), str) and rec["best"] == truth)
-
-
 def _acc(rows: Sequence[dict]) -> dict[str, Any]:
     """:func:`accuracy` of a report group (never empty) with its chance level (mean 1/k)."""
-    return {**accuracy(rows), "chance": sum(1 / r["_k"] for r in rows) / len(rows)}
+    return {**accuracy([r["correct"] for r in rows]), "chance": sum(1 / r["_k"] for r in rows) / len(rows)}
 
 
-def _run_figures(rows: list[dict], manifest: dict[str, dict] | None) -> dict[str, Any]:
+def _run_figures(rows: list[dict], manifest: dict[str, Item] | None) -> dict[str, Any]:
     n = len(rows)
     tokens = [r["prompt_tokens"] + r["completion_tokens"] for r in rows]
     out: dict[str, Any] = {
@@ -174,22 +127,17 @@ def _run_figures(rows: list[dict], manifest: dict[str, dict] | None) -> dict[str
     return out
 
 
-def _confusion(rows: list[dict], manifest: dict[str, dict]) -> dict[str, Any]:
+def _confusion(rows: list[dict], manifest: dict[str, Item]) -> dict[str, Any]:
     """Counts of (true position, chosen position); a row per true position, a column per chosen."""
-    known = [r for r in rows if r["id"] in manifest and manifest[r["id"]].get("colours")]
-    k = max((len(manifest[r["id"]]["colours"]) for r in known), default=0)
+    known = [r for r in rows if r["id"] in manifest and manifest[r["id"]].colours]
+    k = max((manifest[r["id"]].k for r in known), default=0)
     matrix = [[0] * k for _ in range(k)]
     unanswered = [0] * k
     missing = len(rows) - len(known)
     for r in known:
         item = manifest[r["id"]]
-        colours = list(item["colours"])
-        truth = item.get("truth_position")
-        if truth is None:
-            truth = colours.index(r["truth_colour"]) if r.get("truth_colour") in colours else None
-        if truth is None:
-            missing += 1
-            continue
+        colours = list(item.colours)
+        truth = item.truth_position
         best = r.get("best")
         if best in colours:
             matrix[truth][colours.index(best)] += 1
@@ -200,7 +148,8 @@ def _confusion(rows: list[dict], manifest: dict[str, dict]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------ plots
 
-def _figure(width: float, height: float) -> Any:
+def new_figure(width: float, height: float) -> Any:
+    """A matplotlib Figure on an Agg canvas (no display), at the report's dpi."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -209,7 +158,8 @@ def _figure(width: float, height: float) -> Any:
     return fig
 
 
-def _save(fig: Any, path: Path) -> None:
+def save_figure(fig: Any, path: Path) -> None:
+    """Writes a figure as PNG without a timestamp or software tag, so reruns are byte-equal."""
     fig.savefig(path, format="png", dpi=DPI, metadata=_PNG_META)
 
 
@@ -239,7 +189,7 @@ def _grouped_bars(ax: Any, groups: list[str], labels: list[str], value: Any, err
 def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> None:
     labels = list(figs)
     groups = sorted({g for f in figs.values() for g in f["by"][key]})
-    fig = _figure(max(5.0, 1.2 + 0.9 * len(groups) * max(1, len(labels)) * 0.6), 4.0)
+    fig = new_figure(max(5.0, 1.2 + 0.9 * len(groups) * max(1, len(labels)) * 0.6), 4.0)
     ax = fig.add_subplot()
     _grouped_bars(ax, groups, labels,
                   lambda lab, g: figs[lab]["by"][key][g]["accuracy"] if g in figs[lab]["by"][key] else None,
@@ -251,7 +201,7 @@ def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> No
     ax.set_title(f"accuracy by {title}")
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def _pooled_chance(figs: dict[str, Any]) -> float:
@@ -261,7 +211,7 @@ def _pooled_chance(figs: dict[str, Any]) -> float:
 
 def _plot_tokens(figs: dict[str, Any], path: Path) -> None:
     labels = list(figs)
-    fig = _figure(max(4.0, 1.5 + 0.8 * len(labels)), 4.0)
+    fig = new_figure(max(4.0, 1.5 + 0.8 * len(labels)), 4.0)
     ax = fig.add_subplot()
     xs = list(range(len(labels)))
     prompt = [figs[lab]["prompt_tokens_per_query"] for lab in labels]
@@ -274,13 +224,13 @@ def _plot_tokens(figs: dict[str, Any], path: Path) -> None:
     ax.set_title("tokens per query")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def _plot_failures(figs: dict[str, Any], path: Path) -> None:
     labels = list(figs)
     groups = ["hallucination", "parse_failure"]
-    fig = _figure(max(4.5, 2.0 + 0.6 * len(labels)), 4.0)
+    fig = new_figure(max(4.5, 2.0 + 0.6 * len(labels)), 4.0)
     ax = fig.add_subplot()
     _grouped_bars(ax, groups, labels, lambda lab, g: figs[lab][f"{g}_rate"],
                   lambda lab, g: (figs[lab][g]["ci_low"], figs[lab][g]["ci_high"]))
@@ -290,12 +240,12 @@ def _plot_failures(figs: dict[str, Any], path: Path) -> None:
     ax.set_title("hallucination and parse-failure rates")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def _plot_confusion(figs: dict[str, Any], path: Path) -> None:
     labels = [lab for lab in figs if figs[lab].get("confusion", {}).get("k")]
-    fig = _figure(3.2 * len(labels) + 0.5, 3.6)
+    fig = new_figure(3.2 * len(labels) + 0.5, 3.6)
     for j, lab in enumerate(labels):
         c = figs[lab]["confusion"]
         ax = fig.add_subplot(1, len(labels), j + 1)
@@ -314,7 +264,7 @@ def _plot_confusion(figs: dict[str, Any], path: Path) -> None:
         ax.set_ylabel("true position")
         ax.set_title(lab, fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 # ------------------------------------------------------------------ writing
@@ -371,33 +321,33 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
     """Writes report.md, report.json, report.csv and PNG plots for the runs into ``out_dir``;
     returns the path of report.md."""
     if not runs:
-        raise VlmplanError("report needs at least one records file")
+        raise SettingsError("report needs at least one records file")
     paths = [Path(p) for p in runs]
-    manifest: dict[str, dict] | None = None
+    manifest: dict[str, Item] | None = None
     if dataset is not None:
-        from .dataset import load_manifest
+        from .dataset import Dataset
 
-        manifest = {item["id"]: item for item in load_manifest(dataset)}
+        manifest = {item.id: item for item in Dataset(dataset)}
         if not manifest:
-            raise VlmplanError(f"dataset {dataset} has no items")
+            raise DatasetError(f"dataset {dataset} has no items")
     by_label: dict[str, list[dict]] = {}
     seen: set[tuple[str, str]] = set()
     duplicates = regraded = 0
     for p in paths:
-        for rec in _read_records(p):
-            lab = label_of(rec)
-            if (lab, rec["id"]) in seen:
+        for rec in read_eval_records(p):
+            lab = rec.label
+            if (lab, rec.id) in seen:
                 duplicates += 1
                 continue
-            seen.add((lab, rec["id"]))
-            rec = dict(rec, scene=_scene_of(rec, manifest), _k=_k_of(rec, manifest))
-            item = manifest.get(rec["id"]) if manifest is not None else None
-            if item is not None and item.get("truth_colour"):
+            seen.add((lab, rec.id))
+            item = manifest.get(rec.id) if manifest is not None else None
+            if item is not None:
                 # a human annotation may have corrected the truth after the run: grade against it
-                graded = regrade(rec, item["truth_colour"])
+                graded = rec.regraded(item.truth_colour)
                 regraded += graded is not rec
                 rec = graded
-            by_label.setdefault(lab, []).append(rec)
+            by_label.setdefault(lab, []).append(dict(rec.to_record(), scene=_scene_of(rec, manifest),
+                                                     _k=_k_of(rec, manifest)))
     figs = {lab: _run_figures(rows, manifest) for lab, rows in by_label.items()}
 
     out = Path(out_dir)
@@ -424,21 +374,21 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
     return md
 
 
-# ------------------------------------------------------------------ CLI
-
-def _cmd_report(args: argparse.Namespace) -> int:
-    try:
-        md = report(args.runs, args.out, dataset=args.dataset)
-    except VlmplanError as e:
-        print(f"vlmplan: error: {e}", file=sys.stderr)
-        return 2
-    print(f"wrote {md}")
-    return 0
-
-
-def add_cli(subparsers: Any) -> None:
-    p = subparsers.add_parser("report", help="tables and plots comparing evaluation runs")
-    p.add_argument("runs", nargs="+", metavar="RUN", help="records files written by `vlmplan eval` (JSONL)")
-    p.add_argument("--out", required=True, help="directory for report.md, report.json, report.csv and plots")
-    p.add_argument("--dataset", help="the dataset directory (scenes, colour counts, confusion view)")
-    p.set_defaults(func=_cmd_report)
+def plot_sweep(points: Sequence[dict], path: Path) -> None:
+    """Accuracy (Wilson 95 %) against the prompt tokens used per query, one point per image-token
+    budget of a sweep (``points``: budget, accuracy, ci_low, ci_high, prompt_tokens)."""
+    fig = new_figure(6.0, 4.0)
+    ax = fig.add_subplot(111)
+    xs = [p["prompt_tokens"] if p["prompt_tokens"] > 0 else p["budget"] for p in points]
+    ys = [p["accuracy"] for p in points]
+    # an interval end may sit a rounding error beyond its point (2.8e-17 at an accuracy of 0)
+    err = [[max(0.0, y - p["ci_low"]) for y, p in zip(ys, points)],
+           [max(0.0, p["ci_high"] - y) for y, p in zip(ys, points)]]
+    ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3)
+    for x, y, p in zip(xs, ys, points):
+        ax.annotate(f"{p['budget']}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax.set_xlabel("prompt tokens per query (image budget labelled)")
+    ax.set_ylabel("accuracy")
+    ax.set_ylim(0, 1)
+    ax.set_title("accuracy vs image-token budget")
+    save_figure(fig, path)

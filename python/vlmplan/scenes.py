@@ -21,7 +21,7 @@ from typing import Callable
 
 from ._util import read_json_file
 from .errors import SceneError
-from .planning import ArmProblem, NavigationProblem, Problem
+from .problems import ArmProblem, NavigationProblem, Problem
 from .scene import Box, Cylinder, Mesh, Scene, Sphere
 
 WALL_HEIGHT = 2.5

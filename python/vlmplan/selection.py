@@ -6,22 +6,22 @@ as numpy arrays) with the rest of the pipeline — cluster → render → ask �
     result = vlmplan.select(problem, my_paths, "Go to the bed, staying away from the lamp")
     result.chosen.path, result.answer.best, result.images[0]
 
-``scorer`` is ``"geometric"`` (offline), ``"random"``, or any object with the scorer interface
-(:class:`vlmplan.scoring.Scorer`), e.g. :class:`vlmplan.vlm.scorer.VLMScorer` for a model served
-over HTTP.
+``scorer`` is a registered scorer's name (``"geometric"``, offline; ``"random"``; ``"openai"``
+with ``scorer_options``) or any object with the scorer interface (:class:`vlmplan.scoring.Scorer`),
+e.g. :class:`vlmplan.vlm.scorer.VLMScorer` for a model served over HTTP. The images are rendered
+once and handed to the scorer with the candidates (:class:`vlmplan.scoring.Shown`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
-
-import numpy as np
+from typing import Any, Mapping, Sequence
 
 from .cluster import Clusters, cluster
 from .errors import InvalidProblemError
-from .planning import Candidate, Problem, check_path
-from .scoring import Answer, Scorer, get_scorer
+from .planning import Candidate, check_path
+from .problems import Problem
+from .scoring import Answer, Scorer, Shown, close_scorer, get_scorer
 
 
 @dataclass
@@ -36,43 +36,41 @@ class Selection:
 
 def candidates_from_paths(problem: Problem, paths: Sequence[Any], planner: str = "external") -> list[Candidate]:
     """Wraps configuration-space paths ((m, dof) arrays: base (x, y) for navigation, 7 joint angles
-    for the Panda) as candidates; arm candidates get their end-effector paths."""
-    dof = 2 if problem.task == "navigation" else 7
-    out = []
-    for i, p in enumerate(paths):
-        arr = np.ascontiguousarray(p, dtype=float)
-        if arr.ndim != 2 or arr.shape[1] != dof or len(arr) < 2:
-            raise InvalidProblemError(f"path {i} must be an array of shape (m >= 2, {dof}), got {arr.shape}")
-        if not np.isfinite(arr).all():
-            raise InvalidProblemError(f"path {i} contains NaN or infinity")
-        length = float(np.linalg.norm(np.diff(arr, axis=0), axis=1).sum())
-        ee = problem.world.end_effector_path(arr) if problem.task == "manipulation" else None
-        out.append(Candidate(i, arr, planner, "external", 0, length, 0.0, 0, length, ee))
-    return out
+    for the Panda) as candidates with their workspace trails."""
+    return [Candidate.from_path(problem, p, index=i, planner=planner) for i, p in enumerate(paths)]
 
 
 def select(problem: Problem, paths: Sequence[Any], instruction: str, *, scorer: str | Scorer = "geometric",
-           k: int = 6, seed: int = 0, render: bool = True, width: int = 640, height: int = 480) -> Selection:
-    """Clusters the given paths to at most ``k``, renders them (the single layout), asks the
-    scorer and returns the chosen path. Paths are re-checked for collisions (reported, not
-    dropped: a planner's own checker may differ from ours)."""
+           scorer_options: Mapping[str, Any] | None = None, k: int = 6, seed: int = 0, render: bool = True,
+           width: int = 640, height: int = 480) -> Selection:
+    """Clusters the given paths to at most ``k``, renders them (the single layout; what else the
+    scorer's query method needs is rendered when it asks), asks the scorer and returns the chosen
+    path. Paths are re-checked for collisions (reported, not dropped: a planner's own checker may
+    differ from ours)."""
     cands = candidates_from_paths(problem, paths)
     if not cands:
         raise InvalidProblemError("select needs at least one path")
     collisions = {c.index: len(check_path(problem, c.path)) for c in cands}
     shown = cluster(cands, k=k, seed=seed)
-    the_scorer = get_scorer(scorer) if isinstance(scorer, str) else scorer
-    images: list[Any] = []
-    if render:
-        from .render import Renderer
+    made = isinstance(scorer, str)
+    the_scorer = get_scorer(scorer, **dict(scorer_options or {}))
+    try:
+        if render:
+            from .render import ImageSettings, Renderer, RenderedImages
 
-        with Renderer(problem) as r:
-            colours = [name for name, _ in r.trail_colors(shown.k)]
-            images = r.render(shown, "single", width=width, height=height)
-    else:
-        from .render.palette import palette_for
+            with Renderer(problem) as r:
+                colours = [name for name, _ in r.trail_colors(shown.k)]
+                images = RenderedImages(r, list(shown), settings=ImageSettings(width=width, height=height))
+                answer = the_scorer.answer(Shown(problem, tuple(shown), tuple(colours), images), instruction)
+                pictures = images.images("single")
+        else:
+            from .render.palette import palette_for
 
-        colours = [name for name, _ in palette_for(problem.scene, shown.k)]
-    answer = the_scorer.answer(problem, list(shown), colours, instruction)
+            colours = [name for name, _ in palette_for(problem.scene, shown.k)]
+            answer = the_scorer.answer(Shown(problem, tuple(shown), tuple(colours)), instruction)
+            pictures = []
+    finally:
+        if made:
+            close_scorer(the_scorer)
     chosen = shown[colours.index(answer.best)] if answer.best in colours else None
-    return Selection(chosen, answer, shown, colours, images, collisions)
+    return Selection(chosen, answer, shown, colours, pictures, collisions)

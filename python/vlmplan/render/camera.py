@@ -31,6 +31,8 @@ from typing import Any, Sequence
 import numpy as np
 import pybullet
 
+from ..errors import RenderError
+
 #: Pixel-index offset of TinyRenderer's raster from :meth:`Camera.project` (see module docstring).
 PIXEL_OFFSET = (0.0, -1.0)
 
@@ -73,7 +75,7 @@ def _smallest_fitting(fov_at, fov: float, lo: float, hi: float, *, grow: float, 
 def _vec3(v: Sequence[float]) -> tuple[float, float, float]:
     a = tuple(float(x) for x in v)
     if len(a) != 3 or not all(math.isfinite(x) for x in a):
-        raise ValueError(f"expected 3 finite numbers, got {v!r}")
+        raise RenderError(f"expected 3 finite numbers, got {v!r}")
     return a  # type: ignore[return-value]
 
 
@@ -98,11 +100,11 @@ class Camera:
         object.__setattr__(self, "target", _vec3(self.target))
         object.__setattr__(self, "up", _vec3(self.up))
         if not (0.0 < float(self.fov) < 180.0):
-            raise ValueError(f"fov must be in (0, 180) degrees, got {self.fov}")
+            raise RenderError(f"fov must be in (0, 180) degrees, got {self.fov}")
         if not (0.0 < float(self.near) < float(self.far)):
-            raise ValueError(f"need 0 < near < far, got near={self.near}, far={self.far}")
+            raise RenderError(f"need 0 < near < far, got near={self.near}, far={self.far}")
         if int(self.width) < 1 or int(self.height) < 1:
-            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
+            raise RenderError(f"image size must be positive, got {self.width}x{self.height}")
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
 

@@ -10,6 +10,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from ..errors import RenderError
 from ..scene import Scene
 
 RGB = tuple[int, int, int]
@@ -77,7 +78,7 @@ def palette_for(scene: Scene | None, k: int, *, extra_colors: Iterable[Sequence[
     cyclically. Deterministic: same scene, same answer.
     """
     if k < 0:
-        raise ValueError(f"k must be >= 0, got {k}")
+        raise RenderError(f"k must be >= 0, got {k}")
     avoid = list(scene_colors(scene)) if scene is not None else []
     avoid += [tuple(int(v) for v in c) for c in extra_colors]
     rgb = np.array([c for _, c in PALETTE], dtype=float)
@@ -102,7 +103,7 @@ def resolve_colors(colors: Sequence[str | Sequence[int]] | None, scene: Scene | 
     for i, c in enumerate(colors):
         if isinstance(c, str):
             if c not in names:
-                raise ValueError(f"unknown colour name '{c}'; palette names: {[n for n, _ in PALETTE]}")
+                raise RenderError(f"unknown colour name '{c}'; palette names: {[n for n, _ in PALETTE]}")
             out.append((c, names[c]))
         elif len(c) == 2 and isinstance(c[0], str):
             name, rgb = c  # type: ignore[misc]
@@ -110,8 +111,8 @@ def resolve_colors(colors: Sequence[str | Sequence[int]] | None, scene: Scene | 
         else:
             vals = tuple(int(v) for v in c)  # type: ignore[union-attr]
             if len(vals) != 3 or not all(0 <= v <= 255 for v in vals):
-                raise ValueError(f"colour {c!r} must be a palette name, (name, (r, g, b)) or (r, g, b) in 0..255")
+                raise RenderError(f"colour {c!r} must be a palette name, (name, (r, g, b)) or (r, g, b) in 0..255")
             out.append((f"colour {i + 1}", vals))  # type: ignore[arg-type]
     if len(out) < k:
-        raise ValueError(f"{k} trails need {k} colours, got {len(out)}")
+        raise RenderError(f"{k} trails need {k} colours, got {len(out)}")
     return out[:k]

@@ -38,7 +38,7 @@ from typing import Any, Callable, Coroutine, Sequence, TypeVar
 
 import httpx
 
-from ..errors import VlmplanError
+from ..errors import SettingsError, VLMBadResponse, VLMError, VLMHTTPError, VLMQueryError, VLMTimeout
 from .cache import ResponseCache, key_for
 
 logger = logging.getLogger(__name__)
@@ -64,36 +64,6 @@ _JPEG_MAGIC = b"\xff\xd8\xff"
 _BODY_EXCERPT = 300
 
 
-# --------------------------------------------------------------------------------------- errors
-
-class VLMError(VlmplanError):
-    """A VLM request that failed (after its retries, for retryable failures)."""
-
-    #: Attempts made before giving up (0 when the query never went out).
-    attempts: int = 0
-
-
-class VLMQueryError(VLMError, ValueError):
-    """A query that cannot be sent (an image that is neither PNG nor JPEG, an empty colour list)."""
-
-
-class VLMHTTPError(VLMError):
-    """The server answered with an HTTP error status (:attr:`status`)."""
-
-    def __init__(self, message: str, status: int) -> None:
-        super().__init__(message)
-        self.status = status
-
-
-class VLMTimeout(VLMError, TimeoutError):
-    """An attempt took longer than the per-request timeout (or the connection timed out)."""
-
-
-class VLMBadResponse(VLMError, ValueError):
-    """A 2xx response whose body is not a chat completion: malformed or truncated JSON, no
-    choices, no message content."""
-
-
 # ---------------------------------------------------------------------------------- data types
 
 @dataclass(frozen=True)
@@ -114,19 +84,19 @@ class ClientConfig:
 
     def __post_init__(self) -> None:
         if not self.base_url:
-            raise ValueError("base_url is empty")
+            raise SettingsError("base_url is empty")
         if not self.model:
-            raise ValueError("model is empty")
+            raise SettingsError("model is empty")
         if not (self.timeout > 0 and math.isfinite(self.timeout)):
-            raise ValueError(f"timeout must be a positive number of seconds, got {self.timeout}")
+            raise SettingsError(f"timeout must be a positive number of seconds, got {self.timeout}")
         if self.max_retries < 0:
-            raise ValueError(f"max_retries must be >= 0, got {self.max_retries}")
+            raise SettingsError(f"max_retries must be >= 0, got {self.max_retries}")
         if self.backoff_base < 0 or self.backoff_cap < 0:
-            raise ValueError("backoff_base and backoff_cap must be >= 0")
+            raise SettingsError("backoff_base and backoff_cap must be >= 0")
         if self.concurrency < 1:
-            raise ValueError(f"concurrency must be >= 1, got {self.concurrency}")
+            raise SettingsError(f"concurrency must be >= 1, got {self.concurrency}")
         if self.max_tokens < 1:
-            raise ValueError(f"max_tokens must be >= 1, got {self.max_tokens}")
+            raise SettingsError(f"max_tokens must be >= 1, got {self.max_tokens}")
 
     @property
     def api_root(self) -> str:

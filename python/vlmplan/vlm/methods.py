@@ -21,7 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..errors import SettingsError
+import numpy as np
+
+from ..errors import InstructionError, SettingsError
+from ..preferences import context, parse
 from ..scoring import Answer
 from .parse import parse_answer
 
@@ -47,6 +50,28 @@ def load_template(name: str, templates_dir: str | Path | None = None) -> str:
         return path.read_text().strip()
     except OSError as e:
         raise SettingsError(f"cannot read prompt template {path}: {e.strerror}") from None
+
+
+def trail_features(problem: Any, candidates: Sequence[Any], colours: Sequence[str],
+                   instruction: str = "") -> list[tuple[str, dict[str, str]]]:
+    """The geometry method's table: per colour, the trail's length and turning and its clearance to
+    the objects the instruction names (or, when it names none, to the three objects nearest it)."""
+    try:
+        named = [o for p in parse(instruction, problem.scene) for o in p.objects]
+    except InstructionError:
+        named = []
+    rows = []
+    for colour, c in zip(colours, candidates):
+        ctx = context(problem, c)
+        f = {"length": f"{ctx.features['length']:.2f} m",
+             "turning": f"{np.degrees(ctx.features['total_turning']):.0f} deg"}
+        if named:
+            f.update({f"clearance to {o}": f"{ctx.clearance(o):.2f} m" for o in dict.fromkeys(named)})
+        else:
+            near = sorted((v["min"], k) for k, v in ctx.clearances.items() if not k.startswith("wall"))[:3]
+            f.update({f"clearance to {k}": f"{d:.2f} m" for d, k in near})
+        rows.append((colour, f))
+    return rows
 
 
 def features_table(rows: Sequence[tuple[str, dict[str, Any]]]) -> str:

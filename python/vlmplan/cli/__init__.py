@@ -1,0 +1,63 @@
+"""The ``vlmplan`` command: one subcommand per pipeline stage, each in its own module.
+
+=================  ==================================================  ====================
+command            what it does                                        module
+=================  ==================================================  ====================
+plan               plan n candidates, cluster, render every layout     :mod:`.plan`
+select             ``plan`` and choose the path an instruction wants   :mod:`.plan`
+problems           list the built-in problems                          :mod:`.plan`
+dataset build      build (or resume) a dataset                         :mod:`.dataset`
+eval               run a scorer or VLM over a dataset                  :mod:`.evaluate`
+report             tables and plots comparing eval runs                :mod:`.report`
+export-sft         a dataset as fine-tuning samples                    :mod:`.report`
+serve              browse and annotate a dataset in a web viewer       :mod:`.serve`
+=================  ==================================================  ====================
+
+Every command turns bad input into one line on stderr (``vlmplan: error: ...``) and exit status 2
+— a :class:`~vlmplan.errors.VlmplanError`, an argument argparse rejects, an output that cannot be
+written; Ctrl-C exits with 130. Nothing a user types ends in a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import NoReturn, Sequence
+
+from ..errors import VlmplanError
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, with its errors as one line naming the command's ``--help``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"vlmplan: error: {message} (see `{self.prog} --help`)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import dataset, evaluate, plan, report, serve
+
+    parser = ArgumentParser(prog="vlmplan", description="Robot motion planning with language preferences.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
+    for module in (plan, dataset, evaluate, report, serve):
+        module.add_commands(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except VlmplanError as e:
+        print(f"vlmplan: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # an output that cannot be written, a disk that is full
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"vlmplan: error: cannot write or read{where}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vlmplan: interrupted", file=sys.stderr)
+        return 130
+
+
+__all__ = ["main", "build_parser", "ArgumentParser"]

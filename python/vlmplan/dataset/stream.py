@@ -1,0 +1,78 @@
+"""Choosing the items of a build, in stream order.
+
+The main process walks each task's stream *in order* and (a) takes the problem's ground truths, in
+annotate's seeded order, up to ``max_items_per_problem`` and only of the types whose quota is still
+open, until the task's quotas are filled; (b) picks the problem's one colour order (all its items
+share its images, so an image set is seen by at most ``max_items_per_problem`` items): the
+problem's true candidates (most-used first) go to the palette positions least used so far by the
+task's items, the other candidates fill the other positions in a seeded order — so true colour
+positions stay balanced over the dataset. Both depend only on earlier problems of the stream, so
+the build is deterministic whatever the executor, number of workers or completion order.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+
+from ..errors import DatasetConfigError
+from ..problems import PROBLEM_CLASSES
+from ..records import PlanRecord
+from .config import DatasetConfig
+from .variants import bases, stream_seed
+
+class Stream:
+    """One task's problem stream: selection state in stream order."""
+
+    def __init__(self, cfg: DatasetConfig, task: str) -> None:
+        self.task = task
+        self.key_prefix = PROBLEM_CLASSES[task].key_prefix
+        self.remaining = cfg.quota(task)
+        self.positions = [0] * cfg.k
+        self.next_submit = 0
+        self.next_select = 0
+        self.plans: dict[int, PlanRecord] = {}
+        self.selected: list[str] = []   # keys with items, in order
+        self.active = sum(self.remaining.values()) > 0 and bool(bases(cfg, task))
+        if sum(self.remaining.values()) > 0 and not bases(cfg, task):
+            raise DatasetConfigError(f"config asks for {task} items but field 'problems' has no {task} problem")
+
+    @property
+    def filled(self) -> bool:
+        return all(v == 0 for v in self.remaining.values())
+
+    def key(self, j: int) -> str:
+        """The problem key of stream position ``j`` (``nav_0007``)."""
+        return f"{self.key_prefix}_{j:04d}"
+
+    def select(self, cfg: DatasetConfig, rec: PlanRecord) -> tuple[list[int], list[int]] | None:
+        """(colour order, chosen truth indices) of the next problem, or None if it gives no items."""
+        if not rec.ok:
+            return None
+        chosen: list[int] = []
+        for i, g in enumerate(rec.truths):
+            if len(chosen) >= cfg.max_items_per_problem:
+                break
+            if self.remaining.get(g.type, 0) > 0:
+                self.remaining[g.type] -= 1
+                chosen.append(i)
+        if not chosen:
+            return None
+        k = len(rec.shown)
+        mult: dict[int, int] = defaultdict(int)
+        for i in chosen:
+            mult[rec.truths[i].truth] += 1
+        rng = np.random.default_rng(stream_seed(cfg, self.task, rec.index, 2))
+        order: list[int | None] = [None] * k
+        for cand in sorted(mult, key=lambda c: (-mult[c], c)):
+            free = [p for p in range(k) if order[p] is None]
+            low = min(self.positions[p] for p in free)
+            best = [p for p in free if self.positions[p] == low]
+            pos = best[int(rng.integers(len(best)))]
+            order[pos] = cand
+            self.positions[pos] += mult[cand]
+        others = [c for c in range(k) if c not in mult]
+        rng.shuffle(others)
+        it = iter(others)
+        return [c if c is not None else next(it) for c in order], chosen

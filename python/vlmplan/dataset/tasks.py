@@ -1,0 +1,189 @@
+"""The unit of work of a build — one problem, in two steps, each a task of the executor:
+
+1. :func:`plan_task`: ``sample`` ``n_candidates`` paths (``threads=1``), ``cluster`` them into
+   ``k`` shown candidates, ``annotate`` them → ``records/plan/<key>.json`` (:class:`PlanRecord`);
+2. :func:`render_task`: with the colour order chosen for the problem, render every layout, write
+   the PNGs under ``images/<key>/``, then ``records/items/<key>.json`` (the problem's items).
+
+Records are written atomically (temporary file, then ``os.replace``), PNGs before the record that
+names them, so a killed build leaves either a whole record or none. Tasks run in worker processes
+(or Ray workers): they take and return small picklable values, and a worker exits when the build
+that started it dies.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ..problems import problem_from_dict, problem_to_dict
+from ..records import GroundTruth, ImageSet, Item, PlanRecord, ShownCandidate
+from .config import DatasetConfig
+from .variants import make_problem, stream_seed
+
+#: The stages whose time ``build_stats.json`` reports.
+STAGES = ("plan", "cluster", "annotate", "render", "write")
+#: Seconds between a worker's checks that the build that started it is still alive.
+PARENT_CHECK_S = 1.0
+
+_WORKER_READY = False
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Makes this worker exit when process ``parent`` dies (a SIGKILLed build must not leave
+    workers writing records): Linux's parent-death signal where available, and a watcher thread."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+    if os.getppid() != parent:  # died before the signal was set
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_CHECK_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="vlmplan-parent-watch", daemon=True).start()
+
+
+def init_worker(parent: int | None = None) -> None:
+    """Once per worker process: one thread for numpy/sklearn (the executor provides the
+    parallelism), and an exit when ``parent`` (the build's process id) dies."""
+    global _WORKER_READY
+    if _WORKER_READY:
+        return
+    try:
+        import threadpoolctl
+        threadpoolctl.threadpool_limits(1)
+    except Exception:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        pass
+    if parent is not None and parent != os.getpid():
+        _exit_with_parent(parent)
+    _WORKER_READY = True
+
+
+def atomic_write(path: Path, data: Any) -> None:
+    """``data`` as compact JSON at ``path``: a temporary file, fsync, then ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, separators=(",", ":"))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: Path) -> Any | None:
+    """A JSON file's content, or None when it is absent or torn (a killed build of an older
+    version): the caller redoes it."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def plan_path(out: Path, key: str) -> Path:
+    return out / "records" / "plan" / f"{key}.json"
+
+
+def items_path(out: Path, key: str) -> Path:
+    return out / "records" / "items" / f"{key}.json"
+
+
+def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict:
+    """Step 1 of a problem: plan, cluster, annotate; writes ``records/plan/<key>.json``."""
+    init_worker()
+    from ..annotate import annotate
+    from ..cluster import cluster
+    from ..planning import sample
+
+    cfg = DatasetConfig.from_dict(cfg_dict)
+    times = dict.fromkeys(STAGES, 0.0)
+    t0 = time.perf_counter()
+    pid, problem = make_problem(cfg, task, j)
+    base = pid.split("@")[0]
+    if problem is None:
+        rec = PlanRecord(key, task, j, pid, base, "no collision-free jitter")
+    else:
+        seed = stream_seed(cfg, task, j, 0)
+        cands = sample(problem, n=cfg.n_candidates, seed=seed, threads=1)
+        t1 = time.perf_counter()
+        times["plan"] = t1 - t0
+        where = dict(scene=problem.scene.name, start=tuple(problem.start), goal=tuple(problem.goal),
+                     problem=problem_to_dict(problem))
+        if len(cands) < cfg.k:
+            rec = PlanRecord(key, task, j, pid, base, f"only {len(cands)} candidates", **where)
+        else:
+            shown = cluster(cands, k=cfg.k, seed=seed)
+            t2 = time.perf_counter()
+            times["cluster"] = t2 - t1
+            truths = annotate(problem, shown.candidates, seed=seed)
+            times["annotate"] = time.perf_counter() - t2
+            rec = PlanRecord(
+                key, task, j, pid, base, "ok", **where, seed=seed,
+                shown=tuple(ShownCandidate(c.index, c.planner, c.cost_name, c.seed, c.length, c.planner_cost, n)
+                            for c, n in zip(shown.candidates, shown.sizes)),
+                paths=tuple(c.path for c in shown.candidates),
+                truths=tuple(GroundTruth(g.type, g.preference.describe(), g.instruction, g.truth, g.scores, g.margin)
+                             for g in truths))
+    t3 = time.perf_counter()
+    atomic_write(plan_path(Path(out_dir), key), rec.to_record())
+    times["write"] += time.perf_counter() - t3
+    return {"kind": "plan", "task": task, "index": j, "record": rec, "times": times}
+
+
+def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[int], out_dir: str) -> dict:
+    """Step 2 of a problem: render its layouts in colour ``order``, write the PNGs and
+    ``records/items/<key>.json`` (the items ``chosen``: indices into the plan record's truths)."""
+    init_worker()
+    from ..render import Renderer, save_images
+    from ..render.layouts import render_layouts
+
+    cfg = DatasetConfig.from_dict(cfg_dict)
+    times = dict.fromkeys(STAGES, 0.0)
+    out = Path(out_dir)
+    img_dir = out / "images" / rec.key
+    problem = problem_from_dict(rec.problem)
+    paths = [rec.paths[i] for i in order]
+    settings = cfg.image_settings()
+    t0 = time.perf_counter()
+    files: dict[str, Any] = {}
+    with Renderer(problem) as r:
+        colours = tuple(name for name, _ in r.trail_colors(len(paths)))
+        for lay in cfg.layouts:
+            imgs = render_layouts(r, paths, [lay], settings)[lay]
+            t1 = time.perf_counter()
+            written = [p.relative_to(out).as_posix() for p in save_images(imgs, img_dir, prefix=lay)]
+            times["write"] += time.perf_counter() - t1
+            files[lay] = tuple(written) if lay == "multi" else written[0]
+            del imgs
+    images = ImageSet(**files)
+    t2 = time.perf_counter()
+    times["render"] = t2 - t0 - times["write"]  # renderer set-up (PyBullet world) included
+    shown = tuple(rec.shown[i] for i in order)
+    pos_of = {shown_i: pos for pos, shown_i in enumerate(order)}
+    items = []
+    for n, ti in enumerate(chosen):
+        g = rec.truths[ti]
+        pos = pos_of[g.truth]
+        items.append(Item(
+            id=f"{rec.key}_{n}", problem_id=rec.problem_id, problem_key=rec.key, scene=str(rec.scene),
+            task=rec.task, start=rec.start, goal=rec.goal, preference_type=g.type, preference=g.preference,
+            instruction=g.instruction, truth_colour=colours[pos], truth_position=pos, colours=colours,
+            images=images, candidates=shown, scores=tuple(g.scores[i] for i in order), margin=g.margin,
+            source="auto"))
+    atomic_write(items_path(out, rec.key), {"key": rec.key, "order": order, "chosen": chosen,
+                                            "items": [i.to_record() for i in items]})
+    times["write"] += time.perf_counter() - t2
+    return {"kind": "render", "task": rec.task, "index": rec.index, "n_items": len(items), "times": times}

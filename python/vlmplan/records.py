@@ -1,0 +1,422 @@
+"""The records vlmplan writes and reads, one schema each, documented here.
+
+Every record is a frozen dataclass with ``to_record()`` (a JSON-ready dict, keys in a fixed
+order, so the same record always gives the same bytes) and ``from_record(d)`` (which checks the
+fields it needs and says which is missing). Readers never index raw dicts of another module.
+
+Dataset (written by ``vlmplan dataset build``, read through :class:`vlmplan.Dataset`):
+
+- :class:`Item` — one line of ``manifest.jsonl``: an instruction over one image set, and its truth;
+- :class:`ImageSet` — the image files of an item's problem (paths relative to the dataset root);
+- :class:`ShownCandidate` — one shown candidate as an item lists it (no geometry);
+- :class:`GroundTruth` — an instruction with the shown candidate it describes (in plan records);
+- :class:`PlanRecord` — ``records/plan/<key>.json``: a problem, its shown candidates with their
+  joint paths, and the ground truths found for them.
+
+Evaluation (written by ``vlmplan eval``, read by ``vlmplan report`` and ``vlmplan serve``):
+
+- :class:`EvalRecord` — one line of a records file: one item's answer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence, TypeVar
+
+import numpy as np
+
+from .errors import DatasetError, RecordsError
+
+T = TypeVar("T")
+
+
+def _num(v: Any) -> float | None:
+    """A number of a record as float; None (or anything else, in a hand-edited file) as None."""
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+
+def _need(d: Any, keys: Sequence[str], what: str, error: type[Exception]) -> Mapping[str, Any]:
+    if not isinstance(d, Mapping):
+        raise error(f"{what} must be a JSON object, got {type(d).__name__}")
+    missing = [k for k in keys if k not in d]
+    if missing:
+        raise error(f"{what} is missing {', '.join(missing)}")
+    return d
+
+
+# ------------------------------------------------------------------------------------ dataset
+
+@dataclass(frozen=True)
+class ShownCandidate:
+    """One shown candidate as an item lists it: the planner run it came from and its figures.
+    ``seed`` is the run's u64 seed (written as a decimal string: too large for int64 readers)."""
+
+    run: int
+    planner: str
+    cost: str
+    seed: int
+    length: float | None
+    planner_cost: float | None
+    cluster_size: int | None
+
+    def to_record(self) -> dict[str, Any]:
+        return {"run": int(self.run), "planner": self.planner, "cost": self.cost, "seed": str(int(self.seed)),
+                "length": _num(self.length), "planner_cost": _num(self.planner_cost),
+                "cluster_size": None if self.cluster_size is None else int(self.cluster_size)}
+
+    @classmethod
+    def from_record(cls, d: Any) -> "ShownCandidate":
+        d = _need(d, ("run", "planner", "cost", "seed"), "a shown candidate", DatasetError)
+        size = _num(d.get("cluster_size"))
+        return cls(int(d["run"]), str(d["planner"]), str(d["cost"]), int(d["seed"]), _num(d.get("length")),
+                   _num(d.get("planner_cost")), None if size is None else int(size))
+
+
+@dataclass(frozen=True)
+class ImageSet:
+    """The image files of one problem's shown candidates (paths relative to the dataset root;
+    a layout the config did not ask for is ``None`` / empty)."""
+
+    single: str | None = None
+    single_top: str | None = None
+    multi: tuple[str, ...] = ()
+    gallery: str | None = None
+
+    def to_record(self) -> dict[str, Any]:
+        return {"single": self.single, "single_top": self.single_top, "multi": list(self.multi),
+                "gallery": self.gallery}
+
+    @classmethod
+    def from_record(cls, d: Any) -> "ImageSet":
+        d = _need(d, (), "an item's images", DatasetError)
+        return cls(d.get("single"), d.get("single_top"), tuple(d.get("multi") or ()), d.get("gallery"))
+
+    def get(self, layout: str) -> str | tuple[str, ...] | None:
+        """The file (or, for ``multi``, the files) of a layout."""
+        if layout not in ("single", "single_top", "multi", "gallery"):
+            raise DatasetError(f"unknown image layout '{layout}'; use single, single_top, multi or gallery")
+        return getattr(self, layout)
+
+    def files(self) -> list[str]:
+        """Every file of the set, in layout order."""
+        return [f for f in (self.single, self.single_top, *self.multi, self.gallery) if f]
+
+
+@dataclass(frozen=True)
+class Item:
+    """One dataset item (a line of ``manifest.jsonl``).
+
+    =================  ======================================================================
+    id                 ``"<key>_<n>"``, e.g. ``"nav_0007_2"``; a human item with a new
+                       instruction: ``"<key>_h<8 hex digits of its instruction's hash>"``
+    problem_id         ``"<base problem>@<variant>"``, e.g. ``"two_room_flat/sofa_to_bed@2"``
+    problem_key        ``"nav_0007"`` / ``"arm_0012"`` (the image set's directory name)
+    scene              scene name
+    task               ``"navigation"`` or ``"manipulation"``
+    start, goal        the problem's start and goal configuration
+    preference_type    ``"proximity"``, ``"style"`` (or ``"human"`` for imported annotations)
+    preference         e.g. ``"away_from(lamp)"``, ``"straight"`` (None for human items)
+    instruction        the instruction
+    truth_colour       colour name of the true path (e.g. ``"red"``)
+    truth_position     its position in ``colours`` (= index of its ``multi`` image)
+    colours            colour names of the shown candidates, in order
+    images             :class:`ImageSet`
+    candidates         :class:`ShownCandidate` per colour, in colour order
+    scores             the preference's geometric score per shown candidate, colour order
+                       (empty for human items)
+    margin             best minus runner-up score (None for human items)
+    source             ``"auto"`` or ``"human"``
+    =================  ======================================================================
+    """
+
+    id: str
+    problem_id: str
+    problem_key: str
+    scene: str
+    task: str
+    start: tuple[float, ...]
+    goal: tuple[float, ...]
+    preference_type: str
+    preference: str | None
+    instruction: str
+    truth_colour: str
+    truth_position: int
+    colours: tuple[str, ...]
+    images: ImageSet
+    candidates: tuple[ShownCandidate, ...]
+    scores: tuple[float | None, ...] = ()
+    margin: float | None = None
+    source: str = "auto"
+
+
+    def to_record(self) -> dict[str, Any]:
+        return {"id": self.id, "problem_id": self.problem_id, "problem_key": self.problem_key,
+                "scene": self.scene, "task": self.task, "start": list(self.start), "goal": list(self.goal),
+                "preference_type": self.preference_type, "preference": self.preference,
+                "instruction": self.instruction, "truth_colour": self.truth_colour,
+                "truth_position": int(self.truth_position), "colours": list(self.colours),
+                "images": self.images.to_record(), "candidates": [c.to_record() for c in self.candidates],
+                "scores": [_num(s) for s in self.scores], "margin": self.margin, "source": self.source}
+
+    @classmethod
+    def from_record(cls, d: Any) -> "Item":
+        d = _need(d, ("id", "problem_id", "problem_key", "scene", "task", "preference_type", "instruction",
+                      "truth_colour", "truth_position", "colours", "images", "candidates"),
+                  "a manifest item", DatasetError)
+        return cls(str(d["id"]), str(d["problem_id"]), str(d["problem_key"]), str(d["scene"]), str(d["task"]),
+                   tuple(float(v) for v in d.get("start") or ()), tuple(float(v) for v in d.get("goal") or ()),
+                   str(d["preference_type"]), d.get("preference"), str(d["instruction"]), str(d["truth_colour"]),
+                   int(d["truth_position"]), tuple(str(c) for c in d["colours"]),
+                   ImageSet.from_record(d["images"]),
+                   tuple(ShownCandidate.from_record(c) for c in d["candidates"]),
+                   tuple(_num(s) for s in d.get("scores") or ()), _num(d.get("margin")), str(d.get("source") or "auto"))
+
+    def replace(self, **changes: Any) -> "Item":
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def k(self) -> int:
+        """How many candidates the item shows."""
+        return len(self.colours)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """An instruction and the shown candidate it describes (position among the shown candidates
+    in plan order), with the preference's raw geometric score of every shown candidate."""
+
+    type: str
+    preference: str
+    instruction: str
+    truth: int
+    scores: tuple[float, ...]
+    margin: float
+
+    def to_record(self) -> dict[str, Any]:
+        return {"type": self.type, "preference": self.preference, "instruction": self.instruction,
+                "truth": int(self.truth), "scores": [float(s) for s in self.scores], "margin": float(self.margin)}
+
+    @classmethod
+    def from_record(cls, d: Any) -> "GroundTruth":
+        d = _need(d, ("type", "preference", "instruction", "truth", "scores", "margin"), "a ground truth", DatasetError)
+        return cls(str(d["type"]), str(d["preference"]), str(d["instruction"]), int(d["truth"]),
+                   tuple(float(s) for s in d["scores"]), float(d["margin"]))
+
+
+@dataclass(frozen=True)
+class PlanRecord:
+    """``records/plan/<key>.json``: step 1 of a problem (plan, cluster, annotate).
+
+    ``status`` is ``"ok"`` or why the problem gives no items (no collision-free jitter, too few
+    candidates). ``problem`` is the problem itself (:func:`vlmplan.problems.problem_to_dict`), so
+    the record can be re-opened without the scene it came from; ``shown`` and ``paths`` are the
+    shown candidates in plan order with their joint paths; ``truths`` the ground truths in
+    annotate's seeded order."""
+
+    key: str
+    task: str
+    index: int
+    problem_id: str
+    base: str
+    status: str
+    scene: str | None = None
+    start: tuple[float, ...] = ()
+    goal: tuple[float, ...] = ()
+    seed: int | None = None
+    problem: dict[str, Any] | None = None
+    shown: tuple[ShownCandidate, ...] = ()
+    paths: tuple[np.ndarray, ...] = field(default=(), compare=False)
+    truths: tuple[GroundTruth, ...] = ()
+
+    def to_record(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"key": self.key, "task": self.task, "index": int(self.index),
+                             "problem_id": self.problem_id, "base": self.base, "status": self.status}
+        if self.scene is not None:
+            d.update(scene=self.scene, start=list(self.start), goal=list(self.goal), problem=self.problem)
+        if self.seed is not None:
+            d["seed"] = int(self.seed)
+            d["shown"] = [dict(c.to_record(), path=np.asarray(p, dtype=float).tolist())
+                          for c, p in zip(self.shown, self.paths)]
+            d["truths"] = [g.to_record() for g in self.truths]
+        return d
+
+    @classmethod
+    def from_record(cls, d: Any) -> "PlanRecord":
+        d = _need(d, ("key", "task", "index", "problem_id", "base", "status"), "a plan record", DatasetError)
+        shown = tuple(ShownCandidate.from_record(s) for s in d.get("shown") or ())
+        paths = tuple(np.asarray(s["path"], dtype=float) for s in d.get("shown") or ())
+        return cls(str(d["key"]), str(d["task"]), int(d["index"]), str(d["problem_id"]), str(d["base"]),
+                   str(d["status"]), d.get("scene"), tuple(d.get("start") or ()), tuple(d.get("goal") or ()),
+                   d.get("seed"), d.get("problem"), shown, paths,
+                   tuple(GroundTruth.from_record(g) for g in d.get("truths") or ()))
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+# ------------------------------------------------------------------------------- evaluation
+
+@dataclass(frozen=True)
+class EvalRecord:
+    """One item's answer in an eval-records file.
+
+    =================  ======================================================================
+    id, problem_id     the item (:class:`Item`)
+    task               ``"navigation"`` / ``"manipulation"``
+    preference_type    ``"proximity"`` / ``"style"`` / ``"human"``
+    method             the query method (``single``, ``multi``, ``context``, ``gallery``,
+                       ``geometry``)
+    scorer             ``geometric``, ``random``, ``openai`` or a registered scorer's name
+    model              the model (an offline scorer: its name)
+    answer             the model's (last) answer text
+    scores             {colour: score out of 100} read from the answer
+    best               the colour it chose (None: none could be read)
+    truth_colour       the item's true colour the record was graded against
+    correct            ``best == truth_colour``
+    hallucination      the answer named a colour that is not shown
+    parse_failure      no colour could be read from the answer
+    understood         the scorer could rate the trails
+    prompt_tokens,     tokens the server reported (0 for offline scorers)
+    completion_tokens
+    requests           HTTP requests sent
+    latency_s          wall time of the item
+    record_truth       (optional) the truth the record was first graded against, when
+                       :meth:`regraded` changed it
+    =================  ======================================================================
+    """
+
+    id: str
+    problem_id: str
+    task: str
+    preference_type: str
+    method: str
+    model: str
+    correct: bool
+    hallucination: bool
+    parse_failure: bool
+    prompt_tokens: int
+    completion_tokens: int
+    scorer: str | None = None
+    answer: str = ""
+    scores: dict[str, float] = field(default_factory=dict)
+    best: str | None = None
+    truth_colour: str | None = None
+    understood: bool = True
+    requests: int = 0
+    latency_s: float = 0.0
+    record_truth: str | None = None
+
+    #: Fields a line must have to count as an eval record.
+    REQUIRED = ("id", "problem_id", "task", "preference_type", "method", "model", "correct", "hallucination",
+                "parse_failure", "prompt_tokens", "completion_tokens")
+
+    def to_record(self) -> dict[str, Any]:
+        d = {"id": self.id, "problem_id": self.problem_id, "task": self.task,
+             "preference_type": self.preference_type, "answer": self.answer, "scores": dict(self.scores),
+             "best": self.best, "truth_colour": self.truth_colour, "correct": bool(self.correct),
+             "hallucination": bool(self.hallucination), "parse_failure": bool(self.parse_failure),
+             "understood": bool(self.understood), "latency_s": self.latency_s,
+             "prompt_tokens": self.prompt_tokens, "completion_tokens": self.completion_tokens,
+             "requests": self.requests, "method": self.method, "scorer": self.scorer, "model": self.model}
+        if self.record_truth is not None:
+            d["record_truth"] = self.record_truth
+        return d
+
+    @classmethod
+    def is_record(cls, d: Any) -> bool:
+        """Whether a parsed JSON line has the fields of an eval record."""
+        return isinstance(d, Mapping) and all(k in d for k in cls.REQUIRED)
+
+    @classmethod
+    def from_record(cls, d: Any) -> "EvalRecord":
+        d = _need(d, cls.REQUIRED, "an eval record", RecordsError)
+
+        def count(v: Any) -> int:  # a hand-made file may hold nulls or floats
+            return int(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and v == v else 0
+
+        scores = d.get("scores")
+        return cls(str(d["id"]), str(d["problem_id"]), str(d["task"]), str(d["preference_type"]), str(d["method"]),
+                   str(d["model"]), bool(d["correct"]), bool(d["hallucination"]), bool(d["parse_failure"]),
+                   count(d["prompt_tokens"]), count(d["completion_tokens"]), d.get("scorer"),
+                   str(d.get("answer") or ""), dict(scores) if isinstance(scores, Mapping) else {},
+                   d.get("best") if isinstance(d.get("best"), str) else None, d.get("truth_colour"),
+                   bool(d.get("understood", True)), count(d.get("requests")),
+                   float(d["latency_s"]) if isinstance(d.get("latency_s"), (int, float)) else 0.0,
+                   d.get("record_truth"))
+
+    @property
+    def label(self) -> str:
+        """The run label: ``model/method``."""
+        return f"{self.model}/{self.method}"
+
+    @property
+    def tokens(self) -> int:
+        return self.prompt_tokens + self.completion_tokens
+
+    def regraded(self, truth: str) -> "EvalRecord":
+        """This record graded against ``truth`` (the manifest's true colour now): itself when it
+        was graded against it, else a copy with ``correct`` recomputed from ``best`` and the truth
+        it was graded against kept as ``record_truth``."""
+        if self.truth_colour == truth:
+            return self
+        return dataclasses.replace(self, record_truth=self.truth_colour, truth_colour=truth,
+                                   correct=self.best is not None and self.best == truth)
+
+
+def _eval_lines(path: Any, tolerant: bool) -> tuple[list[EvalRecord], int]:
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise RecordsError(f"records file {p} does not exist") from None
+    except OSError as e:
+        raise RecordsError(f"cannot read records file {p}: {e.strerror}") from None
+    rows: list[EvalRecord] = []
+    skipped = 0
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            try:
+                raw = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise RecordsError(f"{p} line {n}: not valid JSON ({e.msg})") from None
+            if not isinstance(raw, dict):
+                raise RecordsError(f"{p} line {n}: expected an eval record (a JSON object)")
+            missing = [k for k in EvalRecord.REQUIRED if k not in raw]
+            if missing:
+                raise RecordsError(f"{p} line {n}: not an eval record, missing {', '.join(missing)}")
+            rows.append(EvalRecord.from_record(raw))
+        except RecordsError:
+            if not tolerant:
+                raise
+            skipped += 1
+    return rows, skipped
+
+
+def read_eval_records(path: Any) -> list[EvalRecord]:
+    """The eval records of a records file (JSONL); a line that is not an eval record, or a file
+    without records, is a :class:`RecordsError` naming it."""
+    rows, _ = _eval_lines(path, tolerant=False)
+    if not rows:
+        raise RecordsError(f"no records in {path}")
+    return rows
+
+
+def scan_eval_records(path: Any) -> tuple[list[EvalRecord], int]:
+    """The eval records of a file another process may still be appending to: lines that are not
+    records (a torn last line) are skipped and counted. Returns ``(records, skipped lines)``."""
+    return _eval_lines(path, tolerant=True)
+
+
+def dumps(record: Any) -> str:
+    """One record as a compact JSON line (no trailing newline)."""
+    return json.dumps(record.to_record(), ensure_ascii=False, separators=(",", ":"))
+
+
+__all__ = ["ShownCandidate", "ImageSet", "Item", "GroundTruth", "PlanRecord", "EvalRecord", "read_eval_records", "scan_eval_records", "dumps"]

@@ -1,0 +1,160 @@
+"""The image layouts, named once: what each shows, which renderer kind draws it and from which
+camera. The dataset builder, the CLI, the query methods and :func:`vlmplan.select` all name
+layouts from :data:`LAYOUTS`; :func:`render_layouts` renders several at the sizes of one
+:class:`ImageSettings`; :func:`save_images` / :func:`png_bytes` write them deterministically.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from PIL import Image
+
+from ..errors import RenderError
+
+#: Default size of single and multi images.
+DEFAULT_SIZE = (640, 480)
+#: Default width of a gallery (its height follows from 4:3 frames).
+DEFAULT_GALLERY_WIDTH = 1024
+#: Default robot frames per gallery row.
+DEFAULT_GALLERY_FRAMES = 4
+#: What the renderer can draw: every trail in one image, one image per trail, a gallery.
+KINDS = ("single", "multi", "gallery")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A named layout: the renderer ``kind`` that draws it and its default ``camera`` (None: the
+    task's gallery camera)."""
+
+    name: str
+    kind: str
+    camera: str | None
+    description: str
+
+
+#: Every layout, by name.
+LAYOUTS: dict[str, Layout] = {lay.name: lay for lay in (
+    Layout("single", "single", "perspective", "every trail in one image, from the perspective camera"),
+    Layout("single_top", "single", "top", "every trail in one image, seen from straight above"),
+    Layout("multi", "multi", "perspective", "one image per trail, from the perspective camera"),
+    Layout("gallery", "gallery", None, "one row of robot frames along each trail"),
+)}
+
+
+def layout(name: str) -> Layout:
+    """The layout called ``name`` (:class:`RenderError` naming the choices otherwise)."""
+    if name not in LAYOUTS:
+        raise RenderError(f"unknown layout '{name}'; use one of {', '.join(LAYOUTS)}")
+    return LAYOUTS[name]
+
+
+@dataclass(frozen=True)
+class ImageSettings:
+    """Sizes of the layouts: single/multi images ``width × height``, galleries ``gallery_width``
+    wide with ``gallery_frames`` frames per row."""
+
+    width: int = DEFAULT_SIZE[0]
+    height: int = DEFAULT_SIZE[1]
+    gallery_width: int = DEFAULT_GALLERY_WIDTH
+    gallery_frames: int = DEFAULT_GALLERY_FRAMES
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height", "gallery_width"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 16:
+                raise RenderError(f"image {name.replace('_', ' ')} must be an integer of at least 16 pixels, got {v!r}")
+        if isinstance(self.gallery_frames, bool) or not isinstance(self.gallery_frames, int) or self.gallery_frames < 2:
+            raise RenderError(f"a gallery needs at least 2 frames per row, got {self.gallery_frames!r}")
+
+    def size_of(self, name: str) -> dict[str, int]:
+        """The size arguments of :meth:`Renderer.render` for layout ``name``."""
+        if layout(name).kind == "gallery":
+            return {"width": self.gallery_width, "frames": self.gallery_frames}
+        return {"width": self.width, "height": self.height}
+
+
+def render_layouts(renderer: Any, candidates: Sequence[Any], names: Iterable[str],
+                   settings: ImageSettings | None = None, colors: Sequence[Any] | None = None) -> dict[str, list[Image.Image]]:
+    """The images of each layout in ``names`` (a list of images per layout; ``multi`` has one per
+    candidate), drawn by a :class:`~vlmplan.render.Renderer` at ``settings``' sizes."""
+    settings = settings or ImageSettings()
+    return {name: renderer.render(candidates, name, colors=colors, **settings.size_of(name)) for name in names}
+
+
+def image_size(width: int, height: int, max_pixels: int | None = None) -> tuple[int, int]:
+    """``(width, height)``, or scaled down with the aspect kept (floored) so that
+    ``width · height <= max_pixels``."""
+    w, h = int(width), int(height)
+    if w < 1 or h < 1:
+        raise RenderError(f"image size must be positive, got {width}x{height}")
+    if max_pixels is None or w * h <= max_pixels:
+        return w, h
+    if max_pixels < 1:
+        raise RenderError(f"max_pixels must be positive, got {max_pixels}")
+    s = math.sqrt(max_pixels / (w * h))
+    w2, h2 = max(1, int(math.floor(w * s))), max(1, int(math.floor(h * s)))
+    while w2 * h2 > max_pixels:
+        if w2 >= h2 and w2 > 1:
+            w2 -= 1
+        else:
+            h2 -= 1
+    return w2, h2
+
+
+def _clean(img: Image.Image) -> Image.Image:
+    return Image.frombytes(img.mode, img.size, img.tobytes())  # drop any info/metadata
+
+
+def png_bytes(img: Image.Image) -> bytes:
+    """An image as PNG bytes, written as :func:`save_images` writes files (no metadata)."""
+    buf = io.BytesIO()
+    _clean(img).save(buf, format="PNG", optimize=False, compress_level=6)
+    return buf.getvalue()
+
+
+def save_images(images: Sequence[Image.Image], out_dir: str | Path, prefix: str = "render") -> list[Path]:
+    """Write ``images`` as ``<out_dir>/<prefix>_<i>.png`` (index zero-padded to a common width;
+    a single image is ``<prefix>.png``). PNGs carry no metadata (no time stamps), so identical
+    images give identical files. Returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    n = len(images)
+    digits = max(1, len(str(n - 1)))
+    for i, img in enumerate(images):
+        name = f"{prefix}.png" if n == 1 else f"{prefix}_{i:0{digits}d}.png"
+        p = out / name
+        _clean(img).save(p, format="PNG", optimize=False, compress_level=6)
+        paths.append(p)
+    return paths
+
+
+class RenderedImages:
+    """The images of one set of shown candidates, rendered on first use and kept: ``images(name)``
+    the PIL images of a layout, ``png(name)`` their PNG bytes (the
+    :class:`vlmplan.scoring.ImageSource` a scorer reads). Every layout is rendered at most once,
+    in the candidates' colours, at ``settings``' sizes."""
+
+    def __init__(self, renderer: Any, candidates: Sequence[Any], colors: Sequence[Any] | None = None,
+                 settings: ImageSettings | None = None) -> None:
+        self.renderer = renderer
+        self.candidates = list(candidates)
+        self.colors = colors
+        self.settings = settings or ImageSettings()
+        self._images: dict[str, list[Image.Image]] = {}
+        self._png: dict[str, list[bytes]] = {}
+
+    def images(self, name: str) -> list[Image.Image]:
+        if name not in self._images:
+            self._images.update(render_layouts(self.renderer, self.candidates, [name], self.settings, self.colors))
+        return self._images[name]
+
+    def png(self, name: str) -> list[bytes]:
+        if name not in self._png:
+            self._png[name] = [png_bytes(img) for img in self.images(name)]
+        return self._png[name]

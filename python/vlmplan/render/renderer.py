@@ -1,0 +1,405 @@
+"""The :class:`Renderer`: one problem's PyBullet world, its cached cameras and backgrounds, and the
+images of candidate trails over it (see :mod:`vlmplan.render` for the layouts and conventions).
+
+The task-specific parts (which robot, how it is posed, what the cameras keep in view) come from
+:mod:`vlmplan.render.robots`; where the dots go from :mod:`vlmplan.render.screen`; the drawing
+from :mod:`vlmplan.render.overlay`; the named layouts from :mod:`vlmplan.render.layouts`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+import pybullet
+from PIL import Image, ImageDraw
+
+from ..errors import RenderError
+from . import overlay as _ov
+from . import screen as _sc
+from .camera import Camera, top_camera
+from .layouts import DEFAULT_GALLERY_WIDTH, DEFAULT_SIZE, LAYOUTS, image_size
+from .palette import resolve_colors
+from .robots import RobotView, Trail, view_for
+
+SKY = (205, 214, 226)
+GALLERY_BG = (244, 244, 244)
+#: TinyRenderer lighting (a fixed light from above-left-front; no shadows).
+LIGHT = {"lightDirection": [-2.0, -3.0, 6.0], "lightAmbientCoeff": 0.6, "lightDiffuseCoeff": 0.5,
+         "lightSpecularCoeff": 0.05, "shadow": 0}
+
+
+@dataclass
+class Frame:
+    """A rendered image before the overlay: RGB pixels, the depth of occluding scene geometry
+    (metres along the viewing axis; ``inf`` where only floor, sky or the robot is) and the camera."""
+
+    rgb: np.ndarray
+    occluder_depth: np.ndarray
+    camera: Camera
+    robot_mask: np.ndarray | None = None  # True where the robot is
+
+
+def _config_path(c: Any) -> np.ndarray:
+    path = c.path if hasattr(c, "path") else c
+    arr = np.asarray(path, dtype=float)
+    if arr.ndim != 2 or len(arr) < 1 or not np.all(np.isfinite(arr)):
+        raise RenderError("a candidate's path must be a finite (m, dof) array")
+    return arr
+
+
+class Renderer:
+    """Renders one problem: owns its PyBullet world and caches backgrounds and cameras.
+
+    Use as a context manager (or call :meth:`close`)::
+
+        with Renderer(problem) as r:
+            images = r.render(candidates, layout="single")
+    """
+
+    def __init__(self, problem: Any, *, cache_size: int = 8) -> None:
+        self.problem = problem
+        self.task = problem.task
+        self.view: RobotView = view_for(problem)
+        self.world = self.view.world
+        self.robot_body = self.view.robot_body
+        cid = self.world.client
+        tops = [pybullet.getAABB(b, -1, physicsClientId=cid)[1][2] for b in self.world.body_to_object]
+        self._scene_top = float(max(tops)) if tops else 0.0
+        for half, centre, rgba in self.view.floors():
+            vis = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba),
+                                             physicsClientId=cid)
+            self.view.floor_bodies.append(pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid))
+        self._bg: OrderedDict[tuple, Frame] = OrderedDict()
+        self._cams: OrderedDict[tuple, dict[str, Camera]] = OrderedDict()
+        self._cache_size = int(cache_size)
+        self.pose_robot(None)
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def closed(self) -> bool:
+        return self.world.client < 0
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        self.world.close()
+        self._bg.clear()
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ robot and trails
+    def pose_robot(self, config: Sequence[float] | None) -> None:
+        """Put the robot at ``config``: ``(x, y)`` or ``(x, y, yaw)`` for the base, a joint vector
+        for the arm; ``None`` is the start pose (the base facing the goal)."""
+        self.view.pose_robot(config)
+
+    def trail(self, candidate: Any) -> Trail:
+        """The world polyline drawn for a candidate (a :class:`~vlmplan.Candidate` or a bare path)."""
+        return self.view.trail(_config_path(candidate))
+
+    def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """World points of the start and goal markers."""
+        return self.view.endpoints()
+
+    def trail_colors(self, k: int, colors: Sequence[Any] | None = None) -> list[tuple[str, tuple[int, int, int]]]:
+        """The ``(name, rgb)`` of each of ``k`` trails (``colors`` given, or :func:`palette_for`
+        the scene and the robot)."""
+        return resolve_colors(colors, self.problem.scene, k, extra_colors=self.view.robot_colors)
+
+    def _trails(self, candidates: Iterable[Any]) -> list[Trail]:
+        return [c if isinstance(c, Trail) else self.trail(c) for c in candidates]
+
+    # ------------------------------------------------------------------ cameras
+    def cameras(self, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1],
+                candidates: Iterable[Any] | None = None) -> dict[str, Camera]:
+        """The camera presets (``"perspective"``, ``"top"``) for this image size, fitted so the
+        start, the goal, the robot and the trails of ``candidates`` (if given) are in view. Cached."""
+        trails = self._trails(candidates or [])
+        digest = hashlib.sha1()
+        for t in trails:
+            digest.update(np.ascontiguousarray(t.points).tobytes())
+            digest.update(b"|")
+        # the fit depends on the aspect ratio only: other sizes of one aspect reuse it
+        key = (round(width / height, 2), digest.hexdigest())
+        hit = self._cams.get(key)
+        if hit is not None:
+            self._cams.move_to_end(key)
+            return {n: c if c.size == (width, height) else c.resized(width, height) for n, c in hit.items()}
+        it = self.view.interest(trails)
+        persp = self.view.perspective(it, width, height)
+        top = top_camera(it["top"], width, height, up=it["up"], scene_top=self._scene_top)
+        cams = {"perspective": persp, "top": top}
+        self._cams[key] = cams
+        while len(self._cams) > 4 * self._cache_size:
+            self._cams.popitem(last=False)
+        return dict(cams)
+
+    def camera(self, camera: str | Camera, width: int, height: int, candidates: Iterable[Any] | None = None) -> Camera:
+        """A preset by name (see :meth:`cameras`) or a given :class:`Camera` at this size."""
+        if isinstance(camera, Camera):
+            return camera if camera.size == (width, height) else camera.resized(width, height)
+        cams = self.cameras(width, height, candidates)
+        if camera not in cams:
+            raise RenderError(f"unknown camera preset '{camera}'; presets: {sorted(cams)}")
+        return cams[camera]
+
+    # ------------------------------------------------------------------ rendering
+    def _render(self, camera: Camera) -> Frame:
+        cid = self.world.client
+        if cid < 0:
+            raise RenderError("this Renderer is closed")
+        w, h = camera.width, camera.height
+        _, _, rgba, depth, seg = pybullet.getCameraImage(w, h, list(camera.view), list(camera.projection),
+                                                         renderer=pybullet.ER_TINY_RENDERER, physicsClientId=cid,
+                                                         **LIGHT)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+        seg = np.asarray(seg).reshape(h, w)
+        depth = camera.linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w)).astype(np.float32)
+        sky = seg < 0
+        rgb[sky] = SKY
+        free = sky | (seg == self.robot_body)
+        for b in self.view.floor_bodies:
+            free |= seg == b
+        robot = seg == self.robot_body
+        depth[free] = np.inf
+        return Frame(rgb, depth, camera, robot)
+
+    def background(self, camera: Camera) -> Frame:
+        """The scene with the robot at its start pose, seen by ``camera`` (rendered once, cached)."""
+        key = camera.key
+        hit = self._bg.get(key)
+        if hit is not None:
+            self._bg.move_to_end(key)
+            return hit
+        self.pose_robot(None)
+        frame = self._render(camera)
+        self._bg[key] = frame
+        while len(self._bg) > self._cache_size:
+            self._bg.popitem(last=False)
+        return frame
+
+    def frame(self, camera: Camera, config: Sequence[float]) -> Frame:
+        """A fresh render with the robot at ``config`` (not cached)."""
+        self.pose_robot(config)
+        try:
+            return self._render(camera)
+        finally:
+            self.pose_robot(None)
+
+    # ------------------------------------------------------------------ overlay
+    def _overlay(self, frame: Frame, trails: Sequence[Trail], entries: Sequence[tuple[str, tuple[int, int, int]]], *,
+                 legend: bool, labels: bool = True, ring: tuple[np.ndarray, tuple[int, int, int]] | None = None,
+                 tag: str | None = None, show_start: bool = True, show_goal: bool = True,
+                 spare_robot: bool = False) -> Image.Image:
+        cam = frame.camera
+        style = _ov.Style.for_size(cam.width, cam.height)
+        img = Image.fromarray(frame.rgb)
+        draw = ImageDraw.Draw(img)
+        screens = [_sc.ScreenTrail.of(cam, t.points) for t in trails]
+        if not spare_robot:
+            for s, (_, c) in zip(screens, entries):
+                _ov.draw_line(draw, s, c, style.line_width)
+        dots = _sc.place_dots(screens, style.dot_spacing, style.dot_radius)
+        avoid = [np.zeros((0, 2))]
+        for (xy, w), (_, c) in zip(dots, entries):
+            hidden = _sc.hidden_mask(xy, w, frame.occluder_depth)
+            if spare_robot and frame.robot_mask is not None and len(xy):  # leave the robot uncovered
+                keep = ~_sc.sample_mask(frame.robot_mask, xy)
+                xy, hidden = xy[keep], hidden[keep]
+            _ov.draw_dots(draw, xy, hidden, c, style.dot_radius)
+            avoid.append(xy)
+        if ring is not None:
+            p = cam.pixels(ring[0][None])[0]
+            if np.all(np.isfinite(p)):
+                _ov.draw_ring(draw, p, style.marker_radius * 1.6, ring[1])
+        start, goal = self.endpoints()
+        sp, gp = cam.pixels(np.vstack([start, goal]))
+        if show_goal and np.all(np.isfinite(gp)):
+            _ov.draw_goal(draw, gp, style, cam.width, label=labels)
+            avoid.append(gp[None])
+        if show_start and np.all(np.isfinite(sp)):
+            _ov.draw_start(draw, sp, style, cam.width, label=labels, radius=self.view.footprint_px(cam, start))
+            avoid.append(sp[None])
+        if legend and entries:
+            names = [n for n, _ in entries]
+            bw, bh, _ = _ov.legend_size(draw, names, style, cam.width - 8)
+            corner = _ov.best_corner((cam.width, cam.height), (bw, bh), np.vstack(avoid), 4)
+            _ov.draw_legend(draw, entries, style, corner, cam.width - 8)
+        if tag:
+            size = max(8, style.font_size)
+            draw.text((3, 2), tag, font=_ov.font(size), fill=_ov.OUTLINE, anchor="la",
+                      stroke_width=max(1, size // 7), stroke_fill=_ov.WHITE)
+        return img
+
+    def render(self, candidates: Iterable[Any], layout: str = "single", camera: str | Camera | None = None,
+               width: int | None = None, height: int | None = None, max_pixels: int | None = None,
+               colors: Sequence[Any] | None = None, frames: int = 4, legend: bool = True) -> list[Image.Image]:
+        """Images of ``candidates`` in a layout of :data:`~vlmplan.render.layouts.LAYOUTS` (see
+        :func:`vlmplan.render.render`)."""
+        spec = LAYOUTS.get(layout)
+        if spec is None:
+            raise RenderError(f"unknown layout '{layout}'; use one of {sorted(LAYOUTS)}")
+        kind = spec.kind
+        if camera is None:
+            camera = spec.camera or (self.view.gallery_camera if kind == "gallery" else "perspective")
+        if camera == "follow" and kind != "gallery":
+            raise RenderError("the 'follow' camera moves with the robot: use it with layout='gallery'")
+        trails = self._trails(candidates)
+        entries = self.trail_colors(len(trails), colors)
+        if kind == "gallery":
+            return [self._gallery(trails, entries, camera, width, height, max_pixels, frames)]
+        if width is None and height is None:
+            width, height = camera.size if isinstance(camera, Camera) else DEFAULT_SIZE
+        elif width is None or height is None:
+            base = camera.aspect if isinstance(camera, Camera) else DEFAULT_SIZE[0] / DEFAULT_SIZE[1]
+            width = width if width is not None else int(round(height * base))  # type: ignore[operator]
+            height = height if height is not None else int(round(width / base))
+        w, h = image_size(width, height, max_pixels)
+        cam = self.camera(camera, w, h, trails)
+        bg = self.background(cam)
+        if kind == "single":
+            return [self._overlay(bg, trails, entries, legend=legend)]
+        return [self._overlay(bg, [t], [e], legend=legend) for t, e in zip(trails, entries)]
+
+    def gallery_geometry(self, rows: int, frames: int, width: int | None, height: int | None,
+                         max_pixels: int | None) -> dict[str, int]:
+        """Sizes of a gallery: total ``width``/``height``, label column, gap, frame size."""
+        if frames < 2:
+            raise RenderError(f"a gallery row needs at least 2 frames, got {frames}")
+        rows = max(rows, 1)
+        W = int(width) if width is not None else DEFAULT_GALLERY_WIDTH
+
+        def parts(W: int) -> tuple[int, int, int]:
+            unit = max(0.45, W / 1024)
+            label = max(56, int(round(W * 0.1)))
+            gap = max(1, int(round(3 * unit)))
+            fw = (W - label - gap * (frames + 1)) // frames
+            return label, gap, fw
+
+        label, gap, fw = parts(W)
+        H = int(height) if height is not None else rows * int(round(fw * 0.75)) + gap * (rows + 1)
+        W, H = image_size(W, H, max_pixels)
+        label, gap, fw = parts(W)
+        fh = (H - gap * (rows + 1)) // rows
+        if fw < 16 or fh < 12:
+            raise RenderError(f"a {W}x{H} gallery of {rows} rows x {frames} frames leaves frames of {fw}x{fh} px; "
+                              "make it larger or use fewer frames")
+        return {"width": W, "height": H, "label": label, "gap": gap, "frame_width": fw, "frame_height": fh}
+
+    def _gallery(self, trails: list[Trail], entries: list, camera: str | Camera, width: int | None,
+                 height: int | None, max_pixels: int | None, frames: int) -> Image.Image:
+        if not trails:
+            raise RenderError("a gallery needs at least one candidate")
+        g = self.gallery_geometry(len(trails), int(frames), width, height, max_pixels)
+        W, H, fw, fh, gap, label = g["width"], g["height"], g["frame_width"], g["frame_height"], g["gap"], g["label"]
+        canvas = Image.new("RGB", (W, H), GALLERY_BG)
+        follow = camera == "follow"
+        if follow and not hasattr(self.view, "follow"):
+            raise RenderError("the 'follow' camera is for navigation problems")
+        cam = None if follow else self.camera(camera, fw, fh, trails)
+        label_size = max(10, int(round(min(label / 4.6, fh / 4.5))))
+        renders: dict[tuple, Frame] = {}  # identical poses (every arm row starts and ends alike) render once
+        for r, (trail, entry) in enumerate(zip(trails, entries)):
+            y = gap + r * (fh + gap)
+            _ov.draw_row_label(canvas, (0, y, label, y + fh), entry[0], entry[1], label_size)
+            for j in range(int(frames)):
+                s = trail.arc[-1] * j / (int(frames) - 1)
+                pose, point = self.view.gallery_pose(trail, float(s))
+                fcam = cam if cam is not None else self.view.follow(pose, fw, fh)  # type: ignore[attr-defined]
+                key = (fcam.key, tuple(round(v, 9) for v in pose))
+                frame = renders.get(key)
+                if frame is None:
+                    frame = renders[key] = self.frame(fcam, pose)
+                # a ring marks the robot's point when the view is wide (in a follow view the robot is
+                # big and in the middle); the start/goal marker under the robot is left out
+                img = self._overlay(frame, [trail], [entry], legend=False, labels=False,
+                                    ring=None if follow else (point, entry[1]), tag=str(j + 1),
+                                    show_start=j != 0 or not follow, show_goal=j != int(frames) - 1 or not follow,
+                                    spare_robot=True)
+                canvas.paste(img, (label + gap + j * (fw + gap), y))
+        return canvas
+
+
+# ------------------------------------------------------------------------------------ module API
+_SHARED: "OrderedDict[int, tuple[weakref.ref, Renderer]]" = OrderedDict()
+_SHARED_MAX = 4
+
+
+def renderer_for(problem: Any) -> Renderer:
+    """A :class:`Renderer` for ``problem`` kept in a small module cache (the last 4 problems, by
+    object identity), so repeated :func:`render` calls on one problem reuse its world, cameras
+    and background renders. :func:`clear_cache` closes them."""
+    key = id(problem)
+    hit = _SHARED.get(key)
+    if hit is not None and hit[0]() is problem and not hit[1].closed:
+        _SHARED.move_to_end(key)
+        return hit[1]
+    if hit is not None:
+        hit[1].close()
+    r = Renderer(problem)
+    try:
+        ref = weakref.ref(problem)
+    except TypeError:  # not weak-referenceable: do not share
+        return r
+    _SHARED[key] = (ref, r)
+    while len(_SHARED) > _SHARED_MAX:
+        _, (_, old) = _SHARED.popitem(last=False)
+        old.close()
+    return r
+
+
+def clear_cache() -> None:
+    """Close the renderers kept by :func:`renderer_for`."""
+    while _SHARED:
+        _, (_, r) = _SHARED.popitem()
+        r.close()
+
+
+def _renderer(problem_or_renderer: Any) -> Renderer:
+    return problem_or_renderer if isinstance(problem_or_renderer, Renderer) else renderer_for(problem_or_renderer)
+
+
+def render(problem_or_renderer: Any, candidates: Iterable[Any], layout: str = "single",
+           camera: str | Camera | None = None, width: int | None = None, height: int | None = None,
+           max_pixels: int | None = None, colors: Sequence[Any] | None = None, frames: int = 4,
+           legend: bool = True) -> list[Image.Image]:
+    """Render candidate trails over the problem's scene.
+
+    ``problem_or_renderer``: a :class:`~vlmplan.NavigationProblem` / :class:`~vlmplan.ArmProblem`
+    (a renderer is kept for it, :func:`renderer_for`) or a :class:`Renderer`.
+    ``candidates``: :class:`~vlmplan.Candidate` objects (or bare configuration paths), in the order
+    that gets the colours. ``layout``: a name of :data:`~vlmplan.render.layouts.LAYOUTS` —
+    ``"single"`` → 1 image, ``"single_top"`` → 1 image from the top camera, ``"multi"`` → one per
+    candidate, ``"gallery"`` → 1 image of one row per candidate and ``frames`` robot poses per row.
+    ``camera``: ``"perspective"``, ``"top"``, a :class:`Camera`, or (navigation galleries only)
+    ``"follow"``, a third-person view behind the robot in each frame (:func:`follow_camera`);
+    ``None`` means the layout's camera (``"follow"`` for a navigation gallery, whose base is a few
+    pixels wide in a view of the whole route). Size: ``width × height`` (default 640 × 480, or the
+    Camera's own size; a gallery defaults to 1024 wide with 4:3 frames), scaled down to
+    ``max_pixels`` if given. ``colors``: palette names, ``(name, rgb)`` pairs or RGB triples, one
+    per candidate (default :func:`palette_for` the scene). ``legend``: the colour-name box on
+    single/multi images.
+    """
+    return _renderer(problem_or_renderer).render(candidates, layout=layout, camera=camera, width=width, height=height,
+                                                 max_pixels=max_pixels, colors=colors, frames=frames, legend=legend)
+
+
+def camera_presets(problem_or_renderer: Any, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1],
+                   candidates: Iterable[Any] | None = None) -> dict[str, Camera]:
+    """The ``{"perspective": Camera, "top": Camera}`` presets of a problem at this size, fitted to
+    the trails of ``candidates`` when given (what :func:`render` uses for those candidates)."""
+    return _renderer(problem_or_renderer).cameras(width, height, candidates)
+
+
+def trail_colors(problem_or_renderer: Any, k: int, colors: Sequence[Any] | None = None) -> list[tuple[str, tuple[int, int, int]]]:
+    """The ``(name, rgb)`` :func:`render` gives each of ``k`` candidates."""
+    return _renderer(problem_or_renderer).trail_colors(k, colors)
+
