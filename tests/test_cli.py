@@ -40,3 +40,50 @@ def test_import_prints_nothing():
 
     r = subprocess.run([sys.executable, "-c", "import vlmplan"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout == "" and r.stderr == "", (r.stdout, r.stderr)
+
+
+import os  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+def _one_line_error(capsys, argv):
+    code = main(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2, (code, err)
+    assert len(lines) == 1 and lines[0].startswith("vlmplan: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["plan", "--width", "0", "--no-images"], "width"),
+    (["plan", "--height", "-3"], "height"),
+    (["plan", "--start", "1", "1"], "--start"),
+    (["plan", "--goal", "1", "1", "--start", "2", "2"], "--start and --goal"),
+    (["plan", "--radius", "0.4"], "--radius"),
+    (["plan", "-n", "0"], "positive integer"),
+    (["plan", "--threads", "x"], "positive integer"),
+    (["plan", "--time-limit", "nan"], "positive number"),
+    (["select", "--instruction", "go", "--scorer", "gpt-9"], "unknown scorer"),
+    (["dataset", "build", "--out", "x", "--workers", "0"], "positive integer"),
+    (["eval", "--dataset", "x", "--out", "y.jsonl", "--concurrency", "0"], "positive integer"),
+    (["eval", "--dataset", "x", "--out", "y.jsonl", "--max-image-tokens", "abc"], "positive integers"),
+    (["serve", "x", "--port", "99999"], "port"),
+    (["nonsense"], "invalid choice"),
+])
+def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys, argv, says):
+    os.chdir(tmp_path)
+    assert says in _one_line_error(capsys, argv)
+
+
+def test_an_output_that_cannot_be_written_is_one_line(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert "not a directory" in _one_line_error(capsys, ["plan", "-n", "4", "-k", "2", "--out", str(blocker)])
+    assert "is a directory" in _one_line_error(capsys, ["eval", "--dataset", str(tmp_path), "--out", str(tmp_path)])
+    if os.geteuid() != 0:  # root may write anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        assert "permission denied" in _one_line_error(capsys, ["plan", "-n", "4", "-k", "2", "--out", str(locked)])

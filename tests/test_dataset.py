@@ -119,6 +119,62 @@ def test_resume_after_kill_gives_the_same_dataset(tiny, tmp_path):
     assert manifest.read_bytes() == ref_manifest.read_bytes()
 
 
+def _children(pid: int) -> list[int]:
+    """Process ids whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_workers_die_with_a_killed_build(tmp_path):
+    """A SIGKILLed build (only the main process: no chance to clean up) must not leave its pool
+    workers running and writing records."""
+    cfg = _write_config(tmp_path / "tiny.json", dict(TINY, quotas={"navigation": {"proximity": 60, "style": 30}}))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "vlmplan", "dataset", "build", "--config", str(cfg), "--out", str(out),
+                             "--executor", "process", "--workers", "2", "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        workers: list[int] = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            plans = out / "records" / "plan"
+            if plans.is_dir() and any(plans.glob("*.json")) and len(_children(proc.pid)) >= 2:
+                workers = _children(proc.pid)
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None and workers, "the build finished (or never started workers) before the kill"
+        proc.send_signal(signal.SIGKILL)  # the main process only, not its group
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.1)
+        assert not any(_alive(w) for w in workers), "pool workers outlived the killed build"
+        snapshot = sorted(p.name for p in (out / "records").rglob("*.json"))
+        time.sleep(1.5)
+        assert sorted(p.name for p in (out / "records").rglob("*.json")) == snapshot  # nobody writes any more
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
 @pytest.mark.filterwarnings("ignore")
 def test_ray_executor_builds_the_same_dataset(tiny, tmp_path):
     ray = pytest.importorskip("ray")

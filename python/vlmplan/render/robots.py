@@ -22,7 +22,7 @@ import pybullet_data
 from .._util import quiet_output
 from ..errors import RenderError
 from ..problems import densify
-from ..sim import PyBulletWorld
+from ..sim.scene import PyBulletScene
 from .camera import Camera, arm_perspective, follow_camera, nav_perspective
 
 #: Height (m) above the floor at which navigation trails are drawn.
@@ -97,7 +97,7 @@ class RobotView:
         self.pose: tuple[float, ...] | None = None
 
     # -- set-up
-    def make_world(self) -> PyBulletWorld:  # pragma: no cover - overridden
+    def make_world(self) -> PyBulletScene:  # pragma: no cover - overridden
         raise NotImplementedError
 
     def load_robot(self) -> int:  # pragma: no cover - overridden
@@ -142,8 +142,8 @@ class NavigationView(RobotView):
     robot_colors = ((71, 74, 79), (199, 201, 204))
     gallery_camera = "follow"
 
-    def make_world(self) -> PyBulletWorld:
-        return PyBulletWorld(self.problem.scene)
+    def make_world(self) -> PyBulletScene:
+        return PyBulletScene(self.problem.scene)
 
     def load_robot(self) -> int:
         cid = self.world.client
@@ -252,9 +252,9 @@ class NavigationView(RobotView):
 class ArmView(RobotView):
     robot_colors = ((235, 235, 235),)
 
-    def make_world(self) -> PyBulletWorld:
+    def make_world(self) -> PyBulletScene:
         p = self.problem
-        return PyBulletWorld(p.scene, arm_base=p.base, arm_base_yaw=float(p.base_yaw),
+        return PyBulletScene(p.scene, arm_base=p.base, arm_base_yaw=float(p.base_yaw),
                              finger_opening=float(p.finger_opening))
 
     def load_robot(self) -> int:

@@ -1,6 +1,8 @@
-"""A headless PyBullet world built from a :class:`vlmplan.scene.Scene`.
+"""An independent collision checker on PyBullet, for tests and benchmarks: the Rust core's answers
+re-checked by other code.
 
-The world is an independent check of the Rust collision core: the same scene declaration becomes
+:class:`PyBulletWorld` is a :class:`~vlmplan.sim.scene.PyBulletScene` that also answers collision
+and distance queries. It is an independent check of the Rust collision core: the same scene declaration becomes
 static PyBullet bodies, the Franka Panda comes from ``pybullet_data``'s ``franka_panda/panda.urdf``
 and the navigation robot is a disc in the floor plane. Typical use::
 
@@ -38,46 +40,19 @@ neither for the arm nor for the disc.
 from __future__ import annotations
 
 import math
-import os
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ._util import quiet_output
-
-with quiet_output(1, 2):  # pybullet prints its build time (to stderr) on first import
-    import pybullet
-import pybullet_data  # noqa: E402
-
-from .errors import InvalidProblemError, RobotModelError, SceneError, SettingsError
-from .scene import Box, Cylinder, Mesh, Scene, SceneObject, Sphere
+from ..errors import InvalidProblemError, RobotModelError, SceneError, SettingsError
+from ..scene import Box, Cylinder, Scene, SceneObject, Sphere
+from .scene import PANDA_TOOL_LINK, PyBulletScene, _pose_matrix, finite_vec, pybullet
 
 #: Collision margin (m) PyBullet gives convex hulls loaded from URDF (``gUrdfDefaultCollisionMargin``);
 #: it cannot be changed after loading, so it is added back to every reported distance.
 URDF_HULL_MARGIN = 0.001
 
-#: Neutral ("ready") configuration of the Panda.
-PANDA_NEUTRAL = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
-
-PANDA_URDF = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
-PANDA_TOOL_LINK = "panda_grasptarget"
-PANDA_FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
-PANDA_FINGER_MAX = 0.04
-
-_GREY = (0.6, 0.6, 0.6, 1.0)
 _AABB_SLACK = 0.005  # extra metres around AABBs before the narrow phase (AABBs are conservative)
-
-
-def _finite_vec(value: Any, n: int | None, what: str, error: type[Exception] = InvalidProblemError) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise error(f"{what} must be numbers, got {value!r}") from None
-    if n is not None and arr.shape[0] != n:
-        raise error(f"{what} must have {n} values, got {arr.shape[0]}")
-    if not np.all(np.isfinite(arr)):
-        raise error(f"{what} must be finite, got {arr.tolist()}")
-    return arr
 
 
 def _object_z_range(obj: SceneObject) -> tuple[float, float]:
@@ -99,74 +74,20 @@ def _aabb_overlap(a: tuple, b: tuple, pad: float) -> bool:
             and alo[2] - pad <= bhi[2] and blo[2] - pad <= ahi[2])
 
 
-def _hull_triangles(vertices: Sequence[Sequence[float]]) -> list[int] | None:
-    """Triangle indices of the convex hull (for the visual shape), each wound counter-clockwise
-    seen from outside (renderers cull back faces), or None without scipy."""
-    try:
-        from scipy.spatial import ConvexHull  # scipy comes with scikit-learn; only visuals need it
-    except ImportError:  # pragma: no cover - scipy is optional
-        return None
-    pts = np.asarray(vertices, dtype=float)
-    try:
-        hull = ConvexHull(pts)
-    except Exception:  # degenerate (flat) hulls: no visual
-        return None
-    centre = pts[hull.vertices].mean(axis=0)
-    out: list[int] = []
-    for tri in hull.simplices:
-        a, b, c = pts[tri]
-        if np.dot(np.cross(b - a, c - a), a - centre) < 0:
-            tri = tri[[0, 2, 1]]
-        out += [int(i) for i in tri]
-    return out
+class PyBulletWorld(PyBulletScene):
+    """A :class:`PyBulletScene` that answers collision and distance queries (see the module docs).
 
-
-class PyBulletWorld:
-    """A PyBullet ``DIRECT`` (headless) client holding the scene's objects as static bodies.
-
-    Parameters
-    ----------
-    scene:
-        The :class:`~vlmplan.scene.Scene`; each object becomes a static body (mass 0).
-    arm_base:
-        ``(x, y, z)`` of the Panda's base frame (``panda_link0``, the bottom of the robot) or
-        ``None`` for no arm. The base is fixed.
-    arm_base_yaw:
-        Yaw of the base about z (radians).
-    finger_opening:
-        Position of each finger joint (``panda_finger_joint1/2``) in metres, 0 = closed,
-        at most 0.04.
-    nav_robot_radius:
-        Default disc radius for :meth:`disc_collisions` (its probe body is built up front).
-
-    Each world has its own client id, so several worlds coexist. Use as a context manager or call
-    :meth:`close`.
+    ``nav_robot_radius``: default disc radius for :meth:`disc_collisions` (its probe body is built
+    up front).
     """
 
     def __init__(self, scene: Scene, *, arm_base: Sequence[float] | None = None, arm_base_yaw: float = 0.0,
                  finger_opening: float = 0.0, nav_robot_radius: float | None = None) -> None:
-        if not isinstance(scene, Scene):
-            raise SceneError(f"PyBulletWorld needs a vlmplan Scene, got {type(scene).__name__}")
-        self.scene = scene
-        self._client = -1
-        self._client = pybullet.connect(pybullet.DIRECT)
-        if self._client < 0:
-            raise RuntimeError("could not start a PyBullet DIRECT client")
-        cid = self._client
-
-        #: body id -> object id, and back.
-        self.body_to_object: dict[int, str] = {}
-        self.object_to_body: dict[str, int] = {}
-        self._obstacle_bodies: list[tuple[int, str]] = []  # obstacle=True only, scene order
-        self._body_aabb: dict[int, tuple] = {}
-        for obj in scene.objects:
-            body = self._create_object(obj)
-            self.body_to_object[body] = obj.id  # type: ignore[assignment]
-            self.object_to_body[obj.id] = body  # type: ignore[index]
-            if obj.obstacle:
-                self._obstacle_bodies.append((body, obj.id))  # type: ignore[arg-type]
-            self._body_aabb[body] = pybullet.getAABB(body, -1, physicsClientId=cid)
-
+        super().__init__(scene, arm_base=arm_base, arm_base_yaw=arm_base_yaw, finger_opening=finger_opening)
+        cid = self.client
+        self._obstacle_bodies = [(self.object_to_body[o.id], o.id) for o in scene.objects  # type: ignore[index]
+                                 if o.obstacle]  # obstacle=True only, scene order
+        self._body_aabb = {b: pybullet.getAABB(b, -1, physicsClientId=cid) for b in self.body_to_object}
         zs = [_object_z_range(o) for o in scene.objects] or [(0.0, 0.0)]
         self._probe_z = (min(-1.0, min(z[0] for z in zs) - 1.0), max(10.0, max(z[1] for z in zs) + 1.0))
         self._probes: dict[float, int] = {}
@@ -174,161 +95,6 @@ class PyBulletWorld:
         if nav_robot_radius is not None:
             self.nav_robot_radius = self._check_radius(nav_robot_radius)
             self._probe(self.nav_robot_radius)
-
-        self.arm: int | None = None
-        if arm_base is not None:
-            self._load_arm(arm_base, arm_base_yaw, finger_opening)
-
-    # ------------------------------------------------------------------ lifecycle
-    @property
-    def client(self) -> int:
-        """The PyBullet physics client id (pass it as ``physicsClientId``)."""
-        return self._client
-
-    def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
-        if self._client >= 0:
-            try:
-                pybullet.disconnect(physicsClientId=self._client)
-            finally:
-                self._client = -1
-
-    def __enter__(self) -> "PyBulletWorld":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:  # best effort; close() is the real API
-        try:
-            self.close()
-        except Exception:
-            pass
-
-    def _cid(self) -> int:
-        if self._client < 0:
-            raise InvalidProblemError("this PyBulletWorld is closed")
-        return self._client
-
-    # ------------------------------------------------------------------ scene bodies
-    def _create_object(self, obj: SceneObject) -> int:
-        cid = self._client
-        rgba = list(obj.color) if obj.color is not None else list(_GREY)
-        vis = -1
-        if isinstance(obj, Box):
-            half = [s / 2 for s in obj.size]
-            col = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-            vis = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=cid)
-        elif isinstance(obj, Cylinder):
-            col = pybullet.createCollisionShape(pybullet.GEOM_CYLINDER, radius=obj.radius, height=obj.height,
-                                                physicsClientId=cid)
-            # createVisualShape calls the cylinder's height "length"
-            vis = pybullet.createVisualShape(pybullet.GEOM_CYLINDER, radius=obj.radius, length=obj.height,
-                                             rgbaColor=rgba, physicsClientId=cid)
-        elif isinstance(obj, Sphere):
-            col = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=obj.radius, physicsClientId=cid)
-            vis = pybullet.createVisualShape(pybullet.GEOM_SPHERE, radius=obj.radius, rgbaColor=rgba,
-                                             physicsClientId=cid)
-        elif isinstance(obj, Mesh):
-            verts = [list(v) for v in obj.vertices]
-            # a non-concave GEOM_MESH built from vertices is a btConvexHullShape of those points
-            col = pybullet.createCollisionShape(pybullet.GEOM_MESH, vertices=verts, physicsClientId=cid)
-            tris = _hull_triangles(verts)
-            if tris:
-                vis = pybullet.createVisualShape(pybullet.GEOM_MESH, vertices=verts, indices=tris, rgbaColor=rgba,
-                                                 physicsClientId=cid)
-        else:  # pragma: no cover - Scene validates kinds
-            raise SceneError(f"object '{obj.id}': unsupported kind {type(obj).__name__}")
-        if col < 0:
-            raise SceneError(f"object '{obj.id}': PyBullet could not create its collision shape")
-        body = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-                                        basePosition=list(obj.center),
-                                        baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, obj.yaw]),
-                                        physicsClientId=cid)
-        # exact geometry: no rounded corners, no inflated hulls
-        pybullet.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
-        return body
-
-    # ------------------------------------------------------------------ arm
-    def _load_arm(self, base: Sequence[float], yaw: float, finger_opening: float) -> None:
-        cid = self._client
-        base_v = _finite_vec(base, 3, "arm_base", SceneError)
-        try:
-            yaw = float(yaw)
-            finger_opening = float(finger_opening)
-        except (TypeError, ValueError):
-            raise SceneError("arm_base_yaw and finger_opening must be numbers") from None
-        if not math.isfinite(yaw):
-            raise SceneError("arm_base_yaw must be finite")
-        if not (math.isfinite(finger_opening) and 0.0 <= finger_opening <= PANDA_FINGER_MAX):
-            raise RobotModelError(f"finger_opening must be in [0, {PANDA_FINGER_MAX}] m, got {finger_opening!r}")
-        if not os.path.exists(PANDA_URDF):
-            raise RobotModelError(f"Panda URDF not found at {PANDA_URDF}")
-        self.arm_base = tuple(float(v) for v in base_v)
-        self.arm_base_yaw = yaw
-        self.finger_opening = finger_opening
-        self.arm = pybullet.loadURDF(PANDA_URDF, basePosition=list(base_v),
-                                     baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
-                                     useFixedBase=True, flags=0, physicsClientId=cid)
-        if self.arm < 0:
-            raise RobotModelError(f"PyBullet could not load {PANDA_URDF}")
-        arm = self.arm
-        root = pybullet.getBodyInfo(arm, physicsClientId=cid)[0].decode()
-        self._link_names: dict[int, str] = {-1: root}
-        self._link_parent: dict[int, int] = {-1: -2}
-        self._joint_indices: list[int] = []
-        self._joint_names: list[str] = []
-        lower, upper = [], []
-        for j in range(pybullet.getNumJoints(arm, physicsClientId=cid)):
-            info = pybullet.getJointInfo(arm, j, physicsClientId=cid)
-            name, jtype, link = info[1].decode(), info[2], info[12].decode()
-            self._link_names[j] = link
-            self._link_parent[j] = info[16]
-            if name in PANDA_FINGER_JOINTS:
-                pybullet.resetJointState(arm, j, finger_opening, physicsClientId=cid)
-            elif jtype in (pybullet.JOINT_REVOLUTE, pybullet.JOINT_PRISMATIC):
-                self._joint_indices.append(j)
-                self._joint_names.append(name)
-                lower.append(info[8])
-                upper.append(info[9])
-        self._lower = np.array(lower)
-        self._upper = np.array(upper)
-        self._link_index = {n: i for i, n in self._link_names.items()}
-        self._collision_links = [i for i in sorted(self._link_names)
-                                 if pybullet.getCollisionShapeData(arm, i, physicsClientId=cid)]
-        self._q = None
-
-    def _need_arm(self) -> int:
-        self._cid()
-        if self.arm is None:
-            raise RobotModelError("this PyBulletWorld has no arm; pass arm_base=(x, y, z)")
-        return self.arm
-
-    @property
-    def dof(self) -> int:
-        """Number of planned arm joints (7 for the Panda)."""
-        self._need_arm()
-        return len(self._joint_indices)
-
-    def joint_names(self) -> list[str]:
-        """Names of the planned joints, in q order (panda_joint1..7)."""
-        self._need_arm()
-        return list(self._joint_names)
-
-    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) limits of the planned joints, from the URDF."""
-        self._need_arm()
-        return self._lower.copy(), self._upper.copy()
-
-    def link_names(self) -> dict[int, str]:
-        """PyBullet link index -> URDF link name; -1 is the base link ``panda_link0``."""
-        self._need_arm()
-        return dict(self._link_names)
-
-    def collision_links(self) -> list[str]:
-        """Names of the links that carry collision geometry (base first)."""
-        self._need_arm()
-        return [self._link_names[i] for i in self._collision_links]
 
     def non_adjacent_link_pairs(self) -> list[tuple[str, str]]:
         """Pairs of collision links to check for self-collision.
@@ -358,17 +124,6 @@ class PyBulletWorld:
                     continue
                 pairs.append((self._link_names[a], self._link_names[b]))
         return pairs
-
-    def _check_q(self, q: Any) -> np.ndarray:
-        return _finite_vec(q, len(self._joint_indices), "arm configuration q")
-
-    def set_arm(self, q: Sequence[float]) -> None:
-        """Set the 7 planned joints (radians) with ``resetJointState`` (limits are not enforced)."""
-        arm = self._need_arm()
-        qv = self._check_q(q)
-        cid = self._client
-        pybullet.resetJointStatesMultiDof(arm, self._joint_indices, [[float(v)] for v in qv], physicsClientId=cid)
-        self._q = qv
 
     def arm_collisions(self, q: Sequence[float], *, self_pairs: Iterable[tuple[str, str]] | None = None,
                        support_ids: Iterable[str] = (), tolerance: float = 0.0) -> list[str]:
@@ -450,30 +205,6 @@ class PyBulletWorld:
                 out[oid] = best
         return out
 
-    def link_world_frames(self, q: Sequence[float]) -> dict[str, np.ndarray]:
-        """World frame (4x4 homogeneous matrix) of every URDF link at ``q``, in link-index order
-        (``panda_link0`` first). These are the URDF link frames, not PyBullet's inertial frames."""
-        arm = self._need_arm()
-        cid = self._client
-        self.set_arm(q)
-        out: dict[str, np.ndarray] = {}
-        base_pos = self.arm_base
-        base_orn = pybullet.getQuaternionFromEuler([0.0, 0.0, self.arm_base_yaw])
-        out[self._link_names[-1]] = _pose_matrix(base_pos, base_orn)
-        for j in sorted(i for i in self._link_names if i >= 0):
-            st = pybullet.getLinkState(arm, j, computeForwardKinematics=True, physicsClientId=cid)
-            out[self._link_names[j]] = _pose_matrix(st[4], st[5])
-        return out
-
-    def end_effector(self, q: Sequence[float]) -> np.ndarray:
-        """World position of the tool point (origin of link ``panda_grasptarget``)."""
-        arm = self._need_arm()
-        self.set_arm(q)
-        st = pybullet.getLinkState(arm, self._link_index[PANDA_TOOL_LINK], computeForwardKinematics=True,
-                                   physicsClientId=self._client)
-        return np.array(st[4], dtype=float)
-
-    # ------------------------------------------------------------------ navigation disc
     @staticmethod
     def _check_radius(radius: Any) -> float:
         try:
@@ -512,7 +243,7 @@ class PyBulletWorld:
             r = self.nav_robot_radius
         else:
             r = self._check_radius(radius)
-        p = _finite_vec(xy, 2, "disc position xy")
+        p = finite_vec(xy, 2, "disc position xy")
         tol = float(tolerance)
         if not math.isfinite(tol):
             raise SettingsError(f"tolerance must be finite, got {tolerance!r}")
@@ -531,13 +262,6 @@ class PyBulletWorld:
             if any(pt[8] < limit for pt in pts):
                 hits.append(oid)
         return hits
-
-
-def _pose_matrix(pos: Sequence[float], orn: Sequence[float]) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = np.array(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)
-    m[:3, 3] = pos
-    return m
 
 
 def _as_path(path: Any, dof: int, what: str) -> np.ndarray:
