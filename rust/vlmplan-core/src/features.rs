@@ -145,7 +145,8 @@ pub fn side_of(trail: &[f64], dim: usize, point: [f64; 2]) -> f64 {
         let b = [trail[(i + 1) * dim], trail[(i + 1) * dim + 1]];
         let d = [b[0] - a[0], b[1] - a[1]];
         let l2 = d[0] * d[0] + d[1] * d[1];
-        let t = if l2 > 0.0 { (((point[0] - a[0]) * d[0] + (point[1] - a[1]) * d[1]) / l2).clamp(0.0, 1.0) } else { 0.0 };
+        let t =
+            if l2 > 0.0 { (((point[0] - a[0]) * d[0] + (point[1] - a[1]) * d[1]) / l2).clamp(0.0, 1.0) } else { 0.0 };
         let c = [a[0] + t * d[0], a[1] + t * d[1]];
         let dist = (point[0] - c[0]).hypot(point[1] - c[1]);
         if dist < best.0 {

@@ -9,11 +9,20 @@ use crate::error::{PlanError, Result};
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum ShapeSpec {
-    Box { size: [f64; 3] },
-    Cylinder { radius: f64, height: f64 },
-    Sphere { radius: f64 },
+    Box {
+        size: [f64; 3],
+    },
+    Cylinder {
+        radius: f64,
+        height: f64,
+    },
+    Sphere {
+        radius: f64,
+    },
     /// Convex hull of these vertices (relative to the object's centre, before yaw).
-    ConvexMesh { vertices: Vec<[f64; 3]> },
+    ConvexMesh {
+        vertices: Vec<[f64; 3]>,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -32,9 +41,7 @@ pub struct ObjectSpec {
 impl ObjectSpec {
     /// Checks sizes and finiteness; the error names the object and the field.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, why: &str| {
-            Err(PlanError::InvalidScene(format!("object '{}': {field} {why}", self.id)))
-        };
+        let bad = |field: &str, why: &str| Err(PlanError::InvalidScene(format!("object '{}': {field} {why}", self.id)));
         if self.id.is_empty() {
             return Err(PlanError::InvalidScene("an object has an empty id".into()));
         }

@@ -25,27 +25,38 @@ fn wall(id: &str, x0: f64, y0: f64, x1: f64, y1: f64) -> ObjectSpec {
 }
 
 fn column(id: &str, x: f64, y: f64, r: f64) -> ObjectSpec {
-    ObjectSpec { id: id.into(), label: "column".into(), shape: ShapeSpec::Cylinder { radius: r, height: 2.0 }, center: [x, y, 1.0], yaw: 0.0, obstacle: true }
+    ObjectSpec {
+        id: id.into(),
+        label: "column".into(),
+        shape: ShapeSpec::Cylinder { radius: r, height: 2.0 },
+        center: [x, y, 1.0],
+        yaw: 0.0,
+        obstacle: true,
+    }
 }
 
 /// name, world, start, goal
 fn fixtures() -> Vec<(&'static str, NavWorld, [f64; 2], [f64; 2])> {
-    let open = NavWorld::new(&[], ([0.0, 0.0], [10.0, 8.0]), 0.25).unwrap();
+    let open = NavWorld::new(&[], ([0.0, 0.0], [10.0, 8.0]), 0.25).expect("open world");
     // Two rooms split by a wall at x = 5 with a 1 m doorway at y in [5, 6].
     let rooms = NavWorld::new(
         &[wall("wall_1", 4.9, 0.0, 5.1, 5.0), wall("wall_2", 4.9, 6.0, 5.1, 8.0), column("column", 2.5, 4.0, 0.4)],
         ([0.0, 0.0], [10.0, 8.0]),
         0.25,
     )
-    .unwrap();
+    .expect("two-room world");
     let mut posts = Vec::new();
     for i in 0..4 {
         for j in 0..3 {
             posts.push(column(&format!("post_{i}_{j}"), 2.0 + 2.0 * i as f64, 2.0 + 2.0 * j as f64, 0.3));
         }
     }
-    let forest = NavWorld::new(&posts, ([0.0, 0.0], [10.0, 8.0]), 0.25).unwrap();
-    vec![("open", open, [1.0, 4.0], [9.0, 4.0]), ("rooms", rooms, [1.0, 1.0], [9.0, 1.0]), ("forest", forest, [0.5, 0.5], [9.5, 7.5])]
+    let forest = NavWorld::new(&posts, ([0.0, 0.0], [10.0, 8.0]), 0.25).expect("forest world");
+    vec![
+        ("open", open, [1.0, 4.0], [9.0, 4.0]),
+        ("rooms", rooms, [1.0, 1.0], [9.0, 1.0]),
+        ("forest", forest, [0.5, 0.5], [9.5, 7.5]),
+    ]
 }
 
 fn recheck(world: &NavWorld, p: &[f64], start: [f64; 2], goal: [f64; 2]) {
@@ -63,7 +74,14 @@ fn every_planner_on_every_map_gives_collision_free_paths() {
             let b = birrt::plan(&world, &start, &goal, &BiRrtSettings::default(), seed, Stop::never());
             assert_eq!(b.status, PlanStatus::Solved, "birrt on {name}");
             recheck(&world, &b.path, start, goal);
-            let raw = birrt::plan(&world, &start, &goal, &BiRrtSettings { smooth: false, ..Default::default() }, seed, Stop::never());
+            let raw = birrt::plan(
+                &world,
+                &start,
+                &goal,
+                &BiRrtSettings { smooth: false, ..Default::default() },
+                seed,
+                Stop::never(),
+            );
             assert!(path::length(&raw.path, 2) >= b.cost - 1e-9, "smoothing never lengthens");
             recheck(&world, &raw.path, start, goal);
             for cost in PrmCost::ALL {
@@ -115,9 +133,9 @@ fn batch_is_deterministic_across_thread_counts() {
     for c in PrmCost::ALL {
         specs.push(RunSpec::Prm(PrmSettings::default(), c));
     }
-    let one = run_batch(&world, &start, &goal, &specs, 42, Some(1), None, None).unwrap();
-    let two = run_batch(&world, &start, &goal, &specs, 42, Some(2), None, None).unwrap();
-    let other = run_batch(&world, &start, &goal, &specs, 43, Some(2), None, None).unwrap();
+    let one = run_batch(&world, &start, &goal, &specs, 42, Some(1), None, None).expect("batch");
+    let two = run_batch(&world, &start, &goal, &specs, 42, Some(2), None, None).expect("batch");
+    let other = run_batch(&world, &start, &goal, &specs, 43, Some(2), None, None).expect("batch");
     assert_eq!(one.len(), specs.len());
     for (a, b) in one.iter().zip(&two) {
         assert_eq!(a.outcome.path, b.outcome.path);
@@ -130,16 +148,31 @@ fn batch_is_deterministic_across_thread_counts() {
 #[test]
 fn unreachable_goal_fails_within_the_time_limit() {
     // The goal room is closed by a full wall.
-    let world = NavWorld::new(&[wall("wall", 4.9, 0.0, 5.1, 8.0)], ([0.0, 0.0], [10.0, 8.0]), 0.25).unwrap();
+    let world =
+        NavWorld::new(&[wall("wall", 4.9, 0.0, 5.1, 8.0)], ([0.0, 0.0], [10.0, 8.0]), 0.25).expect("walled world");
     let specs = vec![
         RunSpec::BiRrt(BiRrtSettings { max_iterations: usize::MAX, time_limit: None, ..Default::default() }),
-        RunSpec::Prm(PrmSettings { max_samples: usize::MAX, time_limit: None, ..Default::default() }, PrmCost::Shortest),
+        RunSpec::Prm(
+            PrmSettings { max_samples: usize::MAX, time_limit: None, ..Default::default() },
+            PrmCost::Shortest,
+        ),
     ];
     let t = std::time::Instant::now();
-    let r = run_batch(&world, &[1.0, 4.0], &[9.0, 4.0], &specs, 0, Some(2), Some(Duration::from_millis(300)), None).unwrap();
+    let r = run_batch(&world, &[1.0, 4.0], &[9.0, 4.0], &specs, 0, Some(2), Some(Duration::from_millis(300)), None)
+        .expect("batch");
     assert!(t.elapsed() < Duration::from_secs(2), "took {:?}", t.elapsed());
     assert!(r.iter().all(|x| x.outcome.status == PlanStatus::Timeout && x.outcome.path.is_empty()));
     // With the default limits it ends by its iteration/sample limits.
-    let d = run_batch(&world, &[1.0, 4.0], &[9.0, 4.0], &[RunSpec::BiRrt(BiRrtSettings::default()), RunSpec::Prm(PrmSettings::default(), PrmCost::Circular)], 0, Some(1), None, None).unwrap();
+    let d = run_batch(
+        &world,
+        &[1.0, 4.0],
+        &[9.0, 4.0],
+        &[RunSpec::BiRrt(BiRrtSettings::default()), RunSpec::Prm(PrmSettings::default(), PrmCost::Circular)],
+        0,
+        Some(1),
+        None,
+        None,
+    )
+    .expect("batch");
     assert!(d.iter().all(|x| x.outcome.status == PlanStatus::LimitReached));
 }

@@ -37,14 +37,12 @@ fn to_pyerr(e: PlanError) -> PyErr {
         PlanError::Cancelled => return PyKeyboardInterrupt::new_err("planning was interrupted"),
     };
     let message = e.to_string();
-    Python::attach(|py| {
-        match py.import("vlmplan.errors").and_then(|m| m.getattr(class)) {
-            Ok(cls) => match cls.call1((message.clone(),)) {
-                Ok(instance) => PyErr::from_value(instance),
-                Err(err) => err,
-            },
-            Err(_) => PyValueError::new_err(message),
-        }
+    Python::attach(|py| match py.import("vlmplan.errors").and_then(|m| m.getattr(class)) {
+        Ok(cls) => match cls.call1((message.clone(),)) {
+            Ok(instance) => PyErr::from_value(instance),
+            Err(err) => err,
+        },
+        Err(_) => PyValueError::new_err(message),
     })
 }
 
@@ -110,7 +108,9 @@ fn path_from_any(obj: &Bound<'_, PyAny>, dim: usize, what: &str) -> PyResult<Vec
         .map_err(|_| invalid_problem(format!("{what} must be an array of numbers, shape (m, {dim})")))?;
     let ndim: usize = array.getattr("ndim")?.extract()?;
     if ndim != 2 {
-        return Err(invalid_problem(format!("{what} must be a 2-D array of shape (m, {dim}), got {ndim} dimension(s)")));
+        return Err(invalid_problem(format!(
+            "{what} must be a 2-D array of shape (m, {dim}), got {ndim} dimension(s)"
+        )));
     }
     let array: PyReadonlyArray2<'_, f64> = array.extract()?;
     path_from_array(&array, dim, what)
@@ -129,7 +129,11 @@ fn invalid_problem(message: String) -> PyErr {
 fn path_from_array(array: &PyReadonlyArray2<'_, f64>, dim: usize, what: &str) -> PyResult<Vec<f64>> {
     let view = array.as_array();
     if view.ncols() != dim {
-        return Err(to_pyerr(PlanError::WrongDimension { what: format!("{what} (its columns)"), expected: dim, got: view.ncols() }));
+        return Err(to_pyerr(PlanError::WrongDimension {
+            what: format!("{what} (its columns)"),
+            expected: dim,
+            got: view.ncols(),
+        }));
     }
     if view.nrows() == 0 {
         return Err(invalid_problem(format!("{what} has no waypoints")));
@@ -207,7 +211,10 @@ fn trail_from_any(obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, usize)> {
     }
 }
 
-fn clearances_to_py<'py>(py: Python<'py>, items: Vec<vlmplan_core::features::ObjectClearance>) -> PyResult<Bound<'py, PyDict>> {
+fn clearances_to_py<'py>(
+    py: Python<'py>,
+    items: Vec<vlmplan_core::features::ObjectClearance>,
+) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
     for c in items {
         let d = PyDict::new(py);
@@ -301,7 +308,12 @@ impl PyNavWorld {
     }
     /// {object id: {"min", "mean", "over"}} for a base trail (m, 2) densified to `resolution` m.
     #[pyo3(signature = (trail, resolution=0.05))]
-    fn trail_clearances<'py>(&self, py: Python<'py>, trail: &Bound<'py, PyAny>, resolution: f64) -> PyResult<Bound<'py, PyDict>> {
+    fn trail_clearances<'py>(
+        &self,
+        py: Python<'py>,
+        trail: &Bound<'py, PyAny>,
+        resolution: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
         check_resolution(resolution)?;
         let flat = path_from_any(trail, 2, "trail")?;
         clearances_to_py(py, self.inner.trail_clearances(&flat, resolution))
@@ -366,7 +378,12 @@ impl PyArmWorld {
     #[getter]
     fn self_collision_pairs(&self) -> Vec<(String, String)> {
         let links = self.inner.model().collision_links();
-        self.inner.model().self_collision_pairs().iter().map(|&(i, j)| (links[i].name.clone(), links[j].name.clone())).collect()
+        self.inner
+            .model()
+            .self_collision_pairs()
+            .iter()
+            .map(|&(i, j)| (links[i].name.clone(), links[j].name.clone()))
+            .collect()
     }
     fn is_free(&self, q: Vec<f64>) -> PyResult<bool> {
         query_q(&*self.inner, &q, |q| self.inner.is_free(q))
@@ -392,7 +409,12 @@ impl PyArmWorld {
     }
     /// {object id: {"min", "mean", "over"}} for an end-effector trail (m, 3) densified to `resolution` m.
     #[pyo3(signature = (trail, resolution=0.01))]
-    fn trail_clearances<'py>(&self, py: Python<'py>, trail: &Bound<'py, PyAny>, resolution: f64) -> PyResult<Bound<'py, PyDict>> {
+    fn trail_clearances<'py>(
+        &self,
+        py: Python<'py>,
+        trail: &Bound<'py, PyAny>,
+        resolution: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
         check_resolution(resolution)?;
         let flat = path_from_any(trail, 3, "trail")?;
         clearances_to_py(py, self.inner.trail_clearances(&flat, resolution))
@@ -664,7 +686,9 @@ fn plan<'py>(
         vlmplan_core::batch::resolve_threads(Some(t)).map_err(to_pyerr)?;
     }
     let time_limit = match time_limit {
-        Some(t) if !(t.is_finite() && t > 0.0) => return Err(settings_error(format!("time_limit must be positive, got {t}"))),
+        Some(t) if !(t.is_finite() && t > 0.0) => {
+            return Err(settings_error(format!("time_limit must be positive, got {t}")))
+        }
         Some(t) => seconds(t),
         None => None,
     };

@@ -117,7 +117,14 @@ fn extend<V: Validator>(v: &V, tree: &mut Tree, target: &[f64], step: f64, scrat
 
 /// Plans from `start` to `goal` (both assumed valid). Deterministic for a given seed unless a
 /// time limit cuts the run short.
-pub fn plan<V: Validator>(v: &V, start: &[f64], goal: &[f64], settings: &BiRrtSettings, seed: u64, stop: Stop) -> PlanOutcome {
+pub fn plan<V: Validator>(
+    v: &V,
+    start: &[f64],
+    goal: &[f64],
+    settings: &BiRrtSettings,
+    seed: u64,
+    stop: Stop,
+) -> PlanOutcome {
     let started = Instant::now();
     let stop = stop.with_limit(settings.time_limit);
     let dim = v.dim();

@@ -41,7 +41,16 @@ impl KdTree {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn search(&self, lo: usize, hi: usize, depth: usize, q: &[f64], k: usize, exclude: Option<u32>, out: &mut Vec<(f64, u32)>) {
+    fn search(
+        &self,
+        lo: usize,
+        hi: usize,
+        depth: usize,
+        q: &[f64],
+        k: usize,
+        exclude: Option<u32>,
+        out: &mut Vec<(f64, u32)>,
+    ) {
         if hi - lo <= LEAF {
             for slot in lo..hi {
                 let idx = self.index[slot];
@@ -140,7 +149,8 @@ impl Grid2 {
         let cell = (area * GRID_POINTS_PER_CELL / n as f64).sqrt().max(1e-9);
         let nx = (((x1 - x0) / cell).floor() as usize + 1).min(4096);
         let ny = (((y1 - y0) / cell).floor() as usize + 1).min(4096);
-        let mut grid = Grid2 { points: points.to_vec(), origin: (x0, y0), cell, nx, ny, start: Vec::new(), items: Vec::new() };
+        let mut grid =
+            Grid2 { points: points.to_vec(), origin: (x0, y0), cell, nx, ny, start: Vec::new(), items: Vec::new() };
         let cells: Vec<usize> = points.chunks_exact(2).map(|p| grid.cell_of(p[0], p[1])).collect();
         let mut count = vec![0u32; nx * ny + 1];
         for &c in &cells {

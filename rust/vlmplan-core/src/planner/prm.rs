@@ -179,9 +179,9 @@ impl EdgeCost {
         let s = (along / self.length).clamp(0.0, 1.0);
         let t = self.offset(s);
         let mut d2 = 0.0;
-        for k in 0..p.len() {
+        for (k, &x) in p.iter().enumerate() {
             let c = self.start[k] + s * self.length * self.unit[k] + t * self.normal[k];
-            d2 += (p[k] - c) * (p[k] - c);
+            d2 += (x - c) * (x - c);
         }
         d2.sqrt()
     }
@@ -472,7 +472,10 @@ fn search<V: Validator>(
             let e = &mut map.edges[edge as usize];
             if e.state == EdgeState::Unknown && check_on_reach {
                 // Checked from the parent towards the node, the direction the path goes.
-                let ok = v.is_free_motion(&map.nodes[parent as usize * map.dim..][..map.dim], &map.nodes[u * map.dim..][..map.dim]);
+                let ok = v.is_free_motion(
+                    &map.nodes[parent as usize * map.dim..][..map.dim],
+                    &map.nodes[u * map.dim..][..map.dim],
+                );
                 let e = &mut map.edges[edge as usize];
                 e.state = if ok { EdgeState::Free } else { EdgeState::Blocked };
                 if !ok {
@@ -496,7 +499,9 @@ fn search<V: Validator>(
             }
             // Every edge costs at least its length: skip computing the cost of an edge that
             // cannot improve on the best entry queued for its node.
-            if g + dist2(&map.nodes[u * map.dim..][..map.dim], &map.nodes[w * map.dim..][..map.dim]).sqrt() >= buf.best[w] {
+            if g + dist2(&map.nodes[u * map.dim..][..map.dim], &map.nodes[w * map.dim..][..map.dim]).sqrt()
+                >= buf.best[w]
+            {
                 continue;
             }
             let nd = g + map.edge_cost(e, costs);
@@ -506,7 +511,13 @@ fn search<V: Validator>(
                 if state == EdgeState::Free || !check_on_reach {
                     buf.best[w] = nd;
                 }
-                buf.heap.push(QueueItem { f: nd + heuristic(map, w), g: nd, node: w as u32, parent: u as u32, edge: e as u32 });
+                buf.heap.push(QueueItem {
+                    f: nd + heuristic(map, w),
+                    g: nd,
+                    node: w as u32,
+                    parent: u as u32,
+                    edge: e as u32,
+                });
             }
         }
     }
@@ -617,7 +628,11 @@ pub fn plan<V: Validator>(
                     p = smooth::shortcut(v, p, settings.shortcut_iterations, &mut rng, stop, |a, b| {
                         costs.segment_cost(a, b)
                     });
-                    total = p.chunks_exact(dim).zip(p.chunks_exact(dim).skip(1)).map(|(a, b)| costs.segment_cost(a, b)).sum();
+                    total = p
+                        .chunks_exact(dim)
+                        .zip(p.chunks_exact(dim).skip(1))
+                        .map(|(a, b)| costs.segment_cost(a, b))
+                        .sum();
                 }
                 return PlanOutcome {
                     status: PlanStatus::Solved,

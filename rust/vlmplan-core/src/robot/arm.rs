@@ -177,9 +177,7 @@ fn robot_err(urdf: &Path, msg: impl std::fmt::Display) -> PlanError {
 /// The pose of a URDF `<origin>`.
 fn origin_pose(o: &Origin) -> Pose {
     let [roll, pitch, yaw] = o.rpy;
-    let rotation = Rotation::from_rotation_z(yaw)
-        * Rotation::from_rotation_y(pitch)
-        * Rotation::from_rotation_x(roll);
+    let rotation = Rotation::from_rotation_z(yaw) * Rotation::from_rotation_y(pitch) * Rotation::from_rotation_x(roll);
     Pose::from_parts(Vector::from_array(o.xyz), rotation)
 }
 
@@ -189,10 +187,7 @@ fn inradius(hull: &ConvexPolyhedron) -> f64 {
     let adj = hull.vertices_adj_to_face();
     hull.faces()
         .iter()
-        .map(|f| {
-            f.normal
-                .dot(hull.points()[adj[f.first_vertex_or_edge as usize] as usize])
-        })
+        .map(|f| f.normal.dot(hull.points()[adj[f.first_vertex_or_edge as usize] as usize]))
         .fold(f64::INFINITY, f64::min)
 }
 
@@ -208,9 +203,7 @@ fn sphere_points(radius: f64) -> Vec<Vector> {
             Vector::new(r * a.cos(), r * a.sin(), z)
         })
         .collect();
-    let d = ConvexPolyhedron::from_convex_hull(&unit)
-        .map(|h| inradius(&h))
-        .unwrap_or(0.0);
+    let d = ConvexPolyhedron::from_convex_hull(&unit).map(|h| inradius(&h)).unwrap_or(0.0);
     // A Fibonacci sphere of SPHERE_POINTS points always has an inradius close to 1; the
     // fallback only guards against a failed hull (it never happens with these points).
     let scale = if d > 0.5 { radius / d } else { 2.0 * radius };
@@ -228,10 +221,7 @@ fn geometry_points(urdf_path: &Path, link: &str, geometry: &Geometry) -> Result<
                 other => other,
             })?;
             let s = Vector::from_array(*scale);
-            Ok(vertices
-                .into_iter()
-                .map(|v| Vector::from_array(v) * s)
-                .collect())
+            Ok(vertices.into_iter().map(|v| Vector::from_array(v) * s).collect())
         }
         Geometry::Box { size } => {
             let h = Vector::from_array(*size) * 0.5;
@@ -264,11 +254,7 @@ fn resolve_joint_values(
     joints: &[urdf::Joint],
     direct: &[Option<JointValue>],
 ) -> Result<Vec<Option<JointValue>>> {
-    let by_name: HashMap<&str, usize> = joints
-        .iter()
-        .enumerate()
-        .map(|(i, j)| (j.name.as_str(), i))
-        .collect();
+    let by_name: HashMap<&str, usize> = joints.iter().enumerate().map(|(i, j)| (j.name.as_str(), i)).collect();
     let mut values: Vec<Option<JointValue>> = direct.to_vec();
     for start in 0..joints.len() {
         if values[start].is_some() || joints[start].joint_type == JointType::Fixed {
@@ -279,27 +265,15 @@ fn resolve_joint_values(
         let base = loop {
             let cur = chain[chain.len() - 1];
             let Some(mimic) = &joints[cur].mimic else {
-                return Err(robot_err(
-                    urdf_path,
-                    format!("joint {} has no value", joints[cur].name),
-                ));
+                return Err(robot_err(urdf_path, format!("joint {} has no value", joints[cur].name)));
             };
             let &master = by_name.get(mimic.joint.as_str()).ok_or_else(|| {
-                robot_err(
-                    urdf_path,
-                    format!(
-                        "joint {} mimics unknown joint {:?}",
-                        joints[cur].name, mimic.joint
-                    ),
-                )
+                robot_err(urdf_path, format!("joint {} mimics unknown joint {:?}", joints[cur].name, mimic.joint))
             })?;
             if joints[master].joint_type == JointType::Fixed {
                 return Err(robot_err(
                     urdf_path,
-                    format!(
-                        "joint {} mimics {}, which is a fixed joint",
-                        joints[cur].name, mimic.joint
-                    ),
+                    format!("joint {} mimics {}, which is a fixed joint", joints[cur].name, mimic.joint),
                 ));
             }
             if let Some(v) = values[master] {
@@ -308,20 +282,14 @@ fn resolve_joint_values(
             if chain.contains(&master) {
                 return Err(robot_err(
                     urdf_path,
-                    format!(
-                        "the mimic joints starting at {} form a cycle",
-                        joints[start].name
-                    ),
+                    format!("the mimic joints starting at {} form a cycle", joints[start].name),
                 ));
             }
             chain.push(master);
         };
         let mut v = base;
         for &j in chain.iter().rev() {
-            let m = joints[j]
-                .mimic
-                .as_ref()
-                .ok_or_else(|| robot_err(urdf_path, "internal: mimic chain"))?;
+            let m = joints[j].mimic.as_ref().ok_or_else(|| robot_err(urdf_path, "internal: mimic chain"))?;
             v = JointValue {
                 index: v.index,
                 scale: m.multiplier * v.scale,
@@ -350,28 +318,20 @@ impl Tree {
         let mut link_index: HashMap<&str, usize> = HashMap::new();
         for (i, l) in links.iter().enumerate() {
             if link_index.insert(l.name.as_str(), i).is_some() {
-                return Err(robot_err(
-                    path,
-                    format!("link name {} is used twice", l.name),
-                ));
+                return Err(robot_err(path, format!("link name {} is used twice", l.name)));
             }
         }
         let find_link = |name: &str, joint: &str| {
-            link_index.get(name).copied().ok_or_else(|| {
-                robot_err(
-                    path,
-                    format!("joint {joint} names link {name:?}, which is not defined"),
-                )
-            })
+            link_index
+                .get(name)
+                .copied()
+                .ok_or_else(|| robot_err(path, format!("joint {joint} names link {name:?}, which is not defined")))
         };
         let mut parent_joint: Vec<Option<usize>> = vec![None; links.len()];
         let mut child_joints: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
         let mut joint_links = Vec::with_capacity(joints.len());
         for (ji, j) in joints.iter().enumerate() {
-            let (p, c) = (
-                find_link(&j.parent, &j.name)?,
-                find_link(&j.child, &j.name)?,
-            );
+            let (p, c) = (find_link(&j.parent, &j.name)?, find_link(&j.child, &j.name)?);
             if let Some(other) = parent_joint[c] {
                 let msg = format!(
                     "link {} is the child of two joints ({} and {}); a URDF must be a tree",
@@ -383,9 +343,7 @@ impl Tree {
             child_joints[p].push(ji);
             joint_links.push((p, c));
         }
-        let roots: Vec<usize> = (0..links.len())
-            .filter(|&l| parent_joint[l].is_none())
-            .collect();
+        let roots: Vec<usize> = (0..links.len()).filter(|&l| parent_joint[l].is_none()).collect();
         let &[root] = roots.as_slice() else {
             let names: Vec<&str> = roots.iter().map(|&l| links[l].name.as_str()).collect();
             let msg = format!(
@@ -402,17 +360,9 @@ impl Tree {
             stack.extend(child_joints[l].iter().rev().map(|&j| joint_links[j].1));
         }
         if dfs.len() != links.len() {
-            return Err(robot_err(
-                path,
-                "the joints form a cycle; a URDF must be a tree",
-            ));
+            return Err(robot_err(path, "the joints form a cycle; a URDF must be a tree"));
         }
-        Ok(Tree {
-            root,
-            parent_joint,
-            joint_links,
-            dfs,
-        })
+        Ok(Tree { root, parent_joint, joint_links, dfs })
     }
 
     /// The joints from `link` up to the root.
@@ -436,13 +386,7 @@ struct JointPlan {
 }
 
 impl JointPlan {
-    fn new(
-        path: &Path,
-        model: &urdf::Urdf,
-        tree: &Tree,
-        tool: usize,
-        finger_opening: f64,
-    ) -> Result<JointPlan> {
+    fn new(path: &Path, model: &urdf::Urdf, tree: &Tree, tool: usize, finger_opening: f64) -> Result<JointPlan> {
         let joints = &model.joints;
         let tool_chain = tree.ancestor_joints(tool);
         let mut direct: Vec<Option<JointValue>> = vec![None; joints.len()];
@@ -456,25 +400,16 @@ impl JointPlan {
                 JointType::Fixed => continue,
                 JointType::Prismatic if !tool_chain.contains(&ji) => {
                     // A finger: held at the requested opening.
-                    direct[ji] = Some(JointValue {
-                        index: None,
-                        scale: 0.0,
-                        offset: finger_opening,
-                    });
+                    direct[ji] = Some(JointValue { index: None, scale: 0.0, offset: finger_opening });
                     continue;
                 }
                 JointType::Continuous => CONTINUOUS_LIMITS,
-                JointType::Revolute | JointType::Prismatic => {
-                    j.limit.map(|lim| (lim.lower, lim.upper)).ok_or_else(|| {
-                        robot_err(path, format!("joint {} has no <limit lower upper>", j.name))
-                    })?
-                }
+                JointType::Revolute | JointType::Prismatic => j
+                    .limit
+                    .map(|lim| (lim.lower, lim.upper))
+                    .ok_or_else(|| robot_err(path, format!("joint {} has no <limit lower upper>", j.name)))?,
             };
-            direct[ji] = Some(JointValue {
-                index: Some(names.len()),
-                scale: 1.0,
-                offset: 0.0,
-            });
+            direct[ji] = Some(JointValue { index: Some(names.len()), scale: 1.0, offset: 0.0 });
             names.push(j.name.clone());
             lower.push(lo);
             upper.push(hi);
@@ -482,15 +417,7 @@ impl JointPlan {
         let values = resolve_joint_values(path, joints, &direct)?;
         // Held joints (fingers and their mimics) must be within their limits.
         for (j, v) in joints.iter().zip(&values) {
-            let (
-                Some(JointValue {
-                    index: None,
-                    offset: held,
-                    ..
-                }),
-                Some(lim),
-            ) = (v, j.limit)
-            else {
+            let (Some(JointValue { index: None, offset: held, .. }), Some(lim)) = (v, j.limit) else {
                 continue;
             };
             let outside = *held < lim.lower - LIMIT_SLACK || *held > lim.upper + LIMIT_SLACK;
@@ -502,12 +429,7 @@ impl JointPlan {
                 )));
             }
         }
-        Ok(JointPlan {
-            names,
-            lower,
-            upper,
-            values,
-        })
+        Ok(JointPlan { names, lower, upper, values })
     }
 
     /// The joint placing the child link of joint `ji`.
@@ -515,17 +437,11 @@ impl JointPlan {
         let j = &model.joints[ji];
         let axis = Vector::from_array(j.axis);
         let motion = match (j.joint_type, self.values[ji]) {
-            (JointType::Revolute | JointType::Continuous, Some(value)) => {
-                Motion::Rotate { axis, value }
-            }
+            (JointType::Revolute | JointType::Continuous, Some(value)) => Motion::Rotate { axis, value },
             (JointType::Prismatic, Some(value)) => Motion::Translate { axis, value },
             _ => Motion::Fixed,
         };
-        LinkJoint {
-            parent: tree.joint_links[ji].0,
-            origin: origin_pose(&j.origin),
-            motion,
-        }
+        LinkJoint { parent: tree.joint_links[ji].0, origin: origin_pose(&j.origin), motion }
     }
 
     /// Whether joint `ji` depends on the planned joints.
@@ -579,24 +495,14 @@ impl ArmModel {
         }
         let model = urdf::read_urdf(path)?;
         let tree = Tree::new(path, &model)?;
-        let tool = model
-            .links
-            .iter()
-            .position(|l| l.name == tool_link)
-            .ok_or_else(|| {
-                let names: Vec<&str> = model.links.iter().map(|l| l.name.as_str()).collect();
-                let msg = format!(
-                    "tool link {tool_link:?} is not in the URDF; its links are {}",
-                    names.join(", ")
-                );
-                robot_err(path, msg)
-            })?;
+        let tool = model.links.iter().position(|l| l.name == tool_link).ok_or_else(|| {
+            let names: Vec<&str> = model.links.iter().map(|l| l.name.as_str()).collect();
+            let msg = format!("tool link {tool_link:?} is not in the URDF; its links are {}", names.join(", "));
+            robot_err(path, msg)
+        })?;
         let plan = JointPlan::new(path, &model, &tree, tool, finger_opening)?;
-        let link_joints: Vec<Option<LinkJoint>> = tree
-            .parent_joint
-            .iter()
-            .map(|j| j.map(|j| plan.link_joint(&model, &tree, j)))
-            .collect();
+        let link_joints: Vec<Option<LinkJoint>> =
+            tree.parent_joint.iter().map(|j| j.map(|j| plan.link_joint(&model, &tree, j))).collect();
 
         // Collision links (depth-first order) and their hulls in the link frame.
         let mut collision_of_link: Vec<Option<usize>> = vec![None; model.links.len()];
@@ -607,10 +513,7 @@ impl ArmModel {
                 collision_of_link[l] = Some(collision_links.len());
                 collision_link_ids.push(l);
                 let name = model.links[l].name.clone();
-                collision_links.push(CollisionLink {
-                    name,
-                    shape: SharedShape::new(hull),
-                });
+                collision_links.push(CollisionLink { name, shape: SharedShape::new(hull) });
             }
         }
         if collision_links.is_empty() {
@@ -648,8 +551,7 @@ impl ArmModel {
         let mut self_collision_pairs = Vec::new();
         for i in 0..collision_links.len() {
             for j in i + 1..collision_links.len() {
-                let adjacent =
-                    collision_segments[j].from == Some(i) || collision_segments[i].from == Some(j);
+                let adjacent = collision_segments[j].from == Some(i) || collision_segments[i].from == Some(j);
                 let rigid = moving_sets[i] == moving_sets[j];
                 if !adjacent && !rigid {
                     self_collision_pairs.push((i, j));
@@ -659,11 +561,7 @@ impl ArmModel {
 
         Ok(ArmModel {
             link_names: model.links.iter().map(|l| l.name.clone()).collect(),
-            fk_order: tree
-                .dfs
-                .iter()
-                .map(|&l| (l, link_joints[l].clone()))
-                .collect(),
+            fk_order: tree.dfs.iter().map(|&l| (l, link_joints[l].clone())).collect(),
             joint_names: plan.names,
             lower: plan.lower,
             upper: plan.upper,
@@ -719,21 +617,13 @@ impl ArmModel {
     /// Evaluates a segment starting from `start`.
     #[inline]
     fn eval_segment(&self, start: Pose, steps: &Range<usize>, q: &[f64]) -> Pose {
-        self.steps[steps.clone()]
-            .iter()
-            .fold(start, |f, s| s.motion.apply(f * s.pre, q))
+        self.steps[steps.clone()].iter().fold(start, |f, s| s.motion.apply(f * s.pre, q))
     }
 
     /// World pose of every collision shape for the arm's base at `base` and joints `q`
     /// (`q.len() == dof()`), written into `out` (cleared first; one entry per collision link).
     pub fn collision_poses(&self, base: &Pose, q: &[f64], out: &mut Vec<Pose>) {
-        assert_eq!(
-            q.len(),
-            self.dof(),
-            "collision_poses: q has {} values for a {}-dof arm",
-            q.len(),
-            self.dof()
-        );
+        assert_eq!(q.len(), self.dof(), "collision_poses: q has {} values for a {}-dof arm", q.len(), self.dof());
         out.clear();
         for seg in &self.collision_segments {
             let start = match seg.from {
@@ -746,13 +636,7 @@ impl ArmModel {
     }
     /// World frame of every URDF link (name, pose), in URDF order.
     pub fn link_frames(&self, base: &Pose, q: &[f64]) -> Vec<(String, Pose)> {
-        assert_eq!(
-            q.len(),
-            self.dof(),
-            "link_frames: q has {} values for a {}-dof arm",
-            q.len(),
-            self.dof()
-        );
+        assert_eq!(q.len(), self.dof(), "link_frames: q has {} values for a {}-dof arm", q.len(), self.dof());
         let mut frames = vec![*base; self.link_names.len()];
         for (l, joint) in &self.fk_order {
             if let Some(j) = joint {
@@ -763,16 +647,8 @@ impl ArmModel {
     }
     /// World position of the tool point.
     pub fn end_effector(&self, base: &Pose, q: &[f64]) -> [f64; 3] {
-        assert_eq!(
-            q.len(),
-            self.dof(),
-            "end_effector: q has {} values for a {}-dof arm",
-            q.len(),
-            self.dof()
-        );
-        self.eval_segment(*base, &self.tool_segment.steps, q)
-            .translation
-            .to_array()
+        assert_eq!(q.len(), self.dof(), "end_effector: q has {} values for a {}-dof arm", q.len(), self.dof());
+        self.eval_segment(*base, &self.tool_segment.steps, q).translation.to_array()
     }
     /// How far the points of collision link `j` can move relative to collision link `i` when the
     /// joints change: `(joint index, metres per radian)` for every planned joint that moves `j`
@@ -913,25 +789,16 @@ fn build_segment(
     for j in path.into_iter().rev() {
         pre *= j.origin;
         if j.motion.is_variable() {
-            steps.push(Step {
-                pre,
-                motion: j.motion,
-            });
+            steps.push(Step { pre, motion: j.motion });
             pre = Pose::IDENTITY;
         } else {
             pre = j.motion.apply(pre, &[]);
         }
     }
     if pre != Pose::IDENTITY {
-        steps.push(Step {
-            pre,
-            motion: Motion::Fixed,
-        });
+        steps.push(Step { pre, motion: Motion::Fixed });
     }
-    Segment {
-        from,
-        steps: start..steps.len(),
-    }
+    Segment { from, steps: start..steps.len() }
 }
 
 #[cfg(test)]
@@ -954,9 +821,7 @@ mod tests {
     const PANDA_NEUTRAL: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
     /// Joint limits copied from panda.urdf (-3.1416 is the URDF value, not `PI`).
     #[allow(clippy::approx_constant)]
-    const PANDA_LOWER: [f64; 7] = [
-        -2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671,
-    ];
+    const PANDA_LOWER: [f64; 7] = [-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671];
     const PANDA_UPPER: [f64; 7] = [2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671];
 
     /// The pybullet_data directory: $PYBULLET_DATA, else asked from `python3`.
@@ -986,10 +851,7 @@ mod tests {
     }
 
     fn pose_from(p: [f64; 3], q: [f64; 4]) -> Pose {
-        Pose::from_parts(
-            Vector::from_array(p),
-            Rotation::from_xyzw(q[0], q[1], q[2], q[3]),
-        )
+        Pose::from_parts(Vector::from_array(p), Rotation::from_xyzw(q[0], q[1], q[2], q[3]))
     }
 
     fn neutral_base() -> Pose {
@@ -1005,19 +867,11 @@ mod tests {
     /// Parses the fixture: (base pose, cases).
     fn fk_fixture() -> (Pose, Vec<FkCase>) {
         let nums = |w: &[&str]| -> Vec<f64> {
-            w.iter()
-                .map(|x| {
-                    x.parse::<f64>()
-                        .unwrap_or_else(|_| panic!("fixture: bad number {x:?}"))
-                })
-                .collect()
+            w.iter().map(|x| x.parse::<f64>().unwrap_or_else(|_| panic!("fixture: bad number {x:?}"))).collect()
         };
         let mut base = None;
         let mut cases: Vec<FkCase> = Vec::new();
-        for line in FK_FIXTURE
-            .lines()
-            .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
-        {
+        for line in FK_FIXTURE.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
             let w: Vec<&str> = line.split_whitespace().collect();
             match w[0] {
                 "base" => {
@@ -1026,21 +880,12 @@ mod tests {
                 }
                 "config" => {
                     let v = nums(&w[2..]);
-                    cases.push(FkCase {
-                        q: v[..7].to_vec(),
-                        finger: v[7],
-                        links: Vec::new(),
-                    });
+                    cases.push(FkCase { q: v[..7].to_vec(), finger: v[7], links: Vec::new() });
                 }
                 "link" => {
                     let v = nums(&w[3..10]);
-                    let case = cases
-                        .last_mut()
-                        .expect("fixture: link line before config line");
-                    case.links.push((
-                        w[2].to_string(),
-                        pose_from([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]]),
-                    ));
+                    let case = cases.last_mut().expect("fixture: link line before config line");
+                    case.links.push((w[2].to_string(), pose_from([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])));
                 }
                 other => panic!("fixture: unknown line kind {other:?}"),
             }
@@ -1051,17 +896,11 @@ mod tests {
     /// Asserts `got` is within tolerance of `want`; returns the (position, orientation) errors.
     fn assert_pose_close(got: &Pose, want: &Pose, what: &str) -> (f64, f64) {
         let dp = (got.translation - want.translation).length();
-        assert!(
-            dp <= POSITION_TOL,
-            "{what}: position off by {dp:e} m: got {got:?}, PyBullet {want:?}"
-        );
+        assert!(dp <= POSITION_TOL, "{what}: position off by {dp:e} m: got {got:?}, PyBullet {want:?}");
         let (a, b) = (got.rotation, want.rotation);
         let b = if a.dot(b) < 0.0 { -b } else { b };
         let dq = (a - b).length();
-        assert!(
-            dq <= ORIENTATION_TOL,
-            "{what}: orientation off by {dq:e}: got {a:?}, PyBullet {b:?}"
-        );
+        assert!(dq <= ORIENTATION_TOL, "{what}: orientation off by {dq:e}: got {a:?}, PyBullet {b:?}");
         (dp, dq)
     }
 
@@ -1092,26 +931,12 @@ mod tests {
             arm.collision_poses(&base, &case.q, &mut poses);
             assert_eq!(poses.len(), arm.collision_links().len());
             for (link, pose) in arm.collision_links().iter().zip(&poses) {
-                let (_, frame) = frames
-                    .iter()
-                    .find(|(n, _)| *n == link.name)
-                    .expect("collision link frame");
-                assert!(
-                    (pose.translation - frame.translation).length() < 1e-12,
-                    "{}",
-                    link.name
-                );
-                assert!(
-                    pose.rotation.abs_diff_eq(frame.rotation, 1e-12),
-                    "{}",
-                    link.name
-                );
+                let (_, frame) = frames.iter().find(|(n, _)| *n == link.name).expect("collision link frame");
+                assert!((pose.translation - frame.translation).length() < 1e-12, "{}", link.name);
+                assert!(pose.rotation.abs_diff_eq(frame.rotation, 1e-12), "{}", link.name);
             }
         }
-        eprintln!(
-            "largest difference to PyBullet: {:e} m, {:e} (quaternion)",
-            worst.0, worst.1
-        );
+        eprintln!("largest difference to PyBullet: {:e} m, {:e} (quaternion)", worst.0, worst.1);
         Ok(())
     }
 
@@ -1123,18 +948,11 @@ mod tests {
         assert_eq!(arm.joint_names(), names.as_slice());
         assert_eq!(arm.lower(), PANDA_LOWER.as_slice());
         assert_eq!(arm.upper(), PANDA_UPPER.as_slice());
-        let collision: Vec<&str> = arm
-            .collision_links()
-            .iter()
-            .map(|c| c.name.as_str())
-            .collect();
+        let collision: Vec<&str> = arm.collision_links().iter().map(|c| c.name.as_str()).collect();
         let mut expected: Vec<String> = (0..=7).map(|i| format!("panda_link{i}")).collect();
         expected.extend(["panda_hand", "panda_leftfinger", "panda_rightfinger"].map(String::from));
         assert_eq!(collision, expected);
-        assert_eq!(
-            arm.collision_links()[arm.base_collision_link()].name,
-            "panda_link0"
-        );
+        assert_eq!(arm.collision_links()[arm.base_collision_link()].name, "panda_link0");
         assert_eq!(arm.link_names().len(), 13);
         Ok(())
     }
@@ -1145,22 +963,11 @@ mod tests {
         let arm = ArmModel::panda(&path, 0.0)?;
         let model = urdf::read_urdf(&path)?;
         for cl in arm.collision_links() {
-            let hull = cl
-                .shape
-                .as_convex_polyhedron()
-                .expect("collision shapes are convex polyhedra");
+            let hull = cl.shape.as_convex_polyhedron().expect("collision shapes are convex polyhedra");
             let n = hull.points().len();
-            eprintln!(
-                "{}: {n} hull vertices, {} faces",
-                cl.name,
-                hull.faces().len()
-            );
+            eprintln!("{}: {n} hull vertices, {} faces", cl.name, hull.faces().len());
             assert!(n >= 4, "{}: hull has {n} vertices", cl.name);
-            let link = model
-                .links
-                .iter()
-                .find(|l| l.name == cl.name)
-                .expect("link in URDF");
+            let link = model.links.iter().find(|l| l.name == cl.name).expect("link in URDF");
             let adj = hull.vertices_adj_to_face();
             for c in &link.collisions {
                 let pose = origin_pose(&c.origin);
@@ -1169,11 +976,7 @@ mod tests {
                     for f in hull.faces() {
                         let v0 = hull.points()[adj[f.first_vertex_or_edge as usize] as usize];
                         let out = f.normal.dot(p - v0);
-                        assert!(
-                            out <= 1e-9,
-                            "{}: mesh vertex {p:?} is {out:e} m outside its hull",
-                            cl.name
-                        );
+                        assert!(out <= 1e-9, "{}: mesh vertex {p:?} is {out:e} m outside its hull", cl.name);
                     }
                 }
             }
@@ -1198,10 +1001,7 @@ mod tests {
         let result = ArmModel::panda(&copy, 0.0);
         match result {
             Err(PlanError::InvalidRobot(m)) => {
-                assert!(
-                    m.contains("meshes/collision/link0.obj") && m.contains("panda_link0"),
-                    "{m}"
-                )
+                assert!(m.contains("meshes/collision/link0.obj") && m.contains("panda_link0"), "{m}")
             }
             Err(e) => panic!("wrong error {e}"),
             Ok(_) => panic!("loaded without meshes"),
@@ -1218,10 +1018,7 @@ mod tests {
 
     fn pair_names(arm: &ArmModel) -> Vec<(String, String)> {
         let n = |i: usize| arm.collision_links()[i].name.clone();
-        arm.self_collision_pairs()
-            .iter()
-            .map(|&(i, j)| (n(i), n(j)))
-            .collect()
+        arm.self_collision_pairs().iter().map(|&(i, j)| (n(i), n(j))).collect()
     }
 
     #[test]
@@ -1230,16 +1027,9 @@ mod tests {
         assert_eq!(preset.self_collision_pairs().len(), 55 - 13 - PANDA_NEVER_COLLIDING.len());
         let mut arm = ArmModel::from_urdf(&panda_urdf(), "panda_grasptarget", 0.0)?;
         let pairs = pair_names(&arm);
-        let has = |a: &str, b: &str| {
-            pairs
-                .iter()
-                .any(|(x, y)| (x == a && y == b) || (x == b && y == a))
-        };
+        let has = |a: &str, b: &str| pairs.iter().any(|(x, y)| (x == a && y == b) || (x == b && y == a));
         for i in 0..7 {
-            assert!(!has(
-                &format!("panda_link{i}"),
-                &format!("panda_link{}", i + 1)
-            ));
+            assert!(!has(&format!("panda_link{i}"), &format!("panda_link{}", i + 1)));
         }
         for (a, b) in [
             ("panda_link7", "panda_hand"),
@@ -1258,9 +1048,7 @@ mod tests {
         }
         arm.disable_self_collision_pairs(&[("panda_hand", "panda_link5")])?;
         assert_eq!(arm.self_collision_pairs().len(), 55 - 14);
-        assert!(arm
-            .disable_self_collision_pairs(&[("panda_link5", "no_such_link")])
-            .is_err());
+        assert!(arm.disable_self_collision_pairs(&[("panda_link5", "no_such_link")]).is_err());
         Ok(())
     }
 
@@ -1272,14 +1060,9 @@ mod tests {
             .iter()
             .copied()
             .filter(|&(i, j)| {
-                intersection_test(
-                    &poses[i],
-                    links[i].shape.as_ref(),
-                    &poses[j],
-                    links[j].shape.as_ref(),
-                )
-                .map(|r| r.intersecting)
-                .unwrap_or(true)
+                intersection_test(&poses[i], links[i].shape.as_ref(), &poses[j], links[j].shape.as_ref())
+                    .map(|r| r.intersecting)
+                    .unwrap_or(true)
             })
             .collect()
     }
@@ -1316,16 +1099,20 @@ mod tests {
                     let q: Vec<f64> = (0..7).map(|k| rng.range(arm.lower()[k], arm.upper()[k])).collect();
                     // Small and large joint changes, within the limits.
                     let step = if trial % 2 == 0 { 0.05 } else { 2.0 };
-                    let q2: Vec<f64> = (0..7)
-                        .map(|k| (q[k] + rng.range(-step, step)).clamp(arm.lower()[k], arm.upper()[k]))
-                        .collect();
+                    let q2: Vec<f64> =
+                        (0..7).map(|k| (q[k] + rng.range(-step, step)).clamp(arm.lower()[k], arm.upper()[k])).collect();
                     arm.collision_poses(&Pose::IDENTITY, &q, &mut poses);
                     arm.collision_poses(&Pose::IDENTITY, &q2, &mut moved);
                     let (rel, rel2) = (poses[i].inverse() * poses[j], moved[i].inverse() * moved[j]);
                     let bound: f64 = reach.iter().map(|&(k, r)| r * (q2[k] - q[k]).abs()).sum();
                     for v in hull.points() {
                         let d = (rel.transform_point(*v) - rel2.transform_point(*v)).length();
-                        assert!(d <= bound + 1e-9, "{} in {}'s frame moved {d} m > bound {bound} m", links[j].name, links[i].name);
+                        assert!(
+                            d <= bound + 1e-9,
+                            "{} in {}'s frame moved {d} m > bound {bound} m",
+                            links[j].name,
+                            links[i].name
+                        );
                     }
                 }
             }
@@ -1343,21 +1130,14 @@ mod tests {
             hits.iter().map(|&(i, j)| (n(i), n(j))).collect()
         };
         let hits = colliding_pairs(&arm, &PANDA_NEUTRAL, &mut poses);
-        assert!(
-            hits.is_empty(),
-            "the neutral configuration self-collides: {:?}",
-            names(&hits)
-        );
+        assert!(hits.is_empty(), "the neutral configuration self-collides: {:?}", names(&hits));
         // At q = 0 the wrist is folded onto link5 and link5's hull (which fills its concave side)
         // overlaps link7 and the hand; PyBullet's hulls overlap there too (by 0.8 and 4.3 cm).
         let hits = names(&colliding_pairs(&arm, &[0.0; 7], &mut poses));
-        let expected: Vec<(String, String)> = [
-            ("panda_link5", "panda_link7"),
-            ("panda_link5", "panda_hand"),
-        ]
-        .iter()
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect();
+        let expected: Vec<(String, String)> = [("panda_link5", "panda_link7"), ("panda_link5", "panda_hand")]
+            .iter()
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+            .collect();
         assert_eq!(hits, expected);
         Ok(())
     }
@@ -1367,8 +1147,7 @@ mod tests {
 
     impl TempDir {
         fn new(tag: &str) -> TempDir {
-            let dir =
-                std::env::temp_dir().join(format!("vlmplan-arm-{tag}-{}", std::process::id()));
+            let dir = std::env::temp_dir().join(format!("vlmplan-arm-{tag}-{}", std::process::id()));
             std::fs::create_dir_all(&dir).expect("create temp dir");
             TempDir(dir)
         }
@@ -1407,56 +1186,32 @@ mod tests {
         let path = dir.0.join("toy.urdf");
         std::fs::write(&path, TOY_URDF).expect("write toy URDF");
         let arm = ArmModel::from_urdf(&path, "tip", 0.0)?;
-        assert_eq!(
-            arm.joint_names(),
-            ["spin".to_string(), "slide".to_string()].as_slice()
-        );
+        assert_eq!(arm.joint_names(), ["spin".to_string(), "slide".to_string()].as_slice());
         assert_eq!(arm.lower(), [-PI, -0.1].as_slice());
         assert_eq!(arm.upper(), [PI, 0.2].as_slice());
         let q = [0.5 * PI, 0.1];
         let ee = arm.end_effector(&Pose::IDENTITY, &q);
         let want = [0.0, 0.1, 0.65];
         for k in 0..3 {
-            assert!(
-                (ee[k] - want[k]).abs() < 1e-12,
-                "end effector {ee:?}, want {want:?}"
-            );
+            assert!((ee[k] - want[k]).abs() < 1e-12, "end effector {ee:?}, want {want:?}");
         }
         let frames = arm.link_frames(&Pose::IDENTITY, &q);
-        let (_, follower) = frames
-            .iter()
-            .find(|(n, _)| n == "follower")
-            .expect("follower frame");
+        let (_, follower) = frames.iter().find(|(n, _)| n == "follower").expect("follower frame");
         let want = Rotation::from_rotation_z(q[0] + 2.0 * q[0] + 0.1);
-        assert!(
-            follower.rotation.abs_diff_eq(want, 1e-12)
-                || follower.rotation.abs_diff_eq(-want, 1e-12)
-        );
+        assert!(follower.rotation.abs_diff_eq(want, 1e-12) || follower.rotation.abs_diff_eq(-want, 1e-12));
         assert!((follower.translation - Vector::new(-0.1, 0.1, 0.55)).length() < 1e-12);
         // Collision links, base link and pairs (adjacent pairs excluded).
-        let names: Vec<&str> = arm
-            .collision_links()
-            .iter()
-            .map(|c| c.name.as_str())
-            .collect();
+        let names: Vec<&str> = arm.collision_links().iter().map(|c| c.name.as_str()).collect();
         assert_eq!(names, ["base", "l1", "l2", "follower"]);
         assert_eq!(arm.base_collision_link(), 0);
-        assert_eq!(
-            arm.self_collision_pairs(),
-            [(0, 2), (0, 3), (1, 3)].as_slice()
-        );
+        assert_eq!(arm.self_collision_pairs(), [(0, 2), (0, 3), (1, 3)].as_slice());
         // The primitive hulls contain their primitives.
         let inside = |link: usize, p: Vector| {
-            let hull = arm.collision_links()[link]
-                .shape
-                .as_convex_polyhedron()
-                .expect("hull");
+            let hull = arm.collision_links()[link].shape.as_convex_polyhedron().expect("hull");
             let adj = hull.vertices_adj_to_face();
-            hull.faces().iter().all(|f| {
-                f.normal
-                    .dot(p - hull.points()[adj[f.first_vertex_or_edge as usize] as usize])
-                    <= 1e-12
-            })
+            hull.faces()
+                .iter()
+                .all(|f| f.normal.dot(p - hull.points()[adj[f.first_vertex_or_edge as usize] as usize]) <= 1e-12)
         };
         let mut rng = Rng::new(3);
         for _ in 0..500 {
@@ -1464,17 +1219,11 @@ mod tests {
             assert!(inside(2, d * 0.05), "sphere point {d:?} outside its hull");
             let a = rng.range(0.0, 2.0 * PI);
             let z = rng.range(0.0, 0.5);
-            assert!(
-                inside(1, Vector::new(0.05 * a.cos(), 0.05 * a.sin(), z)),
-                "cylinder point outside"
-            );
+            assert!(inside(1, Vector::new(0.05 * a.cos(), 0.05 * a.sin(), z)), "cylinder point outside");
         }
         // The box of l2 was placed by its origin (rotated corner).
         let r = Rotation::from_rotation_z(0.3);
-        assert!(inside(
-            2,
-            Vector::new(0.1, 0.0, 0.0) + r * Vector::new(0.05, 0.05, 0.05)
-        ));
+        assert!(inside(2, Vector::new(0.1, 0.0, 0.0) + r * Vector::new(0.05, 0.05, 0.05)));
         Ok(())
     }
 
@@ -1498,20 +1247,13 @@ mod tests {
             let hits = colliding_pairs(&arm, &q, &mut poses);
             free += usize::from(hits.is_empty());
             for h in hits {
-                let k = arm
-                    .self_collision_pairs()
-                    .iter()
-                    .position(|&p| p == h)
-                    .expect("pair");
+                let k = arm.self_collision_pairs().iter().position(|&p| p == h).expect("pair");
                 counts[k] += 1;
             }
         }
         eprintln!("{free} of {SAMPLES} samples self-collision free");
         for ((a, b), c) in pair_names(&arm).iter().zip(&counts) {
-            eprintln!(
-                "{a:>18} {b:<18} {:6.2}%",
-                100.0 * *c as f64 / SAMPLES as f64
-            );
+            eprintln!("{a:>18} {b:<18} {:6.2}%", 100.0 * *c as f64 / SAMPLES as f64);
         }
         Ok(())
     }

@@ -110,19 +110,14 @@ fn invalid(msg: String) -> PlanError {
 
 /// Reads and parses a URDF file.
 pub fn read_urdf(path: &Path) -> Result<Urdf> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        invalid(format!(
-            "cannot read URDF file {}: {e}; check the path",
-            path.display()
-        ))
-    })?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| invalid(format!("cannot read URDF file {}: {e}; check the path", path.display())))?;
     parse_urdf(&text, &path.display().to_string())
 }
 
 /// Parses URDF text; `source` names the file in error messages.
 pub fn parse_urdf(text: &str, source: &str) -> Result<Urdf> {
-    let doc = roxmltree::Document::parse(text)
-        .map_err(|e| invalid(format!("URDF {source} is not valid XML: {e}")))?;
+    let doc = roxmltree::Document::parse(text).map_err(|e| invalid(format!("URDF {source} is not valid XML: {e}")))?;
     let root = doc.root_element();
     if root.tag_name().name() != "robot" {
         return Err(invalid(format!(
@@ -144,11 +139,7 @@ pub fn parse_urdf(text: &str, source: &str) -> Result<Urdf> {
     if links.is_empty() {
         return Err(invalid(format!("URDF {source} has no <link> elements")));
     }
-    Ok(Urdf {
-        name,
-        links,
-        joints,
-    })
+    Ok(Urdf { name, links, joints })
 }
 
 /// Error-message context: the file being parsed.
@@ -159,31 +150,20 @@ struct Ctx<'s> {
 impl Ctx<'_> {
     fn err(&self, node: Node, what: &str) -> PlanError {
         let pos = node.document().text_pos_at(node.range().start);
-        invalid(format!(
-            "URDF {} line {}: <{}> {what}",
-            self.source,
-            pos.row,
-            node.tag_name().name()
-        ))
+        invalid(format!("URDF {} line {}: <{}> {what}", self.source, pos.row, node.tag_name().name()))
     }
 
     fn required<'a>(&self, node: Node<'a, '_>, attr: &str) -> Result<&'a str> {
-        node.attribute(attr)
-            .ok_or_else(|| self.err(node, &format!("is missing the attribute `{attr}`")))
+        node.attribute(attr).ok_or_else(|| self.err(node, &format!("is missing the attribute `{attr}`")))
     }
 
     fn number(&self, node: Node, attr: &str, text: &str) -> Result<f64> {
-        let v: f64 = text.trim().parse().map_err(|_| {
-            self.err(
-                node,
-                &format!("attribute `{attr}` = {text:?} is not a number"),
-            )
-        })?;
+        let v: f64 = text
+            .trim()
+            .parse()
+            .map_err(|_| self.err(node, &format!("attribute `{attr}` = {text:?} is not a number")))?;
         if !v.is_finite() {
-            return Err(self.err(
-                node,
-                &format!("attribute `{attr}` = {text:?} is not finite"),
-            ));
+            return Err(self.err(node, &format!("attribute `{attr}` = {text:?} is not finite")));
         }
         Ok(v)
     }
@@ -198,10 +178,9 @@ impl Ctx<'_> {
     fn vec3(&self, node: Node, attr: &str, text: &str) -> Result<[f64; 3]> {
         let parts: Vec<&str> = text.split_whitespace().collect();
         if parts.len() != 3 {
-            return Err(self.err(
-                node,
-                &format!("attribute `{attr}` = {text:?} must have 3 numbers separated by spaces"),
-            ));
+            return Err(
+                self.err(node, &format!("attribute `{attr}` = {text:?} must have 3 numbers separated by spaces"))
+            );
         }
         let mut out = [0.0; 3];
         for (o, p) in out.iter_mut().zip(parts) {
@@ -219,10 +198,7 @@ impl Ctx<'_> {
 
     fn origin(&self, parent: Node) -> Result<Origin> {
         match child(parent, "origin") {
-            Some(o) => Ok(Origin {
-                xyz: self.vec3_or(o, "xyz", [0.0; 3])?,
-                rpy: self.vec3_or(o, "rpy", [0.0; 3])?,
-            }),
+            Some(o) => Ok(Origin { xyz: self.vec3_or(o, "xyz", [0.0; 3])?, rpy: self.vec3_or(o, "rpy", [0.0; 3])? }),
             None => Ok(Origin::default()),
         }
     }
@@ -232,22 +208,15 @@ impl Ctx<'_> {
         let mut collisions = Vec::new();
         for c in node.children().filter(|n| n.has_tag_name("collision")) {
             let origin = self.origin(c)?;
-            let g = child(c, "geometry")
-                .ok_or_else(|| self.err(c, &format!("of link {name} has no <geometry>")))?;
-            collisions.push(Collision {
-                origin,
-                geometry: self.geometry(g, &name)?,
-            });
+            let g = child(c, "geometry").ok_or_else(|| self.err(c, &format!("of link {name} has no <geometry>")))?;
+            collisions.push(Collision { origin, geometry: self.geometry(g, &name)? });
         }
         Ok(Link { name, collisions })
     }
 
     fn geometry(&self, g: Node, link: &str) -> Result<Geometry> {
         let shape = g.children().find(Node::is_element).ok_or_else(|| {
-            self.err(
-                g,
-                &format!("of link {link} is empty; add a <mesh>, <box>, <cylinder> or <sphere>"),
-            )
+            self.err(g, &format!("of link {link} is empty; add a <mesh>, <box>, <cylinder> or <sphere>"))
         })?;
         let positive = |attr: &str| -> Result<f64> {
             let v = self.number(shape, attr, self.required(shape, attr)?)?;
@@ -285,16 +254,15 @@ impl Ctx<'_> {
             "continuous" => JointType::Continuous,
             "prismatic" => JointType::Prismatic,
             "fixed" => JointType::Fixed,
-            other => return Err(self.err(
-                node,
-                &format!(
-                    "{name} has type {other:?}; supported: revolute, continuous, prismatic, fixed"
-                ),
-            )),
+            other => {
+                return Err(self.err(
+                    node,
+                    &format!("{name} has type {other:?}; supported: revolute, continuous, prismatic, fixed"),
+                ))
+            }
         };
         let link_of = |tag: &str| -> Result<String> {
-            let n = child(node, tag)
-                .ok_or_else(|| self.err(node, &format!("{name} has no <{tag} link=...>")))?;
+            let n = child(node, tag).ok_or_else(|| self.err(node, &format!("{name} has no <{tag} link=...>")))?;
             Ok(self.required(n, "link")?.to_string())
         };
         let parent = link_of("parent")?;
@@ -308,10 +276,7 @@ impl Ctx<'_> {
         let axis = if moving {
             let n = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
             if n < 1e-12 {
-                return Err(self.err(
-                    node,
-                    &format!("{name} has a zero <axis xyz>; give a direction"),
-                ));
+                return Err(self.err(node, &format!("{name} has a zero <axis xyz>; give a direction")));
             }
             [axis[0] / n, axis[1] / n, axis[2] / n]
         } else {
@@ -322,20 +287,14 @@ impl Ctx<'_> {
                 let lower = self.number_or(l, "lower", 0.0)?;
                 let upper = self.number_or(l, "upper", 0.0)?;
                 if lower > upper {
-                    return Err(self.err(
-                        l,
-                        &format!("of joint {name}: lower {lower} > upper {upper}"),
-                    ));
+                    return Err(self.err(l, &format!("of joint {name}: lower {lower} > upper {upper}")));
                 }
                 Some(Limit { lower, upper })
             }
             None => None,
         };
         if limit.is_none() && matches!(joint_type, JointType::Revolute | JointType::Prismatic) {
-            return Err(self.err(
-                node,
-                &format!("{name} ({type_name}) has no <limit lower upper>"),
-            ));
+            return Err(self.err(node, &format!("{name} ({type_name}) has no <limit lower upper>")));
         }
         let mimic = match child(node, "mimic") {
             Some(m) => Some(Mimic {
@@ -345,16 +304,7 @@ impl Ctx<'_> {
             }),
             None => None,
         };
-        Ok(Joint {
-            name,
-            joint_type,
-            parent,
-            child: child_link,
-            origin,
-            axis,
-            limit,
-            mimic,
-        })
+        Ok(Joint { name, joint_type, parent, child: child_link, origin, axis, limit, mimic })
     }
 }
 
@@ -384,24 +334,15 @@ pub fn resolve_mesh_path(urdf_dir: &Path, filename: &str) -> PathBuf {
     }
     let mut parts = rel_path.components();
     parts.next();
-    let candidates = [
-        urdf_dir.join(parts.as_path()),
-        urdf_dir.join("..").join(rel_path),
-    ];
-    candidates
-        .into_iter()
-        .find(|c| c.exists())
-        .unwrap_or(primary)
+    let candidates = [urdf_dir.join(parts.as_path()), urdf_dir.join("..").join(rel_path)];
+    candidates.into_iter().find(|c| c.exists()).unwrap_or(primary)
 }
 
 /// Reads the vertices (`v x y z [w]` lines) of a Wavefront OBJ file; everything else (faces,
 /// normals, texture coordinates, groups, materials) is ignored.
 pub fn read_obj_vertices(path: &Path) -> Result<Vec<[f64; 3]>> {
     let text = std::fs::read_to_string(path).map_err(|e| {
-        invalid(format!(
-            "cannot read mesh file {}: {e}; check the mesh filename in the URDF",
-            path.display()
-        ))
+        invalid(format!("cannot read mesh file {}: {e}; check the mesh filename in the URDF", path.display()))
     })?;
     parse_obj_vertices(&text, &path.display().to_string())
 }
@@ -417,28 +358,18 @@ pub fn parse_obj_vertices(text: &str, source: &str) -> Result<Vec<[f64; 3]>> {
         let mut v = [0.0; 3];
         for c in &mut v {
             let word = words.next().ok_or_else(|| {
-                invalid(format!(
-                    "mesh {source} line {}: vertex needs 3 coordinates: {line:?}",
-                    i + 1
-                ))
+                invalid(format!("mesh {source} line {}: vertex needs 3 coordinates: {line:?}", i + 1))
             })?;
             *c = word
                 .parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite())
-                .ok_or_else(|| {
-                    invalid(format!(
-                        "mesh {source} line {}: {word:?} is not a finite number",
-                        i + 1
-                    ))
-                })?;
+                .ok_or_else(|| invalid(format!("mesh {source} line {}: {word:?} is not a finite number", i + 1)))?;
         }
         out.push(v);
     }
     if out.is_empty() {
-        return Err(invalid(format!(
-            "mesh {source} has no vertices (`v x y z` lines); is it an OBJ file?"
-        )));
+        return Err(invalid(format!("mesh {source} has no vertices (`v x y z` lines); is it an OBJ file?")));
     }
     Ok(out)
 }
@@ -463,70 +394,37 @@ mod tests {
         assert_eq!(u.name, "mini");
         assert_eq!(u.links.len(), 3);
         assert_eq!(u.links[0].collisions[0].origin.xyz, [0.0, 0.0, 0.1]);
-        assert_eq!(
-            u.links[0].collisions[0].geometry,
-            Geometry::Box {
-                size: [1.0, 2.0, 3.0]
-            }
-        );
+        assert_eq!(u.links[0].collisions[0].geometry, Geometry::Box { size: [1.0, 2.0, 3.0] });
         assert_eq!(
             u.links[1].collisions[0].geometry,
-            Geometry::Mesh {
-                filename: "package://m/a.obj".into(),
-                scale: [2.0; 3]
-            }
+            Geometry::Mesh { filename: "package://m/a.obj".into(), scale: [2.0; 3] }
         );
         let j1 = &u.joints[0];
         assert_eq!(j1.joint_type, JointType::Revolute);
         assert_eq!(j1.axis, [0.0, 0.0, 1.0]);
         assert_eq!(j1.origin.rpy, [0.0, 0.0, 1.5]);
-        assert_eq!(
-            j1.limit,
-            Some(Limit {
-                lower: -1.0,
-                upper: 1.0
-            })
-        );
+        assert_eq!(j1.limit, Some(Limit { lower: -1.0, upper: 1.0 }));
         let j2 = &u.joints[1];
         assert_eq!(j2.axis, DEFAULT_AXIS);
-        assert_eq!(
-            j2.mimic,
-            Some(Mimic {
-                joint: "j1".into(),
-                multiplier: 0.5,
-                offset: 0.0
-            })
-        );
+        assert_eq!(j2.mimic, Some(Mimic { joint: "j1".into(), multiplier: 0.5, offset: 0.0 }));
         Ok(())
     }
 
     #[test]
     fn bad_numbers_and_types_name_the_file_and_line() {
         let bad = MINI.replace("rpy=\"0 0 1.5\"", "rpy=\"0 zero 1.5\"");
-        let e = parse_urdf(&bad, "mini.urdf")
-            .expect_err("bad number")
-            .to_string();
-        assert!(
-            e.contains("mini.urdf") && e.contains("rpy") && e.contains("line 6"),
-            "{e}"
-        );
+        let e = parse_urdf(&bad, "mini.urdf").expect_err("bad number").to_string();
+        assert!(e.contains("mini.urdf") && e.contains("rpy") && e.contains("line 6"), "{e}");
         let bad = MINI.replace("type=\"prismatic\"", "type=\"floating\"");
-        let e = parse_urdf(&bad, "mini.urdf")
-            .expect_err("bad type")
-            .to_string();
+        let e = parse_urdf(&bad, "mini.urdf").expect_err("bad type").to_string();
         assert!(e.contains("floating"), "{e}");
     }
 
     #[test]
     fn obj_reads_only_vertex_lines() -> Result<()> {
         let text = "# c\nmtllib x.mtl\nv 1 2 3\nvn 0 0 1\nvt 0 0\nv -1 0.5 2e-1 1.0\nf 1 2 3\n";
-        assert_eq!(
-            parse_obj_vertices(text, "a.obj")?,
-            vec![[1.0, 2.0, 3.0], [-1.0, 0.5, 0.2]]
-        );
-        let e = parse_obj_vertices("v 1 2\n", "a.obj")
-            .expect_err("short")
-            .to_string();
+        assert_eq!(parse_obj_vertices(text, "a.obj")?, vec![[1.0, 2.0, 3.0], [-1.0, 0.5, 0.2]]);
+        let e = parse_obj_vertices("v 1 2\n", "a.obj").expect_err("short").to_string();
         assert!(e.contains("a.obj line 1"), "{e}");
         assert!(parse_obj_vertices("f 1 2 3\n", "a.obj").is_err());
         Ok(())

@@ -42,9 +42,20 @@ pub fn simplified_hull(hull: &ConvexPolyhedron, max_vertices: usize, tolerance: 
     // Seed with the extreme vertices along the axes and the cube diagonals.
     let mut chosen: Vec<usize> = Vec::new();
     for d in [
-        [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0],
-        [1.0, 1.0, 1.0], [1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [1.0, -1.0, -1.0],
-        [-1.0, 1.0, 1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0], [-1.0, -1.0, -1.0],
+        [1.0, 0.0, 0.0],
+        [-1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, -1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.0, 0.0, -1.0],
+        [1.0, 1.0, 1.0],
+        [1.0, 1.0, -1.0],
+        [1.0, -1.0, 1.0],
+        [1.0, -1.0, -1.0],
+        [-1.0, 1.0, 1.0],
+        [-1.0, 1.0, -1.0],
+        [-1.0, -1.0, 1.0],
+        [-1.0, -1.0, -1.0],
     ] {
         let dir = Vector::new(d[0], d[1], d[2]);
         let best = (0..pts.len()).max_by(|&a, &b| pts[a].dot(dir).total_cmp(&pts[b].dot(dir))).unwrap_or(0);
@@ -367,7 +378,8 @@ impl ArmWorld {
             }
         }
         let exact_pads = vec![0.0; padded_links.len()];
-        let pair_tables = model.self_collision_pairs().iter().map(|&(i, j)| PairTable::new(&model, i, j, &padded_pads)).collect();
+        let pair_tables =
+            model.self_collision_pairs().iter().map(|&(i, j)| PairTable::new(&model, i, j, &padded_pads)).collect();
         Ok(ArmWorld {
             model,
             base: base_pose,
@@ -471,7 +483,8 @@ impl ArmWorld {
                     .filter(|&oi| !(li == base_link && self.supports.contains(&oi)))
                     .filter(|&oi| {
                         let o = &self.objects[oi];
-                        query::intersection_test(pose, &*link.shape, &o.pose, &*o.shape).map_or(true, |r| r.intersecting)
+                        query::intersection_test(pose, &*link.shape, &o.pose, &*o.shape)
+                            .map_or(true, |r| r.intersecting)
                     })
                     .collect();
                 hits.sort_unstable();
@@ -717,7 +730,10 @@ mod tests {
         let world = panda_world(std::slice::from_ref(&table));
         let tables = world.pair_tables();
         let names: Vec<(&str, &str)> = tables.iter().map(|t| (t.links.0.as_str(), t.links.1.as_str())).collect();
-        assert!(names.contains(&("panda_link5", "panda_link7")) && names.contains(&("panda_link5", "panda_hand")), "{names:?}");
+        assert!(
+            names.contains(&("panda_link5", "panda_link7")) && names.contains(&("panda_link5", "panda_hand")),
+            "{names:?}"
+        );
         let mut plain = panda_world(&[table]);
         plain.pair_tables.iter_mut().for_each(|t| *t = None);
 
@@ -735,8 +751,9 @@ mod tests {
                     continue;
                 }
                 certified += 1;
-                let padded = query::intersection_test(&poses[i], &*world.padded_links[i], &poses[j], &*world.padded_links[j])
-                    .map_or(true, |r| r.intersecting);
+                let padded =
+                    query::intersection_test(&poses[i], &*world.padded_links[i], &poses[j], &*world.padded_links[j])
+                        .map_or(true, |r| r.intersecting);
                 assert!(!padded, "certified pair {i}-{j} overlaps at {q:?}");
                 let d = query::distance(&poses[i], &*world.link_shapes[i], &poses[j], &*world.link_shapes[j])
                     .map_or(0.0, |d| d.distance);

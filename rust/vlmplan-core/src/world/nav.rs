@@ -32,9 +32,14 @@ struct Footprint {
 /// A footprint as plain geometry, for the swept-disc motion test.
 #[derive(Debug, Clone)]
 enum Outline {
-    Circle { center: [f64; 2], radius: f64 },
+    Circle {
+        center: [f64; 2],
+        radius: f64,
+    },
     /// A convex polygon, vertices counter-clockwise (boxes and meshes).
-    Polygon { vertices: Vec<[f64; 2]> },
+    Polygon {
+        vertices: Vec<[f64; 2]>,
+    },
 }
 
 /// Motions must clear obstacles by this much more than the radius: the closed-form motion test
@@ -180,10 +185,8 @@ fn footprint_of(o: &ObjectSpec) -> Result<(SharedShape, Pose)> {
         }
         ShapeSpec::ConvexMesh { vertices } => {
             let (s, co) = (o.yaw.sin(), o.yaw.cos());
-            let pts: Vec<Vector> = vertices
-                .iter()
-                .map(|v| Vector::new(co * v[0] - s * v[1], s * v[0] + co * v[1]))
-                .collect();
+            let pts: Vec<Vector> =
+                vertices.iter().map(|v| Vector::new(co * v[0] - s * v[1], s * v[0] + co * v[1])).collect();
             let poly = ConvexPolygon::from_convex_hull(&pts).ok_or_else(|| {
                 PlanError::InvalidScene(format!(
                     "object '{}': the mesh's vertices have no 2-D footprint (they are collinear seen from above)",
@@ -356,7 +359,8 @@ impl Validator for NavWorld {
         let query_box = Aabb::new(pa.min(pb), pa.max(pb)).loosened(self.radius);
         let clearance = self.radius + MOTION_MARGIN;
         let (a, b) = ([a[0], a[1]], [b[0], b[1]]);
-        let free = self.bvh.intersect_aabb(&query_box).all(|leaf| self.outlines[leaf as usize].segment_clear(a, b, clearance));
+        let free =
+            self.bvh.intersect_aabb(&query_box).all(|leaf| self.outlines[leaf as usize].segment_clear(a, b, clearance));
         free
     }
 }
@@ -494,7 +498,7 @@ mod tests {
     fn bad_inputs_are_errors() {
         let o = obj("t", ShapeSpec::Box { size: [1.0, 1.0, 1.0] }, [5.0, 4.0, 0.5], 0.0);
         assert!(matches!(
-            NavWorld::new(&[o.clone()], ([0.0, 0.0], [10.0, 8.0]), 5.0),
+            NavWorld::new(std::slice::from_ref(&o), ([0.0, 0.0], [10.0, 8.0]), 5.0),
             Err(PlanError::InvalidSettings(_))
         ));
         assert!(matches!(
