@@ -328,7 +328,7 @@ def test_check_path_bad_arrays(which, nav_problem, arm_problem):
 def test_world_queries_bad_configurations(which, nav_problem, arm_problem):
     w = (nav_problem if which == "nav" else arm_problem).world
     dof = w.dof
-    methods = [w.is_free, w.colliding_objects if which == "nav" else w.collisions, w.distances]
+    methods = [w.is_free, w.collisions, w.distances]
     if which == "arm":
         methods += [w.end_effector, w.link_frames]
     else:

@@ -108,11 +108,11 @@ def test_scene_follows_ompl_conventions(peer_dir):
         if np.abs(dp - ROBOT_RADIUS).min() < 1e-6:
             continue
         expected = [f"circle_{int(i)}" for i in circles[dp < ROBOT_RADIUS, 0]]
-        assert sorted(world.colliding_objects(list(p))) == sorted(expected), p
+        assert sorted(world.collisions(list(p))) == sorted(expected), p
         compared += 1
     assert compared > 1990
     for i, x, y, _ in circles:
-        assert f"circle_{int(i)}" in world.colliding_objects([x, y])
+        assert f"circle_{int(i)}" in world.collisions([x, y])
 
 
 def test_all_queries(peer_dir):

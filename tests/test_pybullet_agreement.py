@@ -33,7 +33,7 @@ def _compare_nav(problem: NavigationProblem, points: np.ndarray) -> tuple[int, i
             if any(abs(d) < NAV_BOUNDARY for oid, d in w.distances(q) if oid in obstacles):
                 excluded += 1
                 continue
-            mine = sorted(w.colliding_objects(q))
+            mine = sorted(w.collisions(q))
             theirs = sorted(pb.disc_collisions(q))
             if mine != theirs:
                 mismatches.append((q, mine, theirs))

@@ -138,7 +138,7 @@ def test_scene_errors_are_value_errors():
 
 def _distance_table(scene: Scene, points: np.ndarray, radius: float = 0.25) -> list:
     w = NavigationProblem(scene, start=(0.5, 0.5), goal=(0.5, 0.5), robot_radius=radius).world
-    return [(w.distances(p), w.colliding_objects(p)) for p in points]
+    return [(w.distances(p), w.collisions(p)) for p in points]
 
 
 @pytest.mark.parametrize("make", [sample_scene, scenes.two_room_flat, scenes.panda_tabletop])

@@ -63,7 +63,7 @@ fn recheck(world: &NavWorld, p: &[f64], start: [f64; 2], goal: [f64; 2]) {
     assert_eq!(&p[..2], &start);
     assert_eq!(&p[p.len() - 2..], &goal);
     for q in path::densify(p, 2, 0.001).chunks_exact(2) {
-        assert!(world.is_free(q), "path point {q:?} is in collision: {:?}", world.colliding_objects(q));
+        assert!(world.is_free(q), "path point {q:?} is in collision: {:?}", world.collisions(q));
     }
 }
 

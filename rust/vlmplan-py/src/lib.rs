@@ -297,8 +297,8 @@ impl PyNavWorld {
     fn is_free_motion(&self, a: Vec<f64>, b: Vec<f64>) -> PyResult<bool> {
         free_motion(&*self.inner, &a, &b)
     }
-    fn colliding_objects(&self, q: Vec<f64>) -> PyResult<Vec<String>> {
-        query_q(&*self.inner, &q, |q| self.inner.colliding_objects(q))
+    fn collisions(&self, q: Vec<f64>) -> PyResult<Vec<String>> {
+        query_q(&*self.inner, &q, |q| self.inner.collisions(q))
     }
     fn distances(&self, q: Vec<f64>) -> PyResult<Vec<(String, f64)>> {
         query_q(&*self.inner, &q, |q| self.inner.distances(q))
@@ -695,7 +695,7 @@ fn plan<'py>(
     let (dim, results) = if let Ok(w) = world.cast::<PyNavWorld>() {
         let w = w.get().inner.clone();
         let hint = format!(" (the robot's disc of radius {} m must stay inside the floor bounds)", w.radius());
-        validate_endpoints(&*w, &start, &goal, &hint, |q| w.colliding_objects(q))?;
+        validate_endpoints(&*w, &start, &goal, &hint, |q| w.collisions(q))?;
         (2, run_interruptible(py, w, start, goal, specs, seed, threads, time_limit)?)
     } else if let Ok(w) = world.cast::<PyArmWorld>() {
         let w = w.get().inner.clone();

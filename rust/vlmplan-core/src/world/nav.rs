@@ -260,8 +260,9 @@ impl NavWorld {
         q[0] >= self.lower[0] && q[0] <= self.upper[0] && q[1] >= self.lower[1] && q[1] <= self.upper[1]
     }
 
-    /// Ids of the obstacles the disc at `q` touches (empty when free).
-    pub fn colliding_objects(&self, q: &[f64]) -> Vec<String> {
+    /// Everything in collision at `q` (as [`super::ArmWorld::collisions`]): the ids of the
+    /// obstacles the disc touches; empty when free.
+    pub fn collisions(&self, q: &[f64]) -> Vec<String> {
         let p = Vector::new(q[0], q[1]);
         let query_box = Aabb::new(p, p).loosened(self.radius);
         let mut out: Vec<usize> = self
@@ -388,7 +389,7 @@ mod tests {
         assert!((d(7.0, 5.5) - (2f64.sqrt() - 0.3)).abs() < 1e-12);
         assert!(w.is_free(&[6.31, 4.0]));
         assert!(!w.is_free(&[6.29, 4.0]));
-        assert_eq!(w.colliding_objects(&[6.29, 4.0]), vec!["table".to_string()]);
+        assert_eq!(w.collisions(&[6.29, 4.0]), vec!["table".to_string()]);
     }
 
     #[test]
