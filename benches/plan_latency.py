@@ -327,14 +327,14 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
         lower, upper = problem.world.limits
         extent = ompl_extent(lower, upper)
         step = DISC_CHECK_STEP
-        our_step = problem.default_settings["birrt"]["step_size"]
+        our_step = problem.default_settings.birrt.step_size
         range_ = our_step if args.ompl_range == "step" else None
         fraction = step / extent
         unit = "m"
 
         def job(n: int, seed: int) -> list[dict[str, Any]]:
             return ompl_peer.ompl_rrtconnect_disc(problem.scene, problem.start, problem.goal, problem.robot_radius,
-                                                  n=n, time_limit=problem.default_settings["birrt"]["time_limit"],
+                                                  n=n, time_limit=problem.default_settings.birrt.time_limit,
                                                   range_=range_, resolution=fraction, seed=seed)
 
         checker = "plain-Python disc-vs-footprint check (ompl_peer.footprint_checker)"
@@ -349,7 +349,7 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
         lower, upper = world.limits
         extent = ompl_extent(lower, upper)
         step = float(problem.resolution)
-        our_step = problem.default_settings["birrt"]["step_size"]
+        our_step = problem.default_settings.birrt.step_size
         range_ = our_step if args.ompl_range == "step" else None
         fraction = step / extent
         support = tuple(world.support_ids)
@@ -358,7 +358,7 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
         def job(n: int, seed: int) -> list[dict[str, Any]]:
             return ompl_peer.ompl_rrtconnect_panda(problem.scene, problem.base, problem.base_yaw, problem.start,
                                                    problem.goal, n=n,
-                                                   time_limit=problem.default_settings["birrt"]["time_limit"],
+                                                   time_limit=problem.default_settings.birrt.time_limit,
                                                    resolution=fraction, range_=range_, seed=seed,
                                                    support_ids=support, finger_opening=problem.finger_opening)
 
@@ -370,7 +370,7 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
         "range": range_ if range_ is not None else 0.2 * extent,
         "range_source": "our BiRRT step_size" if range_ is not None else "OMPL default (0.2 x max extent)",
         "resolution_fraction": fraction, "max_extent": extent, "check_step": step, "unit": unit,
-        "simplify": False, "time_limit_s": problem.default_settings["birrt"]["time_limit"], "checker": checker,
+        "simplify": False, "time_limit_s": problem.default_settings.birrt.time_limit, "checker": checker,
     }
 
     print(f"\n## {task}: {describe}", flush=True)

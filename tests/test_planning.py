@@ -224,7 +224,7 @@ def test_unreachable_goal_with_default_limits_ends():
     assert len(c) == 0 and len(c.failed) == 10
     assert {f.status for f in c.failed} == {"limit_reached"}, c.summary()
     by = {f.planner: f.iterations for f in c.failed}
-    assert by["birrt"] == vlmplan.NAVIGATION_SETTINGS["birrt"]["max_iterations"]
+    assert by["birrt"] == vlmplan.NAVIGATION_SETTINGS.birrt.max_iterations
 
 
 def test_ctrl_c_interrupts_a_long_sample():

@@ -1,20 +1,42 @@
-"""Type stubs for the Rust extension ``vlmplan._core`` (written by hand; checked by the tests)."""
+"""Type stubs for the Rust extension ``vlmplan._core`` (written by hand; tests/test_stubs.py and
+``python -m mypy.stubtest vlmplan._core`` check them against the built module)."""
 
 from os import PathLike
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence, TypeAlias, final
 
 import numpy as np
 import numpy.typing as npt
 
+__all__ = [
+    "PLANNERS",
+    "PRM_COSTS",
+    "ArmWorld",
+    "BiRrtSettings",
+    "NavWorld",
+    "PlanStatus",
+    "PrmSettings",
+    "RunResult",
+    "__version__",
+    "plan",
+    "segment_crossings",
+    "side_of",
+    "trail_features",
+]
+
 __version__: str
+#: Run names ``plan`` accepts: "birrt", "prm" (= "prm:shortest") and "prm:<cost>".
+PLANNERS: tuple[str, ...]
+#: The PRM edge costs, in the order "prm" runs of ``vlmplan.sample`` cycle through them.
+PRM_COSTS: tuple[str, ...]
 
 #: (id, label, kind, center, yaw, params, vertices, obstacle) as ``Scene.core_objects()`` gives.
-ObjectTuple = tuple[str, str, str, Sequence[float], float, Sequence[float], Sequence[Sequence[float]] | None, bool]
+_ObjectTuple: TypeAlias = tuple[str, str, str, Sequence[float], float, Sequence[float], Sequence[Sequence[float]] | None, bool]
 
+@final
 class NavWorld:
     """Collision world of a disc robot among object footprints (exact swept-disc motions)."""
 
-    def __init__(self, objects: Sequence[ObjectTuple], bounds: tuple[Sequence[float], Sequence[float]], robot_radius: float) -> None: ...
+    def __new__(cls, objects: Sequence[_ObjectTuple], bounds: tuple[Sequence[float], Sequence[float]], robot_radius: float) -> NavWorld: ...
     @property
     def dof(self) -> int: ...
     @property
@@ -32,19 +54,20 @@ class NavWorld:
         over the footprint."""
     def check_path(self, path: npt.NDArray[np.float64], resolution: float) -> tuple[int, list[int]]: ...
 
+@final
 class ArmWorld:
     """Collision world of the Franka Panda on a support among objects."""
 
-    def __init__(
-        self,
-        objects: Sequence[ObjectTuple],
+    def __new__(
+        cls,
+        objects: Sequence[_ObjectTuple],
         urdf_path: str | PathLike[str],
         base: Sequence[float],
         base_yaw: float = 0.0,
         finger_opening: float = 0.0,
         resolution: float = 0.02,
         margin: float = 0.005,
-    ) -> None: ...
+    ) -> ArmWorld: ...
     @property
     def dof(self) -> int: ...
     @property
@@ -72,6 +95,141 @@ class ArmWorld:
     def link_frames(self, q: Sequence[float]) -> dict[str, npt.NDArray[np.float64]]: ...
     def check_path(self, path: npt.NDArray[np.float64], resolution: float) -> tuple[int, list[int]]: ...
 
+@final
+class BiRrtSettings:
+    """Settings of one BiRRT (RRT-Connect) run; frozen, validated on construction (a bad field is
+    a ``SettingsError`` naming it)."""
+
+    def __new__(
+        cls,
+        *,
+        step_size: float = 0.3,
+        goal_bias: float = 0.05,
+        max_iterations: int = 20000,
+        time_limit: float | None = 5.0,
+        smooth: bool = True,
+        shortcut_iterations: int = 60,
+    ) -> BiRrtSettings: ...
+    def replace(
+        self,
+        *,
+        step_size: float = ...,
+        goal_bias: float = ...,
+        max_iterations: int = ...,
+        time_limit: float | None = ...,
+        smooth: bool = ...,
+        shortcut_iterations: int = ...,
+    ) -> BiRrtSettings:
+        """A copy with the given fields changed (validated like the constructor)."""
+    def to_dict(self) -> dict[str, Any]: ...
+    @property
+    def step_size(self) -> float: ...
+    @property
+    def goal_bias(self) -> float: ...
+    @property
+    def max_iterations(self) -> int: ...
+    @property
+    def time_limit(self) -> float | None:
+        """Seconds per run, or None for no limit."""
+    @property
+    def smooth(self) -> bool: ...
+    @property
+    def shortcut_iterations(self) -> int: ...
+    def __eq__(self, other: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
+    def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...
+
+@final
+class PrmSettings:
+    """Settings of one PRM run; frozen, validated on construction. A ``max_samples`` below
+    ``samples`` is raised to ``samples``."""
+
+    def __new__(
+        cls,
+        *,
+        samples: int = 300,
+        k_neighbors: int = 10,
+        max_samples: int = 2400,
+        time_limit: float | None = 5.0,
+        shortcut_iterations: int = 60,
+    ) -> PrmSettings: ...
+    def replace(
+        self,
+        *,
+        samples: int = ...,
+        k_neighbors: int = ...,
+        max_samples: int = ...,
+        time_limit: float | None = ...,
+        shortcut_iterations: int = ...,
+    ) -> PrmSettings:
+        """A copy with the given fields changed (validated like the constructor)."""
+    def to_dict(self) -> dict[str, Any]: ...
+    @property
+    def samples(self) -> int: ...
+    @property
+    def k_neighbors(self) -> int: ...
+    @property
+    def max_samples(self) -> int: ...
+    @property
+    def time_limit(self) -> float | None:
+        """Seconds per run, or None for no limit."""
+    @property
+    def shortcut_iterations(self) -> int: ...
+    def __eq__(self, other: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
+    def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...
+
+@final
+class PlanStatus:
+    """How a run ended (members compare with ``is`` and ``==``; ``value`` is the record string)."""
+
+    SOLVED: ClassVar[PlanStatus]
+    TIMEOUT: ClassVar[PlanStatus]
+    LIMIT_REACHED: ClassVar[PlanStatus]
+    CANCELLED: ClassVar[PlanStatus]
+    @property
+    def name(self) -> str: ...
+    @property
+    def value(self) -> str:
+        """"solved", "timeout", "limit_reached" or "cancelled"."""
+    def __eq__(self, other: object, /) -> bool: ...
+    def __hash__(self) -> int: ...
+
+@final
+class RunResult:
+    """One planner run of a batch (``plan`` makes them)."""
+
+    @property
+    def index(self) -> int:
+        """Position of the run in the batch."""
+    @property
+    def run(self) -> str:
+        """The run name as given ("birrt", "prm:circular", ...)."""
+    @property
+    def planner(self) -> str:
+        """"birrt" or "prm"."""
+    @property
+    def cost_name(self) -> str:
+        """"length" (BiRRT) or the PRM cost."""
+    @property
+    def seed(self) -> int:
+        """The run's own seed, derived from the batch seed and the index."""
+    @property
+    def status(self) -> PlanStatus: ...
+    @property
+    def path(self) -> npt.NDArray[np.float64]:
+        """float64 (m, dof) from the start to the goal; (0, dof) unless solved."""
+    @property
+    def length(self) -> float: ...
+    @property
+    def cost(self) -> float:
+        """The planner's cost of the path (NaN unless solved)."""
+    @property
+    def seconds(self) -> float: ...
+    @property
+    def iterations(self) -> int:
+        """BiRRT iterations, or PRM roadmap samples."""
+
 def plan(
     world: NavWorld | ArmWorld,
     start: Sequence[float],
@@ -81,11 +239,11 @@ def plan(
     seed: int = 0,
     threads: int | None = None,
     time_limit: float | None = None,
-    birrt: dict[str, Any] | None = None,
-    prm: dict[str, Any] | None = None,
-) -> list[dict[str, Any]]:
-    """One dict per run, in run order: index, run, seed, status, iterations, cost, seconds,
-    length, path (float64 (m, dof); empty unless status is "solved")."""
+    birrt: BiRrtSettings | None = None,
+    prm: PrmSettings | None = None,
+) -> list[RunResult]:
+    """One ``RunResult`` per run, in run order. ``birrt`` / ``prm`` default to
+    ``BiRrtSettings()`` / ``PrmSettings()``; ``time_limit`` bounds the whole batch."""
 
 def trail_features(trail: npt.ArrayLike) -> dict[str, float]:
     """length, chord, total_turning, net_turning, max_turn (radians, in xy) and turn_sign_changes."""

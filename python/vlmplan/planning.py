@@ -13,29 +13,67 @@ import os
 from collections import Counter
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Iterator, Mapping, Sequence, Union
+from typing import Any, Iterator, Mapping, Sequence, TypeVar, Union
 
 import numpy as np
 
 from . import _core
+from ._core import BiRrtSettings, PrmSettings
 from .errors import InvalidProblemError, RobotModelError, SettingsError
 from .scene import Scene
 
 #: Run names the planners accept. "prm" alone spreads runs over the three costs.
-PLANNERS = ("birrt", "prm", "prm:shortest", "prm:sinusoidal", "prm:circular")
-PRM_COSTS = ("shortest", "sinusoidal", "circular")
+PLANNERS: tuple[str, ...] = _core.PLANNERS
+PRM_COSTS: tuple[str, ...] = _core.PRM_COSTS
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """The settings of both planners: what :func:`sample` plans with unless told otherwise.
+
+    The fields are validated once, in Rust, when a :class:`BiRrtSettings` / :class:`PrmSettings`
+    is made (a bad value is a :class:`~vlmplan.errors.SettingsError` naming the field)."""
+
+    birrt: BiRrtSettings = field(default_factory=BiRrtSettings)
+    prm: PrmSettings = field(default_factory=PrmSettings)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.birrt, BiRrtSettings):
+            raise SettingsError(f"birrt must be a BiRrtSettings, got {self.birrt!r}")
+        if not isinstance(self.prm, PrmSettings):
+            raise SettingsError(f"prm must be a PrmSettings, got {self.prm!r}")
+
+    def updated(self, birrt: BiRrtSettings | Mapping[str, Any] | None = None,
+                prm: PrmSettings | Mapping[str, Any] | None = None) -> PlannerSettings:
+        """A copy with ``birrt`` / ``prm`` replaced (a settings object) or changed field by field
+        (a mapping of overrides, e.g. ``{"time_limit": 1.0}``); ``None`` keeps them."""
+        return PlannerSettings(_updated(self.birrt, birrt, "birrt"), _updated(self.prm, prm, "prm"))
+
+
+_Settings = TypeVar("_Settings", BiRrtSettings, PrmSettings)
+
+
+def _updated(current: _Settings, change: _Settings | Mapping[str, Any] | None, name: str) -> _Settings:
+    if change is None:
+        return current
+    if isinstance(change, type(current)):
+        return change
+    if isinstance(change, Mapping):
+        return current.replace(**change)
+    raise SettingsError(f"{name} must be a {type(current).__name__} or a mapping of overrides, got {change!r}")
+
 
 #: Planner settings by task type (see the README for what each means).
-NAVIGATION_SETTINGS: dict[str, dict[str, Any]] = {
-    "birrt": {"step_size": 0.5, "goal_bias": 0.05, "max_iterations": 20_000, "time_limit": 5.0,
-              "smooth": True, "shortcut_iterations": 60},
-    "prm": {"samples": 200, "k_neighbors": 10, "max_samples": 3200, "time_limit": 5.0, "shortcut_iterations": 80},
-}
-ARM_SETTINGS: dict[str, dict[str, Any]] = {
-    "birrt": {"step_size": 0.4, "goal_bias": 0.05, "max_iterations": 20_000, "time_limit": 10.0,
-              "smooth": True, "shortcut_iterations": 20},
-    "prm": {"samples": 100, "k_neighbors": 10, "max_samples": 1600, "time_limit": 10.0, "shortcut_iterations": 20},
-}
+NAVIGATION_SETTINGS = PlannerSettings(
+    birrt=BiRrtSettings(step_size=0.5, goal_bias=0.05, max_iterations=20_000, time_limit=5.0,
+                        smooth=True, shortcut_iterations=60),
+    prm=PrmSettings(samples=200, k_neighbors=10, max_samples=3200, time_limit=5.0, shortcut_iterations=80),
+)
+ARM_SETTINGS = PlannerSettings(
+    birrt=BiRrtSettings(step_size=0.4, goal_bias=0.05, max_iterations=20_000, time_limit=10.0,
+                        smooth=True, shortcut_iterations=20),
+    prm=PrmSettings(samples=100, k_neighbors=10, max_samples=1600, time_limit=10.0, shortcut_iterations=20),
+)
 
 
 def _finite_vector(value: Any, n: int | None, what: str) -> tuple[float, ...]:
@@ -72,7 +110,7 @@ class NavigationProblem:
         return _core.NavWorld(self.scene.core_objects(), self.scene.bounds, float(self.robot_radius))
 
     @property
-    def default_settings(self) -> dict[str, dict[str, Any]]:
+    def default_settings(self) -> PlannerSettings:
         return NAVIGATION_SETTINGS
 
     #: Exact swept-disc motion checks; paths are re-checked at this resolution (metres).
@@ -130,7 +168,7 @@ class ArmProblem:
                               float(self.margin))
 
     @property
-    def default_settings(self) -> dict[str, dict[str, Any]]:
+    def default_settings(self) -> PlannerSettings:
         return ARM_SETTINGS
 
     @property
@@ -271,16 +309,6 @@ def run_names(n: int, planners: Sequence[str] | Mapping[str, int] | None) -> lis
     return expand([seq[i % len(seq)] for i in range(n)])
 
 
-def _settings(problem: Problem, name: str, overrides: Mapping[str, Any] | None) -> dict[str, Any]:
-    merged = dict(problem.default_settings[name])
-    if overrides:
-        unknown = set(overrides) - set(merged)
-        if unknown:
-            raise SettingsError(f"{name} has no setting(s) {sorted(unknown)}; known: {sorted(merged)}")
-        merged.update(overrides)
-    return merged
-
-
 def sample(
     problem: Problem,
     n: int = 50,
@@ -289,15 +317,16 @@ def sample(
     planners: Sequence[str] | Mapping[str, int] | None = None,
     threads: int | None = None,
     time_limit: float | None = None,
-    birrt: Mapping[str, Any] | None = None,
-    prm: Mapping[str, Any] | None = None,
+    birrt: BiRrtSettings | Mapping[str, Any] | None = None,
+    prm: PrmSettings | Mapping[str, Any] | None = None,
 ) -> Candidates:
     """Plans ``n`` diverse candidate paths for ``problem``.
 
     ``planners``: see :func:`run_names`. ``threads``: worker threads (default: the
     ``VLMPLAN_NUM_THREADS`` variable, else all cores). ``time_limit``: seconds for the whole batch
     (runs still going then are reported as failed with status ``timeout``). ``birrt`` / ``prm``:
-    settings overriding the task type's defaults (:data:`NAVIGATION_SETTINGS`, :data:`ARM_SETTINGS`).
+    a mapping of fields overriding the task type's defaults (:data:`NAVIGATION_SETTINGS`,
+    :data:`ARM_SETTINGS`), or a whole :class:`BiRrtSettings` / :class:`PrmSettings` in their place.
 
     Raises :class:`~vlmplan.errors.CollisionError` when the start or goal is in collision (the
     message names the object), :class:`~vlmplan.errors.InvalidProblemError` for out-of-bounds or
@@ -306,31 +335,21 @@ def sample(
     import time
 
     names = run_names(n, planners)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (0 <= seed < 2**64):
-        raise SettingsError(f"seed must be an integer in [0, 2**64), got {seed!r}")
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
-        raise SettingsError(f"threads must be a positive integer, got {threads!r}")
-    if time_limit is not None and (isinstance(time_limit, bool) or not (
-            isinstance(time_limit, (int, float)) and math.isfinite(time_limit) and time_limit > 0)):
-        raise SettingsError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    settings = problem.default_settings.updated(birrt=birrt, prm=prm)
     world = problem.world
     t0 = time.perf_counter()
-    results = _core.plan(world, list(problem.start), list(problem.goal), names, seed=int(seed),
-                         threads=threads, time_limit=time_limit,
-                         birrt=_settings(problem, "birrt", birrt), prm=_settings(problem, "prm", prm))
+    # seed, threads and time_limit are checked by the binding (SettingsError naming the argument)
+    results = _core.plan(world, list(problem.start), list(problem.goal), names, seed=seed, threads=threads,
+                         time_limit=time_limit, birrt=settings.birrt, prm=settings.prm)
     wall = time.perf_counter() - t0
     candidates, failed = [], []
     for r in results:
-        planner, _, cost_name = r["run"].partition(":")
-        cost_name = cost_name or "length"
-        if r["status"] != "solved":
-            failed.append(FailedRun(r["index"], planner, cost_name, r["seed"], r["status"], r["seconds"], r["iterations"]))
+        if r.status is not _core.PlanStatus.SOLVED:
+            failed.append(FailedRun(r.index, r.planner, r.cost_name, r.seed, r.status.value, r.seconds, r.iterations))
             continue
-        path = r["path"]
-        length = r["length"]
-        ee = world.end_effector_path(path) if problem.task == "manipulation" else None
-        candidates.append(Candidate(r["index"], path, planner, cost_name, r["seed"], length, r["seconds"],
-                                    r["iterations"], r["cost"], ee))
+        ee = world.end_effector_path(r.path) if problem.task == "manipulation" else None
+        candidates.append(Candidate(r.index, r.path, r.planner, r.cost_name, r.seed, r.length, r.seconds,
+                                    r.iterations, r.cost, ee))
     return Candidates(problem, candidates, failed, wall)
 
 

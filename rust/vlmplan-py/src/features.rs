@@ -1,0 +1,37 @@
+//! Trail features measured in the core: length and turning, sides, crossings.
+
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use vlmplan_core::features;
+
+use crate::conversions::trail_from_any;
+
+/// Length, chord, turning and turn-direction changes of a trail (m, 2) or (m, 3).
+#[pyfunction]
+pub(crate) fn trail_features<'py>(py: Python<'py>, trail: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+    let (flat, dim) = trail_from_any(trail)?;
+    let f = features::trail_features(&flat, dim);
+    let d = PyDict::new(py);
+    d.set_item("length", f.length)?;
+    d.set_item("chord", f.chord)?;
+    d.set_item("total_turning", f.total_turning)?;
+    d.set_item("net_turning", f.net_turning)?;
+    d.set_item("max_turn", f.max_turn)?;
+    d.set_item("turn_sign_changes", f.turn_sign_changes)?;
+    Ok(d)
+}
+
+/// +1 if `point` (x, y) is on the left of the motion at the trail's closest approach, −1 right.
+#[pyfunction]
+pub(crate) fn side_of(trail: &Bound<'_, PyAny>, point: [f64; 2]) -> PyResult<f64> {
+    let (flat, dim) = trail_from_any(trail)?;
+    Ok(features::side_of(&flat, dim, point))
+}
+
+/// How many times the trail (xy) crosses the segment a–b.
+#[pyfunction]
+pub(crate) fn segment_crossings(trail: &Bound<'_, PyAny>, a: [f64; 2], b: [f64; 2]) -> PyResult<usize> {
+    let (flat, dim) = trail_from_any(trail)?;
+    Ok(features::segment_crossings(&flat, dim, a, b))
+}

@@ -1,0 +1,343 @@
+//! `plan`: a batch of planner runs on the core's rayon batch with the GIL released, Ctrl-C
+//! checked every 50 ms; its results as frozen `RunResult`s with a `PlanStatus`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
+
+use numpy::{PyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+use vlmplan_core::batch::{check_configuration, run_batch, RunResult, RunSpec};
+use vlmplan_core::planner::birrt::BiRrtSettings;
+use vlmplan_core::planner::prm::{PrmCost, PrmSettings};
+use vlmplan_core::planner::PlanStatus;
+use vlmplan_core::validity::Validator;
+use vlmplan_core::{path, PlanError};
+
+use crate::conversions::{to_array2, BatchTimeLimit, Seed, Threads};
+use crate::errors::{plan_error, settings_error, PyPlanError};
+use crate::settings::{PyBiRrtSettings, PyPrmSettings};
+use crate::worlds::{AnyWorld, World};
+
+/// The run names `plan` accepts ("prm" alone is "prm:shortest").
+pub(crate) fn planner_names() -> Vec<String> {
+    let mut names = vec!["birrt".to_string(), "prm".to_string()];
+    names.extend(PrmCost::ALL.iter().map(|c| format!("prm:{}", c.as_str())));
+    names
+}
+
+/// The PRM edge costs, in the order "prm" runs cycle through them.
+pub(crate) fn prm_cost_names() -> Vec<&'static str> {
+    PrmCost::ALL.iter().map(|c| c.as_str()).collect()
+}
+
+// ------------------------------------------------------------------------------ results
+
+/// How a run ended.
+#[pyclass(name = "PlanStatus", module = "vlmplan._core", frozen, eq, hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub(crate) enum PyPlanStatus {
+    /// A path was found.
+    #[pyo3(name = "SOLVED")]
+    Solved,
+    /// The time limit (the run's or the batch's) was reached first.
+    #[pyo3(name = "TIMEOUT")]
+    Timeout,
+    /// The iteration (BiRRT) or sample (PRM) limit was reached first.
+    #[pyo3(name = "LIMIT_REACHED")]
+    LimitReached,
+    /// Cancelled from outside (Ctrl-C).
+    #[pyo3(name = "CANCELLED")]
+    Cancelled,
+}
+
+impl From<PlanStatus> for PyPlanStatus {
+    fn from(s: PlanStatus) -> Self {
+        match s {
+            PlanStatus::Solved => PyPlanStatus::Solved,
+            PlanStatus::Timeout => PyPlanStatus::Timeout,
+            PlanStatus::LimitReached => PyPlanStatus::LimitReached,
+            PlanStatus::Cancelled => PyPlanStatus::Cancelled,
+        }
+    }
+}
+
+impl From<PyPlanStatus> for PlanStatus {
+    fn from(s: PyPlanStatus) -> Self {
+        match s {
+            PyPlanStatus::Solved => PlanStatus::Solved,
+            PyPlanStatus::Timeout => PlanStatus::Timeout,
+            PyPlanStatus::LimitReached => PlanStatus::LimitReached,
+            PyPlanStatus::Cancelled => PlanStatus::Cancelled,
+        }
+    }
+}
+
+impl PyPlanStatus {
+    fn member_name(self) -> &'static str {
+        match self {
+            PyPlanStatus::Solved => "SOLVED",
+            PyPlanStatus::Timeout => "TIMEOUT",
+            PyPlanStatus::LimitReached => "LIMIT_REACHED",
+            PyPlanStatus::Cancelled => "CANCELLED",
+        }
+    }
+    /// The class attribute itself (`PlanStatus.SOLVED`), so `is` comparisons hold.
+    fn member<'py>(self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        py.get_type::<PyPlanStatus>().getattr(self.member_name())
+    }
+}
+
+#[pymethods]
+impl PyPlanStatus {
+    /// "SOLVED", "TIMEOUT", "LIMIT_REACHED" or "CANCELLED".
+    #[getter]
+    fn name(&self) -> &'static str {
+        self.member_name()
+    }
+    /// "solved", "timeout", "limit_reached" or "cancelled" (the status in records).
+    #[getter]
+    fn value(&self) -> &'static str {
+        PlanStatus::from(*self).as_str()
+    }
+    fn __str__(&self) -> &'static str {
+        self.value()
+    }
+    /// Pickles as `getattr(PlanStatus, name)`: the same member comes back.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let getattr = py.import("builtins")?.getattr("getattr")?;
+        (getattr, (py.get_type::<PyPlanStatus>(), self.member_name())).into_pyobject(py)
+    }
+}
+
+/// One planner run of a batch: how it was made, how it ended and its path.
+#[pyclass(name = "RunResult", module = "vlmplan._core", frozen)]
+pub(crate) struct PyRunResult {
+    /// Position of the run in the batch (results come back in run order).
+    #[pyo3(get)]
+    index: usize,
+    /// The run name as given ("birrt", "prm:circular", ...).
+    #[pyo3(get)]
+    run: String,
+    /// "birrt" or "prm".
+    #[pyo3(get)]
+    planner: &'static str,
+    /// The cost the planner minimised: "length" (BiRRT) or the PRM cost.
+    #[pyo3(get)]
+    cost_name: &'static str,
+    /// The run's own seed, derived from the batch seed and the index.
+    #[pyo3(get)]
+    seed: u64,
+    status: PyPlanStatus,
+    /// float64 (m, dof), from the start to the goal; empty (0, dof) unless solved.
+    #[pyo3(get)]
+    path: Py<PyArray2<f64>>,
+    /// Length of the path in configuration space (0 unless solved).
+    #[pyo3(get)]
+    length: f64,
+    /// The planner's cost of the path (NaN unless solved).
+    #[pyo3(get)]
+    cost: f64,
+    #[pyo3(get)]
+    seconds: f64,
+    /// BiRRT iterations, or PRM roadmap samples.
+    #[pyo3(get)]
+    iterations: usize,
+}
+
+#[pymethods]
+impl PyRunResult {
+    #[getter]
+    fn status<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.status.member(py)
+    }
+    fn __repr__(&self, py: Python<'_>) -> String {
+        format!(
+            "RunResult(index={}, run='{}', seed={}, status=PlanStatus.{}, waypoints={}, length={}, seconds={})",
+            self.index,
+            self.run,
+            self.seed,
+            self.status.member_name(),
+            self.path.bind(py).shape()[0],
+            self.length,
+            self.seconds,
+        )
+    }
+}
+
+fn run_result(
+    py: Python<'_>,
+    r: RunResult,
+    run: String,
+    planner: &'static str,
+    cost_name: &'static str,
+    dim: usize,
+) -> PyResult<PyRunResult> {
+    let o = r.outcome;
+    Ok(PyRunResult {
+        index: r.index,
+        run,
+        planner,
+        cost_name,
+        seed: r.seed,
+        status: o.status.into(),
+        length: path::length(&o.path, dim),
+        cost: o.cost,
+        seconds: o.seconds,
+        iterations: o.iterations,
+        path: to_array2(py, o.path, dim)?.unbind(),
+    })
+}
+
+// ------------------------------------------------------------------------------ plan
+
+/// Parses run names: "birrt", "prm" (= "prm:shortest"), "prm:sinusoidal", "prm:circular".
+fn run_specs(runs: &[String], birrt: &BiRrtSettings, prm: &PrmSettings) -> PyResult<Vec<RunSpec>> {
+    runs.iter()
+        .map(|name| {
+            let (planner, cost) = name.split_once(':').unwrap_or((name.as_str(), ""));
+            match planner {
+                "birrt" if cost.is_empty() => Ok(RunSpec::BiRrt(birrt.clone())),
+                "prm" => {
+                    let cost = if cost.is_empty() { "shortest" } else { cost };
+                    let c = PrmCost::parse(cost).ok_or_else(|| {
+                        let costs: Vec<String> = prm_cost_names().iter().map(|c| c.to_string()).collect();
+                        settings_error(format!("unknown PRM cost '{cost}'; use {}", one_of(&costs)))
+                    })?;
+                    Ok(RunSpec::Prm(prm.clone(), c))
+                }
+                _ => {
+                    let names: Vec<String> = planner_names().iter().map(|n| format!("'{n}'")).collect();
+                    Err(settings_error(format!("unknown planner '{name}'; use {}", one_of(&names))))
+                }
+            }
+        })
+        .collect()
+}
+
+/// "a, b or c".
+fn one_of(names: &[String]) -> String {
+    match names.split_last() {
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+        None => String::new(),
+    }
+}
+
+/// The checked inputs of one batch, whatever the world.
+struct Batch {
+    start: Vec<f64>,
+    goal: Vec<f64>,
+    specs: Vec<RunSpec>,
+    seed: u64,
+    threads: Option<usize>,
+    time_limit: Option<Duration>,
+}
+
+impl Batch {
+    /// Checks the endpoints, then runs the batch on rayon with the GIL released; every 50 ms the
+    /// waiting thread checks for Ctrl-C and, if pressed, cancels the runs and raises
+    /// KeyboardInterrupt.
+    fn run<W: World>(self, py: Python<'_>, world: Arc<W>) -> PyResult<Vec<RunResult>> {
+        validate_endpoints(&*world, &self.start, &self.goal)?;
+        let cancel = Arc::new(AtomicBool::new(false));
+        let (result, interrupted) = py.detach(|| {
+            let (tx, rx) = mpsc::channel();
+            let flag = cancel.clone();
+            // A panic in the planners ends this thread without sending: reported as Internal below.
+            let worker = std::thread::Builder::new().name("vlmplan-batch".into()).spawn(move || {
+                let b = self;
+                let r = run_batch(&*world, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, Some(&flag));
+                let _ = tx.send(r);
+            });
+            let worker = match worker {
+                Ok(w) => w,
+                Err(e) => return (Err(PlanError::Internal(format!("cannot start the planning thread: {e}"))), None),
+            };
+            let mut interrupted: Option<PyErr> = None;
+            let result = loop {
+                match rx.recv_timeout(Duration::from_millis(50)) {
+                    Ok(r) => break r,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {
+                        if interrupted.is_none() {
+                            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                                cancel.store(true, Ordering::Relaxed);
+                                interrupted = Some(e);
+                            }
+                        }
+                    }
+                    Err(mpsc::RecvTimeoutError::Disconnected) => {
+                        break Err(PlanError::Internal("the planning job stopped without a result".into()))
+                    }
+                }
+            };
+            let _ = worker.join();
+            (result, interrupted)
+        });
+        if let Some(e) = interrupted {
+            return Err(e);
+        }
+        Ok(result.map_err(PyPlanError::from)?)
+    }
+}
+
+/// Start and goal: dimension, finiteness, bounds, and free (else a `CollisionError` naming
+/// what they touch).
+fn validate_endpoints<W: World>(w: &W, start: &[f64], goal: &[f64]) -> PyResult<()> {
+    let hint = w.bounds_hint();
+    for (what, q) in [("start", start), ("goal", goal)] {
+        check_configuration(w, what, q, &hint).map_err(PyPlanError::from)?;
+        if !w.is_free(q) {
+            let names = w.collisions(q);
+            let object = if names.is_empty() { "an obstacle".to_string() } else { names.join(", ") };
+            return Err(plan_error(PlanError::InCollision { what: what.into(), object }));
+        }
+    }
+    Ok(())
+}
+
+/// Plans `runs` (run names) from start to goal in `world` (a NavWorld or ArmWorld); one
+/// `RunResult` per run, in run order. Settings default to `BiRrtSettings()` / `PrmSettings()`.
+#[pyfunction]
+#[pyo3(
+    signature = (world, start, goal, runs, *, seed=Seed(0), threads=None, time_limit=None, birrt=None, prm=None),
+    text_signature = "(world, start, goal, runs, *, seed=0, threads=None, time_limit=None, birrt=None, prm=None)"
+)]
+#[allow(clippy::too_many_arguments)] // the Python signature: keyword arguments of one call
+pub(crate) fn plan(
+    py: Python<'_>,
+    world: &Bound<'_, PyAny>,
+    start: Vec<f64>,
+    goal: Vec<f64>,
+    runs: Vec<String>,
+    seed: Seed,
+    threads: Option<Threads>,
+    time_limit: Option<BatchTimeLimit>,
+    birrt: Option<PyRef<'_, PyBiRrtSettings>>,
+    prm: Option<PyRef<'_, PyPrmSettings>>,
+) -> PyResult<Vec<PyRunResult>> {
+    let birrt = birrt.map_or_else(BiRrtSettings::default, |s| s.inner.clone());
+    let prm = prm.map_or_else(PrmSettings::default, |s| s.inner.clone());
+    let specs = run_specs(&runs, &birrt, &prm)?;
+    let made_by: Vec<_> = specs.iter().map(|s| (s.planner_name(), s.cost_name())).collect();
+    let batch = Batch {
+        start,
+        goal,
+        specs,
+        seed: seed.0,
+        threads: threads.map(|t| t.0),
+        time_limit: time_limit.and_then(|t| t.0),
+    };
+    let (dim, results) = match AnyWorld::from_py(world)? {
+        AnyWorld::Nav(w) => (w.dim(), batch.run(py, w)?),
+        AnyWorld::Arm(w) => (w.dim(), batch.run(py, w)?),
+    };
+    results
+        .into_iter()
+        .zip(runs)
+        .zip(made_by)
+        .map(|((r, run), (planner, cost_name))| run_result(py, r, run, planner, cost_name, dim))
+        .collect()
+}
