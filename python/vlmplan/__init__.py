@@ -38,9 +38,12 @@ from .errors import (
 from .planning import (
     ARM_SETTINGS,
     NAVIGATION_SETTINGS,
+    BiRrtSettings,
     Candidate,
     Candidates,
     FailedRun,
+    PlannerSettings,
+    PrmSettings,
     check_path,
     sample,
 )
@@ -70,6 +73,9 @@ __all__ = [
     "Candidates",
     "Candidate",
     "FailedRun",
+    "PlannerSettings",
+    "BiRrtSettings",
+    "PrmSettings",
     "NAVIGATION_SETTINGS",
     "ARM_SETTINGS",
     "Dataset",

@@ -32,9 +32,14 @@ struct Footprint {
 /// A footprint as plain geometry, for the swept-disc motion test.
 #[derive(Debug, Clone)]
 enum Outline {
-    Circle { center: [f64; 2], radius: f64 },
+    Circle {
+        center: [f64; 2],
+        radius: f64,
+    },
     /// A convex polygon, vertices counter-clockwise (boxes and meshes).
-    Polygon { vertices: Vec<[f64; 2]> },
+    Polygon {
+        vertices: Vec<[f64; 2]>,
+    },
 }
 
 /// Motions must clear obstacles by this much more than the radius: the closed-form motion test
@@ -180,10 +185,8 @@ fn footprint_of(o: &ObjectSpec) -> Result<(SharedShape, Pose)> {
         }
         ShapeSpec::ConvexMesh { vertices } => {
             let (s, co) = (o.yaw.sin(), o.yaw.cos());
-            let pts: Vec<Vector> = vertices
-                .iter()
-                .map(|v| Vector::new(co * v[0] - s * v[1], s * v[0] + co * v[1]))
-                .collect();
+            let pts: Vec<Vector> =
+                vertices.iter().map(|v| Vector::new(co * v[0] - s * v[1], s * v[0] + co * v[1])).collect();
             let poly = ConvexPolygon::from_convex_hull(&pts).ok_or_else(|| {
                 PlanError::InvalidScene(format!(
                     "object '{}': the mesh's vertices have no 2-D footprint (they are collinear seen from above)",
@@ -257,8 +260,9 @@ impl NavWorld {
         q[0] >= self.lower[0] && q[0] <= self.upper[0] && q[1] >= self.lower[1] && q[1] <= self.upper[1]
     }
 
-    /// Ids of the obstacles the disc at `q` touches (empty when free).
-    pub fn colliding_objects(&self, q: &[f64]) -> Vec<String> {
+    /// Everything in collision at `q` (as [`super::ArmWorld::collisions`]): the ids of the
+    /// obstacles the disc touches; empty when free.
+    pub fn collisions(&self, q: &[f64]) -> Vec<String> {
         let p = Vector::new(q[0], q[1]);
         let query_box = Aabb::new(p, p).loosened(self.radius);
         let mut out: Vec<usize> = self
@@ -356,7 +360,8 @@ impl Validator for NavWorld {
         let query_box = Aabb::new(pa.min(pb), pa.max(pb)).loosened(self.radius);
         let clearance = self.radius + MOTION_MARGIN;
         let (a, b) = ([a[0], a[1]], [b[0], b[1]]);
-        let free = self.bvh.intersect_aabb(&query_box).all(|leaf| self.outlines[leaf as usize].segment_clear(a, b, clearance));
+        let free =
+            self.bvh.intersect_aabb(&query_box).all(|leaf| self.outlines[leaf as usize].segment_clear(a, b, clearance));
         free
     }
 }
@@ -384,7 +389,7 @@ mod tests {
         assert!((d(7.0, 5.5) - (2f64.sqrt() - 0.3)).abs() < 1e-12);
         assert!(w.is_free(&[6.31, 4.0]));
         assert!(!w.is_free(&[6.29, 4.0]));
-        assert_eq!(w.colliding_objects(&[6.29, 4.0]), vec!["table".to_string()]);
+        assert_eq!(w.collisions(&[6.29, 4.0]), vec!["table".to_string()]);
     }
 
     #[test]
@@ -494,7 +499,7 @@ mod tests {
     fn bad_inputs_are_errors() {
         let o = obj("t", ShapeSpec::Box { size: [1.0, 1.0, 1.0] }, [5.0, 4.0, 0.5], 0.0);
         assert!(matches!(
-            NavWorld::new(&[o.clone()], ([0.0, 0.0], [10.0, 8.0]), 5.0),
+            NavWorld::new(std::slice::from_ref(&o), ([0.0, 0.0], [10.0, 8.0]), 5.0),
             Err(PlanError::InvalidSettings(_))
         ));
         assert!(matches!(
