@@ -63,7 +63,7 @@ class PeakRSS:
             self.peak = max(self.peak, self._sample())
             self._stop.wait(self.interval)
 
-    def __enter__(self) -> "PeakRSS":
+    def __enter__(self) -> PeakRSS:
         self._thread.start()
         return self
 
@@ -83,10 +83,17 @@ def timed_build(config: dict, workers: int, executor: str = "process") -> dict:
         n_items = sum(1 for _ in open(manifest))
         size = sum(p.stat().st_size for p in Path(tmp).rglob("*") if p.is_file())
     problems = sum(stats["problems_with_items"].values())
-    return {"workers": workers, "wall_seconds": wall, "peak_rss_bytes": mem.peak, "items": n_items,
-            "problems_with_items": problems, "problems_planned": stats["planned"],
-            "problems_per_second": problems / wall, "stage_seconds": stats["stage_seconds"],
-            "output_bytes": size}
+    return {
+        "workers": workers,
+        "wall_seconds": wall,
+        "peak_rss_bytes": mem.peak,
+        "items": n_items,
+        "problems_with_items": problems,
+        "problems_planned": stats["planned"],
+        "problems_per_second": problems / wall,
+        "stage_seconds": stats["stage_seconds"],
+        "output_bytes": size,
+    }
 
 
 def quarter_config() -> dict:
@@ -110,8 +117,10 @@ def main() -> int:
         result["full"] = r
         ok_t = "ok" if r["wall_seconds"] <= TARGET_SECONDS else "MISSED"
         ok_m = "ok" if r["peak_rss_bytes"] <= TARGET_RSS else "MISSED"
-        print(f"\ndefault dataset ({r['items']} items, {r['problems_with_items']} problems with items, "
-              f"{r['problems_planned']} planned) on {args.workers} workers:")
+        print(
+            f"\ndefault dataset ({r['items']} items, {r['problems_with_items']} problems with items, "
+            f"{r['problems_planned']} planned) on {args.workers} workers:"
+        )
         print(f"  wall time  {r['wall_seconds']:7.1f} s    (target <= {TARGET_SECONDS:.0f} s: {ok_t})")
         print(f"  peak RSS   {r['peak_rss_bytes'] / 2**20:7.0f} MiB  (main + workers; target <= 2048 MiB: {ok_m})")
         print(f"  output     {r['output_bytes'] / 2**20:7.1f} MiB")
@@ -131,8 +140,10 @@ def main() -> int:
             r = timed_build(cfg, w)
             result["scaling"].append(r)
             base = base or r["problems_per_second"]
-            print(f"  {w:>7}  {r['wall_seconds']:7.1f}  {r['problems_with_items']:>9}  "
-                  f"{r['problems_per_second']:11.2f}  {r['problems_per_second'] / base:8.2f}x")
+            print(
+                f"  {w:>7}  {r['wall_seconds']:7.1f}  {r['problems_with_items']:>9}  "
+                f"{r['problems_per_second']:11.2f}  {r['problems_per_second'] / base:8.2f}x"
+            )
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return 0

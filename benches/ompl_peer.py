@@ -38,7 +38,8 @@ import os
 import statistics
 import sys
 import time
-from typing import Any, Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -105,7 +106,9 @@ class _Footprint:
             ext = (self.r, self.r)
         elif isinstance(obj, Mesh):
             self.kind = "poly"
-            pts = [(self.cx + self.c * v[0] - self.s * v[1], self.cy + self.s * v[0] + self.c * v[1]) for v in obj.vertices]
+            pts = [
+                (self.cx + self.c * v[0] - self.s * v[1], self.cy + self.s * v[0] + self.c * v[1]) for v in obj.vertices
+            ]
             self.poly = _hull_2d(pts)
             xs, ys = [p[0] for p in self.poly], [p[1] for p in self.poly]
             self.box = (min(xs), min(ys), max(xs), max(ys))
@@ -210,9 +213,20 @@ def real_vector_space(lower: Sequence[float], upper: Sequence[float]) -> Any:
     return space
 
 
-def _run_rrtconnect(lower: Sequence[float], upper: Sequence[float], is_valid: Callable[[Any], bool],
-                    start: np.ndarray, goal: np.ndarray, *, n: int, time_limit: float, range_: float | None,
-                    resolution: float, seed: int, simplify: bool) -> list[dict[str, Any]]:
+def _run_rrtconnect(
+    lower: Sequence[float],
+    upper: Sequence[float],
+    is_valid: Callable[[Any], bool],
+    start: np.ndarray,
+    goal: np.ndarray,
+    *,
+    n: int,
+    time_limit: float,
+    range_: float | None,
+    resolution: float,
+    seed: int,
+    simplify: bool,
+) -> list[dict[str, Any]]:
     dim = len(lower)
     space = real_vector_space(lower, upper)
     si = ob.SpaceInformation(space)
@@ -259,19 +273,37 @@ def _run_rrtconnect(lower: Sequence[float], upper: Sequence[float], is_valid: Ca
 def summarize(results: list[dict[str, Any]]) -> dict[str, float]:
     """Median / mean / total time, success count and median path length of a batch."""
     times = [r["time"] for r in results]
-    lengths = [float(np.linalg.norm(np.diff(r["path"], axis=0), axis=1).sum()) for r in results
-               if r["solved"] and len(r["path"]) > 1]
-    return {"n": len(results), "solved": sum(r["solved"] for r in results), "total_time": sum(times),
-            "median_time": statistics.median(times), "mean_time": statistics.fmean(times),
-            "median_length": statistics.median(lengths) if lengths else float("nan")}
+    lengths = [
+        float(np.linalg.norm(np.diff(r["path"], axis=0), axis=1).sum())
+        for r in results
+        if r["solved"] and len(r["path"]) > 1
+    ]
+    return {
+        "n": len(results),
+        "solved": sum(r["solved"] for r in results),
+        "total_time": sum(times),
+        "median_time": statistics.median(times),
+        "mean_time": statistics.fmean(times),
+        "median_length": statistics.median(lengths) if lengths else float("nan"),
+    }
 
 
 # --------------------------------------------------------------------------- jobs
 
 
-def ompl_rrtconnect_disc(scene: Scene, start: Sequence[float], goal: Sequence[float], radius: float, n: int = 50,
-                         time_limit: float = 5.0, range_: float | None = None, resolution: float = 0.01, *,
-                         seed: int = 1, simplify: bool = False) -> list[dict[str, Any]]:
+def ompl_rrtconnect_disc(
+    scene: Scene,
+    start: Sequence[float],
+    goal: Sequence[float],
+    radius: float,
+    n: int = 50,
+    time_limit: float = 5.0,
+    range_: float | None = None,
+    resolution: float = 0.01,
+    *,
+    seed: int = 1,
+    simplify: bool = False,
+) -> list[dict[str, Any]]:
     """``n`` RRTConnect solves for a disc of ``radius`` from ``start`` to ``goal`` (xy).
 
     The space is ``RealVectorStateSpace(2)`` over the scene bounds shrunk by ``radius``;
@@ -294,7 +326,9 @@ def ompl_rrtconnect_disc(scene: Scene, start: Sequence[float], goal: Sequence[fl
         if v.shape != (2,) or not np.all(np.isfinite(v)):
             raise InvalidProblemError(f"{what} must be (x, y), got {p!r}")
         if not (lower[0] <= v[0] <= upper[0] and lower[1] <= v[1] <= upper[1]):
-            raise InvalidProblemError(f"{what} {v.tolist()} is outside the bounds shrunk by the radius {lower}..{upper}")
+            raise InvalidProblemError(
+                f"{what} {v.tolist()} is outside the bounds shrunk by the radius {lower}..{upper}"
+            )
         h = hits(v[0], v[1])
         if h:
             raise CollisionError(f"{what} {v.tolist()} collides with {h}")
@@ -303,15 +337,38 @@ def ompl_rrtconnect_disc(scene: Scene, start: Sequence[float], goal: Sequence[fl
     def is_valid(state: Any) -> bool:
         return not hits(state[0], state[1])
 
-    return _run_rrtconnect(lower, upper, is_valid, ends["start"], ends["goal"], n=n, time_limit=time_limit,
-                           range_=range_, resolution=resolution, seed=seed, simplify=simplify)
+    return _run_rrtconnect(
+        lower,
+        upper,
+        is_valid,
+        ends["start"],
+        ends["goal"],
+        n=n,
+        time_limit=time_limit,
+        range_=range_,
+        resolution=resolution,
+        seed=seed,
+        simplify=simplify,
+    )
 
 
-def ompl_rrtconnect_panda(scene: Scene, base: Sequence[float], base_yaw: float, start: Sequence[float],
-                          goal: Sequence[float], n: int = 50, time_limit: float = 10.0, resolution: float = 0.01, *,
-                          range_: float | None = None, seed: int = 1, simplify: bool = False,
-                          support_ids: Sequence[str] = (), finger_opening: float = 0.0,
-                          tolerance: float = 0.0) -> list[dict[str, Any]]:
+def ompl_rrtconnect_panda(
+    scene: Scene,
+    base: Sequence[float],
+    base_yaw: float,
+    start: Sequence[float],
+    goal: Sequence[float],
+    n: int = 50,
+    time_limit: float = 10.0,
+    resolution: float = 0.01,
+    *,
+    range_: float | None = None,
+    seed: int = 1,
+    simplify: bool = False,
+    support_ids: Sequence[str] = (),
+    finger_opening: float = 0.0,
+    tolerance: float = 0.0,
+) -> list[dict[str, Any]]:
     """``n`` RRTConnect solves for the Panda standing at ``base`` (x, y, z) with ``base_yaw``.
 
     The space is ``RealVectorStateSpace(7)`` with the URDF joint limits; a state is valid when
@@ -341,8 +398,19 @@ def ompl_rrtconnect_panda(scene: Scene, base: Sequence[float], base_yaw: float, 
         def is_valid(state: Any) -> bool:
             return not world.arm_collisions(state[0:7], self_pairs=pairs, support_ids=support, tolerance=tolerance)
 
-        return _run_rrtconnect(lower, upper, is_valid, ends["start"], ends["goal"], n=n, time_limit=time_limit,
-                               range_=range_, resolution=resolution, seed=seed, simplify=simplify)
+        return _run_rrtconnect(
+            lower,
+            upper,
+            is_valid,
+            ends["start"],
+            ends["goal"],
+            n=n,
+            time_limit=time_limit,
+            range_=range_,
+            resolution=resolution,
+            seed=seed,
+            simplify=simplify,
+        )
 
 
 # --------------------------------------------------------------------------- demo
@@ -350,21 +418,29 @@ def ompl_rrtconnect_panda(scene: Scene, base: Sequence[float], base_yaw: float, 
 
 def demo_scene() -> Scene:
     """A 10 x 8 m room with a few boxes (walls with gaps, a yawed crate, a pillar)."""
-    return Scene("ompl_demo", ((0.0, 0.0), (10.0, 8.0)), [
-        Box("wall", (3.0, 2.75, 1.0), size=(0.2, 5.5, 2.0)),
-        Box("wall", (6.5, 5.25, 1.0), size=(0.2, 5.5, 2.0)),
-        Box("crate", (4.8, 1.5, 0.4), size=(1.0, 0.8, 0.8), yaw=0.6),
-        Box("table", (8.3, 2.5, 0.375), size=(1.6, 0.9, 0.75)),
-        Cylinder("pillar", (1.5, 6.0, 1.0), radius=0.3, height=2.0),
-    ])
+    return Scene(
+        "ompl_demo",
+        ((0.0, 0.0), (10.0, 8.0)),
+        [
+            Box("wall", (3.0, 2.75, 1.0), size=(0.2, 5.5, 2.0)),
+            Box("wall", (6.5, 5.25, 1.0), size=(0.2, 5.5, 2.0)),
+            Box("crate", (4.8, 1.5, 0.4), size=(1.0, 0.8, 0.8), yaw=0.6),
+            Box("table", (8.3, 2.5, 0.375), size=(1.6, 0.9, 0.75)),
+            Cylinder("pillar", (1.5, 6.0, 1.0), radius=0.3, height=2.0),
+        ],
+    )
 
 
 def demo_panda_scene() -> Scene:
     """A Panda on a table (base at (0, 0, 0.7)) with a block in front of it."""
-    return Scene("ompl_panda_demo", ((-1.0, -1.0), (1.5, 1.0)), [
-        Box("table", (0.4, 0.0, 0.35), size=(1.2, 1.0, 0.7)),
-        Box("block", (0.55, 0.0, 0.85), size=(0.1, 0.2, 0.3)),
-    ])
+    return Scene(
+        "ompl_panda_demo",
+        ((-1.0, -1.0), (1.5, 1.0)),
+        [
+            Box("table", (0.4, 0.0, 0.35), size=(1.2, 1.0, 0.7)),
+            Box("block", (0.55, 0.0, 0.85), size=(0.1, 0.2, 0.3)),
+        ],
+    )
 
 
 #: Reaching low on either side of the demo block (the straight joint-space line goes through it).
@@ -384,18 +460,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     res = ompl_rrtconnect_disc(scene, (0.8, 0.8), (9.2, 7.2), args.radius, n=args.n)
     wall = time.perf_counter() - t0
     s = summarize(res)
-    print(f"disc r={args.radius} on {scene.name} (10 x 8 m): {s['solved']}/{s['n']} solved, "
-          f"median {s['median_time'] * 1e3:.2f} ms per solve (mean {s['mean_time'] * 1e3:.2f} ms), "
-          f"{wall:.3f} s for all {s['n']}, median path length {s['median_length']:.2f} m")
+    print(
+        f"disc r={args.radius} on {scene.name} (10 x 8 m): {s['solved']}/{s['n']} solved, "
+        f"median {s['median_time'] * 1e3:.2f} ms per solve (mean {s['mean_time'] * 1e3:.2f} ms), "
+        f"{wall:.3f} s for all {s['n']}, median path length {s['median_length']:.2f} m"
+    )
     if args.panda:
         pscene = demo_panda_scene()
         t0 = time.perf_counter()
-        res = ompl_rrtconnect_panda(pscene, (0.0, 0.0, 0.7), 0.0, PANDA_DEMO_START, PANDA_DEMO_GOAL, n=args.n,
-                                    support_ids=("table",))
+        res = ompl_rrtconnect_panda(
+            pscene, (0.0, 0.0, 0.7), 0.0, PANDA_DEMO_START, PANDA_DEMO_GOAL, n=args.n, support_ids=("table",)
+        )
         wall = time.perf_counter() - t0
         s = summarize(res)
-        print(f"panda on {pscene.name}: {s['solved']}/{s['n']} solved, median {s['median_time'] * 1e3:.2f} ms "
-              f"per solve (mean {s['mean_time'] * 1e3:.2f} ms), {wall:.3f} s for all {s['n']}")
+        print(
+            f"panda on {pscene.name}: {s['solved']}/{s['n']} solved, median {s['median_time'] * 1e3:.2f} ms "
+            f"per solve (mean {s['mean_time'] * 1e3:.2f} ms), {wall:.3f} s for all {s['n']}"
+        )
 
 
 if __name__ == "__main__":

@@ -37,7 +37,8 @@ import platform
 import statistics
 import sys
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import vlmplan
 from vlmplan.render import Renderer
@@ -77,8 +78,18 @@ def bench_problem(name: str, reps: int) -> dict[str, Any]:
 
     end_to_end(0)  # warm-up (imports, mesh files, Rust world)
 
-    rows: dict[str, list[float]] = {k: [] for k in ("renderer", "first single", "TinyRenderer frame", "extra single",
-                                                     "extra multi (per image)", "gallery", "end to end")}
+    rows: dict[str, list[float]] = {
+        k: []
+        for k in (
+            "renderer",
+            "first single",
+            "TinyRenderer frame",
+            "extra single",
+            "extra multi (per image)",
+            "gallery",
+            "end to end",
+        )
+    }
     for i in range(reps):
         dt, r = timed(lambda: Renderer(problem))
         rows["renderer"].append(dt)
@@ -97,9 +108,13 @@ def bench_problem(name: str, reps: int) -> dict[str, Any]:
             rows["gallery"].append(dt)
         dt, _ = timed(lambda: end_to_end(i + 1))
         rows["end to end"].append(dt)
-    return {"problem": name, "shown": how, "k": len(shown),
-            "median_s": {k: statistics.median(v) for k, v in rows.items()},
-            "min_s": {k: min(v) for k, v in rows.items()}}
+    return {
+        "problem": name,
+        "shown": how,
+        "k": len(shown),
+        "median_s": {k: statistics.median(v) for k, v in rows.items()},
+        "min_s": {k: min(v) for k, v in rows.items()},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,16 +127,21 @@ def main(argv: list[str] | None = None) -> int:
 
     results = {task: bench_problem(name, reps) for task, name in PROBLEMS.items()}
 
-    print(f"vlmplan {vlmplan.__version__} render latency — {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores, median of {reps}; images {SIZE[0]}x{SIZE[1]}, k = {K} of {N} candidates")
+    print(
+        f"vlmplan {vlmplan.__version__} render latency — {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores, median of {reps}; images {SIZE[0]}x{SIZE[1]}, k = {K} of {N} candidates"
+    )
     for task, res in results.items():
         print(f"  {task}: {res['problem']}, shown = {res['shown']}")
     print()
     header = f"{'':28s} {'navigation':>12s} {'manipulation':>13s}   target"
     print(header)
     print("-" * len(header))
-    targets = {"extra single": ("≤ 30 ms", TARGET_EXTRA_MS / 1000), "extra multi (per image)": ("≤ 30 ms", TARGET_EXTRA_MS / 1000),
-               "end to end": ("≤ 1 s", TARGET_E2E_S)}
+    targets = {
+        "extra single": ("≤ 30 ms", TARGET_EXTRA_MS / 1000),
+        "extra multi (per image)": ("≤ 30 ms", TARGET_EXTRA_MS / 1000),
+        "end to end": ("≤ 1 s", TARGET_E2E_S),
+    }
     ok_all = True
     for key in results["navigation"]["median_s"]:
         nav = results["navigation"]["median_s"][key]

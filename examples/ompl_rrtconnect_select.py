@@ -16,12 +16,13 @@ from ompl_peer import ompl_rrtconnect_disc  # noqa: E402  (a thin wrapper over o
 def main() -> None:
     instruction = sys.argv[1] if len(sys.argv) > 1 else "Go to the bed, staying away from the lamp"
     problem = vlmplan.scenes.problem("two_room_flat/sofa_to_bed")
-    runs = ompl_rrtconnect_disc(problem.scene, problem.start, problem.goal, problem.robot_radius, n=20,
-                                simplify=True)
+    runs = ompl_rrtconnect_disc(problem.scene, problem.start, problem.goal, problem.robot_radius, n=20, simplify=True)
     paths = [r["path"] for r in runs if r["solved"]]
     result = vlmplan.select(problem, paths, instruction, k=6)
-    print(f"{len(paths)} OMPL paths, {result.shown.k} shown; collisions on re-check: "
-          f"{sum(1 for v in result.collisions.values() if v)}")
+    print(
+        f"{len(paths)} OMPL paths, {result.shown.k} shown; collisions on re-check: "
+        f"{sum(1 for v in result.collisions.values() if v)}"
+    )
     print(result.answer.text)
     if result.chosen is not None:
         out = "ompl_choice.png"

@@ -36,7 +36,7 @@ def test_every_item_has_a_unique_best_by_margin(shown_flat):
 
 def test_ties_are_not_ground_truth():
     pref = Preference("shortest")
-    assert clear_winner(pref, np.array([-8.0, -8.1, -12.0]), "navigation") is None   # 0.1 m apart
+    assert clear_winner(pref, np.array([-8.0, -8.1, -12.0]), "navigation") is None  # 0.1 m apart
     assert clear_winner(pref, np.array([-8.0, -9.5, -12.0]), "navigation") == (0, pytest.approx(1.5))
 
 

@@ -9,6 +9,7 @@ import pickle
 
 import numpy as np
 import pytest
+
 import vlmplan
 from conftest import unreachable_problem
 from vlmplan import _core
@@ -37,8 +38,9 @@ def test_replace_changes_one_field_and_validates_it():
     s = vlmplan.NAVIGATION_SETTINGS.birrt
     t = s.replace(step_size=0.25)
     assert t.step_size == 0.25 and s.step_size == 0.5
-    assert {k: v for k, v in t.to_dict().items() if k != "step_size"} == \
-           {k: v for k, v in s.to_dict().items() if k != "step_size"}
+    assert {k: v for k, v in t.to_dict().items() if k != "step_size"} == {
+        k: v for k, v in s.to_dict().items() if k != "step_size"
+    }
     assert t != s
     with pytest.raises(SettingsError, match=r"birrt\.step_size must be positive, got -1"):
         s.replace(step_size=-1)
@@ -70,9 +72,13 @@ def test_task_defaults_are_typed_settings():
 
 def test_sample_takes_a_settings_object_or_a_dict_of_overrides(nav_problem):
     by_dict = vlmplan.sample(nav_problem, n=6, seed=3, birrt={"step_size": 0.3}, prm={"samples": 150})
-    by_object = vlmplan.sample(nav_problem, n=6, seed=3,
-                               birrt=vlmplan.NAVIGATION_SETTINGS.birrt.replace(step_size=0.3),
-                               prm=vlmplan.NAVIGATION_SETTINGS.prm.replace(samples=150))
+    by_object = vlmplan.sample(
+        nav_problem,
+        n=6,
+        seed=3,
+        birrt=vlmplan.NAVIGATION_SETTINGS.birrt.replace(step_size=0.3),
+        prm=vlmplan.NAVIGATION_SETTINGS.prm.replace(samples=150),
+    )
     default = vlmplan.sample(nav_problem, n=6, seed=3)
     assert len(by_dict) == len(by_object) == 6
     for a, b in zip(by_dict, by_object):
@@ -93,8 +99,11 @@ def test_plan_returns_run_results_in_run_order(nav_problem):
     results = _core.plan(p.world, list(p.start), list(p.goal), runs, seed=5, threads=1)
     assert [type(r) for r in results] == [_core.RunResult] * 3
     assert [r.index for r in results] == [0, 1, 2] and [r.run for r in results] == runs
-    assert [(r.planner, r.cost_name) for r in results] == [("birrt", "length"), ("prm", "circular"),
-                                                         ("prm", "shortest")]
+    assert [(r.planner, r.cost_name) for r in results] == [
+        ("birrt", "length"),
+        ("prm", "circular"),
+        ("prm", "shortest"),
+    ]
     assert len({r.seed for r in results}) == 3
     for r in results:
         assert r.status is PlanStatus.SOLVED and r.status == PlanStatus.SOLVED
@@ -110,8 +119,14 @@ def test_plan_returns_run_results_in_run_order(nav_problem):
 
 def test_failed_runs_have_a_status_and_no_path():
     p = unreachable_problem()
-    results = _core.plan(p.world, list(p.start), list(p.goal), ["birrt", "prm"],
-                         birrt=BiRrtSettings(max_iterations=50), prm=PrmSettings(samples=20, max_samples=40))
+    results = _core.plan(
+        p.world,
+        list(p.start),
+        list(p.goal),
+        ["birrt", "prm"],
+        birrt=BiRrtSettings(max_iterations=50),
+        prm=PrmSettings(samples=20, max_samples=40),
+    )
     for r in results:
         assert r.status is PlanStatus.LIMIT_REACHED, r
         assert r.path.shape == (0, 2) and r.length == 0.0 and math.isnan(r.cost)

@@ -11,8 +11,22 @@ import vlmplan
 from vlmplan import Box, Cylinder, Scene, scenes
 
 #: Every one of these labels appears in at least one home.
-FURNITURE = {"table", "chair", "sofa", "bed", "shelf", "lamp", "plant", "oven", "fridge", "column", "door",
-             "window", "painting", "tv"}
+FURNITURE = {
+    "table",
+    "chair",
+    "sofa",
+    "bed",
+    "shelf",
+    "lamp",
+    "plant",
+    "oven",
+    "fridge",
+    "column",
+    "door",
+    "window",
+    "painting",
+    "tv",
+}
 PANDA_LOWER = np.array([-2.9671, -1.8326, -2.9671, -3.1416, -2.9671, -0.0873, -2.9671])
 PANDA_UPPER = np.array([2.9671, 1.8326, 2.9671, 0.0, 2.9671, 3.8223, 2.9671])
 

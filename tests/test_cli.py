@@ -11,8 +11,16 @@ def test_plan_writes_every_layout(tmp_path, capsys):
     assert main(["plan", "-n", "12", "-k", "3", "--width", "320", "--height", "240", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "12 candidates" in out and "3 clusters shown" in out
-    for name in ["single_perspective.png", "single_top.png", "multi_0.png", "multi_2.png", "gallery.png",
-                 "candidates.png", "candidates.npz", "candidates.json"]:
+    for name in [
+        "single_perspective.png",
+        "single_top.png",
+        "multi_0.png",
+        "multi_2.png",
+        "gallery.png",
+        "candidates.png",
+        "candidates.npz",
+        "candidates.json",
+    ]:
         assert (tmp_path / name).exists(), name
         assert f"wrote {tmp_path / name}" in out
     assert not (tmp_path / "multi_3.png").exists()
@@ -24,8 +32,23 @@ def test_plan_writes_every_layout(tmp_path, capsys):
 
 
 def test_plan_arm_without_images(tmp_path, capsys):
-    assert main(["plan", "--problem", "panda_tabletop/left_to_right", "-n", "6", "-k", "2", "--no-images",
-                 "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--problem",
+                "panda_tabletop/left_to_right",
+                "-n",
+                "6",
+                "-k",
+                "2",
+                "--no-images",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     assert (tmp_path / "candidates.json").exists() and not (tmp_path / "single_top.png").exists()
 
 
@@ -57,22 +80,25 @@ def _one_line_error(capsys, argv):
     return lines[0]
 
 
-@pytest.mark.parametrize("argv, says", [
-    (["plan", "--width", "0", "--no-images"], "width"),
-    (["plan", "--height", "-3"], "height"),
-    (["plan", "--start", "1", "1"], "--start"),
-    (["plan", "--goal", "1", "1", "--start", "2", "2"], "--start and --goal"),
-    (["plan", "--radius", "0.4"], "--radius"),
-    (["plan", "-n", "0"], "positive integer"),
-    (["plan", "--threads", "x"], "positive integer"),
-    (["plan", "--time-limit", "nan"], "positive number"),
-    (["select", "--instruction", "go", "--scorer", "gpt-9"], "unknown scorer"),
-    (["dataset", "build", "--out", "x", "--workers", "0"], "positive integer"),
-    (["eval", "--dataset", "x", "--out", "y.jsonl", "--concurrency", "0"], "positive integer"),
-    (["eval", "--dataset", "x", "--out", "y.jsonl", "--max-image-tokens", "abc"], "positive integers"),
-    (["serve", "x", "--port", "99999"], "port"),
-    (["nonsense"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["plan", "--width", "0", "--no-images"], "width"),
+        (["plan", "--height", "-3"], "height"),
+        (["plan", "--start", "1", "1"], "--start"),
+        (["plan", "--goal", "1", "1", "--start", "2", "2"], "--start and --goal"),
+        (["plan", "--radius", "0.4"], "--radius"),
+        (["plan", "-n", "0"], "positive integer"),
+        (["plan", "--threads", "x"], "positive integer"),
+        (["plan", "--time-limit", "nan"], "positive number"),
+        (["select", "--instruction", "go", "--scorer", "gpt-9"], "unknown scorer"),
+        (["dataset", "build", "--out", "x", "--workers", "0"], "positive integer"),
+        (["eval", "--dataset", "x", "--out", "y.jsonl", "--concurrency", "0"], "positive integer"),
+        (["eval", "--dataset", "x", "--out", "y.jsonl", "--max-image-tokens", "abc"], "positive integers"),
+        (["serve", "x", "--port", "99999"], "port"),
+        (["nonsense"], "invalid choice"),
+    ],
+)
 def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys, argv, says):
     os.chdir(tmp_path)
     assert says in _one_line_error(capsys, argv)

@@ -20,11 +20,17 @@ from vlmplan.errors import DatasetConfigError
 
 #: Every layout, at small sizes; 14 navigation + 9 manipulation items (≈ 9 problems).
 TINY = {
-    "name": "tiny", "seed": 3, "n_candidates": 24, "k": 6,
+    "name": "tiny",
+    "seed": 3,
+    "n_candidates": 24,
+    "k": 6,
     "quotas": {"navigation": {"proximity": 9, "style": 5}, "manipulation": {"proximity": 5, "style": 4}},
     "max_items_per_problem": 3,
     "layouts": ["single", "single_top", "multi", "gallery"],
-    "width": 128, "height": 96, "gallery_width": 256, "gallery_frames": 2,
+    "width": 128,
+    "height": 96,
+    "gallery_width": 256,
+    "gallery_frames": 2,
 }
 
 
@@ -34,8 +40,7 @@ def _write_config(path: Path, cfg: dict) -> Path:
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {p.relative_to(root).as_posix(): p.read_bytes()
-            for p in sorted((root / "images").rglob("*.png"))}
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted((root / "images").rglob("*.png"))}
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +55,12 @@ def test_composition_and_schema(tiny):
     out, manifest = tiny
     items = load_manifest(manifest)
     comp = Counter((i["task"], i["preference_type"]) for i in items)
-    assert comp == {("navigation", "proximity"): 9, ("navigation", "style"): 5,
-                    ("manipulation", "proximity"): 5, ("manipulation", "style"): 4}
+    assert comp == {
+        ("navigation", "proximity"): 9,
+        ("navigation", "style"): 5,
+        ("manipulation", "proximity"): 5,
+        ("manipulation", "style"): 4,
+    }
     per_problem = Counter(i["problem_key"] for i in items)
     assert max(per_problem.values()) <= TINY["max_items_per_problem"]
     assert len({i["id"] for i in items}) == len(items)
@@ -89,9 +98,25 @@ def test_resume_after_kill_gives_the_same_dataset(tiny, tmp_path):
     ref_out, ref_manifest = tiny
     cfg = _write_config(tmp_path / "tiny.json", TINY)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "vlmplan", "dataset", "build", "--config", str(cfg), "--out", str(out),
-                             "--executor", "serial", "--no-progress"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vlmplan",
+            "dataset",
+            "build",
+            "--config",
+            str(cfg),
+            "--out",
+            str(out),
+            "--executor",
+            "serial",
+            "--no-progress",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     items_dir = out / "records" / "items"
     deadline = time.monotonic() + 60
     try:
@@ -146,9 +171,27 @@ def test_workers_die_with_a_killed_build(tmp_path):
     workers running and writing records."""
     cfg = _write_config(tmp_path / "tiny.json", dict(TINY, quotas={"navigation": {"proximity": 60, "style": 30}}))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "vlmplan", "dataset", "build", "--config", str(cfg), "--out", str(out),
-                             "--executor", "process", "--workers", "2", "--no-progress"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vlmplan",
+            "dataset",
+            "build",
+            "--config",
+            str(cfg),
+            "--out",
+            str(out),
+            "--executor",
+            "process",
+            "--workers",
+            "2",
+            "--no-progress",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 60
         workers: list[int] = []
@@ -187,15 +230,24 @@ def test_ray_executor_builds_the_same_dataset(tiny, tmp_path):
 
 
 def test_human_annotations_override_and_extend(tmp_path):
-    cfg = {**TINY, "quotas": {"navigation": {"proximity": 2, "style": 1}}, "layouts": ["single"],
-           "problems": ["two_room_flat/sofa_to_bed"]}
+    cfg = {
+        **TINY,
+        "quotas": {"navigation": {"proximity": 2, "style": 1}},
+        "layouts": ["single"],
+        "problems": ["two_room_flat/sofa_to_bed"],
+    }
     plain = load_manifest(build(cfg, tmp_path / "plain", executor="serial", progress=False))
     first = plain[0]
     other = next(c for c in first["colours"] if c != first["truth_colour"])
     ann = tmp_path / "human.jsonl"
-    ann.write_text(json.dumps({"problem_id": first["problem_id"], "instruction": first["instruction"], "colour": other})
-                   + "\n" + json.dumps({"problem_id": first["problem_id"], "instruction": "Take the blue one.",
-                                        "colour": first["colours"][1]}) + "\n")
+    ann.write_text(
+        json.dumps({"problem_id": first["problem_id"], "instruction": first["instruction"], "colour": other})
+        + "\n"
+        + json.dumps(
+            {"problem_id": first["problem_id"], "instruction": "Take the blue one.", "colour": first["colours"][1]}
+        )
+        + "\n"
+    )
     cfg_path = _write_config(tmp_path / "cfg.json", {**cfg, "annotations": "human.jsonl"})
     items = load_manifest(build(cfg_path, tmp_path / "human", executor="serial", progress=False))
     assert len(items) == len(plain) + 1
@@ -209,24 +261,27 @@ def test_human_annotations_override_and_extend(tmp_path):
         build(cfg_path, tmp_path / "human2", executor="serial", progress=False)
 
 
-@pytest.mark.parametrize("change, field", [
-    ({"colour_order": 1}, "colour_order"),
-    ({"k": 1}, "'k'"),
-    ({"k": 60}, "'k'"),
-    ({"seed": -1}, "'seed'"),
-    ({"seed": "zero"}, "'seed'"),
-    ({"quotas": {"navigation": {"proximity": 2, "shape": 3}}}, "quotas.navigation"),
-    ({"quotas": {"flying": {"style": 3}}}, "flying"),
-    ({"quotas": {"navigation": {"style": -3}}}, "quotas.navigation.style"),
-    ({"quotas": {"navigation": {"style": 0}}}, "'quotas'"),
-    ({"layouts": ["single", "panorama"]}, "panorama"),
-    ({"layouts": []}, "'layouts'"),
-    ({"problems": ["two_room_flat/nowhere"]}, "two_room_flat/nowhere"),
-    ({"jitter": {"position": -0.1}}, "jitter.position"),
-    ({"jitter": {"yaw": 0.1}}, "yaw"),
-    ({"width": 0}, "'width'"),
-    ({"max_items_per_problem": 0}, "max_items_per_problem"),
-])
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"colour_order": 1}, "colour_order"),
+        ({"k": 1}, "'k'"),
+        ({"k": 60}, "'k'"),
+        ({"seed": -1}, "'seed'"),
+        ({"seed": "zero"}, "'seed'"),
+        ({"quotas": {"navigation": {"proximity": 2, "shape": 3}}}, "quotas.navigation"),
+        ({"quotas": {"flying": {"style": 3}}}, "flying"),
+        ({"quotas": {"navigation": {"style": -3}}}, "quotas.navigation.style"),
+        ({"quotas": {"navigation": {"style": 0}}}, "'quotas'"),
+        ({"layouts": ["single", "panorama"]}, "panorama"),
+        ({"layouts": []}, "'layouts'"),
+        ({"problems": ["two_room_flat/nowhere"]}, "two_room_flat/nowhere"),
+        ({"jitter": {"position": -0.1}}, "jitter.position"),
+        ({"jitter": {"yaw": 0.1}}, "yaw"),
+        ({"width": 0}, "'width'"),
+        ({"max_items_per_problem": 0}, "max_items_per_problem"),
+    ],
+)
 def test_bad_configs_name_the_field(change, field):
     with pytest.raises(DatasetConfigError, match=field.replace(".", r"\.")):
         DatasetConfig.from_dict({**DEFAULT_CONFIG, **change})
@@ -246,11 +301,19 @@ def test_bad_config_files_and_dirs(tmp_path):
     with pytest.raises(DatasetConfigError, match="no navigation problem"):
         build(arm_only, tmp_path / "x", executor="serial", progress=False)
     with pytest.raises(VlmplanError, match="max_problems"):
-        build({**TINY, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},
-              tmp_path / "y", executor="serial", progress=False)
+        build(
+            {**TINY, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},
+            tmp_path / "y",
+            executor="serial",
+            progress=False,
+        )
     with pytest.raises(VlmplanError, match="another config"):
-        build({**TINY, "seed": 4, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},
-              tmp_path / "y", executor="serial", progress=False)
+        build(
+            {**TINY, "seed": 4, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},
+            tmp_path / "y",
+            executor="serial",
+            progress=False,
+        )
     with pytest.raises(VlmplanError, match="executor"):
         build(TINY, tmp_path / "z", executor="threads")
 

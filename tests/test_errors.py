@@ -18,8 +18,9 @@ from vlmplan import (
     SceneError,
     SettingsError,
     VlmplanError,
+    _core,
+    scenes,
 )
-from vlmplan import _core, scenes
 from vlmplan.scenes import PANDA_LEFT, PANDA_RIGHT, TABLETOP_BASE
 
 #: The middle of the tabletop problem: the straight joint-space line from left to right passes
@@ -49,12 +50,15 @@ def test_exception_tree():
 # ------------------------------------------------------------------ navigation start / goal
 
 
-@pytest.mark.parametrize("which, point, objects", [
-    ("start", (3.0, 3.0), ["table"]),
-    ("goal", (8.7, 6.6), ["bed"]),
-    ("start", (3.0, 2.55), ["table", "chair_1"]),  # between the table and the first chair
-    ("goal", (5.5, 3.0), ["wall_2"]),  # in the partition wall
-])
+@pytest.mark.parametrize(
+    "which, point, objects",
+    [
+        ("start", (3.0, 3.0), ["table"]),
+        ("goal", (8.7, 6.6), ["bed"]),
+        ("start", (3.0, 2.55), ["table", "chair_1"]),  # between the table and the first chair
+        ("goal", (5.5, 3.0), ["wall_2"]),  # in the partition wall
+    ],
+)
 def test_nav_endpoint_in_collision_names_the_object(which, point, objects):
     p = nav(**{which: point})
     with pytest.raises(CollisionError) as e:
@@ -71,12 +75,15 @@ def test_nav_non_obstacles_do_not_block_the_start():
     assert len(c) == 1
 
 
-@pytest.mark.parametrize("which, point, index, value", [
-    ("start", (0.1, 3.0), 0, "0.1"),  # the disc would leave the floor on the left
-    ("start", (11.0, 3.0), 0, "11"),
-    ("goal", (5.0, 7.9), 1, "7.9"),
-    ("goal", (5.0, -2.0), 1, "-2"),
-])
+@pytest.mark.parametrize(
+    "which, point, index, value",
+    [
+        ("start", (0.1, 3.0), 0, "0.1"),  # the disc would leave the floor on the left
+        ("start", (11.0, 3.0), 0, "11"),
+        ("goal", (5.0, 7.9), 1, "7.9"),
+        ("goal", (5.0, -2.0), 1, "-2"),
+    ],
+)
 def test_nav_outside_bounds(which, point, index, value):
     with pytest.raises(InvalidProblemError) as e:
         vlmplan.sample(nav(**{which: point}), n=2)
@@ -100,9 +107,11 @@ def test_nav_wrong_dimension(which):
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 @pytest.mark.parametrize("which", ["start", "goal"])
 def test_non_finite_start_or_goal(which, bad):
-    with pytest.raises(InvalidProblemError, match=fr"{which} contains a non-finite value \(NaN or infinity\) at index 1"):
+    with pytest.raises(
+        InvalidProblemError, match=rf"{which} contains a non-finite value \(NaN or infinity\) at index 1"
+    ):
         nav(**{which: (1.0, bad)})
-    with pytest.raises(InvalidProblemError, match=fr"{which} contains a non-finite value.*index 3"):
+    with pytest.raises(InvalidProblemError, match=rf"{which} contains a non-finite value.*index 3"):
         arm(**{which: (0.0, 0.0, 0.0, bad, 0.0, 2.0, 0.0)})
 
 
@@ -125,9 +134,17 @@ def test_core_plan_checks_dimension_itself(nav_problem):
 # ------------------------------------------------------------------ settings
 
 
-@pytest.mark.parametrize("n, needle", [(0, "n must be at least 1, got 0"), (-3, "at least 1"),
-                                       (2.5, "n must be an integer, got 2.5"), ("3", "n must be an integer"),
-                                       (True, "n must be an integer"), (None, "n must be an integer")])
+@pytest.mark.parametrize(
+    "n, needle",
+    [
+        (0, "n must be at least 1, got 0"),
+        (-3, "at least 1"),
+        (2.5, "n must be an integer, got 2.5"),
+        ("3", "n must be an integer"),
+        (True, "n must be an integer"),
+        (None, "n must be an integer"),
+    ],
+)
 def test_bad_n(nav_problem, n, needle):
     with pytest.raises(SettingsError, match=needle):
         vlmplan.sample(nav_problem, n=n)
@@ -165,11 +182,14 @@ def test_bad_planner_mappings(nav_problem):
         vlmplan.sample(nav_problem, n=4, planners=[])
 
 
-@pytest.mark.parametrize("which, overrides, needles", [
-    ("birrt", {"stepsize": 1}, ["birrt", "stepsize", "step_size"]),
-    ("prm", {"sample": 100}, ["prm", "sample", "samples", "k_neighbors"]),
-    ("prm", {"step_size": 0.3}, ["prm", "step_size"]),
-])
+@pytest.mark.parametrize(
+    "which, overrides, needles",
+    [
+        ("birrt", {"stepsize": 1}, ["birrt", "stepsize", "step_size"]),
+        ("prm", {"sample": 100}, ["prm", "sample", "samples", "k_neighbors"]),
+        ("prm", {"step_size": 0.3}, ["prm", "step_size"]),
+    ],
+)
 def test_unknown_setting_key(nav_problem, which, overrides, needles):
     with pytest.raises(SettingsError) as e:
         vlmplan.sample(nav_problem, n=2, **{which: overrides})
@@ -177,22 +197,25 @@ def test_unknown_setting_key(nav_problem, which, overrides, needles):
         assert needle in str(e.value), (needle, str(e.value))
 
 
-@pytest.mark.parametrize("which, overrides, needle", [
-    ("birrt", {"step_size": 0}, "birrt.step_size must be positive"),
-    ("birrt", {"step_size": -0.5}, "birrt.step_size must be positive"),
-    ("birrt", {"goal_bias": 1.5}, r"birrt.goal_bias must be in \[0, 1\]"),
-    ("birrt", {"max_iterations": 0}, "birrt.max_iterations must be at least 1"),
-    ("birrt", {"max_iterations": 2.5}, "birrt.max_iterations must be an integer"),
-    ("birrt", {"time_limit": 0}, "birrt.time_limit must be positive"),
-    ("birrt", {"time_limit": -1}, "birrt.time_limit must be positive"),
-    ("birrt", {"time_limit": math.nan}, "birrt.time_limit must be finite"),
-    ("birrt", {"time_limit": "soon"}, "birrt.time_limit must be a number"),
-    ("birrt", {"smooth": "yes"}, "birrt.smooth must be True or False"),
-    ("birrt", {"shortcut_iterations": -1}, r"birrt\.shortcut_iterations must be .*got -1"),
-    ("prm", {"samples": 0}, "prm.samples must be at least 1"),
-    ("prm", {"k_neighbors": -2}, "prm.k_neighbors must be at least 1"),
-    ("prm", {"time_limit": 0}, "prm.time_limit must be positive"),
-])
+@pytest.mark.parametrize(
+    "which, overrides, needle",
+    [
+        ("birrt", {"step_size": 0}, "birrt.step_size must be positive"),
+        ("birrt", {"step_size": -0.5}, "birrt.step_size must be positive"),
+        ("birrt", {"goal_bias": 1.5}, r"birrt.goal_bias must be in \[0, 1\]"),
+        ("birrt", {"max_iterations": 0}, "birrt.max_iterations must be at least 1"),
+        ("birrt", {"max_iterations": 2.5}, "birrt.max_iterations must be an integer"),
+        ("birrt", {"time_limit": 0}, "birrt.time_limit must be positive"),
+        ("birrt", {"time_limit": -1}, "birrt.time_limit must be positive"),
+        ("birrt", {"time_limit": math.nan}, "birrt.time_limit must be finite"),
+        ("birrt", {"time_limit": "soon"}, "birrt.time_limit must be a number"),
+        ("birrt", {"smooth": "yes"}, "birrt.smooth must be True or False"),
+        ("birrt", {"shortcut_iterations": -1}, r"birrt\.shortcut_iterations must be .*got -1"),
+        ("prm", {"samples": 0}, "prm.samples must be at least 1"),
+        ("prm", {"k_neighbors": -2}, "prm.k_neighbors must be at least 1"),
+        ("prm", {"time_limit": 0}, "prm.time_limit must be positive"),
+    ],
+)
 def test_bad_setting_values(nav_problem, which, overrides, needle):
     with pytest.raises(SettingsError, match=needle):
         vlmplan.sample(nav_problem, n=2, **{which: overrides})
@@ -269,13 +292,16 @@ def test_arm_goal_in_self_collision(arm_problem):
     assert "goal is in collision with self:panda_link2|panda_link5" in str(e.value)
 
 
-@pytest.mark.parametrize("kw, cls, needle", [
-    ({"robot": "ur5"}, RobotModelError, "unknown robot 'ur5'; the built-in arm is 'panda'"),
-    ({"finger_opening": 0.05}, InvalidProblemError, r"finger_opening must be in \[0, 0.04\]"),
-    ({"resolution": 0.0}, SettingsError, "resolution must be positive"),
-    ({"resolution": math.nan}, SettingsError, "resolution must be positive"),
-    ({"margin": -0.01}, SettingsError, "margin must be >= 0"),
-])
+@pytest.mark.parametrize(
+    "kw, cls, needle",
+    [
+        ({"robot": "ur5"}, RobotModelError, "unknown robot 'ur5'; the built-in arm is 'panda'"),
+        ({"finger_opening": 0.05}, InvalidProblemError, r"finger_opening must be in \[0, 0.04\]"),
+        ({"resolution": 0.0}, SettingsError, "resolution must be positive"),
+        ({"resolution": math.nan}, SettingsError, "resolution must be positive"),
+        ({"margin": -0.01}, SettingsError, "margin must be >= 0"),
+    ],
+)
 def test_bad_arm_problem_fields(kw, cls, needle):
     with pytest.raises(cls, match=needle):
         arm(**kw)

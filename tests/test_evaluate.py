@@ -5,16 +5,23 @@ import json
 
 import pytest
 
+from vlm_server import Ok, VLMTestServer
 from vlmplan.cli import main
 from vlmplan.dataset import build
 from vlmplan.evaluate import evaluate, summarize
-from vlm_server import Ok, VLMTestServer
 
 TINY = {
-    "name": "tiny-eval", "seed": 5, "n_candidates": 16, "k": 4,
+    "name": "tiny-eval",
+    "seed": 5,
+    "n_candidates": 16,
+    "k": 4,
     "quotas": {"navigation": {"proximity": 3, "style": 2}, "manipulation": {"proximity": 2, "style": 1}},
-    "max_items_per_problem": 3, "layouts": ["single", "multi", "gallery"],
-    "width": 96, "height": 72, "gallery_width": 192, "gallery_frames": 2,
+    "max_items_per_problem": 3,
+    "layouts": ["single", "multi", "gallery"],
+    "width": 96,
+    "height": 72,
+    "gallery_width": 192,
+    "gallery_frames": 2,
 }
 
 
@@ -38,10 +45,14 @@ def test_offline_scorers(dataset, tmp_path):
 
 def test_model_over_http_records_tokens_and_resumes_from_cache(dataset, tmp_path):
     out = tmp_path / "vlm.jsonl"
-    with VLMTestServer(default=Ok("Red: 90/100\nBlue: 10/100\nThe color with the highest score is red.",
-                                  prompt_tokens=700, completion_tokens=20)) as srv:
-        evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model,
-                 progress=False)
+    with VLMTestServer(
+        default=Ok(
+            "Red: 90/100\nBlue: 10/100\nThe color with the highest score is red.",
+            prompt_tokens=700,
+            completion_tokens=20,
+        )
+    ) as srv:
+        evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model, progress=False)
         rows = _rows(out)
         assert len(rows) == 8 and srv.chat_count == 8
         assert all(r["best"] == "red" and r["prompt_tokens"] == 700 for r in rows)
@@ -52,8 +63,7 @@ def test_model_over_http_records_tokens_and_resumes_from_cache(dataset, tmp_path
         # rest from the cache, so the server sees no new request
         lines = out.read_text().splitlines()
         out.write_text("\n".join(lines[:3]) + "\n" + lines[3][:20])
-        evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model,
-                 progress=False)
+        evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model, progress=False)
         assert srv.chat_count == 8
         again = _rows(out)  # every line parses again
         assert sorted(r["id"] for r in again) == sorted(r["id"] for r in rows)
@@ -62,14 +72,32 @@ def test_model_over_http_records_tokens_and_resumes_from_cache(dataset, tmp_path
 
 def test_multi_and_hallucination(dataset, tmp_path):
     with VLMTestServer(default=Ok("It is violet. Score: 50/100")) as srv:
-        out = evaluate(dataset, tmp_path / "m.jsonl", scorer="openai", method="multi", base_url=srv.base_url,
-                       model=srv.model, progress=False, limit=2, max_image_tokens=16)
+        out = evaluate(
+            dataset,
+            tmp_path / "m.jsonl",
+            scorer="openai",
+            method="multi",
+            base_url=srv.base_url,
+            model=srv.model,
+            progress=False,
+            limit=2,
+            max_image_tokens=16,
+        )
         rows = _rows(out)
         assert srv.chat_count == 2 * 4  # one query per trail image
         assert all(not r["correct"] and r["best"] is None for r in rows)  # a 4-way tie is no answer
     with VLMTestServer(default=Ok("The color with the highest score is violet.")) as srv:
-        rows = _rows(evaluate(dataset, tmp_path / "h.jsonl", scorer="openai", base_url=srv.base_url,
-                              model=srv.model, progress=False, limit=3))
+        rows = _rows(
+            evaluate(
+                dataset,
+                tmp_path / "h.jsonl",
+                scorer="openai",
+                base_url=srv.base_url,
+                model=srv.model,
+                progress=False,
+                limit=3,
+            )
+        )
         assert all(r["hallucination"] and not r["correct"] for r in rows)
 
 
@@ -82,8 +110,16 @@ def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
     assert item["preference_type"] == "proximity"
     obj = parse(item["instruction"], load(item["scene"]))[0].objects[0]
     with VLMTestServer() as srv:
-        evaluate(dataset, tmp_path / "g.jsonl", scorer="openai", method="geometry", base_url=srv.base_url,
-                 model=srv.model, progress=False, limit=1)
+        evaluate(
+            dataset,
+            tmp_path / "g.jsonl",
+            scorer="openai",
+            method="geometry",
+            base_url=srv.base_url,
+            model=srv.model,
+            progress=False,
+            limit=1,
+        )
         text = json.dumps(srv.requests[-1].body)
     assert f"clearance to {obj}" in text and "length" in text
 
@@ -91,8 +127,21 @@ def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
 def test_cli_and_errors(dataset, tmp_path, capsys):
     assert main(["eval", "--dataset", str(dataset), "--out", str(tmp_path / "c.jsonl"), "--no-progress"]) == 0
     assert "accuracy: 1.000" in capsys.readouterr().out
-    assert main(["eval", "--dataset", str(dataset), "--out", str(tmp_path / "d.jsonl"), "--scorer", "openai",
-                 "--no-progress"]) == 2
+    assert (
+        main(
+            [
+                "eval",
+                "--dataset",
+                str(dataset),
+                "--out",
+                str(tmp_path / "d.jsonl"),
+                "--scorer",
+                "openai",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "needs --base-url and --model" in capsys.readouterr().err
 
 
@@ -106,8 +155,16 @@ def test_token_budget_sweep_hits_its_budgets(dataset, tmp_path):
     from vlmplan.vlm.tokens import image_tokens
 
     with VLMTestServer() as srv:
-        summary = sweep(dataset, tmp_path / "s.jsonl", [8, 20], scorer="openai", base_url=srv.base_url,
-                        model=srv.model, progress=False, limit=2)
+        summary = sweep(
+            dataset,
+            tmp_path / "s.jsonl",
+            [8, 20],
+            scorer="openai",
+            base_url=srv.base_url,
+            model=srv.model,
+            progress=False,
+            limit=2,
+        )
         sent = []
         for req in srv.requests:
             for part in req.body["messages"][-1]["content"]:

@@ -9,9 +9,16 @@ from vlmplan.cli import main
 from vlmplan.dataset import build
 from vlmplan.vlm.parse import parse_answer
 
-SMALL = {"name": "sft", "seed": 1, "n_candidates": 16, "k": 4,
-         "quotas": {"navigation": {"proximity": 14, "style": 8}, "manipulation": {"proximity": 1, "style": 1}},
-         "layouts": ["single"], "width": 96, "height": 72}
+SMALL = {
+    "name": "sft",
+    "seed": 1,
+    "n_candidates": 16,
+    "k": 4,
+    "quotas": {"navigation": {"proximity": 14, "style": 8}, "manipulation": {"proximity": 1, "style": 1}},
+    "layouts": ["single"],
+    "width": 96,
+    "height": 72,
+}
 
 
 @pytest.fixture(scope="module")

@@ -40,14 +40,19 @@ def bounding_box(circles):
 
 
 def circles_scene(circles) -> Scene:
-    objects = [Cylinder("circle", center=(x, y, 0.5), radius=r, height=1.0, obstacle=True, id=f"circle_{int(i)}")
-               for i, x, y, r in circles]
+    objects = [
+        Cylinder("circle", center=(x, y, 0.5), radius=r, height=1.0, obstacle=True, id=f"circle_{int(i)}")
+        for i, x, y, r in circles
+    ]
     return Scene("ompl_circles2d", bounding_box(circles), objects)
 
 
 def clearance(points, circles):
     """Distance from each point (k, 2) to the nearest circle boundary (negative inside)."""
-    d = np.hypot(points[:, None, 0] - circles[None, :, 1], points[:, None, 1] - circles[None, :, 2]) - circles[None, :, 3]
+    d = (
+        np.hypot(points[:, None, 0] - circles[None, :, 1], points[:, None, 1] - circles[None, :, 2])
+        - circles[None, :, 3]
+    )
     return d.min(axis=1)
 
 
@@ -153,9 +158,11 @@ def test_all_queries(peer_dir):
         for cand in c:
             check_path(cand.path, np.array(start), np.array(goal), circles, lo, hi)
             n_paths += 1
-    print(f"\nOMPL circles2d: {counts['valid']} valid queries, {counts['in_collision']} with start/goal in "
-          f"collision, {counts['out_of_bounds']} out of bounds; {n_paths} paths checked, {n_failed_runs} failed runs; "
-          f"{n_blocked_lines} straight lines blocked")
+    print(
+        f"\nOMPL circles2d: {counts['valid']} valid queries, {counts['in_collision']} with start/goal in "
+        f"collision, {counts['out_of_bounds']} out of bounds; {n_paths} paths checked, {n_failed_runs} failed runs; "
+        f"{n_blocked_lines} straight lines blocked"
+    )
     assert n_blocked_lines > 20  # the circles make these queries non-trivial
     assert sum(counts.values()) == 100
     assert counts == EXPECTED_COUNTS

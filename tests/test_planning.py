@@ -13,10 +13,9 @@ import numpy as np
 import pytest
 
 import vlmplan
+from conftest import HUGE_LIMITS, REPO_ROOT, unreachable_problem
 from vlmplan import NavigationProblem, Scene
 from vlmplan.sim import PyBulletWorld, path_collisions_arm, path_collisions_disc
-
-from conftest import HUGE_LIMITS, REPO_ROOT, unreachable_problem
 
 #: PyBullet re-check of navigation paths: a sample every centimetre.
 NAV_PB_RESOLUTION = 0.01
@@ -94,15 +93,18 @@ def test_default_mix_for_50(batch, request):
     assert prm[:3] == ["prm:shortest", "prm:sinusoidal", "prm:circular"]
 
 
-@pytest.mark.parametrize("n, planners, expected", [
-    (4, ["birrt"], ["birrt"] * 4),
-    (5, {"birrt": 3, "prm:circular": 2}, ["birrt"] * 3 + ["prm:circular"] * 2),
-    (6, ["prm"], ["prm:shortest", "prm:sinusoidal", "prm:circular"] * 2),
-    (4, ["birrt", "prm:sinusoidal"], ["birrt", "prm:sinusoidal"] * 2),
-    (3, "prm:circular", ["prm:circular"] * 3),
-    (7, None, ["birrt"] * 4 + ["prm:shortest", "prm:sinusoidal", "prm:circular"]),
-    (1, None, ["birrt"]),
-])
+@pytest.mark.parametrize(
+    "n, planners, expected",
+    [
+        (4, ["birrt"], ["birrt"] * 4),
+        (5, {"birrt": 3, "prm:circular": 2}, ["birrt"] * 3 + ["prm:circular"] * 2),
+        (6, ["prm"], ["prm:shortest", "prm:sinusoidal", "prm:circular"] * 2),
+        (4, ["birrt", "prm:sinusoidal"], ["birrt", "prm:sinusoidal"] * 2),
+        (3, "prm:circular", ["prm:circular"] * 3),
+        (7, None, ["birrt"] * 4 + ["prm:shortest", "prm:sinusoidal", "prm:circular"]),
+        (1, None, ["birrt"]),
+    ],
+)
 def test_planner_selection(nav_problem, n, planners, expected):
     c = vlmplan.sample(nav_problem, n=n, seed=1, planners=planners)
     assert run_names(c) == expected
@@ -152,11 +154,21 @@ def test_navigation_paths_collision_free_pybullet(nav_problem, nav_candidates):
 
 def test_arm_paths_collision_free_pybullet(arm_problem, arm_candidates):
     w = arm_problem.world
-    with PyBulletWorld(arm_problem.scene, arm_base=arm_problem.base, arm_base_yaw=arm_problem.base_yaw,
-                       finger_opening=arm_problem.finger_opening) as pb:
+    with PyBulletWorld(
+        arm_problem.scene,
+        arm_base=arm_problem.base,
+        arm_base_yaw=arm_problem.base_yaw,
+        finger_opening=arm_problem.finger_opening,
+    ) as pb:
         for cand in arm_candidates:
-            bad = path_collisions_arm(pb, cand.path, arm_problem.resolution / 10, self_pairs=w.self_collision_pairs,
-                                      support_ids=w.support_ids, tolerance=ARM_PB_TOLERANCE)
+            bad = path_collisions_arm(
+                pb,
+                cand.path,
+                arm_problem.resolution / 10,
+                self_pairs=w.self_collision_pairs,
+                support_ids=w.support_ids,
+                tolerance=ARM_PB_TOLERANCE,
+            )
             assert bad == [], (cand.index, cand.planner, cand.cost_name, bad[:3])
 
 
@@ -172,8 +184,9 @@ def test_the_checkers_do_see_collisions(nav_problem, arm_problem):
     assert vlmplan.check_path(arm_problem, arm_line)
     w = arm_problem.world
     with PyBulletWorld(arm_problem.scene, arm_base=arm_problem.base) as pb:
-        hits = path_collisions_arm(pb, arm_line, 0.02, self_pairs=w.self_collision_pairs, support_ids=w.support_ids,
-                                   tolerance=ARM_PB_TOLERANCE)
+        hits = path_collisions_arm(
+            pb, arm_line, 0.02, self_pairs=w.self_collision_pairs, support_ids=w.support_ids, tolerance=ARM_PB_TOLERANCE
+        )
         assert any("box" in names for _, names in hits)
 
 
@@ -231,7 +244,7 @@ def test_ctrl_c_interrupts_a_long_sample():
     code = textwrap.dedent(f"""
         import signal, sys
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        sys.path.insert(0, {str(REPO_ROOT / 'tests')!r})
+        sys.path.insert(0, {str(REPO_ROOT / "tests")!r})
         import vlmplan
         from conftest import HUGE_LIMITS, unreachable_problem
         problem = unreachable_problem()
@@ -282,11 +295,11 @@ def test_time_limit_bounds_a_long_birrt_connect():
 
 
 def test_prm_costs_give_different_shapes_on_an_open_floor():
-    problem = NavigationProblem(Scene("open", ((0.0, 0.0), (10.0, 8.0)), []), start=(1.0, 4.0), goal=(9.0, 4.0),
-                                robot_radius=0.3)
+    problem = NavigationProblem(
+        Scene("open", ((0.0, 0.0), (10.0, 8.0)), []), start=(1.0, 4.0), goal=(9.0, 4.0), robot_radius=0.3
+    )
     k = 8
-    c = vlmplan.sample(problem, n=3 * k, seed=3,
-                       planners={"prm:shortest": k, "prm:sinusoidal": k, "prm:circular": k})
+    c = vlmplan.sample(problem, n=3 * k, seed=3, planners={"prm:shortest": k, "prm:sinusoidal": k, "prm:circular": k})
     assert len(c) == 3 * k
     start, goal = np.array(problem.start), np.array(problem.goal)
     u = (goal - start) / np.linalg.norm(goal - start)
@@ -312,5 +325,7 @@ def test_prm_costs_give_different_shapes_on_an_open_floor():
     med = {k_: float(np.median(v)) for k_, v in dev.items()}
     assert med["circular"] > med["sinusoidal"] > med["shortest"], med
     # both arch sides and both wave phases occur over the seeds
-    sides = {np.sign(lateral(cand.path)[np.abs(lateral(cand.path)).argmax()]) for cand in c if cand.cost_name == "circular"}
+    sides = {
+        np.sign(lateral(cand.path)[np.abs(lateral(cand.path)).argmax()]) for cand in c if cand.cost_name == "circular"
+    }
     assert sides == {-1.0, 1.0}

@@ -9,12 +9,16 @@ import vlmplan
 from vlmplan.planning import Candidate
 from vlmplan.preferences import VOCABULARY, InstructionError, Preference, parse, score_candidates, write_instruction
 
-SCENE = vlmplan.Scene("room", ((0.0, 0.0), (10.0, 8.0)), [
-    vlmplan.Cylinder("lamp", center=(5.0, 4.0, 0.8), radius=0.2, height=1.6),
-    vlmplan.Box("sofa", center=(5.0, 1.0, 0.4), size=(2.0, 0.8, 0.8)),
-    vlmplan.Box("shelf", center=(5.0, 7.0, 1.0), size=(2.0, 0.5, 2.0)),
-    vlmplan.Box("rug", center=(2.5, 4.0, 0.005), size=(1.0, 1.0, 0.01), obstacle=False),
-])
+SCENE = vlmplan.Scene(
+    "room",
+    ((0.0, 0.0), (10.0, 8.0)),
+    [
+        vlmplan.Cylinder("lamp", center=(5.0, 4.0, 0.8), radius=0.2, height=1.6),
+        vlmplan.Box("sofa", center=(5.0, 1.0, 0.4), size=(2.0, 0.8, 0.8)),
+        vlmplan.Box("shelf", center=(5.0, 7.0, 1.0), size=(2.0, 0.5, 2.0)),
+        vlmplan.Box("rug", center=(2.5, 4.0, 0.005), size=(1.0, 1.0, 0.01), obstacle=False),
+    ],
+)
 PROBLEM = vlmplan.NavigationProblem(SCENE, start=(1.0, 4.0), goal=(9.0, 4.0), robot_radius=0.2)
 
 
@@ -29,10 +33,12 @@ def _arc(bulge, n=21):
     return np.column_stack([x, 4.0 + bulge * np.sin(np.pi * (x - 1.0) / 8.0)])
 
 
-HUG_LAMP_ABOVE = _arc(0.5)     # passes 0.5 m north of the lamp (lamp on its right)
-FAR_ABOVE = _arc(2.2)          # swings wide north, between lamp and shelf
-BELOW = _arc(-1.6)             # passes south of the lamp, between lamp and sofa
-ZIGZAG = np.column_stack([np.linspace(1, 9, 17), 4.0 + np.where(np.arange(17) % 2, 1.3, -1.3) * (np.arange(17) % 16 != 0)])
+HUG_LAMP_ABOVE = _arc(0.5)  # passes 0.5 m north of the lamp (lamp on its right)
+FAR_ABOVE = _arc(2.2)  # swings wide north, between lamp and shelf
+BELOW = _arc(-1.6)  # passes south of the lamp, between lamp and sofa
+ZIGZAG = np.column_stack(
+    [np.linspace(1, 9, 17), 4.0 + np.where(np.arange(17) % 2, 1.3, -1.3) * (np.arange(17) % 16 != 0)]
+)
 ZIGZAG[0], ZIGZAG[-1] = (1.0, 4.0), (9.0, 4.0)
 AROUND_STRAIGHTISH = np.array([[1.0, 4.0], [4.0, 4.0], [5.0, 4.6], [6.0, 4.0], [9.0, 4.0]])
 

@@ -60,15 +60,23 @@ def test_nav_two_room_flat_random_points():
 
 
 def test_nav_every_shape_yawed_random_points():
-    scene = Scene("shapes", ((0.0, 0.0), (8.0, 6.0)), [
-        Box("crate", (2.0, 2.0, 0.4), size=(1.2, 0.6, 0.8), yaw=0.7),
-        Box("shelf", (6.0, 1.5, 1.0), size=(0.4, 1.6, 2.0), yaw=-1.2),
-        Cylinder("column", (4.0, 4.5, 1.0), radius=0.3, height=2.0),
-        Sphere("ball", (6.5, 4.5, 0.25), radius=0.25),
-        Mesh("rock", (2.0, 4.5, 0.2), yaw=0.4,
-             vertices=[(-0.4, -0.3, -0.2), (0.5, -0.2, -0.2), (0.1, 0.45, -0.2), (0.0, 0.0, 0.3), (-0.3, 0.2, 0.1)]),
-        Box("rug", (4.0, 2.0, 0.005), size=(2.0, 1.0, 0.01), obstacle=False),
-    ])
+    scene = Scene(
+        "shapes",
+        ((0.0, 0.0), (8.0, 6.0)),
+        [
+            Box("crate", (2.0, 2.0, 0.4), size=(1.2, 0.6, 0.8), yaw=0.7),
+            Box("shelf", (6.0, 1.5, 1.0), size=(0.4, 1.6, 2.0), yaw=-1.2),
+            Cylinder("column", (4.0, 4.5, 1.0), radius=0.3, height=2.0),
+            Sphere("ball", (6.5, 4.5, 0.25), radius=0.25),
+            Mesh(
+                "rock",
+                (2.0, 4.5, 0.2),
+                yaw=0.4,
+                vertices=[(-0.4, -0.3, -0.2), (0.5, -0.2, -0.2), (0.1, 0.45, -0.2), (0.0, 0.0, 0.3), (-0.3, 0.2, 0.1)],
+            ),
+            Box("rug", (4.0, 2.0, 0.005), size=(2.0, 1.0, 0.01), obstacle=False),
+        ],
+    )
     problem = NavigationProblem(scene, start=(0.5, 0.5), goal=(7.5, 5.5), robot_radius=0.25)
     lo, hi = map(np.array, problem.world.limits)
     points = np.random.default_rng(1).uniform(lo, hi, size=(2000, 2))
@@ -83,8 +91,9 @@ def test_nav_every_shape_yawed_random_points():
 def _pair_distance(pb: PyBulletWorld, a: str, b: str) -> float:
     """True (margin-compensated) distance between two arm links in PyBullet at the current q."""
     index = {name: i for i, name in pb.link_names().items()}
-    pts = pybullet.getClosestPoints(pb.arm, pb.arm, distance=0.05, linkIndexA=index[a], linkIndexB=index[b],
-                                    physicsClientId=pb.client)
+    pts = pybullet.getClosestPoints(
+        pb.arm, pb.arm, distance=0.05, linkIndexA=index[a], linkIndexB=index[b], physicsClientId=pb.client
+    )
     return min((p[8] + 2 * URDF_HULL_MARGIN for p in pts), default=np.inf)
 
 
@@ -104,8 +113,12 @@ def test_arm_collisions_agree_on_random_configurations(arm_problem):
     configs = _arm_configurations(w, rng)
     object_mismatch, excluded, self_disagree = [], 0, []
     stats = {"any": 0, "objects": 0, "self": 0, "small objects": 0}
-    with PyBulletWorld(arm_problem.scene, arm_base=arm_problem.base, arm_base_yaw=arm_problem.base_yaw,
-                       finger_opening=arm_problem.finger_opening) as pb:
+    with PyBulletWorld(
+        arm_problem.scene,
+        arm_base=arm_problem.base,
+        arm_base_yaw=arm_problem.base_yaw,
+        finger_opening=arm_problem.finger_opening,
+    ) as pb:
         for q in configs:
             q = [float(v) for v in q]
             mine = set(w.collisions(q))
@@ -121,18 +134,23 @@ def test_arm_collisions_agree_on_random_configurations(arm_problem):
                 if all(rust_d[o] < ARM_BOUNDARY and abs(pb_d.get(o, np.inf)) < ARM_BOUNDARY for o in obj_diff):
                     excluded += 1
                 else:
-                    object_mismatch.append((q, sorted(mine), sorted(theirs),
-                                            {o: (rust_d[o], pb_d.get(o)) for o in obj_diff}))
+                    object_mismatch.append(
+                        (q, sorted(mine), sorted(theirs), {o: (rust_d[o], pb_d.get(o)) for o in obj_diff})
+                    )
             self_diff = {h for h in mine ^ theirs if h.startswith("self:")}
             if self_diff:
                 pb.set_arm(q)
-                gaps = {h: _pair_distance(pb, *h[len("self:"):].split("|")) for h in self_diff}
+                gaps = {h: _pair_distance(pb, *h[len("self:") :].split("|")) for h in self_diff}
                 self_disagree.append((q, sorted(mine), sorted(theirs), gaps))
-    print(f"\narm agreement over {len(configs)} configurations: {stats}; {excluded} excluded near a boundary; "
-          f"{len(self_disagree)} self-collision disagreements")
+    print(
+        f"\narm agreement over {len(configs)} configurations: {stats}; {excluded} excluded near a boundary; "
+        f"{len(self_disagree)} self-collision disagreements"
+    )
     for q, mine, theirs, gaps in self_disagree:
-        print(f"  self disagreement at q={np.round(q, 4).tolist()}: rust {mine} pybullet {theirs} "
-              f"pybullet pair distances {gaps}")
+        print(
+            f"  self disagreement at q={np.round(q, 4).tolist()}: rust {mine} pybullet {theirs} "
+            f"pybullet pair distances {gaps}"
+        )
     assert not object_mismatch, f"{len(object_mismatch)} object disagreements, e.g. {object_mismatch[:3]}"
     assert excluded <= 0.02 * len(configs), excluded
     assert len(self_disagree) <= (1 - SELF_AGREEMENT) * len(configs), self_disagree
@@ -161,8 +179,14 @@ def test_arm_frames_and_end_effector_agree(arm_problem):
 
 @pytest.mark.parametrize("base, yaw, fingers", [((0.3, -0.2, 0.75), 0.9, 0.02), ((-1.0, 2.0, 0.0), -2.5, 0.04)])
 def test_arm_frames_agree_with_a_moved_base_and_open_fingers(base, yaw, fingers):
-    problem = vlmplan.ArmProblem(vlmplan.scenes.load("panda_tabletop"), base=base, base_yaw=yaw, finger_opening=fingers,
-                                 start=PANDA_LEFT, goal=PANDA_RIGHT)
+    problem = vlmplan.ArmProblem(
+        vlmplan.scenes.load("panda_tabletop"),
+        base=base,
+        base_yaw=yaw,
+        finger_opening=fingers,
+        start=PANDA_LEFT,
+        goal=PANDA_RIGHT,
+    )
     w = problem.world
     configs = np.random.default_rng(4).uniform(*map(np.array, w.limits), size=(50, 7))
     with PyBulletWorld(problem.scene, arm_base=base, arm_base_yaw=yaw, finger_opening=fingers) as pb:
@@ -207,8 +231,9 @@ def test_every_table_agrees_with_pybullet_on_objects(scene):
     w = problem.world
     configs = _arm_configurations(w, np.random.default_rng(4))[:300]
     mismatches, hits = [], 0
-    with PyBulletWorld(problem.scene, arm_base=problem.base, arm_base_yaw=problem.base_yaw,
-                       finger_opening=problem.finger_opening) as pb:
+    with PyBulletWorld(
+        problem.scene, arm_base=problem.base, arm_base_yaw=problem.base_yaw, finger_opening=problem.finger_opening
+    ) as pb:
         for q in configs:
             q = [float(v) for v in q]
             mine = {h for h in w.collisions(q) if not h.startswith("self:")}

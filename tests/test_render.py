@@ -78,8 +78,16 @@ def _count(arr: np.ndarray, rgb) -> int:
 
 
 def test_project_formula_and_pybullet_matrices():
-    cam = Camera(eye=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), fov=90.0, near=0.1, far=20.0,
-                 width=200, height=100)
+    cam = Camera(
+        eye=(0.0, 0.0, 5.0),
+        target=(0.0, 0.0, 0.0),
+        up=(0.0, 1.0, 0.0),
+        fov=90.0,
+        near=0.1,
+        far=20.0,
+        width=200,
+        height=100,
+    )
     # the look-at point is the image centre; +x is to the right and +y up for this camera
     uv = cam.project([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     assert uv[0] == pytest.approx([100.0, 50.0])
@@ -102,8 +110,7 @@ def test_project_formula_and_pybullet_matrices():
 def test_tinyrenderer_draws_points_where_pixels_says():
     """A small red ball rendered by TinyRenderer is centred on ``Camera.pixels`` of its centre."""
     centre = (2.3, 1.7, 0.08)
-    scene = Scene("probe", ((0.0, 0.0), (5.0, 4.0)),
-                  [Sphere("ball", centre, radius=0.04, color=(1.0, 0.0, 0.0, 1.0))])
+    scene = Scene("probe", ((0.0, 0.0), (5.0, 4.0)), [Sphere("ball", centre, radius=0.04, color=(1.0, 0.0, 0.0, 1.0))])
     problem = NavigationProblem(scene, start=(0.6, 0.6), goal=(4.4, 3.4), robot_radius=0.2)
     with Renderer(problem) as r:
         for size in ((640, 480), (333, 211)):
@@ -129,8 +136,8 @@ def test_start_marker_lands_on_projected_start(nav_renderer, arm_renderer, nav_s
             assert start == pytest.approx(r.problem.world.end_effector(list(r.problem.start)))
         x, y = (int(round(v)) for v in cam.pixels([start])[0])
         # the marker's black centre point sits on the projected pixel, inside a white ring
-        assert np.all(img[y - 1:y + 2, x - 1:x + 2] == np.array(OUTLINE, dtype=np.uint8))
-        assert _count(img[y - 12:y + 13, x - 12:x + 13], (255, 255, 255)) > 20
+        assert np.all(img[y - 1 : y + 2, x - 1 : x + 2] == np.array(OUTLINE, dtype=np.uint8))
+        assert _count(img[y - 12 : y + 13, x - 12 : x + 13], (255, 255, 255)) > 20
 
 
 # ------------------------------------------------------------------------------------------ layouts
@@ -169,8 +176,8 @@ def test_gallery_size_rows_and_colours(which, nav_renderer, arm_renderer, nav_sh
     px = _pixels(img)
     for i, (name, rgb) in enumerate(colours):
         y0 = g["gap"] + i * (g["frame_height"] + g["gap"])
-        band = px[y0:y0 + g["frame_height"]]
-        label, frames = band[:, :g["label"]], band[:, g["label"]:]
+        band = px[y0 : y0 + g["frame_height"]]
+        label, frames = band[:, : g["label"]], band[:, g["label"] :]
         assert _count(label, rgb) > 20, name  # the row label is written in the row's colour
         assert _count(frames, rgb) > 30, name  # and the row's trail is drawn on its frames
         for j, (_, other) in enumerate(colours):
@@ -204,7 +211,9 @@ def test_render_function_and_presets(nav_problem, nav_shown):
     assert top.eye[2] > 10.0  # high up with a narrow field of view: close to a floor plan
     persp = cams["perspective"]
     assert 1.7 <= persp.eye[2] <= 7.0 and persp.fov <= 75.0
-    assert [n for n, _ in trail_colors(nav_problem, 3)] == [n for n, _ in palette_for(nav_problem.scene, 3, extra_colors=[(71, 74, 79), (199, 201, 204)])]
+    assert [n for n, _ in trail_colors(nav_problem, 3)] == [
+        n for n, _ in palette_for(nav_problem.scene, 3, extra_colors=[(71, 74, 79), (199, 201, 204)])
+    ]
     # a Camera object can be passed and keeps its own size
     (im,) = render(nav_problem, nav_shown, camera=top.resized(300, 200))
     assert im.size == (300, 200)
@@ -236,9 +245,11 @@ def test_same_inputs_same_bytes(nav_problem, arm_problem, nav_shown, arm_shown, 
         out = []
         for problem, shown in ((nav_problem, nav_shown), (arm_problem, arm_shown)):
             with Renderer(problem) as r:  # a fresh world each run
-                images = (r.render(shown, "single", width=320, height=240)
-                          + r.render(shown, "multi", camera="top", width=320, height=240)
-                          + r.render(shown[:2], "gallery", width=480))
+                images = (
+                    r.render(shown, "single", width=320, height=240)
+                    + r.render(shown, "multi", camera="top", width=320, height=240)
+                    + r.render(shown[:2], "gallery", width=480)
+                )
             paths = save_images(images, tmp_path / f"run{run}", prefix=problem.task)
             out.append([hashlib.sha256(p.read_bytes()).hexdigest() for p in paths])
         digests.append(out)
@@ -302,8 +313,11 @@ def test_palette_names_and_scene_avoidance():
 
 def test_hidden_dots_behind_a_wall_are_rings():
     """A trail running behind a wall (seen from the other side) is drawn with hollow rings there."""
-    scene = Scene("wall", ((0.0, 0.0), (6.0, 4.0)),
-                  [Box("wall", (3.0, 2.0, 1.0), size=(0.2, 2.0, 2.0), color=(0.8, 0.8, 0.8, 1.0))])
+    scene = Scene(
+        "wall",
+        ((0.0, 0.0), (6.0, 4.0)),
+        [Box("wall", (3.0, 2.0, 1.0), size=(0.2, 2.0, 2.0), color=(0.8, 0.8, 0.8, 1.0))],
+    )
     problem = NavigationProblem(scene, start=(4.0, 0.5), goal=(4.0, 3.5), robot_radius=0.2)
     path = np.array([[4.0, 0.5], [4.0, 3.5]])
     cam = Camera((0.0, 2.0, 1.0), (4.0, 2.0, 0.0), (0.0, 0.0, 1.0), 70.0, 0.1, 20.0, 320, 240)

@@ -24,14 +24,29 @@ def _records(model, method, n, seed, p_correct):
         correct = rng.random() < p_correct
         parse_failure = not correct and rng.random() < 0.3
         best = None if parse_failure else (truth if correct else COLOURS[(i + 1) % len(COLOURS)])
-        rows.append({
-            "id": f"item{i}", "problem_id": f"{scene}/problem{i % 4}@{i % 2}", "task": task,
-            "preference_type": pref, "method": method, "scorer": "openai", "model": model, "answer": "...",
-            "scores": {c: float(j) for j, c in enumerate(COLOURS)}, "best": best, "truth_colour": truth,
-            "correct": correct, "hallucination": (not correct) and rng.random() < 0.2,
-            "parse_failure": parse_failure, "understood": True, "prompt_tokens": 600 + i,
-            "completion_tokens": 20 + (i % 5), "requests": 1, "latency_s": 0.1,
-        })
+        rows.append(
+            {
+                "id": f"item{i}",
+                "problem_id": f"{scene}/problem{i % 4}@{i % 2}",
+                "task": task,
+                "preference_type": pref,
+                "method": method,
+                "scorer": "openai",
+                "model": model,
+                "answer": "...",
+                "scores": {c: float(j) for j, c in enumerate(COLOURS)},
+                "best": best,
+                "truth_colour": truth,
+                "correct": correct,
+                "hallucination": (not correct) and rng.random() < 0.2,
+                "parse_failure": parse_failure,
+                "understood": True,
+                "prompt_tokens": 600 + i,
+                "completion_tokens": 20 + (i % 5),
+                "requests": 1,
+                "latency_s": 0.1,
+            }
+        )
     return rows
 
 
@@ -39,10 +54,23 @@ def _item(id, colours, truth_position=None, truth_colour=None, scene="lab"):
     """A manifest line (vlmplan.records.Item) with the fields a report reads and plain others."""
     if truth_position is None:
         truth_position = colours.index(truth_colour)
-    return {"id": id, "problem_id": f"{scene}/p@0", "problem_key": "nav_0000", "scene": scene, "task": "navigation",
-            "start": [0.0, 0.0], "goal": [1.0, 1.0], "preference_type": "proximity", "preference": "x",
-            "instruction": "Go.", "truth_colour": colours[truth_position], "truth_position": truth_position,
-            "colours": colours, "images": {}, "candidates": []}
+    return {
+        "id": id,
+        "problem_id": f"{scene}/p@0",
+        "problem_key": "nav_0000",
+        "scene": scene,
+        "task": "navigation",
+        "start": [0.0, 0.0],
+        "goal": [1.0, 1.0],
+        "preference_type": "proximity",
+        "preference": "x",
+        "instruction": "Go.",
+        "truth_colour": colours[truth_position],
+        "truth_position": truth_position,
+        "colours": colours,
+        "images": {},
+        "candidates": [],
+    }
 
 
 def _write(path, rows):
@@ -110,8 +138,14 @@ def test_figures_match_a_hand_count(two_runs, tmp_path):
 def test_plots_are_pngs_and_deterministic(two_runs, tmp_path):
     report(list(two_runs), tmp_path / "o1")
     report(list(two_runs), tmp_path / "o2")
-    names = ["accuracy_method.png", "accuracy_preference_type.png", "accuracy_task.png",
-             "accuracy_scene.png", "tokens.png", "failures.png"]
+    names = [
+        "accuracy_method.png",
+        "accuracy_preference_type.png",
+        "accuracy_task.png",
+        "accuracy_scene.png",
+        "tokens.png",
+        "failures.png",
+    ]
     for name in names:
         data = (tmp_path / "o1" / name).read_bytes()
         assert data[:8] == PNG_MAGIC
@@ -201,4 +235,6 @@ def test_dataset_truth_corrected_after_the_run_is_used(tmp_path):
     assert out["regraded"] == 1
     assert out["results"]["m/single"]["overall"]["correct"] == 9
     report([run], tmp_path / "plain")  # without the dataset the records' own grading stands
-    assert json.loads((tmp_path / "plain" / "report.json").read_text())["results"]["m/single"]["overall"]["correct"] == 10
+    assert (
+        json.loads((tmp_path / "plain" / "report.json").read_text())["results"]["m/single"]["overall"]["correct"] == 10
+    )

@@ -9,23 +9,26 @@ import numpy as np
 import pytest
 
 import vlmplan
-from vlmplan import Box, Cylinder, Mesh, NavigationProblem, Scene, SceneError, Sphere
-from vlmplan import scenes
+from vlmplan import Box, Cylinder, Mesh, NavigationProblem, Scene, SceneError, Sphere, scenes
 
 TETRA = [(0.0, 0.0, 0.0), (0.4, 0.0, 0.0), (0.0, 0.4, 0.0), (0.0, 0.0, 0.4)]
 
 
 def sample_scene() -> Scene:
     """One object of every kind, a repeated label, an explicit id, a yaw, a colour, a non-obstacle."""
-    return Scene("flat", ((0.0, 0.0), (6.0, 5.0)), [
-        Box("chair", (1.0, 1.0, 0.45), size=(0.45, 0.45, 0.9), yaw=0.3, color=(0.5, 0.4, 0.3, 1.0)),
-        Box("chair", (2.0, 1.0, 0.45), size=(0.45, 0.45, 0.9)),
-        Box("table", (3.0, 3.0, 0.38), size=(1.4, 0.8, 0.76), id="desk"),
-        Cylinder("lamp", (5.0, 4.0, 0.8), radius=0.18, height=1.6),
-        Sphere("ball", (1.0, 4.0, 0.2), radius=0.2),
-        Mesh("rock", (4.5, 1.5, 0.1), vertices=TETRA, yaw=0.5),
-        Box("rug", (3.0, 1.5, 0.005), size=(1.0, 1.0, 0.01), obstacle=False),
-    ])
+    return Scene(
+        "flat",
+        ((0.0, 0.0), (6.0, 5.0)),
+        [
+            Box("chair", (1.0, 1.0, 0.45), size=(0.45, 0.45, 0.9), yaw=0.3, color=(0.5, 0.4, 0.3, 1.0)),
+            Box("chair", (2.0, 1.0, 0.45), size=(0.45, 0.45, 0.9)),
+            Box("table", (3.0, 3.0, 0.38), size=(1.4, 0.8, 0.76), id="desk"),
+            Cylinder("lamp", (5.0, 4.0, 0.8), radius=0.18, height=1.6),
+            Sphere("ball", (1.0, 4.0, 0.2), radius=0.2),
+            Mesh("rock", (4.5, 1.5, 0.1), vertices=TETRA, yaw=0.5),
+            Box("rug", (3.0, 1.5, 0.005), size=(1.0, 1.0, 0.01), obstacle=False),
+        ],
+    )
 
 
 # ------------------------------------------------------------------ declaration
@@ -67,11 +70,15 @@ def test_repeated_labels_get_distinct_ids():
 
 
 def test_explicit_ids_are_kept_and_generated_ids_avoid_them():
-    s = Scene("t", ((0, 0), (5, 5)), [
-        Box("chair", (1, 1, 0.5), id="chair_1"),
-        Box("chair", (2, 1, 0.5)),
-        Box("chair", (3, 1, 0.5)),
-    ])
+    s = Scene(
+        "t",
+        ((0, 0), (5, 5)),
+        [
+            Box("chair", (1, 1, 0.5), id="chair_1"),
+            Box("chair", (2, 1, 0.5)),
+            Box("chair", (3, 1, 0.5)),
+        ],
+    )
     assert [o.id for o in s.objects] == ["chair_1", "chair_2", "chair_3"]
     # an explicit id equal to another object's label: the labelled object gets a numbered id
     s = Scene("t", ((0, 0), (5, 5)), [Box("chair", (1, 1, 0.5)), Box("stool", (2, 1, 0.5), id="chair")])
@@ -94,21 +101,24 @@ def test_object_lookup_by_id_and_label():
         s.object("sofa")
 
 
-@pytest.mark.parametrize("make, field", [
-    (lambda: Box("b", (1, 1)), "center"),
-    (lambda: Box("b", (1, 1, 1), size=(1, 0, 1)), "size"),
-    (lambda: Box("b", (1, 1, 1), size=(1, 1)), "size"),
-    (lambda: Box("b", (1, 1, math.nan)), "center"),
-    (lambda: Box("b", (1, 1, 1), yaw=math.inf), "yaw"),
-    (lambda: Box("b", (1, 1, 1), color=(1, 0, 0)), "color"),
-    (lambda: Box("b", (1, 1, 1), color=(2, 0, 0, 1)), "color"),
-    (lambda: Cylinder("c", (1, 1, 1), radius=-1), "radius"),
-    (lambda: Cylinder("c", (1, 1, 1), height=0), "height"),
-    (lambda: Sphere("s", (1, 1, 1), radius=0), "radius"),
-    (lambda: Mesh("m", (1, 1, 1), vertices=TETRA[:3]), "vertices"),
-    (lambda: Mesh("m", (1, 1, 1), vertices=[(0, 0), (1, 0), (0, 1), (1, 1)]), "vertices[0]"),
-    (lambda: Box("", (1, 1, 1)), "label"),
-])
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: Box("b", (1, 1)), "center"),
+        (lambda: Box("b", (1, 1, 1), size=(1, 0, 1)), "size"),
+        (lambda: Box("b", (1, 1, 1), size=(1, 1)), "size"),
+        (lambda: Box("b", (1, 1, math.nan)), "center"),
+        (lambda: Box("b", (1, 1, 1), yaw=math.inf), "yaw"),
+        (lambda: Box("b", (1, 1, 1), color=(1, 0, 0)), "color"),
+        (lambda: Box("b", (1, 1, 1), color=(2, 0, 0, 1)), "color"),
+        (lambda: Cylinder("c", (1, 1, 1), radius=-1), "radius"),
+        (lambda: Cylinder("c", (1, 1, 1), height=0), "height"),
+        (lambda: Sphere("s", (1, 1, 1), radius=0), "radius"),
+        (lambda: Mesh("m", (1, 1, 1), vertices=TETRA[:3]), "vertices"),
+        (lambda: Mesh("m", (1, 1, 1), vertices=[(0, 0), (1, 0), (0, 1), (1, 1)]), "vertices[0]"),
+        (lambda: Box("", (1, 1, 1)), "label"),
+    ],
+)
 def test_bad_object_fields_name_the_field(make, field):
     with pytest.raises(SceneError) as e:
         Scene("t", ((0, 0), (5, 5)), [Box("ok", (4, 4, 0.5)), make()])
@@ -159,8 +169,14 @@ def test_json_round_trip(make):
 def test_json_round_trip_keeps_ids_labels_and_flags():
     back = Scene.from_json(sample_scene().to_json())
     assert [(o.id, o.label, o.obstacle) for o in back.objects] == [
-        ("chair_1", "chair", True), ("chair_2", "chair", True), ("desk", "table", True), ("lamp", "lamp", True),
-        ("ball", "ball", True), ("rock", "rock", True), ("rug", "rug", False)]
+        ("chair_1", "chair", True),
+        ("chair_2", "chair", True),
+        ("desk", "table", True),
+        ("lamp", "lamp", True),
+        ("ball", "ball", True),
+        ("rock", "rock", True),
+        ("rug", "rug", False),
+    ]
     assert back.object("chair_1").color == (0.5, 0.4, 0.3, 1.0)
     assert back.object("rock").vertices == TETRA
 
@@ -171,26 +187,29 @@ def _mutated(fn) -> str:
     return json.dumps(d)
 
 
-@pytest.mark.parametrize("mutate, needles", [
-    (lambda d: d["objects"][1].__setitem__("size", [1, -1, 1]), ["objects[1]", "size"]),
-    (lambda d: d["objects"][1].__setitem__("size", [1, 1]), ["objects[1]", "size"]),
-    (lambda d: d["objects"][1].__setitem__("size", "big"), ["objects[1]", "size"]),
-    (lambda d: d["objects"][0].__setitem__("colour", [1, 0, 0, 1]), ["objects[0]", "unknown", "colour"]),
-    (lambda d: d["objects"][3].__setitem__("size", [1, 1, 1]), ["objects[3]", "unknown", "size"]),
-    (lambda d: d["objects"][2].__setitem__("kind", "cone"), ["objects[2].kind", "cone", "box", "cylinder"]),
-    (lambda d: d["objects"][2].pop("kind"), ["objects[2].kind"]),
-    (lambda d: d["objects"][4].pop("center"), ["objects[4]", "center"]),
-    (lambda d: d["objects"][3].__setitem__("radius", 0), ["objects[3]", "radius"]),
-    (lambda d: d["objects"][5].__setitem__("vertices", [[0, 0, 0]]), ["objects[5]", "vertices"]),
-    (lambda d: d["objects"][5].__setitem__("vertices", 7), ["objects[5]", "vertices"]),
-    (lambda d: d["objects"][0].__setitem__("yaw", "north"), ["objects[0]", "yaw"]),
-    (lambda d: d["objects"][0].__setitem__("center", [1, None, 0]), ["objects[0]", "center"]),
-    (lambda d: d["objects"].__setitem__(1, 5), ["objects[1]"]),
-    (lambda d: d.__setitem__("objects", {}), ["objects", "list"]),
-    (lambda d: d.pop("bounds"), ["bounds"]),
-    (lambda d: d.pop("name"), ["name"]),
-    (lambda d: d.__setitem__("bounds", [[0, 0], [0, 5]]), ["bounds"]),
-])
+@pytest.mark.parametrize(
+    "mutate, needles",
+    [
+        (lambda d: d["objects"][1].__setitem__("size", [1, -1, 1]), ["objects[1]", "size"]),
+        (lambda d: d["objects"][1].__setitem__("size", [1, 1]), ["objects[1]", "size"]),
+        (lambda d: d["objects"][1].__setitem__("size", "big"), ["objects[1]", "size"]),
+        (lambda d: d["objects"][0].__setitem__("colour", [1, 0, 0, 1]), ["objects[0]", "unknown", "colour"]),
+        (lambda d: d["objects"][3].__setitem__("size", [1, 1, 1]), ["objects[3]", "unknown", "size"]),
+        (lambda d: d["objects"][2].__setitem__("kind", "cone"), ["objects[2].kind", "cone", "box", "cylinder"]),
+        (lambda d: d["objects"][2].pop("kind"), ["objects[2].kind"]),
+        (lambda d: d["objects"][4].pop("center"), ["objects[4]", "center"]),
+        (lambda d: d["objects"][3].__setitem__("radius", 0), ["objects[3]", "radius"]),
+        (lambda d: d["objects"][5].__setitem__("vertices", [[0, 0, 0]]), ["objects[5]", "vertices"]),
+        (lambda d: d["objects"][5].__setitem__("vertices", 7), ["objects[5]", "vertices"]),
+        (lambda d: d["objects"][0].__setitem__("yaw", "north"), ["objects[0]", "yaw"]),
+        (lambda d: d["objects"][0].__setitem__("center", [1, None, 0]), ["objects[0]", "center"]),
+        (lambda d: d["objects"].__setitem__(1, 5), ["objects[1]"]),
+        (lambda d: d.__setitem__("objects", {}), ["objects", "list"]),
+        (lambda d: d.pop("bounds"), ["bounds"]),
+        (lambda d: d.pop("name"), ["name"]),
+        (lambda d: d.__setitem__("bounds", [[0, 0], [0, 5]]), ["bounds"]),
+    ],
+)
 def test_bad_json_names_the_field(mutate, needles):
     with pytest.raises(SceneError) as e:
         Scene.from_json(_mutated(mutate))
@@ -199,15 +218,18 @@ def test_bad_json_names_the_field(mutate, needles):
         assert needle in msg, (needle, msg)
 
 
-@pytest.mark.parametrize("text, needle", [("{not json", "not valid JSON"), ("[1, 2]", "JSON object"), ("", "not valid JSON")])
+@pytest.mark.parametrize(
+    "text, needle", [("{not json", "not valid JSON"), ("[1, 2]", "JSON object"), ("", "not valid JSON")]
+)
 def test_not_a_scene_json(text, needle):
     with pytest.raises(SceneError, match=needle):
         Scene.from_json(text)
 
 
 def test_unknown_top_level_field_rejected():
-    text = json.dumps({"name": "x", "bounds": [[0, 0], [5, 5]],
-                       "object": [{"kind": "box", "label": "a", "center": [1, 1, 0.5]}]})
+    text = json.dumps(
+        {"name": "x", "bounds": [[0, 0], [5, 5]], "object": [{"kind": "box", "label": "a", "center": [1, 1, 0.5]}]}
+    )
     with pytest.raises(SceneError, match="object"):
         Scene.from_json(text)
 

@@ -31,7 +31,7 @@ def test_geometric_agrees_with_ground_truth_and_random_is_near_chance(shown_sets
             a = geo.answer(Shown(problem, shown, colours), g.instruction)
             assert a.understood and set(a.scores) == set(colours)
             hits_geo += a.best == colours[g.truth]
-            for rep in range(20):
+            for _ in range(20):
                 hits_rnd += rnd.answer(Shown(problem, shown, colours), g.instruction).best == colours[g.truth]
             total += 1
     assert total >= 10
@@ -62,8 +62,26 @@ def test_bad_scorer_and_colours(shown_sets):
 
 
 def test_select_command_writes_the_choice(tmp_path, capsys):
-    assert main(["select", "--instruction", "Go to the bed in a zigzag", "-n", "20", "-k", "4",
-                 "--width", "320", "--height", "240", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "select",
+                "--instruction",
+                "Go to the bed in a zigzag",
+                "-n",
+                "20",
+                "-k",
+                "4",
+                "--width",
+                "320",
+                "--height",
+                "240",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "read: zigzag" in out and "chosen:" in out
     assert (tmp_path / "choice.png").exists() and (tmp_path / "single_perspective.png").exists()

@@ -25,13 +25,13 @@ def problem():
 def test_select_among_ompl_paths(problem):
     from ompl_peer import ompl_rrtconnect_disc
 
-    runs = ompl_rrtconnect_disc(problem.scene, problem.start, problem.goal, problem.robot_radius, n=8,
-                                simplify=True)
+    runs = ompl_rrtconnect_disc(problem.scene, problem.start, problem.goal, problem.robot_radius, n=8, simplify=True)
     paths = [r["path"] for r in runs if r["solved"]]
     assert len(paths) == 8
     result = vlmplan.select(problem, paths, "Take the shortest path to the bed", k=4)
-    assert result.chosen is not None and any(result.chosen.path is p or np.array_equal(result.chosen.path, p)
-                                             for p in paths)
+    assert result.chosen is not None and any(
+        result.chosen.path is p or np.array_equal(result.chosen.path, p) for p in paths
+    )
     shown_lengths = [c.length for c in result.shown]
     assert result.chosen.length == min(shown_lengths)
     assert len(result.images) == 1 and result.images[0].size == (640, 480)
@@ -49,10 +49,13 @@ def test_bad_paths_are_clear_errors(problem):
 
 def test_select_with_a_vlm_over_http(problem):
     paths = [c.path for c in vlmplan.sample(problem, 12, seed=0)]
-    with VLMTestServer(default=Ok("Red: 10/100\nBlue: 95/100\nThe color with the highest score is blue.")) as srv, \
-            VLMClient(ClientConfig(base_url=srv.base_url, model=srv.model)) as client:
-        result = vlmplan.select(problem, paths, "Go to the bed in a zigzag", k=3, width=160, height=120,
-                                scorer=VLMScorer(client, "single"))
+    with (
+        VLMTestServer(default=Ok("Red: 10/100\nBlue: 95/100\nThe color with the highest score is blue.")) as srv,
+        VLMClient(ClientConfig(base_url=srv.base_url, model=srv.model)) as client,
+    ):
+        result = vlmplan.select(
+            problem, paths, "Go to the bed in a zigzag", k=3, width=160, height=120, scorer=VLMScorer(client, "single")
+        )
         body = srv.requests[-1].body
     assert result.answer.best == "blue" and result.chosen is result.shown[result.colours.index("blue")]
     content = body["messages"][-1]["content"]
@@ -60,7 +63,12 @@ def test_select_with_a_vlm_over_http(problem):
 
 
 def test_the_example_runs():
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "examples", "ompl_rrtconnect_select.py")],
-                       capture_output=True, text=True, timeout=120, cwd=os.environ.get("TMPDIR", "/tmp"))
+    r = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "examples", "ompl_rrtconnect_select.py")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=os.environ.get("TMPDIR", "/tmp"),
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert "OMPL paths" in r.stdout and "chosen:" in r.stdout

@@ -82,8 +82,11 @@ def test_disc_yawed_box():
 
 
 def test_disc_cylinder_and_sphere():
-    with world(Cylinder("bin", (0.0, 0.0, 0.4), radius=0.25, height=0.8),
-               Sphere("ball", (5.0, 0.0, 1.5), radius=0.4), nav_robot_radius=R) as w:
+    with world(
+        Cylinder("bin", (0.0, 0.0, 0.4), radius=0.25, height=0.8),
+        Sphere("ball", (5.0, 0.0, 1.5), radius=0.4),
+        nav_robot_radius=R,
+    ) as w:
         for ang in (0.0, 1.0, 2.5, 4.0):
             u = (math.cos(ang), math.sin(ang))
             assert w.disc_collisions(((0.25 + R - D) * u[0], (0.25 + R - D) * u[1])) == ["bin"]
@@ -96,8 +99,14 @@ def test_disc_cylinder_and_sphere():
 def test_disc_mesh_hull_footprint():
     # an upside-down pyramid: a point on the floor, a 1 x 1 square at z = 1. The footprint is the
     # square, although the bottom is a point (whole vertical extent counts).
-    verts = [(0.0, 0.0, -0.5), (0.5, 0.5, 0.5), (-0.5, 0.5, 0.5), (-0.5, -0.5, 0.5), (0.5, -0.5, 0.5),
-             (0.1, 0.1, 0.0)]  # an interior point: the hull ignores it
+    verts = [
+        (0.0, 0.0, -0.5),
+        (0.5, 0.5, 0.5),
+        (-0.5, 0.5, 0.5),
+        (-0.5, -0.5, 0.5),
+        (0.5, -0.5, 0.5),
+        (0.1, 0.1, 0.0),
+    ]  # an interior point: the hull ignores it
     yaw = 0.4
     c = (-3.0, 4.0, 0.5)
     with world(Mesh("vase", c, vertices=verts, yaw=yaw), nav_robot_radius=R) as w:
@@ -122,8 +131,11 @@ def test_disc_geometry_is_exact_to_a_fraction_of_a_millimetre():
     (Bullet's default 1 mm margin would round the corner by 0.4 mm and inflate the hull by 1 mm)."""
     e = 0.0003
     cube = [(x, y, z) for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]
-    with world(Box("box", (0.0, 0.0, 0.5), size=(1.0, 1.0, 1.0)), Mesh("cube", (5.0, 0.0, 0.5), vertices=cube),
-               nav_robot_radius=R) as w:
+    with world(
+        Box("box", (0.0, 0.0, 0.5), size=(1.0, 1.0, 1.0)),
+        Mesh("cube", (5.0, 0.0, 0.5), vertices=cube),
+        nav_robot_radius=R,
+    ) as w:
         u = 1 / math.sqrt(2)
         assert w.disc_collisions((0.5 + (R - e) * u, 0.5 + (R - e) * u)) == ["box"]
         assert w.disc_collisions((0.5 + (R + e) * u, 0.5 + (R + e) * u)) == []
@@ -134,16 +146,22 @@ def test_disc_geometry_is_exact_to_a_fraction_of_a_millimetre():
 
 
 def test_disc_skips_non_obstacles_and_sees_raised_objects():
-    with world(Box("rug", (0.0, 0.0, 0.005), size=(3.0, 3.0, 0.01), obstacle=False),
-               Box("shelf", (5.0, 0.0, 1.8), size=(1.0, 0.4, 0.05)), nav_robot_radius=R) as w:
+    with world(
+        Box("rug", (0.0, 0.0, 0.005), size=(3.0, 3.0, 0.01), obstacle=False),
+        Box("shelf", (5.0, 0.0, 1.8), size=(1.0, 0.4, 0.05)),
+        nav_robot_radius=R,
+    ) as w:
         assert w.disc_collisions((0.0, 0.0)) == []
         assert w.disc_collisions((5.0, 0.0)) == ["shelf"]
         assert w.disc_collisions((5.0, 0.2 + R + D)) == []
 
 
 def test_disc_reports_every_object_touched_in_scene_order():
-    with world(Box("a", (0.0, 0.0, 0.5), size=(1.0, 1.0, 1.0)), Box("b", (1.2, 0.0, 0.5), size=(1.0, 1.0, 1.0)),
-               nav_robot_radius=R) as w:
+    with world(
+        Box("a", (0.0, 0.0, 0.5), size=(1.0, 1.0, 1.0)),
+        Box("b", (1.2, 0.0, 0.5), size=(1.0, 1.0, 1.0)),
+        nav_robot_radius=R,
+    ) as w:
         assert w.disc_collisions((0.6, 0.0)) == ["a", "b"]
         assert w.disc_collisions((1.0 + R - D, 0.0)) == ["b"]
 
@@ -289,8 +307,11 @@ def test_panda_margin_compensation_matches_hull_vertices(q):
     URDF hull margin, the first check would fail."""
     with world(arm_base=(0.0, 0.0, 0.0), arm_base_yaw=0.3) as probe:
         probe.set_arm(q)
-        xmax = max(_link_hull_world_vertices(probe, link)[:, 0].max() for link in range(-1, 11)
-                   if pybullet.getCollisionShapeData(probe.arm, link, physicsClientId=probe.client))
+        xmax = max(
+            _link_hull_world_vertices(probe, link)[:, 0].max()
+            for link in range(-1, 11)
+            if pybullet.getCollisionShapeData(probe.arm, link, physicsClientId=probe.client)
+        )
     for gap, want in ((0.0005, []), (-0.0005, ["wall"])):
         wall = Box("wall", (xmax + gap + 0.05, 0.0, 1.0), size=(0.1, 6.0, 6.0))
         with world(wall, arm_base=(0.0, 0.0, 0.0), arm_base_yaw=0.3) as w:
@@ -351,13 +372,22 @@ def _ompl_peer():
 
 def test_ompl_peer_footprints_agree_with_pybullet():
     peer = _ompl_peer()
-    scene = Scene("x", ((0.0, 0.0), (10.0, 10.0)), [
-        Box("b", (3.0, 3.0, 0.5), size=(1.0, 2.0, 1.0), yaw=0.4),
-        Cylinder("c", (6.0, 6.0, 1.0), radius=0.5, height=2.0),
-        Sphere("s", (3.0, 7.0, 2.0), radius=0.6),
-        Mesh("m", (7.0, 3.0, 0.5), vertices=[(0, 0, 0), (1, 0, 0), (0, 1.2, 0), (0.3, 0.3, 1), (0.5, -0.4, 0.2)], yaw=1.0),
-        Box("rug", (5.0, 5.0, 0.01), size=(2.0, 2.0, 0.02), obstacle=False),
-    ])
+    scene = Scene(
+        "x",
+        ((0.0, 0.0), (10.0, 10.0)),
+        [
+            Box("b", (3.0, 3.0, 0.5), size=(1.0, 2.0, 1.0), yaw=0.4),
+            Cylinder("c", (6.0, 6.0, 1.0), radius=0.5, height=2.0),
+            Sphere("s", (3.0, 7.0, 2.0), radius=0.6),
+            Mesh(
+                "m",
+                (7.0, 3.0, 0.5),
+                vertices=[(0, 0, 0), (1, 0, 0), (0, 1.2, 0), (0.3, 0.3, 1), (0.5, -0.4, 0.2)],
+                yaw=1.0,
+            ),
+            Box("rug", (5.0, 5.0, 0.01), size=(2.0, 2.0, 0.02), obstacle=False),
+        ],
+    )
     hits = peer.footprint_checker(scene, R)
     rng = np.random.default_rng(7)
     seen = set()
@@ -367,8 +397,11 @@ def test_ompl_peer_footprints_agree_with_pybullet():
             seen.update(mine)
             if mine != w.disc_collisions((x, y)):
                 # only within 0.5 mm of a boundary may the two round differently
-                assert set(w.disc_collisions((x, y), tolerance=0.0005)) <= set(mine) <= set(
-                    w.disc_collisions((x, y), tolerance=-0.0005)), (x, y)
+                assert (
+                    set(w.disc_collisions((x, y), tolerance=0.0005))
+                    <= set(mine)
+                    <= set(w.disc_collisions((x, y), tolerance=-0.0005))
+                ), (x, y)
     assert seen == {"b", "c", "s", "m"}
 
 

@@ -26,10 +26,17 @@ from vlmplan.viewer import ViewerError, ViewerServer, make_server
 
 #: Both tasks, both preference types, the single and multi layouts, small images (≈ 4 problems).
 SMALL = {
-    "name": "viewer", "seed": 5, "n_candidates": 16, "k": 4,
+    "name": "viewer",
+    "seed": 5,
+    "n_candidates": 16,
+    "k": 4,
     "quotas": {"navigation": {"proximity": 3, "style": 2}, "manipulation": {"proximity": 1, "style": 1}},
-    "max_items_per_problem": 2, "layouts": ["single", "multi"],
-    "width": 96, "height": 72, "gallery_width": 128, "gallery_frames": 2,
+    "max_items_per_problem": 2,
+    "layouts": ["single", "multi"],
+    "width": 96,
+    "height": 72,
+    "gallery_width": 128,
+    "gallery_frames": 2,
 }
 
 
@@ -200,8 +207,15 @@ def test_annotation_is_saved_replaced_and_imported_by_the_builder(dataset_copy, 
     item = items[0]
     other = next(c for c in item["colours"] if c != item["truth_colour"])
     ann = dataset_copy / "annotations.jsonl"
-    status, _, location = s.post({"item_id": item["id"], "colour": item["truth_colour"],
-                                  "instruction": item["instruction"], "annotator": "ana", "back": "task=navigation"})
+    status, _, location = s.post(
+        {
+            "item_id": item["id"],
+            "colour": item["truth_colour"],
+            "instruction": item["instruction"],
+            "annotator": "ana",
+            "back": "task=navigation",
+        }
+    )
     assert status == 303 and location.startswith(f"/item/{item['id']}?task=navigation") and "saved=1" in location
     # the same problem and instruction again: replaces, not appends
     status, _, _ = s.post({"item_id": item["id"], "colour": other, "instruction": "  " + item["instruction"] + " "})
@@ -211,7 +225,9 @@ def test_annotation_is_saved_replaced_and_imported_by_the_builder(dataset_copy, 
     assert status == 303
     rows = _records(ann)
     assert [(r["problem_id"], r["instruction"], r["colour"]) for r in rows] == [
-        (item["problem_id"], item["instruction"], other), (item["problem_id"], new_text, item["colours"][1])]
+        (item["problem_id"], item["instruction"], other),
+        (item["problem_id"], new_text, item["colours"][1]),
+    ]
     status, page = s.get(f"/item/{item['id']}?saved=1")
     assert 'id="saved"' in page and 'id="annotations"' in page and new_text in page
     # the builder imports the file with the directory's own config; nothing is re-planned
@@ -239,8 +255,10 @@ def test_bad_annotations_are_refused_and_files_left_alone(dataset_copy, served):
     assert status == 400 and "nope_0" in page
     assert not ann.exists()
     # a cross-site form post is refused
-    status, _, _ = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "x"},
-                          headers={"Origin": "http://attacker.example"})
+    status, _, _ = s.post(
+        {"item_id": item["id"], "colour": item["colours"][0], "instruction": "x"},
+        headers={"Origin": "http://attacker.example"},
+    )
     assert status == 403 and not ann.exists()
     # a hand-edited file that does not parse is never overwritten
     ann.write_text('{"problem_id": "a", "instruction": "b", "colour": "red"}\n{torn\n')
@@ -260,7 +278,9 @@ def test_csv_annotations_file_keeps_its_format(dataset_copy, served):
     assert s.post({"item_id": item["id"], "colour": item["colours"][2], "instruction": "Hug the wall."})[0] == 303
     got = load_human_annotations(ann)
     assert [(a.problem_id, a.instruction, a.colour) for a in got] == [
-        ("someone/else@0", "Go.", "red"), (item["problem_id"], "Hug the wall.", item["colours"][2])]
+        ("someone/else@0", "Go.", "red"),
+        (item["problem_id"], "Hug the wall.", item["colours"][2]),
+    ]
 
 
 def test_runs_are_found_reread_and_torn_lines_skipped(dataset_copy, served):
@@ -305,8 +325,10 @@ def test_bad_directories_runs_and_ports_are_clear_errors(viewer_dataset, tmp_pat
 def test_rebuilding_with_other_annotations_is_not_another_config(tmp_path):
     cfg = {**SMALL, "quotas": {"navigation": {"proximity": 1}}, "layouts": ["single"]}
     items = load_manifest(build(cfg, tmp_path / "d", executor="serial", progress=False))
-    (tmp_path / "h.jsonl").write_text(json.dumps({"problem_id": items[0]["problem_id"], "instruction": "Zig.",
-                                                  "colour": items[0]["colours"][0]}) + "\n")
+    (tmp_path / "h.jsonl").write_text(
+        json.dumps({"problem_id": items[0]["problem_id"], "instruction": "Zig.", "colour": items[0]["colours"][0]})
+        + "\n"
+    )
     cfg_file = tmp_path / "cfg.json"
     cfg_file.write_text(json.dumps({**cfg, "annotations": "h.jsonl"}))
     merged = load_manifest(build(cfg_file, tmp_path / "d", executor="serial", progress=False))
@@ -317,6 +339,7 @@ def test_rebuilding_with_other_annotations_is_not_another_config(tmp_path):
 
 
 # ------------------------------------------------------------------ the browser
+
 
 def _chromium() -> tuple[str, str]:
     """Paths of Chromium and its WebDriver, or skip/fail the test saying how to install them."""
@@ -330,8 +353,10 @@ def _chromium() -> tuple[str, str]:
         binary = None
     if binary and driver:
         return binary, driver
-    why = ("the browser test needs Chromium, chromedriver and selenium: apt-get install chromium chromium-driver; "
-           "pip install '.[test]'")
+    why = (
+        "the browser test needs Chromium, chromedriver and selenium: apt-get install chromium chromium-driver; "
+        "pip install '.[test]'"
+    )
     if os.environ.get("VLMPLAN_REQUIRE_BROWSER"):
         pytest.fail(why, pytrace=False)
     pytest.skip(why)
@@ -345,8 +370,14 @@ def browser(tmp_path):
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = binary
-    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu",
-                "--window-size=1280,1000", f"--user-data-dir={tmp_path / 'chromium-profile'}"):
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-dev-shm-usage",
+        "--disable-gpu",
+        "--window-size=1280,1000",
+        f"--user-data-dir={tmp_path / 'chromium-profile'}",
+    ):
         opts.add_argument(arg)
     drv = webdriver.Chrome(options=opts, service=Service(driver_path))
     drv.set_page_load_timeout(30)
@@ -365,8 +396,12 @@ def serve_command(tmp_path):
 
     def start(dataset_dir: Path) -> str:
         log = open(tmp_path / "serve.log", "w+")
-        p = subprocess.Popen([sys.executable, "-m", "vlmplan", "serve", str(dataset_dir), "--port", "0"],
-                             stdout=log, stderr=subprocess.STDOUT, text=True)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "vlmplan", "serve", str(dataset_dir), "--port", "0"],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         procs.append((p, log))
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -403,7 +438,8 @@ def test_browser_loads_filters_and_saves_an_annotation(dataset_copy, browser, se
 
     def images_loaded() -> bool:
         return browser.execute_script(
-            "const im = [...document.images]; return im.length > 0 && im.every(i => i.complete && i.naturalWidth > 0);")
+            "const im = [...document.images]; return im.length > 0 && im.every(i => i.complete && i.naturalWidth > 0);"
+        )
 
     browser.get(url + "/")
     assert rows() == [i["id"] for i in items]
@@ -441,7 +477,8 @@ def test_browser_loads_filters_and_saves_an_annotation(dataset_copy, browser, se
     assert "Go the long way round." in browser.find_element(By.ID, "annotations").text
     saved = _records(dataset_copy / "annotations.jsonl")
     assert [(a["problem_id"], a["instruction"], a["colour"], a["annotator"]) for a in saved] == [
-        (item["problem_id"], "Go the long way round.", other, "tester")]
+        (item["problem_id"], "Go the long way round.", other, "tester")
+    ]
     # the runs page
     browser.find_element(By.LINK_TEXT, "runs").click()
     wait.until(lambda d: d.find_elements(By.ID, "runs"))
@@ -450,13 +487,16 @@ def test_browser_loads_filters_and_saves_an_annotation(dataset_copy, browser, se
 
 # ------------------------------------------------------------------ review findings, kept fixed
 
+
 def test_scene_text_and_source_filters_give_exactly_the_matching_items(viewer_dataset, served):
     s = served(viewer_dataset)
     items = load_manifest(viewer_dataset)
     scene = items[-1]["scene"]
     assert _row_ids(s.get("/?scene=" + urllib.parse.quote(scene))[1]) == [i["id"] for i in items if i["scene"] == scene]
     for q in ("left", "STRAIGHT", items[2]["id"], "nothing-matches-this"):
-        want = [i["id"] for i in items if q.lower() in (i["instruction"] + " " + i["id"] + " " + i["problem_id"]).lower()]
+        want = [
+            i["id"] for i in items if q.lower() in (i["instruction"] + " " + i["id"] + " " + i["problem_id"]).lower()
+        ]
         assert _row_ids(s.get("/?q=" + urllib.parse.quote(q))[1]) == want, q
     assert _row_ids(s.get("/?source=auto")[1]) == [i["id"] for i in items]
     assert _row_ids(s.get("/?source=human")[1]) == []
@@ -470,7 +510,7 @@ def test_pages_split_the_list(viewer_dataset, served):
     assert _row_ids(s.get("/")[1]) == ids[:3]
     assert _row_ids(s.get("/?page=2")[1]) == ids[3:6]
     last = (len(ids) + 2) // 3
-    assert _row_ids(s.get(f"/?page={last + 5}")[1]) == ids[(last - 1) * 3:]
+    assert _row_ids(s.get(f"/?page={last + 5}")[1]) == ids[(last - 1) * 3 :]
     assert 'href="/?page=2"' in s.get("/")[1]
 
 
@@ -481,12 +521,16 @@ def test_localhost_names_are_served_and_may_post(dataset_copy, served):
     for host in (f"localhost:{port}", f"127.0.0.1:{port}", f"LOCALHOST:{port}"):
         assert s.get("/", headers={"Host": host})[0] == 200, host
     assert s.get("/", headers={"Host": "127.0.0.1"})[0] == 403  # port 80 is not ours
-    status, _, _ = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "Via localhost."},
-                          headers={"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"})
+    status, _, _ = s.post(
+        {"item_id": item["id"], "colour": item["colours"][0], "instruction": "Via localhost."},
+        headers={"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}"},
+    )
     assert status == 303
     for origin in ("null", f"http://localhost:{port + 1}", "file://"):
-        status, _, _ = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "x"},
-                              headers={"Host": f"localhost:{port}", "Origin": origin})
+        status, _, _ = s.post(
+            {"item_id": item["id"], "colour": item["colours"][0], "instruction": "x"},
+            headers={"Host": f"localhost:{port}", "Origin": origin},
+        )
         assert status == 403, origin
     assert [a["instruction"] for a in _records(dataset_copy / "annotations.jsonl")] == ["Via localhost."]
     status, page = s.get("/")
@@ -496,14 +540,23 @@ def test_localhost_names_are_served_and_may_post(dataset_copy, served):
 def test_frames_and_injected_headers_are_refused(dataset_copy, served):
     s = served(dataset_copy)
     with urllib.request.urlopen(s.url + "/", timeout=10) as r:
-        assert r.headers["X-Frame-Options"] == "DENY" and "frame-ancestors 'none'" in r.headers["Content-Security-Policy"]
+        assert (
+            r.headers["X-Frame-Options"] == "DENY" and "frame-ancestors 'none'" in r.headers["Content-Security-Policy"]
+        )
     item = load_manifest(dataset_copy)[0]
-    status, _, location = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "a",
-                                  "back": "task=navigation&evil=1\r\nSet-Cookie: pwned=1"})
+    status, _, location = s.post(
+        {
+            "item_id": item["id"],
+            "colour": item["colours"][0],
+            "instruction": "a",
+            "back": "task=navigation&evil=1\r\nSet-Cookie: pwned=1",
+        }
+    )
     assert status == 303 and "\r" not in location and "\n" not in location and "evil" not in location
     assert location == f"/item/{item['id']}?task=navigation&saved=1"
-    status, _, location = s.post({"item_id": item["id"], "colour": item["colours"][0], "instruction": "b",
-                                  "back": "q=€uro"})
+    status, _, location = s.post(
+        {"item_id": item["id"], "colour": item["colours"][0], "instruction": "b", "back": "q=€uro"}
+    )
     assert status == 303 and location == f"/item/{item['id']}?q=%E2%82%ACuro&saved=1"
     assert s.get("/files/images%00x")[0] == 404
 

@@ -14,13 +14,22 @@ import httpx
 import pytest
 from PIL import Image
 
+from vlm_server import Drop, Ok, Raw, Status, VLMTestServer
 from vlmplan.errors import VlmplanError
 from vlmplan.vlm.cache import ResponseCache, key_for
-from vlmplan.vlm.client import (AsyncVLMClient, ClientConfig, Completion, Query, VLMBadResponse,
-                                VLMClient, VLMError, VLMHTTPError, VLMTimeout, retry_after_seconds)
+from vlmplan.vlm.client import (
+    AsyncVLMClient,
+    ClientConfig,
+    Completion,
+    Query,
+    VLMBadResponse,
+    VLMClient,
+    VLMError,
+    VLMHTTPError,
+    VLMTimeout,
+    retry_after_seconds,
+)
 from vlmplan.vlm.parse import parse_answer
-
-from vlm_server import Drop, Ok, Raw, Status, VLMTestServer
 
 KEY_ENV = "VLMPLAN_TEST_API_KEY"
 SECRET = "sk-test-secret-1234567890"
@@ -45,8 +54,15 @@ def server():
 
 
 def cfg(srv: VLMTestServer, **kw) -> ClientConfig:
-    base = dict(base_url=srv.base_url, model=srv.model, api_key_env=KEY_ENV, timeout=2.0,
-                max_retries=3, backoff_base=0.01, backoff_cap=0.5)
+    base = dict(
+        base_url=srv.base_url,
+        model=srv.model,
+        api_key_env=KEY_ENV,
+        timeout=2.0,
+        max_retries=3,
+        backoff_base=0.01,
+        backoff_cap=0.5,
+    )
     base.update(kw)
     return ClientConfig(**base)
 
@@ -64,8 +80,7 @@ def test_success_request_body_and_api_key(server, monkeypatch):
     monkeypatch.setenv(KEY_ENV, SECRET)
     server.push(Ok(text="Red: 90\nBlue: 20\nBest: red", prompt_tokens=321, completion_tokens=12))
     png, jpg = png_bytes(), jpeg_bytes()
-    q = Query("Which path?", images=[png, jpg], system="You are a judge.",
-              json_colours=["red", "blue"])
+    q = Query("Which path?", images=[png, jpg], system="You are a judge.", json_colours=["red", "blue"])
     config = cfg(server, max_tokens=77)
 
     async def go():
@@ -179,9 +194,15 @@ def test_timeout_then_success_and_exhausted(server):
     assert time.monotonic() - t0 < 1.5
 
 
-@pytest.mark.parametrize("body", [b"this is not json{", b'{"id": "chatcmpl-1", "choices": [{"ind',
-                                  b'{"id": "x", "object": "chat.completion", "choices": []}',
-                                  b'{"choices": [{"message": {"content": null}}]}'])
+@pytest.mark.parametrize(
+    "body",
+    [
+        b"this is not json{",
+        b'{"id": "chatcmpl-1", "choices": [{"ind',
+        b'{"id": "x", "object": "chat.completion", "choices": []}',
+        b'{"choices": [{"message": {"content": null}}]}',
+    ],
+)
 def test_bad_bodies(server, body):
     server.push(Raw(body))
     with pytest.raises(VLMBadResponse):
@@ -308,9 +329,11 @@ def test_cache_hits_after_restart(server, tmp_path, monkeypatch):
 
     # A different parameter is a different query.
     with ResponseCache(path) as cache:
+
         async def go2():
             async with AsyncVLMClient(cfg(server, max_tokens=99), cache=cache) as c:
                 return await c.complete(queries[0])
+
         assert not run(go2()).cached
     assert server.chat_count == 6
 

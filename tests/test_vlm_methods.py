@@ -17,11 +17,14 @@ def _fake_vlm(answers):
     def send(requests):
         sent.append(requests)
         return [answers(r) for r in requests]
+
     return send, sent
 
 
 def test_single_uses_the_study_prompt_and_one_image():
-    send, sent = _fake_vlm(lambda r: "Red: 20/100\nBlue: 90/100\nGreen: 40/100\nThe color with the highest score is blue.")
+    send, sent = _fake_vlm(
+        lambda r: "Red: 20/100\nBlue: 90/100\nGreen: 40/100\nThe color with the highest score is blue."
+    )
     answer, requests = run_method(QueryMethod("single"), INSTR, COLOURS, IMAGES, send)
     assert answer.best == "blue" and answer.scores["red"] == 20.0
     assert len(requests) == 1 and requests[0].images == (b"S",)
@@ -43,6 +46,7 @@ def test_multi_asks_once_per_trail_and_compares_scores():
 def test_context_describes_then_rates_with_the_description():
     def answers(r):
         return '{"objects": ["lamp near the bed"]}' if r.role == "describe" else "Best: red"
+
     send, sent = _fake_vlm(answers)
     answer, requests = run_method(QueryMethod("context"), INSTR, COLOURS, IMAGES, send)
     assert len(sent) == 2 and sent[0][0].role == "describe"
@@ -71,7 +75,9 @@ def test_bad_method_template_and_images(tmp_path):
     with pytest.raises(vlmplan.SettingsError, match="cannot read prompt template"):
         QueryMethod("single", templates_dir=tmp_path).first_step(INSTR, COLOURS, IMAGES)
     (tmp_path / "single.txt").write_text("Mine: {instruction}")
-    assert QueryMethod("single", templates_dir=tmp_path).first_step(INSTR, COLOURS, IMAGES)[0].prompt == f"Mine: {INSTR}"
+    assert (
+        QueryMethod("single", templates_dir=tmp_path).first_step(INSTR, COLOURS, IMAGES)[0].prompt == f"Mine: {INSTR}"
+    )
     with pytest.raises(vlmplan.SettingsError, match="needs the 'gallery'"):
         QueryMethod("gallery").first_step(INSTR, COLOURS, {"single": b"S"})
     assert set(METHODS) == {"single", "multi", "context", "gallery", "geometry"}

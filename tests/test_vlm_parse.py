@@ -23,24 +23,33 @@ def test_the_scorers_own_answer_text_round_trips():
     assert p.to_answer() == Answer(a.scores, "red", understood=True, message="")
 
 
-@pytest.mark.parametrize("text, scores, best", [
-    ('```json\n{"scores": {"Red": 85, "blue": "70/100"}, "best": "Blue"}\n```',
-     {"red": 85, "blue": 70}, "blue"),
-    ('{"red": 85, "green": 60}', {"red": 85, "green": 60}, "red"),
-    ('Here you go: {"scores": [{"color": "yellow", "score": 40}, {"color": "purple", "score": 90}],'
-     ' "final_answer": "the purple trajectory"} Hope it helps.', {"yellow": 40, "purple": 90}, "purple"),
-    ("Red: 85/100\nBlue: 70/100\nThe color with the highest score is blue.", {"red": 85, "blue": 70}, "blue"),
-    ("**Blue** - 70 out of 100\n- green (60/100)\n* Yellow — 55\nRed (85/100)",
-     {"blue": 70, "green": 60, "yellow": 55, "red": 85}, "red"),
-    ("1. RED: 8.5/10\n2. Blue: 90%\n\nBest: BLUE", {"red": 85, "blue": 90}, "blue"),
-    ("| colour | score |\n|---|---|\n| red | 30 |\n| green | 75 |", {"red": 30, "green": 75}, "green"),
-    ("The red trajectory scores 40 and the green path gets 65.", {"red": 40, "green": 65}, "green"),
-    ("Answer: the purple trajectory", {}, "purple"),
-    ("Green is the best; red avoids 2 boxes but is too long.", {}, "green"),
-    ("Red: 40. Thinking again... Red: 95, Blue: 60", {"red": 95, "blue": 60}, "red"),
-    ("Red: 85 (best), Blue: 70", {"red": 85, "blue": 70}, "red"),
-    ("The best is the blue one, left of the white start ring.", {}, "blue"),
-])
+@pytest.mark.parametrize(
+    "text, scores, best",
+    [
+        ('```json\n{"scores": {"Red": 85, "blue": "70/100"}, "best": "Blue"}\n```', {"red": 85, "blue": 70}, "blue"),
+        ('{"red": 85, "green": 60}', {"red": 85, "green": 60}, "red"),
+        (
+            'Here you go: {"scores": [{"color": "yellow", "score": 40}, {"color": "purple", "score": 90}],'
+            ' "final_answer": "the purple trajectory"} Hope it helps.',
+            {"yellow": 40, "purple": 90},
+            "purple",
+        ),
+        ("Red: 85/100\nBlue: 70/100\nThe color with the highest score is blue.", {"red": 85, "blue": 70}, "blue"),
+        (
+            "**Blue** - 70 out of 100\n- green (60/100)\n* Yellow — 55\nRed (85/100)",
+            {"blue": 70, "green": 60, "yellow": 55, "red": 85},
+            "red",
+        ),
+        ("1. RED: 8.5/10\n2. Blue: 90%\n\nBest: BLUE", {"red": 85, "blue": 90}, "blue"),
+        ("| colour | score |\n|---|---|\n| red | 30 |\n| green | 75 |", {"red": 30, "green": 75}, "green"),
+        ("The red trajectory scores 40 and the green path gets 65.", {"red": 40, "green": 65}, "green"),
+        ("Answer: the purple trajectory", {}, "purple"),
+        ("Green is the best; red avoids 2 boxes but is too long.", {}, "green"),
+        ("Red: 40. Thinking again... Red: 95, Blue: 60", {"red": 95, "blue": 60}, "red"),
+        ("Red: 85 (best), Blue: 70", {"red": 85, "blue": 70}, "red"),
+        ("The best is the blue one, left of the white start ring.", {}, "blue"),
+    ],
+)
 def test_scores_and_best(text, scores, best):
     p = parse_answer(text, SHOWN)
     assert p.scores == pytest.approx(scores)
@@ -76,19 +85,32 @@ def test_colours_given_in_any_case_are_returned_as_given():
     assert p.scores == {"Red": 10, "Blue": 20} and p.best == "Blue"
 
 
-@pytest.mark.parametrize("text", [
-    "", " ", "\x00\xff\ufffd" * 1000, "{", "```json\n{not json}\n```", "[[[[" * 10000,
-    "{" * 5000 + "}" * 5000, "red: 1e309999", "red: 99999999999.999999/0", "🟥 red 🟦: ∞",
-    "best best best answer answer " * 2000, "red: " + "9" * 100000,
-    '{"scores": {"red": NaN, "blue": Infinity}, "best": 3}', '{"best": ["red"], "scores": null}',
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        " ",
+        "\x00\xff\ufffd" * 1000,
+        "{",
+        "```json\n{not json}\n```",
+        "[[[[" * 10000,
+        "{" * 5000 + "}" * 5000,
+        "red: 1e309999",
+        "red: 99999999999.999999/0",
+        "🟥 red 🟦: ∞",
+        "best best best answer answer " * 2000,
+        "red: " + "9" * 100000,
+        '{"scores": {"red": NaN, "blue": Infinity}, "best": 3}',
+        '{"best": ["red"], "scores": null}',
+    ],
+)
 def test_never_raises(text):
     p = parse_answer(text, SHOWN)
     assert isinstance(p.to_answer(), Answer)
 
 
 def test_huge_answers_are_fast():
-    text = ("Red: 85/100, the best path **blue** - 70 out of 100; green (60/100)\n" * 20000)
+    text = "Red: 85/100, the best path **blue** - 70 out of 100; green (60/100)\n" * 20000
     t = time.perf_counter()
     p = parse_answer(text, SHOWN)
     assert time.perf_counter() - t < 10

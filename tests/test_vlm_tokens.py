@@ -36,8 +36,10 @@ def test_qwen_known_values():
 SIZES = [(640, 480), (1920, 1080), (1080, 1920), (3000, 1000), (4096, 4096), (1234, 567)]
 
 
-@pytest.mark.parametrize("family, budget", [("qwen2.5-vl", 100), ("qwen2.5-vl", 391), ("qwen", 700),
-                                            ("gpt-4o", 255), ("gpt-4o", 600), ("gpt-4o", 900)])
+@pytest.mark.parametrize(
+    "family, budget",
+    [("qwen2.5-vl", 100), ("qwen2.5-vl", 391), ("qwen", 700), ("gpt-4o", 255), ("gpt-4o", 600), ("gpt-4o", 900)],
+)
 @pytest.mark.parametrize("size", SIZES)
 def test_budgets_are_respected_tight_and_keep_the_aspect(family, budget, size):
     w, h = size

@@ -124,8 +124,9 @@ class VLMTestServer:
                 pass
 
     async def _models(self, request: web.Request) -> web.Response:
-        return web.json_response({"object": "list", "data": [
-            {"id": self.model, "object": "model", "created": 0, "owned_by": "vllm"}]})
+        return web.json_response(
+            {"object": "list", "data": [{"id": self.model, "object": "model", "created": 0, "owned_by": "vllm"}]}
+        )
 
     async def _chat(self, request: web.Request) -> web.StreamResponse:
         raw = await request.read()
@@ -144,26 +145,37 @@ class VLMTestServer:
         try:
             await self._sleep(self.latency + beh.delay)
             if isinstance(beh, Ok):
-                doc = {"id": f"chatcmpl-{n}", "object": "chat.completion", "created": int(time.time()),
-                       "model": self.model,
-                       "choices": [{"index": 0, "message": {"role": "assistant", "content": beh.text,
-                                                            "tool_calls": []},
-                                    "logprobs": None, "finish_reason": "stop", "stop_reason": None}],
-                       "usage": {"prompt_tokens": beh.prompt_tokens,
-                                 "completion_tokens": beh.completion_tokens,
-                                 "total_tokens": beh.prompt_tokens + beh.completion_tokens},
-                       "prompt_logprobs": None}
+                doc = {
+                    "id": f"chatcmpl-{n}",
+                    "object": "chat.completion",
+                    "created": int(time.time()),
+                    "model": self.model,
+                    "choices": [
+                        {
+                            "index": 0,
+                            "message": {"role": "assistant", "content": beh.text, "tool_calls": []},
+                            "logprobs": None,
+                            "finish_reason": "stop",
+                            "stop_reason": None,
+                        }
+                    ],
+                    "usage": {
+                        "prompt_tokens": beh.prompt_tokens,
+                        "completion_tokens": beh.completion_tokens,
+                        "total_tokens": beh.prompt_tokens + beh.completion_tokens,
+                    },
+                    "prompt_logprobs": None,
+                }
                 return web.json_response(doc)
             if isinstance(beh, Status):
                 headers = {"Retry-After": beh.retry_after} if beh.retry_after is not None else None
-                return web.Response(status=beh.status, text=beh.body, headers=headers,
-                                    content_type="application/json")
+                return web.Response(status=beh.status, text=beh.body, headers=headers, content_type="application/json")
             if isinstance(beh, Raw):
-                return web.Response(status=beh.status, body=beh.body,
-                                    content_type="application/json")
+                return web.Response(status=beh.status, body=beh.body, content_type="application/json")
             if isinstance(beh, Drop):
-                resp = web.StreamResponse(status=200, headers={
-                    "Content-Type": "application/json", "Content-Length": str(beh.claimed)})
+                resp = web.StreamResponse(
+                    status=200, headers={"Content-Type": "application/json", "Content-Length": str(beh.claimed)}
+                )
                 await resp.prepare(request)
                 await resp.write(beh.sent)
                 assert request.transport is not None
@@ -185,8 +197,7 @@ class VLMTestServer:
             app = web.Application()
             app.router.add_get("/v1/models", self._models)
             app.router.add_post("/v1/chat/completions", self._chat)
-            self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
-                                         shutdown_timeout=1.0)
+            self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=1.0)
             await self._runner.setup()
             site = web.TCPSite(self._runner, HOST, 0, backlog=1024)
             await site.start()
@@ -204,12 +215,11 @@ class VLMTestServer:
         loop.run_until_complete(loop.shutdown_asyncgens())
         loop.close()
 
-    def start(self) -> "VLMTestServer":
+    def start(self) -> VLMTestServer:
         self._loop = asyncio.new_event_loop()
         ready = threading.Event()
         errors: list[BaseException] = []
-        self._thread = threading.Thread(target=self._serve, args=(ready, errors),
-                                        name="vlm-test-server", daemon=True)
+        self._thread = threading.Thread(target=self._serve, args=(ready, errors), name="vlm-test-server", daemon=True)
         self._thread.start()
         if not ready.wait(10.0):
             raise RuntimeError("the test server did not start within 10 s")
@@ -233,7 +243,7 @@ class VLMTestServer:
         thread.join(10.0)
         self._loop = self._thread = None
 
-    def __enter__(self) -> "VLMTestServer":
+    def __enter__(self) -> VLMTestServer:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
@@ -241,6 +251,7 @@ class VLMTestServer:
 
 
 # ------------------------------------------------------------------------ throughput measurement
+
 
 def _serve_forever(latency: float) -> None:  # pragma: no cover - the benchmark's subprocess
     srv = VLMTestServer(latency=latency, record=False).start()
@@ -258,13 +269,15 @@ def _measure(base_url: str, transport_name: str, n: int, concurrency: int) -> fl
     async def run() -> float:
         if transport_name == "httpx":
             transport = httpx.AsyncHTTPTransport(
-                limits=httpx.Limits(max_connections=None, max_keepalive_connections=None))
+                limits=httpx.Limits(max_connections=None, max_keepalive_connections=None)
+            )
         else:
             from httpx_aiohttp import AiohttpTransport
-            transport = AiohttpTransport(
-                limits=httpx.Limits(max_connections=None, max_keepalive_connections=None))
-        cfg = ClientConfig(base_url=base_url, model="test-vlm", concurrency=concurrency,
-                           max_retries=0, timeout=30.0, api_key_env="")
+
+            transport = AiohttpTransport(limits=httpx.Limits(max_connections=None, max_keepalive_connections=None))
+        cfg = ClientConfig(
+            base_url=base_url, model="test-vlm", concurrency=concurrency, max_retries=0, timeout=30.0, api_key_env=""
+        )
         async with AsyncVLMClient(cfg, transport=transport) as client:
             await client.complete_many([Query(f"warm {i}") for i in range(concurrency)])
             t0 = time.perf_counter()
@@ -290,21 +303,26 @@ def main() -> None:  # pragma: no cover - manual measurement
     if a.serve is not None:
         _serve_forever(a.serve)
         return
-    proc = subprocess.Popen([sys.executable, __file__, "--serve", str(a.latency)],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, __file__, "--serve", str(a.latency)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
     try:
         assert proc.stdout is not None and proc.stdin is not None
         port = int(proc.stdout.readline())
         url = f"http://{HOST}:{port}/v1"
         waves = -(-a.n // a.concurrency)
-        print(f"{a.n} requests, {a.concurrency} in flight, {a.latency * 1000:.0f} ms latency; "
-              f"ideal {a.concurrency / a.latency:.0f} req/s steady state, "
-              f"{a.n / (waves * a.latency):.0f} req/s in {waves} whole waves")
+        print(
+            f"{a.n} requests, {a.concurrency} in flight, {a.latency * 1000:.0f} ms latency; "
+            f"ideal {a.concurrency / a.latency:.0f} req/s steady state, "
+            f"{a.n / (waves * a.latency):.0f} req/s in {waves} whole waves"
+        )
         for name in ("httpx", "aiohttp"):
             rates = [_measure(url, name, a.n, a.concurrency) for _ in range(a.repeat)]
-            print(f"  {name:8s} " + "  ".join(f"{r:6.0f}" for r in rates) + " req/s"
-                  f"  (best {max(rates):.0f}, {100 * max(rates) / (a.concurrency / a.latency):.0f}%"
-                  f" of ideal)")
+            print(
+                f"  {name:8s} " + "  ".join(f"{r:6.0f}" for r in rates) + " req/s"
+                f"  (best {max(rates):.0f}, {100 * max(rates) / (a.concurrency / a.latency):.0f}%"
+                f" of ideal)"
+            )
         proc.stdin.close()
         print(f"  server saw at most {proc.stdout.readline().strip()} in flight")
     finally:

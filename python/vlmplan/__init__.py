@@ -17,8 +17,7 @@ ground truth), :mod:`.scoring` / :mod:`.vlm` (who chooses), :mod:`.selection`, :
 :mod:`.records`, exceptions in :mod:`.errors`.
 """
 
-from . import errors, sim  # noqa: F401  (sim first: it imports pybullet quietly)
-from . import render, scenes
+from . import errors, render, scenes, sim  # noqa: F401
 from ._core import __version__
 from .cluster import Clusters, cluster
 from .dataset import Dataset

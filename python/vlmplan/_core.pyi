@@ -1,8 +1,9 @@
 """Type stubs for the Rust extension ``vlmplan._core`` (written by hand; tests/test_stubs.py and
 ``python -m mypy.stubtest vlmplan._core`` check them against the built module)."""
 
+from collections.abc import Sequence
 from os import PathLike
-from typing import Any, ClassVar, Sequence, TypeAlias, final
+from typing import Any, ClassVar, TypeAlias, final
 
 import numpy as np
 import numpy.typing as npt
@@ -30,13 +31,17 @@ PLANNERS: tuple[str, ...]
 PRM_COSTS: tuple[str, ...]
 
 #: (id, label, kind, center, yaw, params, vertices, obstacle) as ``Scene.core_objects()`` gives.
-_ObjectTuple: TypeAlias = tuple[str, str, str, Sequence[float], float, Sequence[float], Sequence[Sequence[float]] | None, bool]
+_ObjectTuple: TypeAlias = tuple[
+    str, str, str, Sequence[float], float, Sequence[float], Sequence[Sequence[float]] | None, bool
+]
 
 @final
 class NavWorld:
     """Collision world of a disc robot among object footprints (exact swept-disc motions)."""
 
-    def __new__(cls, objects: Sequence[_ObjectTuple], bounds: tuple[Sequence[float], Sequence[float]], robot_radius: float) -> NavWorld: ...
+    def __new__(
+        cls, objects: Sequence[_ObjectTuple], bounds: tuple[Sequence[float], Sequence[float]], robot_radius: float
+    ) -> NavWorld: ...
     @property
     def dof(self) -> int: ...
     @property
@@ -191,7 +196,7 @@ class PlanStatus:
     def name(self) -> str: ...
     @property
     def value(self) -> str:
-        """"solved", "timeout", "limit_reached" or "cancelled"."""
+        """ "solved", "timeout", "limit_reached" or "cancelled"."""
     def __eq__(self, other: object, /) -> bool: ...
     def __hash__(self) -> int: ...
 
@@ -207,10 +212,10 @@ class RunResult:
         """The run name as given ("birrt", "prm:circular", ...)."""
     @property
     def planner(self) -> str:
-        """"birrt" or "prm"."""
+        """ "birrt" or "prm"."""
     @property
     def cost_name(self) -> str:
-        """"length" (BiRRT) or the PRM cost."""
+        """ "length" (BiRRT) or the PRM cost."""
     @property
     def seed(self) -> int:
         """The run's own seed, derived from the batch seed and the index."""
@@ -247,7 +252,9 @@ def plan(
 
 def trail_features(trail: npt.ArrayLike) -> dict[str, float]:
     """length, chord, total_turning, net_turning, max_turn (radians, in xy) and turn_sign_changes."""
+
 def side_of(trail: npt.ArrayLike, point: Sequence[float]) -> float:
     """+1 if the point is on the left of the motion at the closest approach, -1 on the right."""
+
 def segment_crossings(trail: npt.ArrayLike, a: Sequence[float], b: Sequence[float]) -> int:
     """How many times the trail (xy) crosses the segment a-b."""

@@ -13,17 +13,17 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from itertools import combinations
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 
 from .errors import AnnotationError
 from .planning import Candidate
-from .problems import Problem
 from .preferences import VOCABULARY, Preference, context, goal_landmark, write_instruction
+from .problems import Problem
 
 #: Labels never used as the object of a proximity preference.
 NOT_PREFERENCE_OBJECTS = {"wall", "table", "floor"}
@@ -38,9 +38,9 @@ class GroundTruth:
 
     preference: Preference
     instruction: str
-    truth: int                 # position of the true candidate among the shown ones
+    truth: int  # position of the true candidate among the shown ones
     scores: tuple[float, ...]  # the preference's raw geometric score of every shown candidate
-    margin: float              # best minus runner-up
+    margin: float  # best minus runner-up
 
     @property
     def type(self) -> str:
@@ -56,8 +56,9 @@ def candidate_preferences(problem: Problem) -> list[Preference]:
     for o in scene.objects:
         counts[o.label] = counts.get(o.label, 0) + 1
     goal = goal_landmark(problem)
-    unique = [o for o in scene.objects
-              if counts[o.label] == 1 and o.label not in NOT_PREFERENCE_OBJECTS and o.label != goal]
+    unique = [
+        o for o in scene.objects if counts[o.label] == 1 and o.label not in NOT_PREFERENCE_OBJECTS and o.label != goal
+    ]
     arm = problem.task == "manipulation"
     max_gap = BETWEEN_MAX_GAP_ARM if arm else BETWEEN_MAX_GAP
     out: list[Preference] = []
@@ -67,11 +68,16 @@ def candidate_preferences(problem: Problem) -> list[Preference]:
         if kind.objects == 0:
             out.append(Preference(kind.name))
         elif kind.objects == 1:
-            out += [Preference(kind.name, (o.label,)) for o in unique
-                    if kind.name != "not_over" or not o.obstacle or arm]
+            out += [
+                Preference(kind.name, (o.label,)) for o in unique if kind.name != "not_over" or not o.obstacle or arm
+            ]
         else:
             for a, b in combinations(unique, 2):
-                if a.obstacle and b.obstacle and np.hypot(a.center[0] - b.center[0], a.center[1] - b.center[1]) <= max_gap:
+                if (
+                    a.obstacle
+                    and b.obstacle
+                    and np.hypot(a.center[0] - b.center[0], a.center[1] - b.center[1]) <= max_gap
+                ):
                     out.append(Preference(kind.name, (a.label, b.label)))
     return out
 
@@ -90,8 +96,14 @@ def clear_winner(pref: Preference, scores: np.ndarray, task: str) -> tuple[int, 
     return None
 
 
-def annotate(problem: Problem, shown: Sequence[Candidate], *, seed: int = 0,
-             max_items: int | None = None, types: Iterable[str] = ("proximity", "style")) -> list[GroundTruth]:
+def annotate(
+    problem: Problem,
+    shown: Sequence[Candidate],
+    *,
+    seed: int = 0,
+    max_items: int | None = None,
+    types: Iterable[str] = ("proximity", "style"),
+) -> list[GroundTruth]:
     """Ground-truth instructions for the shown candidates, in a seeded order (at most
     ``max_items``; each preference kind at most once per problem, so a problem's items differ)."""
     rng = np.random.default_rng(seed)
@@ -167,5 +179,7 @@ def load_human_annotations(path: str | Path) -> list[HumanAnnotation]:
         for key in ("problem_id", "instruction", "colour"):
             if not isinstance(row.get(key), str) or not row[key].strip():
                 raise AnnotationError(f"{p} line {n}: field '{key}' is missing or empty")
-        out.append(HumanAnnotation(row["problem_id"].strip(), row["instruction"].strip(), row["colour"].strip().lower()))
+        out.append(
+            HumanAnnotation(row["problem_id"].strip(), row["instruction"].strip(), row["colour"].strip().lower())
+        )
     return out

@@ -9,8 +9,8 @@ k is capped by the number of distinct trails.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Iterator, Sequence, Union
 
 import numpy as np
 
@@ -71,8 +71,14 @@ class Clusters:
         return f"{self.k} clusters: " + ", ".join(parts)
 
 
-def cluster(candidates: Union[Candidates, Sequence[Candidate]], k: int = DEFAULT_K, *, seed: int = 0,
-            waypoints: int = DEFAULT_WAYPOINTS, n_init: int = 10) -> Clusters:
+def cluster(
+    candidates: Candidates | Sequence[Candidate],
+    k: int = DEFAULT_K,
+    *,
+    seed: int = 0,
+    waypoints: int = DEFAULT_WAYPOINTS,
+    n_init: int = 10,
+) -> Clusters:
     """K-means over the candidates' resampled trails; returns the candidate nearest each centroid."""
     from sklearn.cluster import KMeans
 

@@ -117,8 +117,22 @@ class VLMBadResponse(VLMError, ValueError):
 
 
 __all__ = [
-    "VlmplanError", "SceneError", "RobotModelError", "InvalidProblemError", "CollisionError",
-    "SettingsError", "RenderError", "InstructionError", "DatasetError", "DatasetConfigError",
-    "AnnotationError", "RecordsError", "ViewerError", "VLMError", "VLMQueryError", "VLMHTTPError",
-    "VLMTimeout", "VLMBadResponse",
+    "VlmplanError",
+    "SceneError",
+    "RobotModelError",
+    "InvalidProblemError",
+    "CollisionError",
+    "SettingsError",
+    "RenderError",
+    "InstructionError",
+    "DatasetError",
+    "DatasetConfigError",
+    "AnnotationError",
+    "RecordsError",
+    "ViewerError",
+    "VLMError",
+    "VLMQueryError",
+    "VLMHTTPError",
+    "VLMTimeout",
+    "VLMBadResponse",
 ]

@@ -22,8 +22,9 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from .dataset import Dataset
 from .errors import SettingsError
@@ -54,8 +55,9 @@ def _done_ids(records: Path, truths: dict[str, str]) -> set[str]:
     return done
 
 
-def make_scorer(scorer: str, *, method: str = "single", records: Path | None = None, seed: int = 0,
-                **vlm_options: Any) -> Any:
+def make_scorer(
+    scorer: str, *, method: str = "single", records: Path | None = None, seed: int = 0, **vlm_options: Any
+) -> Any:
     """The scorer an eval run uses: ``random`` seeded with ``seed``, ``openai`` with the query
     ``method`` and ``vlm_options`` (its cache beside ``records`` unless given), any other
     registered scorer as it is built."""
@@ -79,26 +81,64 @@ def evaluate_item(ds: Dataset, item: Item, scorer: Any, *, method: str, scorer_n
     answer = scorer.answer(ds.shown(item), item.instruction)
     parsed = parse_answer(answer.text, item.colours)
     return EvalRecord(
-        id=item.id, problem_id=item.problem_id, task=item.task, preference_type=item.preference_type,
-        method=method, model=model, correct=answer.best == item.truth_colour,
-        hallucination=bool(parsed.hallucination), parse_failure=bool(parsed.parse_failure),
-        prompt_tokens=answer.prompt_tokens, completion_tokens=answer.completion_tokens, scorer=scorer_name,
-        answer=answer.text, scores=answer.scores, best=answer.best, truth_colour=item.truth_colour,
-        understood=answer.understood, requests=answer.requests, latency_s=round(time.perf_counter() - t, 4))
+        id=item.id,
+        problem_id=item.problem_id,
+        task=item.task,
+        preference_type=item.preference_type,
+        method=method,
+        model=model,
+        correct=answer.best == item.truth_colour,
+        hallucination=bool(parsed.hallucination),
+        parse_failure=bool(parsed.parse_failure),
+        prompt_tokens=answer.prompt_tokens,
+        completion_tokens=answer.completion_tokens,
+        scorer=scorer_name,
+        answer=answer.text,
+        scores=answer.scores,
+        best=answer.best,
+        truth_colour=item.truth_colour,
+        understood=answer.understood,
+        requests=answer.requests,
+        latency_s=round(time.perf_counter() - t, 4),
+    )
 
 
-def evaluate(dataset: str | Path, out: str | Path, *, scorer: str = "geometric", method: str = "single",
-             base_url: str | None = None, model: str | None = None, api_key_env: str = "OPENAI_API_KEY",
-             cache: str | Path | None = None, max_image_tokens: int | None = None, token_family: str = "qwen2.5-vl",
-             concurrency: int = 16, timeout: float = 60.0, seed: int = 0, progress: bool = True,
-             limit: int | None = None) -> Path:
+def evaluate(
+    dataset: str | Path,
+    out: str | Path,
+    *,
+    scorer: str = "geometric",
+    method: str = "single",
+    base_url: str | None = None,
+    model: str | None = None,
+    api_key_env: str = "OPENAI_API_KEY",
+    cache: str | Path | None = None,
+    max_image_tokens: int | None = None,
+    token_family: str = "qwen2.5-vl",
+    concurrency: int = 16,
+    timeout: float = 60.0,
+    seed: int = 0,
+    progress: bool = True,
+    limit: int | None = None,
+) -> Path:
     """Evaluates every item of a built dataset; returns the records file."""
     ds = Dataset(dataset)
     items = ds.items[:limit]
     records = Path(out)
-    the_scorer = make_scorer(scorer, method=method, records=records, seed=seed, base_url=base_url, model=model,
-                             api_key_env=api_key_env, cache=cache, max_image_tokens=max_image_tokens,
-                             token_family=token_family, concurrency=concurrency, timeout=timeout)
+    the_scorer = make_scorer(
+        scorer,
+        method=method,
+        records=records,
+        seed=seed,
+        base_url=base_url,
+        model=model,
+        api_key_env=api_key_env,
+        cache=cache,
+        max_image_tokens=max_image_tokens,
+        token_family=token_family,
+        concurrency=concurrency,
+        timeout=timeout,
+    )
     try:
         records.parent.mkdir(parents=True, exist_ok=True)
         done = _done_ids(records, {i.id: i.truth_colour for i in items})
@@ -114,8 +154,13 @@ def evaluate(dataset: str | Path, out: str | Path, *, scorer: str = "geometric",
                 spent += rec.tokens
                 if progress:
                     rate = k / max(time.perf_counter() - t0, 1e-9)
-                    print(f"\reval {len(done) + k}/{len(items)}  {rate:.1f} items/s  accuracy {n_ok / k:.1%}  "
-                          f"tokens {spent}", end="", file=sys.stderr, flush=True)
+                    print(
+                        f"\reval {len(done) + k}/{len(items)}  {rate:.1f} items/s  accuracy {n_ok / k:.1%}  "
+                        f"tokens {spent}",
+                        end="",
+                        file=sys.stderr,
+                        flush=True,
+                    )
     finally:
         close_scorer(the_scorer)
         if progress:
@@ -130,10 +175,13 @@ def summarize(records: str | Path) -> dict[str, Any]:
     def acc(sel: list[EvalRecord]) -> float:
         return sum(r.correct for r in sel) / len(sel) if sel else float("nan")
 
-    out: dict[str, Any] = {"items": len(rows), "accuracy": acc(rows),
-                           "hallucination_rate": sum(r.hallucination for r in rows) / len(rows),
-                           "parse_failure_rate": sum(r.parse_failure for r in rows) / len(rows),
-                           "tokens_per_item": sum(r.tokens for r in rows) / len(rows)}
+    out: dict[str, Any] = {
+        "items": len(rows),
+        "accuracy": acc(rows),
+        "hallucination_rate": sum(r.hallucination for r in rows) / len(rows),
+        "parse_failure_rate": sum(r.parse_failure for r in rows) / len(rows),
+        "tokens_per_item": sum(r.tokens for r in rows) / len(rows),
+    }
     for key in ("task", "preference_type"):
         for v in sorted({getattr(r, key) for r in rows}):
             out[f"accuracy[{key}={v}]"] = acc([r for r in rows if getattr(r, key) == v])
@@ -155,9 +203,17 @@ def sweep(dataset: str | Path, out: str | Path, budgets: Sequence[int], **kwargs
         rows = read_eval_records(rec)
         k = sum(r.correct for r in rows)
         lo, hi = wilson(k, len(rows))
-        points.append({"budget": int(b), "records": rec.name, "n": len(rows), "accuracy": k / len(rows),
-                       "ci_low": lo, "ci_high": hi,
-                       "prompt_tokens": sum(r.prompt_tokens for r in rows) / len(rows)})
+        points.append(
+            {
+                "budget": int(b),
+                "records": rec.name,
+                "n": len(rows),
+                "accuracy": k / len(rows),
+                "ci_low": lo,
+                "ci_high": hi,
+                "prompt_tokens": sum(r.prompt_tokens for r in rows) / len(rows),
+            }
+        )
     summary = Path(f"{stem}_sweep.json")
     summary.write_text(json.dumps(points, indent=2))
     plot_sweep(points, Path(f"{stem}_sweep.png"))

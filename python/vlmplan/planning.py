@@ -9,8 +9,9 @@ the formulas are in the README). The same seed gives the same candidates whateve
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Mapping, Sequence, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -40,8 +41,9 @@ class PlannerSettings:
         if not isinstance(self.prm, PrmSettings):
             raise SettingsError(f"prm must be a PrmSettings, got {self.prm!r}")
 
-    def updated(self, birrt: BiRrtSettings | Mapping[str, Any] | None = None,
-                prm: PrmSettings | Mapping[str, Any] | None = None) -> PlannerSettings:
+    def updated(
+        self, birrt: BiRrtSettings | Mapping[str, Any] | None = None, prm: PrmSettings | Mapping[str, Any] | None = None
+    ) -> PlannerSettings:
         """A copy with ``birrt`` / ``prm`` replaced (a settings object) or changed field by field
         (a mapping of overrides, e.g. ``{"time_limit": 1.0}``); ``None`` keeps them."""
         return PlannerSettings(_updated(self.birrt, birrt, "birrt"), _updated(self.prm, prm, "prm"))
@@ -62,18 +64,22 @@ def _updated(current: _Settings, change: _Settings | Mapping[str, Any] | None, n
 
 #: Planner settings by task type (see the README for what each means).
 NAVIGATION_SETTINGS = PlannerSettings(
-    birrt=BiRrtSettings(step_size=0.5, goal_bias=0.05, max_iterations=20_000, time_limit=5.0,
-                        smooth=True, shortcut_iterations=60),
+    birrt=BiRrtSettings(
+        step_size=0.5, goal_bias=0.05, max_iterations=20_000, time_limit=5.0, smooth=True, shortcut_iterations=60
+    ),
     prm=PrmSettings(samples=200, k_neighbors=10, max_samples=3200, time_limit=5.0, shortcut_iterations=80),
 )
 ARM_SETTINGS = PlannerSettings(
-    birrt=BiRrtSettings(step_size=0.4, goal_bias=0.05, max_iterations=20_000, time_limit=10.0,
-                        smooth=True, shortcut_iterations=20),
+    birrt=BiRrtSettings(
+        step_size=0.4, goal_bias=0.05, max_iterations=20_000, time_limit=10.0, smooth=True, shortcut_iterations=20
+    ),
     prm=PrmSettings(samples=100, k_neighbors=10, max_samples=1600, time_limit=10.0, shortcut_iterations=20),
 )
 #: The planner defaults of each task type.
-DEFAULT_SETTINGS: dict[str, PlannerSettings] = {NavigationProblem.task: NAVIGATION_SETTINGS,
-                                                ArmProblem.task: ARM_SETTINGS}
+DEFAULT_SETTINGS: dict[str, PlannerSettings] = {
+    NavigationProblem.task: NAVIGATION_SETTINGS,
+    ArmProblem.task: ARM_SETTINGS,
+}
 
 
 @dataclass(frozen=True)
@@ -92,17 +98,38 @@ class Candidate:
     ee_path: np.ndarray | None = None
 
     @classmethod
-    def from_path(cls, problem: Problem, path: Any, *, index: int = 0, planner: str = "external",
-                  cost_name: str = "external", seed: int = 0, length: float | None = None,
-                  planning_time: float = 0.0, iterations: int = 0, planner_cost: float | None = None) -> "Candidate":
+    def from_path(
+        cls,
+        problem: Problem,
+        path: Any,
+        *,
+        index: int = 0,
+        planner: str = "external",
+        cost_name: str = "external",
+        seed: int = 0,
+        length: float | None = None,
+        planning_time: float = 0.0,
+        iterations: int = 0,
+        planner_cost: float | None = None,
+    ) -> Candidate:
         """A candidate of ``problem`` from a configuration-space path (checked: finite, ``(m >= 2,
         dof)``); ``length`` defaults to the path's length, ``planner_cost`` to ``length``."""
         arr = problem.path_array(path, f"path {index}")
         if length is None:
             length = float(np.linalg.norm(np.diff(arr, axis=0), axis=1).sum())
         ee = problem.waypoint_trail(arr) if isinstance(problem, ArmProblem) else None
-        return cls(int(index), arr, planner, cost_name, int(seed), float(length), float(planning_time),
-                   int(iterations), float(length if planner_cost is None else planner_cost), ee)
+        return cls(
+            int(index),
+            arr,
+            planner,
+            cost_name,
+            int(seed),
+            float(length),
+            float(planning_time),
+            int(iterations),
+            float(length if planner_cost is None else planner_cost),
+            ee,
+        )
 
     @property
     def ee_length(self) -> float | None:
@@ -163,9 +190,11 @@ class Candidates:
             f"{len(self.failed)} failed runs, {self.wall_time * 1000:.1f} ms wall",
         ]
         if lengths:
-            lines.append(f"path length {min(lengths):.2f}–{max(lengths):.2f} {unit} "
-                         f"(median {float(np.median(lengths)):.2f}); "
-                         f"waypoints {min(len(c.path) for c in self.candidates)}–{max(len(c.path) for c in self.candidates)}")
+            lines.append(
+                f"path length {min(lengths):.2f}–{max(lengths):.2f} {unit} "
+                f"(median {float(np.median(lengths)):.2f}); "
+                f"waypoints {min(len(c.path) for c in self.candidates)}–{max(len(c.path) for c in self.candidates)}"
+            )
         for f in self.failed:
             lines.append(f"  run {f.index} ({f.planner}:{f.cost_name}, seed {f.seed}): {f.status}")
         return "\n".join(lines)
@@ -249,8 +278,17 @@ def sample(
     world = problem.world
     t0 = time.perf_counter()
     # seed, threads and time_limit are checked by the binding (SettingsError naming the argument)
-    results = _core.plan(world, list(problem.start), list(problem.goal), names, seed=seed, threads=threads,
-                         time_limit=time_limit, birrt=settings.birrt, prm=settings.prm)
+    results = _core.plan(
+        world,
+        list(problem.start),
+        list(problem.goal),
+        names,
+        seed=seed,
+        threads=threads,
+        time_limit=time_limit,
+        birrt=settings.birrt,
+        prm=settings.prm,
+    )
     wall = time.perf_counter() - t0
     candidates, failed = [], []
     for r in results:
@@ -258,8 +296,9 @@ def sample(
             failed.append(FailedRun(r.index, r.planner, r.cost_name, r.seed, r.status.value, r.seconds, r.iterations))
             continue
         ee = problem.waypoint_trail(r.path) if isinstance(problem, ArmProblem) else None
-        candidates.append(Candidate(r.index, r.path, r.planner, r.cost_name, r.seed, r.length, r.seconds,
-                                    r.iterations, r.cost, ee))
+        candidates.append(
+            Candidate(r.index, r.path, r.planner, r.cost_name, r.seed, r.length, r.seconds, r.iterations, r.cost, ee)
+        )
     return Candidates(problem, candidates, failed, wall)
 
 

@@ -7,17 +7,25 @@ from above. (The camera images the VLM sees come from the rendering stage.)
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-from .scene import Box, Cylinder, Mesh, Scene, Sphere
+from .scene import Box, Cylinder, Mesh, Scene, SceneObject, Sphere
 
 #: Distinct, easily named trail colours (RGB).
 PATH_COLORS: Sequence[tuple[int, int, int]] = (
-    (230, 25, 75), (0, 130, 200), (60, 180, 75), (245, 130, 48), (145, 30, 180),
-    (70, 240, 240), (240, 50, 230), (210, 245, 60), (0, 128, 128), (170, 110, 40),
+    (230, 25, 75),
+    (0, 130, 200),
+    (60, 180, 75),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
+    (210, 245, 60),
+    (0, 128, 128),
+    (170, 110, 40),
 )
 
 
@@ -27,7 +35,7 @@ def _to_rgb(color: tuple[float, ...] | None, default: tuple[int, int, int] = (15
     return tuple(int(round(255 * c)) for c in color[:3])  # type: ignore[return-value]
 
 
-def _footprint(obj: Box | Cylinder | Sphere | Mesh) -> list[tuple[float, float]] | tuple[float, float, float]:
+def _footprint(obj: SceneObject) -> list[tuple[float, float]] | tuple[float, float, float]:
     """A polygon (list of xy) or a circle (cx, cy, r) in world coordinates."""
     cx, cy, _ = obj.center
     c, s = math.cos(obj.yaw), math.sin(obj.yaw)
@@ -36,8 +44,9 @@ def _footprint(obj: Box | Cylinder | Sphere | Mesh) -> list[tuple[float, float]]
         return [(cx + c * x - s * y, cy + s * x + c * y) for x, y in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))]
     if isinstance(obj, (Cylinder, Sphere)):
         return (cx, cy, obj.radius)
+    assert isinstance(obj, Mesh), obj  # Scene validates the kinds
     pts = np.array([(cx + c * v[0] - s * v[1], cy + s * v[0] + c * v[1]) for v in obj.vertices])
-    return [tuple(p) for p in _hull_2d(pts)]
+    return [(float(p[0]), float(p[1])) for p in _hull_2d(pts)]
 
 
 def _hull_2d(points: np.ndarray) -> np.ndarray:
@@ -49,7 +58,11 @@ def _hull_2d(points: np.ndarray) -> np.ndarray:
     def half(seq: list) -> list:
         out: list = []
         for p in seq:
-            while len(out) >= 2 and (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0]) <= 0:
+            while (
+                len(out) >= 2
+                and (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
+                <= 0
+            ):
                 out.pop()
             out.append(p)
         return out
@@ -58,9 +71,16 @@ def _hull_2d(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def draw_map(scene: Scene, paths: Sequence[np.ndarray], path: str | Path, *, width: int = 900,
-             start: Sequence[float] | None = None, goal: Sequence[float] | None = None,
-             bounds: tuple[tuple[float, float], tuple[float, float]] | None = None) -> Path:
+def draw_map(
+    scene: Scene,
+    paths: Sequence[np.ndarray],
+    path: str | Path,
+    *,
+    width: int = 900,
+    start: Sequence[float] | None = None,
+    goal: Sequence[float] | None = None,
+    bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+) -> Path:
     """Writes a PNG: object footprints (labelled), each path (xy columns) in its own colour,
     start (circle) and goal (square). Returns the file path."""
     from PIL import Image, ImageDraw

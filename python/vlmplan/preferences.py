@@ -17,8 +17,8 @@ hand, or the base, never above X). Path style: ``straight``, ``curved``, ``zigza
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -107,82 +107,139 @@ VOCABULARY: dict[str, PreferenceKind] = {
     k.name: k
     for k in [
         PreferenceKind(
-            "away_from", PROXIMITY, 1, lambda c, o: c.clearance(o[0]),
-            ("{go}, staying away from the {x}", "{go} but keep clear of the {x}", "{go} while keeping far from the {x}",
-             "stay away from the {x} on the way"),
-            (r"(?:stay|keep|keeping|staying) (?:well )?(?:away|clear|far) from the {x}", r"keep(?:ing)? clear of the {x}",
-             r"avoid(?:ing)? (?:going near |getting close to )?the {x}"),
-            margin=0.25, arm_margin=0.04,
+            "away_from",
+            PROXIMITY,
+            1,
+            lambda c, o: c.clearance(o[0]),
+            (
+                "{go}, staying away from the {x}",
+                "{go} but keep clear of the {x}",
+                "{go} while keeping far from the {x}",
+                "stay away from the {x} on the way",
+            ),
+            (
+                r"(?:stay|keep|keeping|staying) (?:well )?(?:away|clear|far) from the {x}",
+                r"keep(?:ing)? clear of the {x}",
+                r"avoid(?:ing)? (?:going near |getting close to )?the {x}",
+            ),
+            margin=0.25,
+            arm_margin=0.04,
         ),
         PreferenceKind(
-            "close_to", PROXIMITY, 1, lambda c, o: -c.clearance(o[0]),
+            "close_to",
+            PROXIMITY,
+            1,
+            lambda c, o: -c.clearance(o[0]),
             ("{go}, passing close to the {x}", "{go} and pass by the {x} on the way", "{go}, staying near the {x}"),
-            (r"(?:pass|passing|go|going|stay|staying|move|moving) (?:close to|near|by) the {x}",
-             r"close to the {x}", r"near the {x}"),
-            margin=0.25, arm_margin=0.04,
+            (
+                r"(?:pass|passing|go|going|stay|staying|move|moving) (?:close to|near|by) the {x}",
+                r"close to the {x}",
+                r"near the {x}",
+            ),
+            margin=0.25,
+            arm_margin=0.04,
         ),
         PreferenceKind(
-            "between", PROXIMITY, 2, _between,
+            "between",
+            PROXIMITY,
+            2,
+            _between,
             ("{go}, passing between the {x} and the {y}", "{go} through the gap between the {x} and the {y}"),
             (r"between the {x} and the {y}",),
-            margin=0.5, arm_margin=0.5,
+            margin=0.5,
+            arm_margin=0.5,
         ),
         PreferenceKind(
-            "left_of", PROXIMITY, 1, _side(+1.0),
+            "left_of",
+            PROXIMITY,
+            1,
+            _side(+1.0),
             ("{go}, passing to the left of the {x}", "{go}, keeping the {x} on your right"),
             (r"(?:to the )?left (?:side )?of the {x}", r"keep(?:ing)? the {x} on (?:your|the) right"),
-            margin=1.0, arm_margin=1.0,
+            margin=1.0,
+            arm_margin=1.0,
         ),
         PreferenceKind(
-            "right_of", PROXIMITY, 1, _side(-1.0),
+            "right_of",
+            PROXIMITY,
+            1,
+            _side(-1.0),
             ("{go}, passing to the right of the {x}", "{go}, keeping the {x} on your left"),
             (r"(?:to the )?right (?:side )?of the {x}", r"keep(?:ing)? the {x} on (?:your|the) left"),
-            margin=1.0, arm_margin=1.0,
+            margin=1.0,
+            arm_margin=1.0,
         ),
         PreferenceKind(
-            "not_over", PROXIMITY, 1, lambda c, o: -max(c.clearances[i]["over"] for i in c.ids(o[0])),
+            "not_over",
+            PROXIMITY,
+            1,
+            lambda c, o: -max(c.clearances[i]["over"] for i in c.ids(o[0])),
             ("{go} without moving the hand over the {x}", "{go}, avoiding passing over the {x}"),
             (r"(?:not|never|without|avoid(?:ing)?) (?:\w+ ){0,3}over the {x}",),
             manipulation_only=True,
-            margin=0.15, arm_margin=0.15,
+            margin=0.15,
+            arm_margin=0.15,
         ),
         PreferenceKind(
-            "straight", STYLE, 0, lambda c, o: _straightness(c.features) - 0.02 * c.features["total_turning"],
+            "straight",
+            STYLE,
+            0,
+            lambda c, o: _straightness(c.features) - 0.02 * c.features["total_turning"],
             ("{go} in a straight line", "{go} as straight as you can"),
             (r"straight",),
-            margin=0.04, arm_margin=0.04,
+            margin=0.04,
+            arm_margin=0.04,
         ),
         PreferenceKind(
-            "curved", STYLE, 0,
+            "curved",
+            STYLE,
+            0,
             # an arc keeps turning one way: its net turning is its whole turning
             lambda c, o: c.features["net_turning"] - 0.1 * (c.features["total_turning"] - c.features["net_turning"]),
             ("{go} along a curved path", "{go} in a wide arc"),
             (r"\bcurv", r"\barc\b"),
-            margin=0.4, arm_margin=0.4,
+            margin=0.4,
+            arm_margin=0.4,
         ),
         PreferenceKind(
-            "zigzag", STYLE, 0, lambda c, o: c.features["turn_sign_changes"] + 0.01 * c.features["total_turning"],
+            "zigzag",
+            STYLE,
+            0,
+            lambda c, o: c.features["turn_sign_changes"] + 0.01 * c.features["total_turning"],
             ("{go} in a zigzag", "{go} along a wavy path", "{go}, weaving from side to side"),
             (r"zig-?zag", r"wav(?:y|e)", r"weav"),
-            margin=1.5, arm_margin=1.5,
+            margin=1.5,
+            arm_margin=1.5,
         ),
         PreferenceKind(
-            "shortest", STYLE, 0, lambda c, o: -c.features["length"],
+            "shortest",
+            STYLE,
+            0,
+            lambda c, o: -c.features["length"],
             ("{go} by the shortest path", "{go} as directly as possible"),
             (r"shortest", r"as directly as"),
-            margin=0.8, arm_margin=0.1,
+            margin=0.8,
+            arm_margin=0.1,
         ),
         PreferenceKind(
-            "longest", STYLE, 0, lambda c, o: c.features["length"],
+            "longest",
+            STYLE,
+            0,
+            lambda c, o: c.features["length"],
             ("{go} by the longest route", "{go}, taking the long way round"),
             (r"longest", r"long way"),
-            margin=0.8, arm_margin=0.1,
+            margin=0.8,
+            arm_margin=0.1,
         ),
         PreferenceKind(
-            "smooth", STYLE, 0, lambda c, o: -c.features["max_turn"],
+            "smooth",
+            STYLE,
+            0,
+            lambda c, o: -c.features["max_turn"],
             ("{go} smoothly, without sharp turns", "{go} with gentle turns only"),
             (r"smooth", r"without sharp turns", r"gentle turns"),
-            margin=0.15, arm_margin=0.15,
+            margin=0.15,
+            arm_margin=0.15,
         ),
     ]
 }
@@ -212,8 +269,11 @@ class Preference:
 
 def _label_pattern(scene: Scene) -> str:
     labels = sorted({o.label for o in scene.objects} | {o.id for o in scene.objects if o.id}, key=len, reverse=True)
-    return "(" + "|".join(re.escape(lab.replace("_", " ")) + ("|" + re.escape(lab) if "_" in lab else "")
-                          for lab in labels) + ")"
+    return (
+        "("
+        + "|".join(re.escape(lab.replace("_", " ")) + ("|" + re.escape(lab) if "_" in lab else "") for lab in labels)
+        + ")"
+    )
 
 
 def parse(instruction: str, scene: Scene) -> list[Preference]:
@@ -233,7 +293,8 @@ def parse(instruction: str, scene: Scene) -> list[Preference]:
     if not found:
         raise InstructionError(
             f"no known preference in {instruction!r}; the vocabulary: {', '.join(VOCABULARY)} "
-            f"(objects by their labels: {', '.join(scene.labels)})")
+            f"(objects by their labels: {', '.join(scene.labels)})"
+        )
     # "between" also matches "left of" style fragments rarely; keep the first match per position
     found.sort(key=lambda x: x[0])
     out: list[Preference] = []
@@ -250,7 +311,9 @@ def _resolve(word: str, scene: Scene) -> str:
     raise InstructionError(f"the scene has no object called '{word}'")
 
 
-def score_candidates(problem: Problem, candidates: Sequence[Candidate], preferences: Sequence[Preference]) -> np.ndarray:
+def score_candidates(
+    problem: Problem, candidates: Sequence[Candidate], preferences: Sequence[Preference]
+) -> np.ndarray:
     """Scores out of 100 per candidate: each preference's geometric score min-max normalised over
     the candidates (best 100, worst 0), averaged over the preferences."""
     ctxs = [context(problem, c) for c in candidates]

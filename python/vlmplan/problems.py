@@ -21,9 +21,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, ClassVar, Sequence, Union
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -34,7 +35,6 @@ from .scene import Scene
 #: Joint-space step (radians) to which arm paths are densified before forward kinematics, so an
 #: arm trail follows the real curve of the tool between waypoints.
 ARM_TRAIL_STEP = 0.03
-
 
 
 def _finite_vector(value: Any, n: int | None, what: str) -> tuple[float, ...]:
@@ -110,12 +110,15 @@ class _Problem:
         """``(object id, distance)`` from the robot at its goal (the disc, or the tool point)."""
         raise NotImplementedError
 
-    def with_endpoints(self, start: Sequence[float], goal: Sequence[float]) -> "Problem":
+    def with_endpoints(self, start: Sequence[float] | np.ndarray, goal: Sequence[float] | np.ndarray) -> Problem:
         """The same problem with another start and goal (the collision world is rebuilt lazily)."""
-        return dataclasses.replace(self, start=tuple(float(v) for v in start),  # type: ignore[type-var]
-                                   goal=tuple(float(v) for v in goal))
+        return dataclasses.replace(
+            self,
+            start=tuple(float(v) for v in start),  # type: ignore[type-var, return-value]
+            goal=tuple(float(v) for v in goal),
+        )
 
-    def is_free(self, q: Sequence[float]) -> bool:
+    def is_free(self, q: Sequence[float] | np.ndarray) -> bool:
         return bool(self.world.is_free([float(v) for v in q]))
 
 
@@ -206,9 +209,15 @@ class ArmProblem(_Problem):
     @cached_property
     def world(self) -> _core.ArmWorld:
         """The Rust collision world (URDF and convex hulls read once per problem)."""
-        return _core.ArmWorld(self.scene.core_objects(), panda_urdf_path(), list(self.base),
-                              float(self.base_yaw), float(self.finger_opening), float(self.resolution),
-                              float(self.margin))
+        return _core.ArmWorld(
+            self.scene.core_objects(),
+            panda_urdf_path(),
+            list(self.base),
+            float(self.base_yaw),
+            float(self.finger_opening),
+            float(self.resolution),
+            float(self.margin),
+        )
 
     @property
     def check_resolution(self) -> float:
@@ -230,9 +239,12 @@ class ArmProblem(_Problem):
         return list(self.world.point_distances(list(map(float, self.workspace_point(self.goal)))))
 
 
-Problem = Union[NavigationProblem, ArmProblem]
+Problem = NavigationProblem | ArmProblem
 #: The problem class of each task type.
-PROBLEM_CLASSES: dict[str, type] = {NavigationProblem.task: NavigationProblem, ArmProblem.task: ArmProblem}
+PROBLEM_CLASSES: dict[str, type[NavigationProblem] | type[ArmProblem]] = {
+    NavigationProblem.task: NavigationProblem,
+    ArmProblem.task: ArmProblem,
+}
 #: The task types, in the order datasets list them.
 TASKS = tuple(PROBLEM_CLASSES)
 
@@ -269,5 +281,15 @@ def problem_from_dict(data: Any, where: str = "problem") -> Problem:
         raise InvalidProblemError(f"{where}: {e}") from None
 
 
-__all__ = ["NavigationProblem", "ArmProblem", "Problem", "TASKS", "ARM_TRAIL_STEP", "densify", "panda_urdf_path",
-           "problem_to_dict", "problem_from_dict", "PROBLEM_CLASSES"]
+__all__ = [
+    "NavigationProblem",
+    "ArmProblem",
+    "Problem",
+    "TASKS",
+    "ARM_TRAIL_STEP",
+    "densify",
+    "panda_urdf_path",
+    "problem_to_dict",
+    "problem_from_dict",
+    "PROBLEM_CLASSES",
+]

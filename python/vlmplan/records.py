@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -48,6 +49,7 @@ def _need(d: Any, keys: Sequence[str], what: str, error: type[Exception]) -> Map
 
 # ------------------------------------------------------------------------------------ dataset
 
+
 @dataclass(frozen=True)
 class ShownCandidate:
     """One shown candidate as an item lists it: the planner run it came from and its figures.
@@ -62,16 +64,29 @@ class ShownCandidate:
     cluster_size: int | None
 
     def to_record(self) -> dict[str, Any]:
-        return {"run": int(self.run), "planner": self.planner, "cost": self.cost, "seed": str(int(self.seed)),
-                "length": _num(self.length), "planner_cost": _num(self.planner_cost),
-                "cluster_size": None if self.cluster_size is None else int(self.cluster_size)}
+        return {
+            "run": int(self.run),
+            "planner": self.planner,
+            "cost": self.cost,
+            "seed": str(int(self.seed)),
+            "length": _num(self.length),
+            "planner_cost": _num(self.planner_cost),
+            "cluster_size": None if self.cluster_size is None else int(self.cluster_size),
+        }
 
     @classmethod
-    def from_record(cls, d: Any) -> "ShownCandidate":
+    def from_record(cls, d: Any) -> ShownCandidate:
         d = _need(d, ("run", "planner", "cost", "seed"), "a shown candidate", DatasetError)
         size = _num(d.get("cluster_size"))
-        return cls(int(d["run"]), str(d["planner"]), str(d["cost"]), int(d["seed"]), _num(d.get("length")),
-                   _num(d.get("planner_cost")), None if size is None else int(size))
+        return cls(
+            int(d["run"]),
+            str(d["planner"]),
+            str(d["cost"]),
+            int(d["seed"]),
+            _num(d.get("length")),
+            _num(d.get("planner_cost")),
+            None if size is None else int(size),
+        )
 
 
 @dataclass(frozen=True)
@@ -85,11 +100,15 @@ class ImageSet:
     gallery: str | None = None
 
     def to_record(self) -> dict[str, Any]:
-        return {"single": self.single, "single_top": self.single_top, "multi": list(self.multi),
-                "gallery": self.gallery}
+        return {
+            "single": self.single,
+            "single_top": self.single_top,
+            "multi": list(self.multi),
+            "gallery": self.gallery,
+        }
 
     @classmethod
-    def from_record(cls, d: Any) -> "ImageSet":
+    def from_record(cls, d: Any) -> ImageSet:
         d = _need(d, (), "an item's images", DatasetError)
         return cls(d.get("single"), d.get("single_top"), tuple(d.get("multi") or ()), d.get("gallery"))
 
@@ -150,30 +169,71 @@ class Item:
     margin: float | None = None
     source: str = "auto"
 
-
     def to_record(self) -> dict[str, Any]:
-        return {"id": self.id, "problem_id": self.problem_id, "problem_key": self.problem_key,
-                "scene": self.scene, "task": self.task, "start": list(self.start), "goal": list(self.goal),
-                "preference_type": self.preference_type, "preference": self.preference,
-                "instruction": self.instruction, "truth_colour": self.truth_colour,
-                "truth_position": int(self.truth_position), "colours": list(self.colours),
-                "images": self.images.to_record(), "candidates": [c.to_record() for c in self.candidates],
-                "scores": [_num(s) for s in self.scores], "margin": self.margin, "source": self.source}
+        return {
+            "id": self.id,
+            "problem_id": self.problem_id,
+            "problem_key": self.problem_key,
+            "scene": self.scene,
+            "task": self.task,
+            "start": list(self.start),
+            "goal": list(self.goal),
+            "preference_type": self.preference_type,
+            "preference": self.preference,
+            "instruction": self.instruction,
+            "truth_colour": self.truth_colour,
+            "truth_position": int(self.truth_position),
+            "colours": list(self.colours),
+            "images": self.images.to_record(),
+            "candidates": [c.to_record() for c in self.candidates],
+            "scores": [_num(s) for s in self.scores],
+            "margin": self.margin,
+            "source": self.source,
+        }
 
     @classmethod
-    def from_record(cls, d: Any) -> "Item":
-        d = _need(d, ("id", "problem_id", "problem_key", "scene", "task", "preference_type", "instruction",
-                      "truth_colour", "truth_position", "colours", "images", "candidates"),
-                  "a manifest item", DatasetError)
-        return cls(str(d["id"]), str(d["problem_id"]), str(d["problem_key"]), str(d["scene"]), str(d["task"]),
-                   tuple(float(v) for v in d.get("start") or ()), tuple(float(v) for v in d.get("goal") or ()),
-                   str(d["preference_type"]), d.get("preference"), str(d["instruction"]), str(d["truth_colour"]),
-                   int(d["truth_position"]), tuple(str(c) for c in d["colours"]),
-                   ImageSet.from_record(d["images"]),
-                   tuple(ShownCandidate.from_record(c) for c in d["candidates"]),
-                   tuple(_num(s) for s in d.get("scores") or ()), _num(d.get("margin")), str(d.get("source") or "auto"))
+    def from_record(cls, d: Any) -> Item:
+        d = _need(
+            d,
+            (
+                "id",
+                "problem_id",
+                "problem_key",
+                "scene",
+                "task",
+                "preference_type",
+                "instruction",
+                "truth_colour",
+                "truth_position",
+                "colours",
+                "images",
+                "candidates",
+            ),
+            "a manifest item",
+            DatasetError,
+        )
+        return cls(
+            str(d["id"]),
+            str(d["problem_id"]),
+            str(d["problem_key"]),
+            str(d["scene"]),
+            str(d["task"]),
+            tuple(float(v) for v in d.get("start") or ()),
+            tuple(float(v) for v in d.get("goal") or ()),
+            str(d["preference_type"]),
+            d.get("preference"),
+            str(d["instruction"]),
+            str(d["truth_colour"]),
+            int(d["truth_position"]),
+            tuple(str(c) for c in d["colours"]),
+            ImageSet.from_record(d["images"]),
+            tuple(ShownCandidate.from_record(c) for c in d["candidates"]),
+            tuple(_num(s) for s in d.get("scores") or ()),
+            _num(d.get("margin")),
+            str(d.get("source") or "auto"),
+        )
 
-    def replace(self, **changes: Any) -> "Item":
+    def replace(self, **changes: Any) -> Item:
         return dataclasses.replace(self, **changes)
 
     @property
@@ -195,14 +255,26 @@ class GroundTruth:
     margin: float
 
     def to_record(self) -> dict[str, Any]:
-        return {"type": self.type, "preference": self.preference, "instruction": self.instruction,
-                "truth": int(self.truth), "scores": [float(s) for s in self.scores], "margin": float(self.margin)}
+        return {
+            "type": self.type,
+            "preference": self.preference,
+            "instruction": self.instruction,
+            "truth": int(self.truth),
+            "scores": [float(s) for s in self.scores],
+            "margin": float(self.margin),
+        }
 
     @classmethod
-    def from_record(cls, d: Any) -> "GroundTruth":
+    def from_record(cls, d: Any) -> GroundTruth:
         d = _need(d, ("type", "preference", "instruction", "truth", "scores", "margin"), "a ground truth", DatasetError)
-        return cls(str(d["type"]), str(d["preference"]), str(d["instruction"]), int(d["truth"]),
-                   tuple(float(s) for s in d["scores"]), float(d["margin"]))
+        return cls(
+            str(d["type"]),
+            str(d["preference"]),
+            str(d["instruction"]),
+            int(d["truth"]),
+            tuple(float(s) for s in d["scores"]),
+            float(d["margin"]),
+        )
 
 
 @dataclass(frozen=True)
@@ -231,26 +303,45 @@ class PlanRecord:
     truths: tuple[GroundTruth, ...] = ()
 
     def to_record(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"key": self.key, "task": self.task, "index": int(self.index),
-                             "problem_id": self.problem_id, "base": self.base, "status": self.status}
+        d: dict[str, Any] = {
+            "key": self.key,
+            "task": self.task,
+            "index": int(self.index),
+            "problem_id": self.problem_id,
+            "base": self.base,
+            "status": self.status,
+        }
         if self.scene is not None:
             d.update(scene=self.scene, start=list(self.start), goal=list(self.goal), problem=self.problem)
         if self.seed is not None:
             d["seed"] = int(self.seed)
-            d["shown"] = [dict(c.to_record(), path=np.asarray(p, dtype=float).tolist())
-                          for c, p in zip(self.shown, self.paths)]
+            d["shown"] = [
+                dict(c.to_record(), path=np.asarray(p, dtype=float).tolist()) for c, p in zip(self.shown, self.paths)
+            ]
             d["truths"] = [g.to_record() for g in self.truths]
         return d
 
     @classmethod
-    def from_record(cls, d: Any) -> "PlanRecord":
+    def from_record(cls, d: Any) -> PlanRecord:
         d = _need(d, ("key", "task", "index", "problem_id", "base", "status"), "a plan record", DatasetError)
         shown = tuple(ShownCandidate.from_record(s) for s in d.get("shown") or ())
         paths = tuple(np.asarray(s["path"], dtype=float) for s in d.get("shown") or ())
-        return cls(str(d["key"]), str(d["task"]), int(d["index"]), str(d["problem_id"]), str(d["base"]),
-                   str(d["status"]), d.get("scene"), tuple(d.get("start") or ()), tuple(d.get("goal") or ()),
-                   d.get("seed"), d.get("problem"), shown, paths,
-                   tuple(GroundTruth.from_record(g) for g in d.get("truths") or ()))
+        return cls(
+            str(d["key"]),
+            str(d["task"]),
+            int(d["index"]),
+            str(d["problem_id"]),
+            str(d["base"]),
+            str(d["status"]),
+            d.get("scene"),
+            tuple(d.get("start") or ()),
+            tuple(d.get("goal") or ()),
+            d.get("seed"),
+            d.get("problem"),
+            shown,
+            paths,
+            tuple(GroundTruth.from_record(g) for g in d.get("truths") or ()),
+        )
 
     @property
     def ok(self) -> bool:
@@ -258,6 +349,7 @@ class PlanRecord:
 
 
 # ------------------------------------------------------------------------------- evaluation
+
 
 @dataclass(frozen=True)
 class EvalRecord:
@@ -310,17 +402,42 @@ class EvalRecord:
     record_truth: str | None = None
 
     #: Fields a line must have to count as an eval record.
-    REQUIRED = ("id", "problem_id", "task", "preference_type", "method", "model", "correct", "hallucination",
-                "parse_failure", "prompt_tokens", "completion_tokens")
+    REQUIRED = (
+        "id",
+        "problem_id",
+        "task",
+        "preference_type",
+        "method",
+        "model",
+        "correct",
+        "hallucination",
+        "parse_failure",
+        "prompt_tokens",
+        "completion_tokens",
+    )
 
     def to_record(self) -> dict[str, Any]:
-        d = {"id": self.id, "problem_id": self.problem_id, "task": self.task,
-             "preference_type": self.preference_type, "answer": self.answer, "scores": dict(self.scores),
-             "best": self.best, "truth_colour": self.truth_colour, "correct": bool(self.correct),
-             "hallucination": bool(self.hallucination), "parse_failure": bool(self.parse_failure),
-             "understood": bool(self.understood), "latency_s": self.latency_s,
-             "prompt_tokens": self.prompt_tokens, "completion_tokens": self.completion_tokens,
-             "requests": self.requests, "method": self.method, "scorer": self.scorer, "model": self.model}
+        d = {
+            "id": self.id,
+            "problem_id": self.problem_id,
+            "task": self.task,
+            "preference_type": self.preference_type,
+            "answer": self.answer,
+            "scores": dict(self.scores),
+            "best": self.best,
+            "truth_colour": self.truth_colour,
+            "correct": bool(self.correct),
+            "hallucination": bool(self.hallucination),
+            "parse_failure": bool(self.parse_failure),
+            "understood": bool(self.understood),
+            "latency_s": self.latency_s,
+            "prompt_tokens": self.prompt_tokens,
+            "completion_tokens": self.completion_tokens,
+            "requests": self.requests,
+            "method": self.method,
+            "scorer": self.scorer,
+            "model": self.model,
+        }
         if self.record_truth is not None:
             d["record_truth"] = self.record_truth
         return d
@@ -331,21 +448,35 @@ class EvalRecord:
         return isinstance(d, Mapping) and all(k in d for k in cls.REQUIRED)
 
     @classmethod
-    def from_record(cls, d: Any) -> "EvalRecord":
+    def from_record(cls, d: Any) -> EvalRecord:
         d = _need(d, cls.REQUIRED, "an eval record", RecordsError)
 
         def count(v: Any) -> int:  # a hand-made file may hold nulls or floats
             return int(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and v == v else 0
 
         scores = d.get("scores")
-        return cls(str(d["id"]), str(d["problem_id"]), str(d["task"]), str(d["preference_type"]), str(d["method"]),
-                   str(d["model"]), bool(d["correct"]), bool(d["hallucination"]), bool(d["parse_failure"]),
-                   count(d["prompt_tokens"]), count(d["completion_tokens"]), d.get("scorer"),
-                   str(d.get("answer") or ""), dict(scores) if isinstance(scores, Mapping) else {},
-                   d.get("best") if isinstance(d.get("best"), str) else None, d.get("truth_colour"),
-                   bool(d.get("understood", True)), count(d.get("requests")),
-                   float(d["latency_s"]) if isinstance(d.get("latency_s"), (int, float)) else 0.0,
-                   d.get("record_truth"))
+        return cls(
+            str(d["id"]),
+            str(d["problem_id"]),
+            str(d["task"]),
+            str(d["preference_type"]),
+            str(d["method"]),
+            str(d["model"]),
+            bool(d["correct"]),
+            bool(d["hallucination"]),
+            bool(d["parse_failure"]),
+            count(d["prompt_tokens"]),
+            count(d["completion_tokens"]),
+            d.get("scorer"),
+            str(d.get("answer") or ""),
+            dict(scores) if isinstance(scores, Mapping) else {},
+            d.get("best") if isinstance(d.get("best"), str) else None,
+            d.get("truth_colour"),
+            bool(d.get("understood", True)),
+            count(d.get("requests")),
+            float(d["latency_s"]) if isinstance(d.get("latency_s"), (int, float)) else 0.0,
+            d.get("record_truth"),
+        )
 
     @property
     def label(self) -> str:
@@ -356,14 +487,18 @@ class EvalRecord:
     def tokens(self) -> int:
         return self.prompt_tokens + self.completion_tokens
 
-    def regraded(self, truth: str) -> "EvalRecord":
+    def regraded(self, truth: str) -> EvalRecord:
         """This record graded against ``truth`` (the manifest's true colour now): itself when it
         was graded against it, else a copy with ``correct`` recomputed from ``best`` and the truth
         it was graded against kept as ``record_truth``."""
         if self.truth_colour == truth:
             return self
-        return dataclasses.replace(self, record_truth=self.truth_colour, truth_colour=truth,
-                                   correct=self.best is not None and self.best == truth)
+        return dataclasses.replace(
+            self,
+            record_truth=self.truth_colour,
+            truth_colour=truth,
+            correct=self.best is not None and self.best == truth,
+        )
 
 
 def _eval_lines(path: Any, tolerant: bool) -> tuple[list[EvalRecord], int]:
@@ -419,4 +554,14 @@ def dumps(record: Any) -> str:
     return json.dumps(record.to_record(), ensure_ascii=False, separators=(",", ":"))
 
 
-__all__ = ["ShownCandidate", "ImageSet", "Item", "GroundTruth", "PlanRecord", "EvalRecord", "read_eval_records", "scan_eval_records", "dumps"]
+__all__ = [
+    "ShownCandidate",
+    "ImageSet",
+    "Item",
+    "GroundTruth",
+    "PlanRecord",
+    "EvalRecord",
+    "read_eval_records",
+    "scan_eval_records",
+    "dumps",
+]

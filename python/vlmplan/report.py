@@ -8,7 +8,8 @@ files may add to one run (an item id repeated within a label is counted once, th
 
 Written to ``DIR``:
 
-- ``report.json``: every figure below, per run (``results[label]``; breakdowns under ``by``): accuracy overall and per method, preference type,
+- ``report.json``: every figure below, per run (``results[label]``; breakdowns under ``by``):
+  accuracy overall and per method, preference type,
   task and scene, each with its Wilson 95 % interval and the chance level; tokens per query;
   hallucination and parse-failure rates; confusion matrices (with ``--dataset``);
 - ``report.csv``: one row per (run, breakdown, group) with n, correct, accuracy, interval, chance;
@@ -32,8 +33,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from .errors import DatasetError, SettingsError
 from .records import EvalRecord, Item, read_eval_records
@@ -75,6 +77,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 # ------------------------------------------------------------------ reading
 
+
 def _scene_of(rec: EvalRecord, manifest: dict[str, Item] | None) -> str:
     if manifest is not None and rec.id in manifest and manifest[rec.id].scene:
         return manifest[rec.id].scene
@@ -88,6 +91,7 @@ def _k_of(rec: EvalRecord, manifest: dict[str, Item] | None) -> int:
 
 
 # ------------------------------------------------------------------ figures
+
 
 def accuracy(correct: Sequence[bool]) -> dict[str, Any]:
     """n, correct, accuracy (None for none) and its Wilson 95 % interval, of graded answers."""
@@ -106,7 +110,9 @@ def _run_figures(rows: list[dict], manifest: dict[str, Item] | None) -> dict[str
     n = len(rows)
     tokens = [r["prompt_tokens"] + r["completion_tokens"] for r in rows]
     out: dict[str, Any] = {
-        "model": rows[0]["model"], "method": rows[0]["method"], "scorer": rows[0].get("scorer"),
+        "model": rows[0]["model"],
+        "method": rows[0]["method"],
+        "scorer": rows[0].get("scorer"),
         "overall": _acc(rows),
         "tokens_per_query": sum(tokens) / n,
         "prompt_tokens_per_query": sum(r["prompt_tokens"] for r in rows) / n,
@@ -148,6 +154,7 @@ def _confusion(rows: list[dict], manifest: dict[str, Item]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------ plots
 
+
 def new_figure(width: float, height: float) -> Any:
     """A matplotlib Figure on an Agg canvas (no display), at the report's dpi."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -182,8 +189,11 @@ def _grouped_bars(ax: Any, groups: list[str], labels: list[str], value: Any, err
         kw = {"yerr": [lo, hi], "capsize": 3} if err is not None and xs else {}
         ax.bar(xs, ys, width=width, label=lab, color=f"C{j % 10}", **kw)
     ax.set_xticks(range(len(groups)))
-    ax.set_xticklabels(groups, rotation=30 if max((len(g) for g in groups), default=0) > 12 else 0,
-                       ha="right" if max((len(g) for g in groups), default=0) > 12 else "center")
+    ax.set_xticklabels(
+        groups,
+        rotation=30 if max((len(g) for g in groups), default=0) > 12 else 0,
+        ha="right" if max((len(g) for g in groups), default=0) > 12 else "center",
+    )
 
 
 def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> None:
@@ -191,9 +201,13 @@ def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> No
     groups = sorted({g for f in figs.values() for g in f["by"][key]})
     fig = new_figure(max(5.0, 1.2 + 0.9 * len(groups) * max(1, len(labels)) * 0.6), 4.0)
     ax = fig.add_subplot()
-    _grouped_bars(ax, groups, labels,
-                  lambda lab, g: figs[lab]["by"][key][g]["accuracy"] if g in figs[lab]["by"][key] else None,
-                  lambda lab, g: (figs[lab]["by"][key][g]["ci_low"], figs[lab]["by"][key][g]["ci_high"]))
+    _grouped_bars(
+        ax,
+        groups,
+        labels,
+        lambda lab, g: figs[lab]["by"][key][g]["accuracy"] if g in figs[lab]["by"][key] else None,
+        lambda lab, g: (figs[lab]["by"][key][g]["ci_low"], figs[lab]["by"][key][g]["ci_high"]),
+    )
     chance = _pooled_chance(figs)
     ax.axhline(chance, color="0.3", linestyle="--", linewidth=1, label=f"chance {chance:.2f}")
     ax.set_ylim(0, 1.05)
@@ -232,8 +246,13 @@ def _plot_failures(figs: dict[str, Any], path: Path) -> None:
     groups = ["hallucination", "parse_failure"]
     fig = new_figure(max(4.5, 2.0 + 0.6 * len(labels)), 4.0)
     ax = fig.add_subplot()
-    _grouped_bars(ax, groups, labels, lambda lab, g: figs[lab][f"{g}_rate"],
-                  lambda lab, g: (figs[lab][g]["ci_low"], figs[lab][g]["ci_high"]))
+    _grouped_bars(
+        ax,
+        groups,
+        labels,
+        lambda lab, g: figs[lab][f"{g}_rate"],
+        lambda lab, g: (figs[lab][g]["ci_low"], figs[lab][g]["ci_high"]),
+    )
     ax.set_xticklabels(["hallucination", "parse failure"])
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("rate (Wilson 95 %)")
@@ -256,8 +275,9 @@ def _plot_confusion(figs: dict[str, Any], path: Path) -> None:
             for s in range(k):
                 v = c["matrix"][t][s]
                 if v:
-                    ax.text(s, t, str(v), ha="center", va="center", fontsize=7,
-                            color="white" if v > peak / 2 else "black")
+                    ax.text(
+                        s, t, str(v), ha="center", va="center", fontsize=7, color="white" if v > peak / 2 else "black"
+                    )
         ax.set_xticks(range(k))
         ax.set_yticks(range(k))
         ax.set_xlabel("chosen position")
@@ -269,41 +289,62 @@ def _plot_confusion(figs: dict[str, Any], path: Path) -> None:
 
 # ------------------------------------------------------------------ writing
 
+
 def _fmt(a: dict) -> str:
     return f"{a['accuracy']:.3f} [{a['ci_low']:.3f}, {a['ci_high']:.3f}] (n={a['n']})"
 
 
 def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, plots: dict[str, str]) -> str:
     labels = list(figs)
-    lines = ["# vlmplan evaluation report", "",
-             "Runs: " + ", ".join(f"`{p}`" for p in runs) + ".",
-             f"Dataset: `{dataset}`." if dataset else "Dataset: not given (scene from problem_id; no confusion view).",
-             "Accuracy with Wilson 95 % intervals; chance = mean 1/k over the items.", "",
-             "## Overview", "",
-             "| run | items | accuracy [95 % CI] | chance | tokens/query | hallucination | parse failure |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "# vlmplan evaluation report",
+        "",
+        "Runs: " + ", ".join(f"`{p}`" for p in runs) + ".",
+        f"Dataset: `{dataset}`." if dataset else "Dataset: not given (scene from problem_id; no confusion view).",
+        "Accuracy with Wilson 95 % intervals; chance = mean 1/k over the items.",
+        "",
+        "## Overview",
+        "",
+        "| run | items | accuracy [95 % CI] | chance | tokens/query | hallucination | parse failure |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for lab in labels:
         f = figs[lab]
-        lines.append(f"| {lab} | {f['overall']['n']} | {_fmt(f['overall'])} | {f['overall']['chance']:.3f} | "
-                     f"{f['tokens_per_query']:.1f} | {f['hallucination_rate']:.3f} | {f['parse_failure_rate']:.3f} |")
+        lines.append(
+            f"| {lab} | {f['overall']['n']} | {_fmt(f['overall'])} | {f['overall']['chance']:.3f} | "
+            f"{f['tokens_per_query']:.1f} | {f['hallucination_rate']:.3f} | {f['parse_failure_rate']:.3f} |"
+        )
     for key, title in BREAKDOWNS:
         groups = sorted({g for f in figs.values() for g in f["by"][key]})
-        lines += ["", f"## Accuracy by {title}", "", "| run | " + " | ".join(groups) + " |",
-                  "|---|" + "---|" * len(groups)]
+        lines += [
+            "",
+            f"## Accuracy by {title}",
+            "",
+            "| run | " + " | ".join(groups) + " |",
+            "|---|" + "---|" * len(groups),
+        ]
         for lab in labels:
             cells = [_fmt(figs[lab]["by"][key][g]) if g in figs[lab]["by"][key] else "–" for g in groups]
             lines.append(f"| {lab} | " + " | ".join(cells) + " |")
         if key in plots:
             lines += ["", f"![accuracy by {title}]({plots[key]})"]
-    lines += ["", "## Tokens and failures", "", f"![tokens per query]({plots['tokens']})", "",
-              f"![failure rates]({plots['failures']})"]
+    lines += [
+        "",
+        "## Tokens and failures",
+        "",
+        f"![tokens per query]({plots['tokens']})",
+        "",
+        f"![failure rates]({plots['failures']})",
+    ]
     if "confusion" in plots:
         lines += ["", "## Chosen vs true colour position", ""]
         for lab in labels:
             c = figs[lab].get("confusion")
             if c and c["k"]:
-                lines.append(f"- {lab}: unanswered per true position {c['unanswered']}"
-                             + (f", {c['not_in_dataset']} records not matched to the dataset" if c["not_in_dataset"] else ""))
+                lines.append(
+                    f"- {lab}: unanswered per true position {c['unanswered']}"
+                    + (f", {c['not_in_dataset']} records not matched to the dataset" if c["not_in_dataset"] else "")
+                )
         lines += ["", f"![confusion]({plots['confusion']})"]
     return "\n".join(lines) + "\n"
 
@@ -311,10 +352,23 @@ def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, 
 def _csv_rows(figs: dict[str, Any]) -> Iterable[list]:
     yield ["run", "model", "method", "breakdown", "group", "n", "correct", "accuracy", "ci_low", "ci_high", "chance"]
     for lab, f in figs.items():
-        entries = [("overall", "all", f["overall"])] + [(key, g, a) for key, _ in BREAKDOWNS for g, a in f["by"][key].items()]
+        entries = [("overall", "all", f["overall"])] + [
+            (key, g, a) for key, _ in BREAKDOWNS for g, a in f["by"][key].items()
+        ]
         for key, g, a in entries:
-            yield [lab, f["model"], f["method"], key, g, a["n"], a["correct"], f"{a['accuracy']:.6f}",
-                   f"{a['ci_low']:.6f}", f"{a['ci_high']:.6f}", f"{a['chance']:.6f}"]
+            yield [
+                lab,
+                f["model"],
+                f["method"],
+                key,
+                g,
+                a["n"],
+                a["correct"],
+                f"{a['accuracy']:.6f}",
+                f"{a['ci_low']:.6f}",
+                f"{a['ci_high']:.6f}",
+                f"{a['chance']:.6f}",
+            ]
 
 
 def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path | None = None) -> Path:
@@ -346,8 +400,9 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
                 graded = rec.regraded(item.truth_colour)
                 regraded += graded is not rec
                 rec = graded
-            by_label.setdefault(lab, []).append(dict(rec.to_record(), scene=_scene_of(rec, manifest),
-                                                     _k=_k_of(rec, manifest)))
+            by_label.setdefault(lab, []).append(
+                dict(rec.to_record(), scene=_scene_of(rec, manifest), _k=_k_of(rec, manifest))
+            )
     figs = {lab: _run_figures(rows, manifest) for lab, rows in by_label.items()}
 
     out = Path(out_dir)
@@ -364,8 +419,15 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
         plots["confusion"] = "confusion.png"
         _plot_confusion(figs, out / plots["confusion"])
 
-    summary = {"runs": [str(p) for p in paths], "dataset": str(dataset) if dataset is not None else None,
-               "labels": list(figs), "duplicates_skipped": duplicates, "regraded": regraded, "plots": plots, "results": figs}
+    summary = {
+        "runs": [str(p) for p in paths],
+        "dataset": str(dataset) if dataset is not None else None,
+        "labels": list(figs),
+        "duplicates_skipped": duplicates,
+        "regraded": regraded,
+        "plots": plots,
+        "results": figs,
+    }
     (out / "report.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
     with open(out / "report.csv", "w", newline="") as fh:
         csv.writer(fh).writerows(_csv_rows(figs))
@@ -382,8 +444,10 @@ def plot_sweep(points: Sequence[dict], path: Path) -> None:
     xs = [p["prompt_tokens"] if p["prompt_tokens"] > 0 else p["budget"] for p in points]
     ys = [p["accuracy"] for p in points]
     # an interval end may sit a rounding error beyond its point (2.8e-17 at an accuracy of 0)
-    err = [[max(0.0, y - p["ci_low"]) for y, p in zip(ys, points)],
-           [max(0.0, p["ci_high"] - y) for y, p in zip(ys, points)]]
+    err = [
+        [max(0.0, y - p["ci_low"]) for y, p in zip(ys, points)],
+        [max(0.0, p["ci_high"] - y) for y, p in zip(ys, points)],
+    ]
     ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3)
     for x, y, p in zip(xs, ys, points):
         ax.annotate(f"{p['budget']}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)

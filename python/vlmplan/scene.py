@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Sequence, Union
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -93,8 +94,13 @@ class SceneObject:
         raise NotImplementedError
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"kind": self.kind, "id": self.id, "label": self.label,
-                             "center": list(self.center), "yaw": self.yaw}
+        d: dict[str, Any] = {
+            "kind": self.kind,
+            "id": self.id,
+            "label": self.label,
+            "center": list(self.center),
+            "yaw": self.yaw,
+        }
         d.update(self.shape_fields())
         d["color"] = list(self.color) if self.color is not None else None
         d["obstacle"] = self.obstacle
@@ -169,7 +175,7 @@ class Mesh(SceneObject):
         return {"vertices": [list(v) for v in self.vertices]}
 
 
-ObjectType = Union[Box, Cylinder, Sphere, Mesh]
+ObjectType = Box | Cylinder | Sphere | Mesh
 _KINDS: dict[str, type[SceneObject]] = {c.kind: c for c in (Box, Cylinder, Sphere, Mesh)}
 
 
@@ -179,7 +185,7 @@ class Scene:
 
     name: str
     bounds: tuple[tuple[float, float], tuple[float, float]]
-    objects: list[ObjectType] = field(default_factory=list)
+    objects: list[SceneObject] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -187,16 +193,21 @@ class Scene:
         try:
             lo, hi = self.bounds
         except (TypeError, ValueError):
-            raise SceneError(f"scene '{self.name}': bounds must be ((xmin, ymin), (xmax, ymax)), got {self.bounds!r}") from None
-        lo = _vec(lo, 2, f"scene '{self.name}': bounds[0]")
-        hi = _vec(hi, 2, f"scene '{self.name}': bounds[1]")
+            raise SceneError(
+                f"scene '{self.name}': bounds must be ((xmin, ymin), (xmax, ymax)), got {self.bounds!r}"
+            ) from None
+        lo = _vec(lo, 2, f"scene '{self.name}': bounds[0]")  # type: ignore[assignment]
+        hi = _vec(hi, 2, f"scene '{self.name}': bounds[1]")  # type: ignore[assignment]
         if not (hi[0] > lo[0] and hi[1] > lo[1]):
             raise SceneError(f"scene '{self.name}': bounds must have xmax > xmin and ymax > ymin, got {self.bounds!r}")
         self.bounds = ((lo[0], lo[1]), (hi[0], hi[1]))
         self.objects = list(self.objects)
         for i, obj in enumerate(self.objects):
             if not isinstance(obj, SceneObject) or type(obj) is SceneObject:
-                raise SceneError(f"scene '{self.name}': objects[{i}] must be a Box, Cylinder, Sphere or Mesh, got {type(obj).__name__}")
+                raise SceneError(
+                    f"scene '{self.name}': objects[{i}] must be a Box, Cylinder, Sphere or Mesh, "
+                    f"got {type(obj).__name__}"
+                )
             obj.check(f"scene '{self.name}': objects[{i}] ('{obj.label}')")
         self._assign_ids()
 
@@ -221,13 +232,13 @@ class Scene:
                 seen[obj.label] = n
                 obj.id = candidate
             taken.add(obj.id)
-        ids = [obj.id for obj in self.objects]
+        ids = [str(obj.id) for obj in self.objects]
         dup = {i for i in ids if ids.count(i) > 1}
         if dup:
             raise SceneError(f"scene '{self.name}': object ids must be unique, repeated: {sorted(dup)}")
 
     # ------------------------------------------------------------------ lookup
-    def object(self, id_or_label: str) -> ObjectType:
+    def object(self, id_or_label: str) -> SceneObject:
         """The object with this id, or the only one with this label."""
         for obj in self.objects:
             if obj.id == id_or_label:
@@ -236,7 +247,9 @@ class Scene:
         if len(matches) == 1:
             return matches[0]
         if matches:
-            raise SceneError(f"label '{id_or_label}' names {len(matches)} objects; use an id: {[o.id for o in matches]}")
+            raise SceneError(
+                f"label '{id_or_label}' names {len(matches)} objects; use an id: {[o.id for o in matches]}"
+            )
         raise SceneError(f"scene '{self.name}' has no object '{id_or_label}'; ids: {[o.id for o in self.objects]}")
 
     @property
@@ -254,20 +267,25 @@ class Scene:
                 params, verts = [o.radius, o.height], None
             elif isinstance(o, Sphere):
                 params, verts = [o.radius], None
-            else:
+            elif isinstance(o, Mesh):
                 params, verts = [], [list(v) for v in o.vertices]
+            else:  # pragma: no cover - Scene validates the kinds
+                raise SceneError(f"object '{o.id}' has an unknown kind {type(o).__name__}")
             out.append((o.id, o.label, o.kind, list(o.center), o.yaw, params, verts, o.obstacle))
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "bounds": [list(self.bounds[0]), list(self.bounds[1])],
-                "objects": [o.to_dict() for o in self.objects]}
+        return {
+            "name": self.name,
+            "bounds": [list(self.bounds[0]), list(self.bounds[1])],
+            "objects": [o.to_dict() for o in self.objects],
+        }
 
     def to_json(self, indent: int | None = 2) -> str:
         return json.dumps(self.to_dict(), indent=indent)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "Scene":
+    def from_dict(cls, data: dict[str, Any]) -> Scene:
         if not isinstance(data, dict):
             raise SceneError(f"a scene must be a JSON object, got {type(data).__name__}")
         for key in ("name", "bounds"):
@@ -296,10 +314,10 @@ class Scene:
                 raise SceneError(f"{where} needs 'label' and 'center'")
             kwargs = {k: v for k, v in raw.items() if k != "kind"}
             objects.append(obj_cls(**kwargs))
-        return cls(name=data["name"], bounds=data["bounds"], objects=objects)  # type: ignore[arg-type]
+        return cls(name=data["name"], bounds=data["bounds"], objects=objects)
 
     @classmethod
-    def from_json(cls, text: str) -> "Scene":
+    def from_json(cls, text: str) -> Scene:
         try:
             data = json.loads(text)
         except json.JSONDecodeError as e:

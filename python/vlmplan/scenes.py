@@ -15,9 +15,10 @@ collision world and PyBullet. ``names()`` lists the scenes, ``load(name)`` retur
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from ._util import read_json_file
 from .errors import SceneError
@@ -43,8 +44,7 @@ def _wall(x0: float, y0: float, x1: float, y1: float) -> Box:
     t = WALL_THICKNESS
     sx = abs(x1 - x0) if x1 != x0 else t
     sy = abs(y1 - y0) if y1 != y0 else t
-    return Box("wall", center=((x0 + x1) / 2, (y0 + y1) / 2, WALL_HEIGHT / 2),
-               size=(sx, sy, WALL_HEIGHT), color=WALL)
+    return Box("wall", center=((x0 + x1) / 2, (y0 + y1) / 2, WALL_HEIGHT / 2), size=(sx, sy, WALL_HEIGHT), color=WALL)
 
 
 def two_room_flat() -> Scene:
@@ -71,8 +71,12 @@ def two_room_flat() -> Scene:
         Cylinder("lamp", center=(7.2, 4.0, 0.8), radius=0.18, height=1.6, color=(0.95, 0.85, 0.45, 1.0)),
         Box("tv", center=(7.5, 0.15, 0.6), size=(1.2, 0.2, 0.7), color=DARK),
         Box("rug", center=(7.8, 3.0, 0.005), size=(2.0, 1.4, 0.01), color=(0.7, 0.3, 0.3, 1.0), obstacle=False),
-        Box("window", center=(10.0 - 0.03, 5.0, 1.4), size=(0.06, 1.2, 1.0), color=(0.6, 0.8, 0.95, 1.0), obstacle=False),
-        Box("painting", center=(3.0, 8.0 - 0.03, 1.6), size=(1.0, 0.04, 0.7), color=(0.8, 0.5, 0.2, 1.0), obstacle=False),
+        Box(
+            "window", center=(10.0 - 0.03, 5.0, 1.4), size=(0.06, 1.2, 1.0), color=(0.6, 0.8, 0.95, 1.0), obstacle=False
+        ),
+        Box(
+            "painting", center=(3.0, 8.0 - 0.03, 1.6), size=(1.0, 0.04, 0.7), color=(0.8, 0.5, 0.2, 1.0), obstacle=False
+        ),
     ]
     return Scene("two_room_flat", bounds=((0.0, 0.0), (10.0, 8.0)), objects=objects)
 
@@ -189,7 +193,10 @@ def studio_apartment() -> Scene:
         _window(5.3, 7.97, "x"),
         # Dining.
         _box("table", 3.6, 4.6, 1.2, 0.8, 0.75, WOOD),
-        _chair(3.3, 3.95), _chair(3.9, 3.95), _chair(3.3, 5.25), _chair(3.9, 5.25),
+        _chair(3.3, 3.95),
+        _chair(3.9, 3.95),
+        _chair(3.3, 5.25),
+        _chair(3.9, 5.25),
         _box("shelf", 0.2, 4.4, 0.4, 1.4, 1.9, OAK),
         # Living corner: the sofa faces the TV on the left wall.
         _box("sofa", 3.4, 1.5, 0.9, 2.0, 0.8, SAGE),
@@ -312,7 +319,10 @@ def l_shaped_flat() -> Scene:
         _cyl("lamp", 3.4, 2.6, 0.18, 1.6, LINEN),
         _box("shelf", 0.2, 4.5, 0.4, 1.6, 2.0, WALNUT),
         _box("table", 4.9, 4.0, 1.4, 0.9, 0.75, WOOD),
-        _chair(4.6, 3.1), _chair(5.2, 3.1), _chair(4.6, 4.9), _chair(5.2, 4.9),
+        _chair(4.6, 3.1),
+        _chair(5.2, 3.1),
+        _chair(4.6, 4.9),
+        _chair(5.2, 4.9),
         _cyl("plant", 6.6, 0.4, 0.25, 1.1, PLANT),
         _window(4.2, 0.03, "x", 1.6),
         _painting(0.03, 2.6, "y"),
@@ -322,7 +332,10 @@ def l_shaped_flat() -> Scene:
         _box("oven", 11.65, 2.2, 0.6, 0.6, 0.9, STEEL),
         _box("counter", 10.0, 0.35, 2.6, 0.6, 0.9, CHARCOAL),
         _box("table", 9.3, 3.2, 1.2, 0.8, 0.75, LIGHT_WOOD),
-        _chair(9.0, 2.35), _chair(9.6, 2.35), _chair(9.0, 4.05), _chair(9.6, 4.05),
+        _chair(9.0, 2.35),
+        _chair(9.6, 2.35),
+        _chair(9.0, 4.05),
+        _chair(9.6, 4.05),
         _window(11.97, 1.0, "y", 1.0),
         # Bedroom.
         _box("bed", 2.2, 8.9, 1.6, 2.0, 0.55, LINEN),
@@ -368,10 +381,14 @@ def loft_with_columns() -> Scene:
         _cyl("lamp", 6.4, 2.6, 0.18, 1.6, LINEN),
         _box("shelf", 12.78, 2.5, 0.4, 1.6, 2.0, OAK),
         _cyl("plant", 12.6, 0.4, 0.25, 1.1, PLANT),
-        _window(5.8, 0.03, "x"), _window(11.0, 0.03, "x"),
+        _window(5.8, 0.03, "x"),
+        _window(11.0, 0.03, "x"),
         # Dining.
         _box("table", 7.6, 7.0, 1.6, 0.9, 0.75, WOOD),
-        _chair(7.2, 6.1), _chair(8.0, 6.1), _chair(7.2, 7.9), _chair(8.0, 7.9),
+        _chair(7.2, 6.1),
+        _chair(8.0, 6.1),
+        _chair(7.2, 7.9),
+        _chair(8.0, 7.9),
         _painting(7.6, 8.97, "x", 1.2),
         _cyl("plant", 4.85, 8.6, 0.22, 1.0, PLANT),
         # Kitchen.
@@ -425,8 +442,9 @@ def panda_tabletop() -> Scene:
     return Scene("panda_tabletop", bounds=((-0.5, -0.6), (1.3, 0.6)), objects=objects)
 
 
-def _bowl_vertices(bottom: float = 0.045, top: float = 0.085, height: float = 0.07,
-                   sides: int = 10) -> list[tuple[float, float, float]]:
+def _bowl_vertices(
+    bottom: float = 0.045, top: float = 0.085, height: float = 0.07, sides: int = 10
+) -> list[tuple[float, float, float]]:
     """A bowl's convex hull: a cone frustum widening upwards, centred on its mid-height."""
     verts = []
     for z, r in ((-height / 2, bottom), (height / 2, top)):
@@ -480,8 +498,9 @@ def panda_desk() -> Scene:
         Box("book", center=(0.40, -0.14, top + 0.09), size=(0.24, 0.17, 0.18), yaw=0.3, color=(0.55, 0.35, 0.30, 1.0)),
         Box("laptop", center=(0.42, 0.34, top + 0.01), size=(0.33, 0.23, 0.02), yaw=-0.2, color=CHARCOAL),
         Cylinder("mug", center=(0.22, 0.30, top + 0.05), radius=0.045, height=0.10, color=(0.46, 0.52, 0.58, 1.0)),
-        Cylinder("pen holder", center=(0.76, -0.20, top + 0.06), radius=0.04, height=0.12, color=STEEL,
-                 id="pen_holder"),
+        Cylinder(
+            "pen holder", center=(0.76, -0.20, top + 0.06), radius=0.04, height=0.12, color=STEEL, id="pen_holder"
+        ),
         Cylinder("plant", center=(0.72, 0.32, top + 0.09), radius=0.06, height=0.18, color=PLANT),
     ]
     return Scene("panda_desk", bounds=((-0.3, -0.35), (1.2, 0.55)), objects=objects)
@@ -538,28 +557,42 @@ _NAV_PROBLEMS: list[tuple[str, str, tuple[float, float], tuple[float, float]]] =
     ("loft_with_columns", "front_door_to_bathroom", (5.65, 8.3), (2.0, 2.3)),
 ]
 
+
+def _nav_problem(scene: str, start: tuple[float, float], goal: tuple[float, float]) -> Problem:
+    return NavigationProblem(load(scene), start=start, goal=goal, robot_radius=0.3)
+
+
 _PROBLEMS: dict[str, Callable[[], Problem]] = {
-    "two_room_flat/sofa_to_bed": lambda: NavigationProblem(load("two_room_flat"), start=(1.0, 3.6), goal=(8.5, 5.0),
-                                                           robot_radius=0.3),
-    "two_room_flat/fridge_to_tv": lambda: NavigationProblem(load("two_room_flat"), start=(0.8, 6.4), goal=(7.5, 1.0),
-                                                            robot_radius=0.3),
-    **{f"{scene}/{what}": (lambda scene=scene, start=start, goal=goal:
-                           NavigationProblem(load(scene), start=start, goal=goal, robot_radius=0.3))
-       for scene, what, start, goal in _NAV_PROBLEMS},
-    "panda_tabletop/left_to_right": lambda: ArmProblem(load("panda_tabletop"), base=TABLETOP_BASE,
-                                                       start=PANDA_LEFT, goal=PANDA_RIGHT),
-    "panda_tabletop/ball_to_book": lambda: ArmProblem(load("panda_tabletop"), base=TABLETOP_BASE,
-                                                      start=PANDA_ABOVE_BALL, goal=PANDA_ABOVE_BOOK),
+    "two_room_flat/sofa_to_bed": lambda: NavigationProblem(
+        load("two_room_flat"), start=(1.0, 3.6), goal=(8.5, 5.0), robot_radius=0.3
+    ),
+    "two_room_flat/fridge_to_tv": lambda: NavigationProblem(
+        load("two_room_flat"), start=(0.8, 6.4), goal=(7.5, 1.0), robot_radius=0.3
+    ),
+    **{
+        f"{scene}/{what}": functools.partial(_nav_problem, scene, start, goal)
+        for scene, what, start, goal in _NAV_PROBLEMS
+    },
+    "panda_tabletop/left_to_right": lambda: ArmProblem(
+        load("panda_tabletop"), base=TABLETOP_BASE, start=PANDA_LEFT, goal=PANDA_RIGHT
+    ),
+    "panda_tabletop/ball_to_book": lambda: ArmProblem(
+        load("panda_tabletop"), base=TABLETOP_BASE, start=PANDA_ABOVE_BALL, goal=PANDA_ABOVE_BOOK
+    ),
     # The cereal box stands between the mug and the can, and between the can and the bowl.
-    "panda_kitchen_table/mug_to_can": lambda: ArmProblem(load("panda_kitchen_table"), base=KITCHEN_BASE,
-                                                         start=KITCHEN_ABOVE["mug"], goal=KITCHEN_ABOVE["can"]),
-    "panda_kitchen_table/can_to_bowl": lambda: ArmProblem(load("panda_kitchen_table"), base=KITCHEN_BASE,
-                                                          start=KITCHEN_ABOVE["can"], goal=KITCHEN_ABOVE["bowl"]),
+    "panda_kitchen_table/mug_to_can": lambda: ArmProblem(
+        load("panda_kitchen_table"), base=KITCHEN_BASE, start=KITCHEN_ABOVE["mug"], goal=KITCHEN_ABOVE["can"]
+    ),
+    "panda_kitchen_table/can_to_bowl": lambda: ArmProblem(
+        load("panda_kitchen_table"), base=KITCHEN_BASE, start=KITCHEN_ABOVE["can"], goal=KITCHEN_ABOVE["bowl"]
+    ),
     # The desk lamp stands between the mug and the books, and between the laptop and the pen holder.
-    "panda_desk/mug_to_book": lambda: ArmProblem(load("panda_desk"), base=DESK_BASE,
-                                                 start=DESK_ABOVE["mug"], goal=DESK_ABOVE["book"]),
-    "panda_desk/laptop_to_pen_holder": lambda: ArmProblem(load("panda_desk"), base=DESK_BASE,
-                                                          start=DESK_ABOVE["laptop"], goal=DESK_ABOVE["pen_holder"]),
+    "panda_desk/mug_to_book": lambda: ArmProblem(
+        load("panda_desk"), base=DESK_BASE, start=DESK_ABOVE["mug"], goal=DESK_ABOVE["book"]
+    ),
+    "panda_desk/laptop_to_pen_holder": lambda: ArmProblem(
+        load("panda_desk"), base=DESK_BASE, start=DESK_ABOVE["laptop"], goal=DESK_ABOVE["pen_holder"]
+    ),
 }
 
 #: The main job's default problem.

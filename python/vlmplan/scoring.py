@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import importlib
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -113,8 +114,11 @@ class GeometricScorer:
             return Answer({c: 0.0 for c in colours}, None, understood=False, message=str(e))
         scores = score_candidates(shown.problem, shown.candidates, prefs)
         best = colours[int(np.argmax(scores))]
-        return Answer({c: float(round(s, 1)) for c, s in zip(colours, scores)}, best,
-                      preferences=tuple(p.describe() for p in prefs))
+        return Answer(
+            {c: float(round(s, 1)) for c, s in zip(colours, scores)},
+            best,
+            preferences=tuple(p.describe() for p in prefs),
+        )
 
 
 class RandomScorer:
@@ -190,5 +194,15 @@ def close_scorer(scorer: Any) -> None:
         close()
 
 
-__all__ = ["Answer", "Shown", "ImageSource", "Scorer", "GeometricScorer", "RandomScorer", "register_scorer",
-           "scorer_names", "get_scorer", "close_scorer"]
+__all__ = [
+    "Answer",
+    "Shown",
+    "ImageSource",
+    "Scorer",
+    "GeometricScorer",
+    "RandomScorer",
+    "register_scorer",
+    "scorer_names",
+    "get_scorer",
+    "close_scorer",
+]

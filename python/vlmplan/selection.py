@@ -14,8 +14,9 @@ once and handed to the scorer with the candidates (:class:`vlmplan.scoring.Shown
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from .cluster import Clusters, cluster
 from .errors import InvalidProblemError
@@ -40,9 +41,19 @@ def candidates_from_paths(problem: Problem, paths: Sequence[Any], planner: str =
     return [Candidate.from_path(problem, p, index=i, planner=planner) for i, p in enumerate(paths)]
 
 
-def select(problem: Problem, paths: Sequence[Any], instruction: str, *, scorer: str | Scorer = "geometric",
-           scorer_options: Mapping[str, Any] | None = None, k: int = 6, seed: int = 0, render: bool = True,
-           width: int = 640, height: int = 480) -> Selection:
+def select(
+    problem: Problem,
+    paths: Sequence[Any],
+    instruction: str,
+    *,
+    scorer: str | Scorer = "geometric",
+    scorer_options: Mapping[str, Any] | None = None,
+    k: int = 6,
+    seed: int = 0,
+    render: bool = True,
+    width: int = 640,
+    height: int = 480,
+) -> Selection:
     """Clusters the given paths to at most ``k``, renders them (the single layout; what else the
     scorer's query method needs is rendered when it asks), asks the scorer and returns the chosen
     path. Paths are re-checked for collisions (reported, not dropped: a planner's own checker may
@@ -56,7 +67,7 @@ def select(problem: Problem, paths: Sequence[Any], instruction: str, *, scorer: 
     the_scorer = get_scorer(scorer, **dict(scorer_options or {}))
     try:
         if render:
-            from .render import ImageSettings, Renderer, RenderedImages
+            from .render import ImageSettings, RenderedImages, Renderer
 
             with Renderer(problem) as r:
                 colours = [name for name, _ in r.trail_colors(shown.k)]

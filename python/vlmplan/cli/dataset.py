@@ -24,8 +24,11 @@ def add_commands(sub: Any) -> None:
     p = sub.add_parser("dataset", help="build the evaluation dataset (problems, images, instructions)")
     dsub = p.add_subparsers(dest="dataset_command", required=True, parser_class=type(p))
     b = dsub.add_parser("build", help="build (or resume building) a dataset from a config")
-    b.add_argument("--config", default=None, help="dataset config JSON (default: the config --out was built "
-                   "from, else the built-in 558-item config)")
+    b.add_argument(
+        "--config",
+        default=None,
+        help="dataset config JSON (default: the config --out was built from, else the built-in 558-item config)",
+    )
     b.add_argument("--out", required=True, help="output directory (re-run to resume)")
     b.add_argument("--executor", choices=EXECUTORS, default="process")
     b.add_argument("--workers", type=positive_int, default=None, help="parallel workers (default: all cores)")

@@ -36,23 +36,29 @@ def _problem_from_args(args: argparse.Namespace) -> Problem:
     if args.scene_file is None:
         given = [name for name, v in (("--start", args.start), ("--goal", args.goal)) if v is not None]
         if given:
-            raise SettingsError(f"{' and '.join(given)} only apply with --scene-file; a built-in problem "
-                                f"({args.problem}) has its own start and goal")
+            raise SettingsError(
+                f"{' and '.join(given)} only apply with --scene-file; a built-in problem "
+                f"({args.problem}) has its own start and goal"
+            )
         if args.radius is not None:
             raise SettingsError("--radius only applies with --scene-file; a built-in problem has its own robot")
         return scenes.problem(args.problem)
     if args.start is None or args.goal is None:
         raise SettingsError("--scene-file needs --start X Y and --goal X Y")
     scene = scenes.load_file(args.scene_file)
-    return NavigationProblem(scene, start=tuple(args.start), goal=tuple(args.goal),
-                             robot_radius=0.3 if args.radius is None else args.radius)
+    return NavigationProblem(
+        scene, start=tuple(args.start), goal=tuple(args.goal), robot_radius=0.3 if args.radius is None else args.radius
+    )
 
 
 def _write_outputs(problem: Problem, candidates, clusters: Clusters, colors: list[str], out: Path) -> list[Path]:
     written = []
     start, goal = problem.endpoints
-    written.append(draw_map(problem.scene, [trail(c) for c in candidates], out / "candidates.png",
-                            start=tuple(start), goal=tuple(goal)))
+    written.append(
+        draw_map(
+            problem.scene, [trail(c) for c in candidates], out / "candidates.png", start=tuple(start), goal=tuple(goal)
+        )
+    )
     arrays = {f"path_{c.index:03d}": c.path for c in candidates}
     arrays.update({f"ee_path_{c.index:03d}": c.ee_path for c in candidates if c.ee_path is not None})
     np.savez(out / "candidates.npz", **arrays)
@@ -65,9 +71,17 @@ def _write_outputs(problem: Problem, candidates, clusters: Clusters, colors: lis
         "goal": list(problem.goal),
         "wall_time_s": candidates.wall_time,
         "candidates": [
-            {"index": c.index, "planner": c.planner, "cost": c.cost_name, "seed": c.seed, "length": c.length,
-             "waypoints": len(c.path), "planning_time_s": c.planning_time,
-             "shown_as": shown.get(c.index, (None, 0))[0], "cluster_size": shown.get(c.index, (None, 0))[1]}
+            {
+                "index": c.index,
+                "planner": c.planner,
+                "cost": c.cost_name,
+                "seed": c.seed,
+                "length": c.length,
+                "waypoints": len(c.path),
+                "planning_time_s": c.planning_time,
+                "shown_as": shown.get(c.index, (None, 0))[0],
+                "cluster_size": shown.get(c.index, (None, 0))[1],
+            }
             for c in candidates
         ],
         "failed": [
@@ -95,8 +109,10 @@ def _plan_and_render(args: argparse.Namespace, problem: Problem, r) -> tuple:
     out = writable_dir(args.out)
     candidates = sample(problem, n=args.n, seed=args.seed, threads=args.threads, time_limit=args.time_limit)
     name = args.problem if args.scene_file is None else f"{args.scene_file}"
-    print(f"{problem.task} problem {name}: start {tuple(round(v, 3) for v in problem.start)} → "
-          f"goal {tuple(round(v, 3) for v in problem.goal)}")
+    print(
+        f"{problem.task} problem {name}: start {tuple(round(v, 3) for v in problem.start)} → "
+        f"goal {tuple(round(v, 3) for v in problem.goal)}"
+    )
     print(candidates.summary())
     clusters = cluster(candidates, k=args.k, seed=args.seed)
     images: list[Path] = []
@@ -104,9 +120,13 @@ def _plan_and_render(args: argparse.Namespace, problem: Problem, r) -> tuple:
     if r is not None:
         colours = [name for name, _ in r.trail_colors(clusters.k)]
         images = _render_layouts(r, clusters, out, settings)
-    print(f"{clusters.k} clusters shown: " + ", ".join(
-        f"{colour} = {c.planner}:{c.cost_name} run {c.index} (stands for {n})"
-        for colour, c, n in zip(colours, clusters, clusters.sizes)))
+    print(
+        f"{clusters.k} clusters shown: "
+        + ", ".join(
+            f"{colour} = {c.planner}:{c.cost_name} run {c.index} (stands for {n})"
+            for colour, c, n in zip(colours, clusters, clusters.sizes)
+        )
+    )
     return candidates, clusters, colours, images + _write_outputs(problem, candidates, clusters, colours, out)
 
 
@@ -132,8 +152,10 @@ def cmd_select(args: argparse.Namespace) -> int:
 
     problem = _problem_from_args(args)
     if args.scorer not in ("geometric", "random"):
-        raise SettingsError(f"unknown scorer '{args.scorer}' for select; use geometric or random "
-                            "(a VLM: vlmplan.select(..., scorer='openai') from Python, or vlmplan eval)")
+        raise SettingsError(
+            f"unknown scorer '{args.scorer}' for select; use geometric or random "
+            "(a VLM: vlmplan.select(..., scorer='openai') from Python, or vlmplan eval)"
+        )
     scorer = get_scorer(args.scorer)
     out = Path(args.out)
     with Renderer(problem) as r:
@@ -152,16 +174,28 @@ def cmd_select(args: argparse.Namespace) -> int:
         marked = r.render([clusters[chosen]], "single", camera=view, colors=[palette[chosen]])[0]
         draw = ImageDraw.Draw(marked)
         score = answer.scores.get(answer.best)
-        label = f"chosen: {answer.best}" + (f" ({score:.0f}/100)" if score is not None else "") + f" - {args.instruction}"
+        label = (
+            f"chosen: {answer.best}" + (f" ({score:.0f}/100)" if score is not None else "") + f" - {args.instruction}"
+        )
         draw.rectangle([0, marked.height - 22, marked.width, marked.height], fill=(255, 255, 255))
         draw.text((6, marked.height - 17), label[:110], fill=palette[chosen][1])
         written += save_images([marked], out, prefix="choice")
     c = clusters[chosen]
     print(f"chosen: {answer.best} = {c.planner}:{c.cost_name} run {c.index}, length {c.length:.2f}")
     np.save(out / "choice_path.npy", c.path)
-    (out / "choice.json").write_text(json.dumps({
-        "instruction": args.instruction, "scorer": scorer.name, "preferences": list(answer.preferences),
-        "scores": answer.scores, "chosen_colour": answer.best, "chosen_run": c.index}, indent=2))
+    (out / "choice.json").write_text(
+        json.dumps(
+            {
+                "instruction": args.instruction,
+                "scorer": scorer.name,
+                "preferences": list(answer.preferences),
+                "scores": answer.scores,
+                "chosen_colour": answer.best,
+                "chosen_run": c.index,
+            },
+            indent=2,
+        )
+    )
     for path in written + [out / "choice_path.npy", out / "choice.json"]:
         print(f"wrote {path}")
     return 0
@@ -170,13 +204,19 @@ def cmd_select(args: argparse.Namespace) -> int:
 def cmd_problems(args: argparse.Namespace) -> int:
     for name in scenes.problem_names():
         p = scenes.problem(name)
-        print(f"{name:34s} {p.task:13s} start {tuple(round(v, 2) for v in p.start)} goal {tuple(round(v, 2) for v in p.goal)}")
+        print(
+            f"{name:34s} {p.task:13s} start {tuple(round(v, 2) for v in p.start)} "
+            f"goal {tuple(round(v, 2) for v in p.goal)}"
+        )
     return 0
 
 
 def _problem_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--problem", default=scenes.DEFAULT_PROBLEM,
-                   help=f"built-in problem (default {scenes.DEFAULT_PROBLEM}); see `vlmplan problems`")
+    p.add_argument(
+        "--problem",
+        default=scenes.DEFAULT_PROBLEM,
+        help=f"built-in problem (default {scenes.DEFAULT_PROBLEM}); see `vlmplan problems`",
+    )
     p.add_argument("--scene-file", help="a scene JSON file (navigation) instead of a built-in problem")
     p.add_argument("--start", type=float, nargs=2, metavar=("X", "Y"), help="start with --scene-file")
     p.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), help="goal with --scene-file")

@@ -18,10 +18,16 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     writable_dir(args.out)
-    sizes = export_sft(args.dataset, args.out, task=None if args.task == "all" else args.task,
-                       train=args.train, test=args.test, seed=args.seed, layout=args.layout)
-    print(f"exported {sizes['train']} train and {sizes['test']} test samples to {args.out} "
-          f"(llamafactory/ and trl/)")
+    sizes = export_sft(
+        args.dataset,
+        args.out,
+        task=None if args.task == "all" else args.task,
+        train=args.train,
+        test=args.test,
+        seed=args.seed,
+        layout=args.layout,
+    )
+    print(f"exported {sizes['train']} train and {sizes['test']} test samples to {args.out} (llamafactory/ and trl/)")
     return 0
 
 

@@ -42,7 +42,8 @@ so the build is deterministic whatever the executor, number of workers or comple
 Records are written atomically (temporary file, then ``os.replace``), PNGs before the record that
 names them; a restarted build reads the records that exist and only does the rest (the output
 directory remembers its config in ``config.json``; another config is refused). Workers return only
-small records, so memory stays bounded. ``manifest.jsonl`` and ``manifest.parquet`` are assembled at the end from the item records in stream order (navigation first), with
+small records, so memory stays bounded. ``manifest.jsonl`` and ``manifest.parquet`` are assembled
+at the end from the item records in stream order (navigation first), with
 human annotations (config ``annotations``) merged in, and ``build_stats.json`` holds timings.
 
 Manifest schema: :class:`vlmplan.records.Item` (one JSON object per line; image paths relative
@@ -67,6 +68,22 @@ from .manifest import MANIFEST, human_item_id, instruction_key, load_manifest, r
 from .reader import Dataset, DatasetImages
 from .tasks import STAGES
 
-__all__ = ["Dataset", "DatasetImages", "DatasetConfig", "DEFAULT_CONFIG", "TYPES", "build", "as_config",
-           "stored_config", "annotations_file", "load_manifest", "read_manifest", "instruction_key", "human_item_id",
-           "MANIFEST", "ANNOTATIONS", "STAGES", "EXECUTORS"]
+__all__ = [
+    "Dataset",
+    "DatasetImages",
+    "DatasetConfig",
+    "DEFAULT_CONFIG",
+    "TYPES",
+    "build",
+    "as_config",
+    "stored_config",
+    "annotations_file",
+    "load_manifest",
+    "read_manifest",
+    "instruction_key",
+    "human_item_id",
+    "MANIFEST",
+    "ANNOTATIONS",
+    "STAGES",
+    "EXECUTORS",
+]

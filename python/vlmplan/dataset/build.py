@@ -59,8 +59,13 @@ def annotations_file(dataset_dir: str | Path) -> Path:
     return Path(dataset_dir) / ANNOTATIONS
 
 
-def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "process",
-          workers: int | None = None, progress: bool = True) -> Path:
+def build(
+    config: Any = None,
+    out_dir: str | Path = "dataset",
+    executor: str = "process",
+    workers: int | None = None,
+    progress: bool = True,
+) -> Path:
     """Builds (or finishes building) the dataset ``config`` (a :class:`DatasetConfig`, a dict, a
     JSON file path, or None for the default) in ``out_dir``; returns the manifest path."""
     cfg = as_config(config)
@@ -74,6 +79,7 @@ def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "
     ann_path = cfg.annotations_path() or (out / ANNOTATIONS)
     if cfg.annotations_path() is not None or ann_path.is_file():
         from ..annotate import load_human_annotations
+
         human = load_human_annotations(ann_path)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -85,10 +91,14 @@ def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "
     fp = _fingerprint(cfg)
     stored = read_json(out / CONFIG)
     if stored is not None and not _same_build(stored, fp):
-        hint = "" if isinstance(stored, dict) and stored.get("records_format") == RECORDS_FORMAT else \
-            " or by another version of vlmplan"
-        raise DatasetError(f"{out} holds a dataset built from another config{hint}; use a new --out directory "
-                           f"(or delete {out})")
+        hint = (
+            ""
+            if isinstance(stored, dict) and stored.get("records_format") == RECORDS_FORMAT
+            else " or by another version of vlmplan"
+        )
+        raise DatasetError(
+            f"{out} holds a dataset built from another config{hint}; use a new --out directory (or delete {out})"
+        )
     if stored != fp:
         atomic_write(out / CONFIG, fp)
     cfg_dict = cfg.to_dict()
@@ -125,7 +135,8 @@ def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "
                     elif s.next_select >= cfg.max_problems:
                         raise DatasetError(
                             f"{s.task}: quotas not met after max_problems={cfg.max_problems} problems "
-                            f"(still missing {s.remaining}); raise 'max_problems' or lower 'quotas'")
+                            f"(still missing {s.remaining}); raise 'max_problems' or lower 'quotas'"
+                        )
             # 2. keep the plan window full
             n_plan = sum(1 for kind, _ in pending.values() if kind == "plan")
             progressed = False
@@ -167,7 +178,14 @@ def build(config: Any = None, out_dir: str | Path = "dataset", executor: str = "
         bar.close()
     manifest, n_items = assemble(out, [key for s in streams for key in s.selected], human)
     wall = time.perf_counter() - t_start
-    stats = {"wall_seconds": wall, "executor": executor, "workers": workers, "stage_seconds": times,
-             "problems_with_items": {s.task: len(s.selected) for s in streams}, "items": n_items, **counts}
+    stats = {
+        "wall_seconds": wall,
+        "executor": executor,
+        "workers": workers,
+        "stage_seconds": times,
+        "problems_with_items": {s.task: len(s.selected) for s in streams},
+        "items": n_items,
+        **counts,
+    }
     atomic_write(out / BUILD_STATS, stats)
     return manifest

@@ -25,8 +25,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "seed": 0,
     "n_candidates": 50,
     "k": 6,
-    "quotas": {"navigation": {"proximity": 90, "style": 36},
-               "manipulation": {"proximity": 258, "style": 174}},
+    "quotas": {"navigation": {"proximity": 90, "style": 36}, "manipulation": {"proximity": 258, "style": 174}},
     "max_items_per_problem": 6,
     "problems": None,
     "max_problems": 400,
@@ -62,8 +61,8 @@ class DatasetConfig:
     k: int = 6
     quotas: dict = field(default_factory=lambda: copy.deepcopy(DEFAULT_CONFIG["quotas"]))
     max_items_per_problem: int = 6
-    problems: list | None = None          # built-in problem names used as bases (None: all)
-    max_problems: int = 400               # per task: give up (error) if quotas unmet by then
+    problems: list | None = None  # built-in problem names used as bases (None: all)
+    max_problems: int = 400  # per task: give up (error) if quotas unmet by then
     jitter: dict = field(default_factory=lambda: dict(DEFAULT_CONFIG["jitter"]))
     layouts: list = field(default_factory=lambda: list(DEFAULT_CONFIG["layouts"]))
     width: int = 640
@@ -80,7 +79,9 @@ class DatasetConfig:
         _int(self.n_candidates, "n_candidates", 2)
         _int(self.k, "k", 2)
         if self.k > self.n_candidates:
-            raise DatasetConfigError(f"config field 'k' ({self.k}) must not exceed 'n_candidates' ({self.n_candidates})")
+            raise DatasetConfigError(
+                f"config field 'k' ({self.k}) must not exceed 'n_candidates' ({self.n_candidates})"
+            )
         if not isinstance(self.quotas, dict):
             raise DatasetConfigError("config field 'quotas' must be an object {task: {type: count}}")
         for task, q in self.quotas.items():
@@ -98,12 +99,21 @@ class DatasetConfig:
         _int(self.max_problems, "max_problems", 1)
         if self.problems is not None:
             from .. import scenes
-            if not isinstance(self.problems, list) or not all(isinstance(p, str) for p in self.problems) or not self.problems:
-                raise DatasetConfigError("config field 'problems' must be null or a non-empty list of built-in problem names")
+
+            if (
+                not isinstance(self.problems, list)
+                or not all(isinstance(p, str) for p in self.problems)
+                or not self.problems
+            ):
+                raise DatasetConfigError(
+                    "config field 'problems' must be null or a non-empty list of built-in problem names"
+                )
             known = set(scenes.problem_names())
             for p in self.problems:
                 if p not in known:
-                    raise DatasetConfigError(f"config field 'problems': no built-in problem '{p}'; choose from {sorted(known)}")
+                    raise DatasetConfigError(
+                        f"config field 'problems': no built-in problem '{p}'; choose from {sorted(known)}"
+                    )
         if not isinstance(self.jitter, dict):
             raise DatasetConfigError("config field 'jitter' must be an object {position, angle}")
         for key, v in self.jitter.items():
@@ -119,15 +129,17 @@ class DatasetConfig:
             _int(getattr(self, key), key, 16)
         _int(self.gallery_frames, "gallery_frames", 2)
         if self.annotations is not None and not isinstance(self.annotations, str):
-            raise DatasetConfigError(f"config field 'annotations' must be null or a file path, got {self.annotations!r}")
+            raise DatasetConfigError(
+                f"config field 'annotations' must be null or a file path, got {self.annotations!r}"
+            )
 
     # -- construction
     @classmethod
-    def default(cls) -> "DatasetConfig":
+    def default(cls) -> DatasetConfig:
         return cls.from_dict(DEFAULT_CONFIG)
 
     @classmethod
-    def from_dict(cls, d: Any, base_dir: str | None = None) -> "DatasetConfig":
+    def from_dict(cls, d: Any, base_dir: str | None = None) -> DatasetConfig:
         if not isinstance(d, dict):
             raise DatasetConfigError(f"a dataset config must be a JSON object, got {type(d).__name__}")
         names = {f.name for f in dataclasses.fields(cls)} - {"base_dir"}
@@ -140,7 +152,7 @@ class DatasetConfig:
         return cls(**d, base_dir=base_dir)
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "DatasetConfig":
+    def from_file(cls, path: str | Path) -> DatasetConfig:
         from .._util import read_json_file
 
         p = Path(path)
@@ -178,4 +190,3 @@ def as_config(config: Any) -> DatasetConfig:
     if isinstance(config, dict):
         return DatasetConfig.from_dict(config)
     return DatasetConfig.from_file(config)
-

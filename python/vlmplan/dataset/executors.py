@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from ..errors import SettingsError
 from .tasks import init_worker, plan_task, render_task
@@ -35,9 +36,14 @@ class Executor:
         if kind == "process":
             import concurrent.futures as cf
             import multiprocessing as mp
+
             self._cf = cf
-            self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                                initializer=init_worker, initargs=(os.getpid(),))
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=init_worker,
+                initargs=(os.getpid(),),
+            )
         elif kind == "ray":
             try:
                 import ray
@@ -62,11 +68,11 @@ class Executor:
 
     def wait(self, handles: list) -> tuple[list, list]:
         if self.kind == "process":
-            done, pending = self._cf.wait(handles, return_when=self._cf.FIRST_COMPLETED)
-            return [h for h in handles if h in done], [h for h in handles if h in pending]
+            finished, waiting = self._cf.wait(handles, return_when=self._cf.FIRST_COMPLETED)
+            return [h for h in handles if h in finished], [h for h in handles if h in waiting]
         if self.kind == "ray":
             done, pending = self._ray.wait(handles, num_returns=1)
-            return done, pending
+            return list(done), list(pending)
         return list(handles), []
 
     def result(self, h: Any) -> Any:
@@ -87,6 +93,7 @@ class Progress:
         if enabled:
             try:
                 from tqdm import tqdm
+
                 self._bar = tqdm(total=total, unit="item", desc="dataset", file=sys.stderr)
             except ImportError:
                 pass

@@ -15,8 +15,9 @@ import hashlib
 import json
 import os
 from collections import defaultdict
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from ..errors import AnnotationError, DatasetError
 from ..records import Item
@@ -48,16 +49,27 @@ def merge_human(items: list[Item], annotations: Iterable[Any], key: str) -> list
         latest[instruction_key(a.instruction)] = a
     for a in latest.values():
         if a.colour not in colours:
-            raise AnnotationError(f"annotation for {a.problem_id}: colour '{a.colour}' is not shown; "
-                                  f"colours are {list(colours)}")
+            raise AnnotationError(
+                f"annotation for {a.problem_id}: colour '{a.colour}' is not shown; colours are {list(colours)}"
+            )
         pos = colours.index(a.colour)
         hit = by_text.get(instruction_key(a.instruction))
         if hit is not None:
             items[hit] = items[hit].replace(truth_colour=a.colour, truth_position=pos, source="human")
             continue
-        items.append(items[0].replace(id=human_item_id(key, a.instruction), preference_type="human", preference=None,
-                                      instruction=a.instruction, truth_colour=a.colour, truth_position=pos,
-                                      scores=(), margin=None, source="human"))
+        items.append(
+            items[0].replace(
+                id=human_item_id(key, a.instruction),
+                preference_type="human",
+                preference=None,
+                instruction=a.instruction,
+                truth_colour=a.colour,
+                truth_position=pos,
+                scores=(),
+                margin=None,
+                source="human",
+            )
+        )
     return items
 
 
@@ -104,7 +116,9 @@ def read_manifest(path: str | Path) -> list[Item]:
     try:
         lines = p.read_text().splitlines()
     except FileNotFoundError:
-        raise DatasetError(f"no manifest at {p}; build the dataset with `vlmplan dataset build --out {p.parent}`") from None
+        raise DatasetError(
+            f"no manifest at {p}; build the dataset with `vlmplan dataset build --out {p.parent}`"
+        ) from None
     except OSError as e:
         raise DatasetError(f"cannot read manifest {p}: {e.strerror}") from None
     items = []

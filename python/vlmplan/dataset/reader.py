@@ -5,9 +5,10 @@ and workspace trails), images, config and human annotations. ``vlmplan eval``, `
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterator
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from ..errors import DatasetError, SettingsError
 from ..planning import Candidate
@@ -30,8 +31,9 @@ class DatasetImages:
     def paths(self, layout: str) -> list[Path]:
         files = self.set.get(layout)
         if not files:
-            raise SettingsError(f"this dataset has no '{layout}' images; build it with '{layout}' in the config's "
-                                "'layouts'")
+            raise SettingsError(
+                f"this dataset has no '{layout}' images; build it with '{layout}' in the config's 'layouts'"
+            )
         return [self.root / f for f in ((files,) if isinstance(files, str) else files)]
 
     def png(self, layout: str) -> list[bytes]:
@@ -56,11 +58,15 @@ class Dataset:
         if root.name == MANIFEST and root.is_file():
             root = root.parent
         if not root.is_dir():
-            raise DatasetError(f"cannot read manifest {root / MANIFEST}: the dataset directory {root} does not exist; "
-                               f"build one with `vlmplan dataset build --out {root}`")
+            raise DatasetError(
+                f"cannot read manifest {root / MANIFEST}: the dataset directory {root} does not exist; "
+                f"build one with `vlmplan dataset build --out {root}`"
+            )
         if not (root / MANIFEST).is_file():
-            raise DatasetError(f"cannot read manifest {root / MANIFEST}: {root} has no {MANIFEST}; build the dataset "
-                               f"with `vlmplan dataset build --out {root}`")
+            raise DatasetError(
+                f"cannot read manifest {root / MANIFEST}: {root} has no {MANIFEST}; build the dataset "
+                f"with `vlmplan dataset build --out {root}`"
+            )
         self.root = root
         self._items: list[Item] | None = None
         self._by_id: dict[str, Item] = {}
@@ -92,14 +98,17 @@ class Dataset:
     def __iter__(self) -> Iterator[Item]:
         return iter(self.items)
 
+    def _index(self) -> dict[str, Item]:
+        self.items  # noqa: B018 - reads the manifest once
+        return self._by_id
+
     def __contains__(self, item_id: object) -> bool:
-        self.items
-        return item_id in self._by_id
+        return item_id in self._index()
 
     def __getitem__(self, item_id: str) -> Item:
-        self.items
+        by_id = self._index()
         try:
-            return self._by_id[item_id]
+            return by_id[item_id]
         except KeyError:
             raise DatasetError(f"no item '{item_id}' in {self.root}") from None
 
@@ -152,8 +161,18 @@ class Dataset:
         for c in item.candidates:
             if c.run not in by_run:
                 raise DatasetError(f"item {item.id} shows run {c.run}, which plan record {rec.key} does not hold")
-            out.append(Candidate.from_path(problem, by_run[c.run], index=c.run, planner=c.planner, cost_name=c.cost,
-                                           seed=c.seed, length=c.length, planner_cost=c.planner_cost))
+            out.append(
+                Candidate.from_path(
+                    problem,
+                    by_run[c.run],
+                    index=c.run,
+                    planner=c.planner,
+                    cost_name=c.cost,
+                    seed=c.seed,
+                    length=c.length,
+                    planner_cost=c.planner_cost,
+                )
+            )
         return out
 
     def images(self, item: Item) -> DatasetImages:

@@ -22,6 +22,7 @@ from ..records import PlanRecord
 from .config import DatasetConfig
 from .variants import bases, stream_seed
 
+
 class Stream:
     """One task's problem stream: selection state in stream order."""
 
@@ -33,7 +34,7 @@ class Stream:
         self.next_submit = 0
         self.next_select = 0
         self.plans: dict[int, PlanRecord] = {}
-        self.selected: list[str] = []   # keys with items, in order
+        self.selected: list[str] = []  # keys with items, in order
         self.active = sum(self.remaining.values()) > 0 and bool(bases(cfg, task))
         if sum(self.remaining.values()) > 0 and not bases(cfg, task):
             raise DatasetConfigError(f"config asks for {task} items but field 'problems' has no {task} problem")

@@ -65,6 +65,7 @@ def init_worker(parent: int | None = None) -> None:
         return
     try:
         import threadpoolctl
+
         threadpoolctl.threadpool_limits(1)
     except Exception:  # pragma: no cover - threadpoolctl comes with scikit-learn
         pass
@@ -120,8 +121,12 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
         cands = sample(problem, n=cfg.n_candidates, seed=seed, threads=1)
         t1 = time.perf_counter()
         times["plan"] = t1 - t0
-        where = dict(scene=problem.scene.name, start=tuple(problem.start), goal=tuple(problem.goal),
-                     problem=problem_to_dict(problem))
+        where: dict[str, Any] = dict(
+            scene=problem.scene.name,
+            start=tuple(problem.start),
+            goal=tuple(problem.goal),
+            problem=problem_to_dict(problem),
+        )
         if len(cands) < cfg.k:
             rec = PlanRecord(key, task, j, pid, base, f"only {len(cands)} candidates", **where)
         else:
@@ -131,12 +136,24 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
             truths = annotate(problem, shown.candidates, seed=seed)
             times["annotate"] = time.perf_counter() - t2
             rec = PlanRecord(
-                key, task, j, pid, base, "ok", **where, seed=seed,
-                shown=tuple(ShownCandidate(c.index, c.planner, c.cost_name, c.seed, c.length, c.planner_cost, n)
-                            for c, n in zip(shown.candidates, shown.sizes)),
+                key,
+                task,
+                j,
+                pid,
+                base,
+                "ok",
+                **where,
+                seed=seed,
+                shown=tuple(
+                    ShownCandidate(c.index, c.planner, c.cost_name, c.seed, c.length, c.planner_cost, n)
+                    for c, n in zip(shown.candidates, shown.sizes)
+                ),
                 paths=tuple(c.path for c in shown.candidates),
-                truths=tuple(GroundTruth(g.type, g.preference.describe(), g.instruction, g.truth, g.scores, g.margin)
-                             for g in truths))
+                truths=tuple(
+                    GroundTruth(g.type, g.preference.describe(), g.instruction, g.truth, g.scores, g.margin)
+                    for g in truths
+                ),
+            )
     t3 = time.perf_counter()
     atomic_write(plan_path(Path(out_dir), key), rec.to_record())
     times["write"] += time.perf_counter() - t3
@@ -177,13 +194,31 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
     for n, ti in enumerate(chosen):
         g = rec.truths[ti]
         pos = pos_of[g.truth]
-        items.append(Item(
-            id=f"{rec.key}_{n}", problem_id=rec.problem_id, problem_key=rec.key, scene=str(rec.scene),
-            task=rec.task, start=rec.start, goal=rec.goal, preference_type=g.type, preference=g.preference,
-            instruction=g.instruction, truth_colour=colours[pos], truth_position=pos, colours=colours,
-            images=images, candidates=shown, scores=tuple(g.scores[i] for i in order), margin=g.margin,
-            source="auto"))
-    atomic_write(items_path(out, rec.key), {"key": rec.key, "order": order, "chosen": chosen,
-                                            "items": [i.to_record() for i in items]})
+        items.append(
+            Item(
+                id=f"{rec.key}_{n}",
+                problem_id=rec.problem_id,
+                problem_key=rec.key,
+                scene=str(rec.scene),
+                task=rec.task,
+                start=rec.start,
+                goal=rec.goal,
+                preference_type=g.type,
+                preference=g.preference,
+                instruction=g.instruction,
+                truth_colour=colours[pos],
+                truth_position=pos,
+                colours=colours,
+                images=images,
+                candidates=shown,
+                scores=tuple(g.scores[i] for i in order),
+                margin=g.margin,
+                source="auto",
+            )
+        )
+    atomic_write(
+        items_path(out, rec.key),
+        {"key": rec.key, "order": order, "chosen": chosen, "items": [i.to_record() for i in items]},
+    )
     times["write"] += time.perf_counter() - t2
     return {"kind": "render", "task": rec.task, "index": rec.index, "n_items": len(items), "times": times}

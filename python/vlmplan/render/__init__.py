@@ -69,16 +69,56 @@ Modules: :mod:`~vlmplan.render.renderer` (the :class:`Renderer`), :mod:`~vlmplan
 from __future__ import annotations
 
 from .camera import PIXEL_OFFSET, Camera, fit_view, follow_camera, top_camera
-from .layouts import (DEFAULT_GALLERY_WIDTH, DEFAULT_SIZE, KINDS, LAYOUTS, ImageSettings, Layout, RenderedImages,
-                      image_size, layout,
-                      png_bytes, render_layouts, save_images)
+from .layouts import (
+    DEFAULT_GALLERY_WIDTH,
+    DEFAULT_SIZE,
+    KINDS,
+    LAYOUTS,
+    ImageSettings,
+    Layout,
+    RenderedImages,
+    image_size,
+    layout,
+    png_bytes,
+    render_layouts,
+    save_images,
+)
 from .palette import MIN_SCENE_DELTA_E, PALETTE, delta_e, palette_for, resolve_colors, scene_colors, srgb_to_lab
 from .renderer import Frame, Renderer, camera_presets, clear_cache, render, renderer_for, trail_colors
 from .robots import TRAIL_HEIGHT, Trail
 
 __all__ = [
-    "Renderer", "render", "camera_presets", "trail_colors", "save_images", "png_bytes", "renderer_for", "clear_cache",
-    "render_layouts", "RenderedImages", "ImageSettings", "Layout", "layout", "LAYOUTS", "KINDS", "DEFAULT_SIZE", "DEFAULT_GALLERY_WIDTH",
-    "image_size", "Camera", "Frame", "Trail", "PALETTE", "palette_for", "resolve_colors", "scene_colors", "delta_e",
-    "srgb_to_lab", "MIN_SCENE_DELTA_E", "TRAIL_HEIGHT", "PIXEL_OFFSET", "fit_view", "top_camera", "follow_camera",
+    "Renderer",
+    "render",
+    "camera_presets",
+    "trail_colors",
+    "save_images",
+    "png_bytes",
+    "renderer_for",
+    "clear_cache",
+    "render_layouts",
+    "RenderedImages",
+    "ImageSettings",
+    "Layout",
+    "layout",
+    "LAYOUTS",
+    "KINDS",
+    "DEFAULT_SIZE",
+    "DEFAULT_GALLERY_WIDTH",
+    "image_size",
+    "Camera",
+    "Frame",
+    "Trail",
+    "PALETTE",
+    "palette_for",
+    "resolve_colors",
+    "scene_colors",
+    "delta_e",
+    "srgb_to_lab",
+    "MIN_SCENE_DELTA_E",
+    "TRAIL_HEIGHT",
+    "PIXEL_OFFSET",
+    "fit_view",
+    "top_camera",
+    "follow_camera",
 ]

@@ -24,13 +24,14 @@ close to a floor plan, +x to the right and +y up (navigation) or the arm's forwa
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-import pybullet
 
+from .._pybullet import pybullet
 from ..errors import RenderError
 
 #: Pixel-index offset of TinyRenderer's raster from :meth:`Camera.project` (see module docstring).
@@ -58,7 +59,6 @@ ARM_EYE_ABOVE_BASE = 1.0
 ARM_FOV = 45.0
 
 
-
 def _smallest_fitting(fov_at, fov: float, lo: float, hi: float, *, grow: float, steps: int) -> float:
     """The smallest distance (to bisection precision) at which the field of view the points need,
     ``fov_at(d)`` (decreasing in d), fits within ``fov``: grow ``hi`` until it fits, then bisect."""
@@ -72,11 +72,12 @@ def _smallest_fitting(fov_at, fov: float, lo: float, hi: float, *, grow: float, 
             hi = mid
     return hi
 
+
 def _vec3(v: Sequence[float]) -> tuple[float, float, float]:
     a = tuple(float(x) for x in v)
     if len(a) != 3 or not all(math.isfinite(x) for x in a):
         raise RenderError(f"expected 3 finite numbers, got {v!r}")
-    return a  # type: ignore[return-value]
+    return (a[0], a[1], a[2])
 
 
 @dataclass(frozen=True)
@@ -124,8 +125,9 @@ class Camera:
     @cached_property
     def projection(self) -> tuple[float, ...]:
         """``pybullet.computeProjectionMatrixFOV(fov, W/H, near, far)`` (column-major 16-tuple)."""
-        return tuple(pybullet.computeProjectionMatrixFOV(float(self.fov), self.aspect, float(self.near),
-                                                         float(self.far)))
+        return tuple(
+            pybullet.computeProjectionMatrixFOV(float(self.fov), self.aspect, float(self.near), float(self.far))
+        )
 
     @cached_property
     def _pv(self) -> np.ndarray:
@@ -138,7 +140,7 @@ class Camera:
         """What determines the rendered image (for caches)."""
         return (self.view, self.projection, self.width, self.height)
 
-    def resized(self, width: int, height: int) -> "Camera":
+    def resized(self, width: int, height: int) -> Camera:
         """The same eye, target and vertical field of view at another image size."""
         return replace(self, width=int(width), height=int(height))
 
@@ -194,8 +196,15 @@ def _basis(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> tuple[np.ndar
     return f, r, u
 
 
-def fit_view(eye: Sequence[float], points: np.ndarray, aspect: float, *, up: Sequence[float] = (0, 0, 1),
-             margin: float = 0.06, target: Sequence[float] | None = None) -> tuple[np.ndarray, float]:
+def fit_view(
+    eye: Sequence[float] | np.ndarray,
+    points: np.ndarray,
+    aspect: float,
+    *,
+    up: Sequence[float] = (0, 0, 1),
+    margin: float = 0.06,
+    target: Sequence[float] | np.ndarray | None = None,
+) -> tuple[np.ndarray, float]:
     """Aim a camera at ``eye`` so that ``points`` fill the image (``margin`` of the half-extent left
     free on each side). Returns ``(target, vertical fov in degrees)``; the fov is ``inf`` when some
     point lies behind or beside the eye."""
@@ -240,9 +249,17 @@ def _clip_planes(eye: np.ndarray, target: np.ndarray, pts: np.ndarray, scene_ext
     return near, far
 
 
-def top_camera(points: np.ndarray, width: int, height: int, *, up: Sequence[float] = (0, 1, 0),
-               fov: float = TOP_FOV, margin: float = 0.06, ground_z: float = 0.0,
-               scene_top: float | None = None) -> Camera:
+def top_camera(
+    points: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    up: Sequence[float] = (0, 1, 0),
+    fov: float = TOP_FOV,
+    margin: float = 0.06,
+    ground_z: float = 0.0,
+    scene_top: float | None = None,
+) -> Camera:
     """A straight-down camera over the xy bounding box of ``points`` that keeps them all in view;
     the near plane stays above ``scene_top`` (the highest point of the scene)."""
     pts = hull_points(np.asarray(points, dtype=float).reshape(-1, 3))
@@ -259,7 +276,7 @@ def top_camera(points: np.ndarray, width: int, height: int, *, up: Sequence[floa
     eye = (cx, cy, hi_h)
     near = max(0.05, hi_h - max(top, scene_top if scene_top is not None else top) - 0.5)
     far = hi_h - min(float(lo[2]), ground_z) + 2.0
-    return Camera(eye, (cx, cy, ground_z), tuple(float(v) for v in up), fov, near, far, width, height, name="top")  # type: ignore[arg-type]
+    return Camera(eye, (cx, cy, ground_z), _vec3(up), fov, near, far, width, height, name="top")
 
 
 def _visible_fraction(client: int | None, eye: np.ndarray, pts: np.ndarray, ignore: set[int]) -> float:
@@ -268,7 +285,7 @@ def _visible_fraction(client: int | None, eye: np.ndarray, pts: np.ndarray, igno
     ok = 0
     n = len(pts)
     for s in range(0, n, 8000):
-        chunk = pts[s:s + 8000]
+        chunk = pts[s : s + 8000]
         res = pybullet.rayTestBatch([eye.tolist()] * len(chunk), chunk.tolist(), physicsClientId=client)
         for (body, _link, frac, *_rest), p in zip(res, chunk):
             if body < 0 or body in ignore:
@@ -319,14 +336,20 @@ class ViewScore:
 
     @property
     def ok(self) -> bool:
-        return (self.visible >= NAV_MIN_VISIBLE and self.coverage >= NAV_MIN_COVERAGE
-                and self.uniformity >= NAV_MIN_UNIFORMITY)
+        return (
+            self.visible >= NAV_MIN_VISIBLE
+            and self.coverage >= NAV_MIN_COVERAGE
+            and self.uniformity >= NAV_MIN_UNIFORMITY
+        )
 
     @property
     def value(self) -> float:
-        return (min(self.visible / NAV_MIN_VISIBLE, 1.0) + min(self.coverage / NAV_MIN_COVERAGE, 1.0)
-                + min(self.uniformity / NAV_MIN_UNIFORMITY, 1.0)
-                + 0.1 * (self.visible + self.coverage + self.uniformity))
+        return (
+            min(self.visible / NAV_MIN_VISIBLE, 1.0)
+            + min(self.coverage / NAV_MIN_COVERAGE, 1.0)
+            + min(self.uniformity / NAV_MIN_UNIFORMITY, 1.0)
+            + 0.1 * (self.visible + self.coverage + self.uniformity)
+        )
 
 
 def hull_points(points: np.ndarray) -> np.ndarray:
@@ -344,8 +367,9 @@ def hull_points(points: np.ndarray) -> np.ndarray:
         return pts
 
 
-def _orbit_eye(centre: np.ndarray, azimuth: float, height: float, fit_points: np.ndarray, aspect: float,
-               fov: float) -> np.ndarray:
+def _orbit_eye(
+    centre: np.ndarray, azimuth: float, height: float, fit_points: np.ndarray, aspect: float, fov: float
+) -> np.ndarray:
     """The eye at ``height`` in direction ``azimuth`` from ``centre``, as close as it can be with
     every point within a field of view of ``fov``."""
     d = np.array([math.cos(azimuth), math.sin(azimuth)])
@@ -367,9 +391,18 @@ def _orbit_eye(centre: np.ndarray, azimuth: float, height: float, fit_points: np
     return eye_at(dist)
 
 
-def nav_views(bounds: tuple[tuple[float, float], tuple[float, float]], region: np.ndarray, fit_points: np.ndarray,
-              vis_points: np.ndarray, width: int, height: int, *, client: int | None = None,
-              ignore_bodies: Sequence[int] = (), heights: Sequence[float] = NAV_EYE_HEIGHTS) -> list[tuple[float, ViewScore, Camera]]:
+def nav_views(
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    region: np.ndarray,
+    fit_points: np.ndarray,
+    vis_points: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    client: int | None = None,
+    ignore_bodies: Sequence[int] = (),
+    heights: Sequence[float] = NAV_EYE_HEIGHTS,
+) -> list[tuple[float, ViewScore, Camera]]:
     """Every candidate view of :func:`nav_perspective` with its score, in the order tried."""
     (x0, y0), (x1, y1) = bounds
     aspect = width / height
@@ -379,23 +412,36 @@ def nav_views(bounds: tuple[tuple[float, float], tuple[float, float]], region: n
     out = []
     for h in heights:
         eyes = [_orbit_eye(centre, math.radians(a), h, fit_points, aspect, NAV_FOV) for a in range(-90, 270, 45)]
-        eyes += [np.array([cx, cy, h]) for cx, cy in ((x0 + 0.3, y0 + 0.3), (x1 - 0.3, y0 + 0.3),
-                                                       (x1 - 0.3, y1 - 0.3), (x0 + 0.3, y1 - 0.3))]
+        eyes += [
+            np.array([cx, cy, h])
+            for cx, cy in ((x0 + 0.3, y0 + 0.3), (x1 - 0.3, y0 + 0.3), (x1 - 0.3, y1 - 0.3), (x0 + 0.3, y1 - 0.3))
+        ]
         for eye in eyes:
             target, fov = fit_view(eye, fit_points, aspect)
             if not (fov <= MAX_FOV):
                 continue
             near, far = _clip_planes(eye, target, fit_points, extent)
-            cam = Camera(tuple(eye), tuple(target), (0, 0, 1), fov, near, far, width, height, name="perspective")  # type: ignore[arg-type]
-            score = ViewScore(_visible_fraction(client, eye, vis_points, ignore), _floor_coverage(cam, region),
-                              _uniformity(cam, region))
+            cam = Camera(tuple(eye), tuple(target), (0, 0, 1), fov, near, far, width, height, name="perspective")
+            score = ViewScore(
+                _visible_fraction(client, eye, vis_points, ignore),
+                _floor_coverage(cam, region),
+                _uniformity(cam, region),
+            )
             out.append((h, score, cam))
     return out
 
 
-def nav_perspective(bounds: tuple[tuple[float, float], tuple[float, float]], region: np.ndarray,
-                    fit_points: np.ndarray, vis_points: np.ndarray, width: int, height: int, *,
-                    client: int | None = None, ignore_bodies: Sequence[int] = ()) -> Camera:
+def nav_perspective(
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    region: np.ndarray,
+    fit_points: np.ndarray,
+    vis_points: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    client: int | None = None,
+    ignore_bodies: Sequence[int] = (),
+) -> Camera:
     """The navigation "perspective" preset (see the module docstring).
 
     ``region``: the floor quadrilateral of interest (4 × 3, z = 0), ``fit_points``: what must be in
@@ -410,8 +456,17 @@ def nav_perspective(bounds: tuple[tuple[float, float], tuple[float, float]], reg
     fit_points = hull_points(fit_points)
     views: list[tuple[float, ViewScore, Camera]] = []
     for h in NAV_EYE_HEIGHTS:
-        level = nav_views(bounds, region, fit_points, vis_points, width, height, client=client,
-                          ignore_bodies=ignore_bodies, heights=(h,))
+        level = nav_views(
+            bounds,
+            region,
+            fit_points,
+            vis_points,
+            width,
+            height,
+            client=client,
+            ignore_bodies=ignore_bodies,
+            heights=(h,),
+        )
         ok = [(s.value, i) for i, (_, s, _) in enumerate(level) if s.ok]
         if ok:
             best = max(ok, key=lambda t: (t[0], -t[1]))[1]
@@ -423,11 +478,22 @@ def nav_perspective(bounds: tuple[tuple[float, float], tuple[float, float]], reg
     return views[best][2]
 
 
-def arm_perspective(base: Sequence[float], base_yaw: float, fit_points: np.ndarray, vis_points: np.ndarray,
-                    width: int, height: int, *, client: int | None = None, ignore_bodies: Sequence[int] = (),
-                    eye_height: float | None = None, fov: float = ARM_FOV) -> Camera:
+def arm_perspective(
+    base: Sequence[float],
+    base_yaw: float,
+    fit_points: np.ndarray,
+    vis_points: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    client: int | None = None,
+    ignore_bodies: Sequence[int] = (),
+    eye_height: float | None = None,
+    fov: float = ARM_FOV,
+) -> Camera:
     """The arm "perspective" preset: from the front-side of the table, at ``eye_height`` (default
-    base z + :data:`ARM_EYE_ABOVE_BASE`, 1.75 m for a 0.75 m table), 35° to either side of the arm's forward direction (the side that sees more of
+    base z + :data:`ARM_EYE_ABOVE_BASE`, 1.75 m for a 0.75 m table), 35° to either side of the arm's
+    forward direction (the side that sees more of
     the trails wins; ties take the right-hand side, -y of the base), far enough back that the
     field of view is ``fov``."""
     bx, by, bz = (float(v) for v in base)
@@ -440,7 +506,7 @@ def arm_perspective(base: Sequence[float], base_yaw: float, fit_points: np.ndarr
         az = base_yaw + side * math.radians(35.0)
         d = np.array([math.cos(az), math.sin(az)])
 
-        def fov_at(dist: float) -> float:
+        def fov_at(dist: float, d: np.ndarray = d) -> float:
             eye = np.array([centre[0] + d[0] * dist, centre[1] + d[1] * dist, z])
             return fit_view(eye, pts, aspect)[1]
 
@@ -448,7 +514,7 @@ def arm_perspective(base: Sequence[float], base_yaw: float, fit_points: np.ndarr
         eye = np.array([centre[0] + d[0] * hi_d, centre[1] + d[1] * hi_d, z])
         target, f = fit_view(eye, pts, aspect)
         near, far = _clip_planes(eye, target, pts, float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))))
-        cam = Camera(tuple(eye), tuple(target), (0, 0, 1), f, near, far, width, height, name="perspective")  # type: ignore[arg-type]
+        cam = Camera(tuple(eye), tuple(target), (0, 0, 1), f, near, far, width, height, name="perspective")
         cands.append((_visible_fraction(client, eye, vis_points, set(ignore_bodies)), cam))
     return cands[0][1] if cands[0][0] >= cands[1][0] else cands[1][1]
 
@@ -458,9 +524,20 @@ def arm_perspective(base: Sequence[float], base_yaw: float, fit_points: np.ndarr
 FOLLOW_BACK, FOLLOW_HEIGHT, FOLLOW_AHEAD, FOLLOW_FOV = 3.0, 4.0, 1.5, 60.0
 
 
-def follow_camera(x: float, y: float, yaw: float, width: int, height: int, *, client: int | None = None,
-                  ignore_bodies: Sequence[int] = (), back: float = FOLLOW_BACK, up: float = FOLLOW_HEIGHT,
-                  ahead: float = FOLLOW_AHEAD, fov: float = FOLLOW_FOV) -> Camera:
+def follow_camera(
+    x: float,
+    y: float,
+    yaw: float,
+    width: int,
+    height: int,
+    *,
+    client: int | None = None,
+    ignore_bodies: Sequence[int] = (),
+    back: float = FOLLOW_BACK,
+    up: float = FOLLOW_HEIGHT,
+    ahead: float = FOLLOW_AHEAD,
+    fov: float = FOLLOW_FOV,
+) -> Camera:
     """A third-person camera behind and above a mobile base at ``(x, y)`` heading ``yaw``, looking
     a little ahead of it. If a wall stands between the robot and that eye (ray test in
     ``client``), the eye moves in along the ray to just in front of the wall."""
@@ -475,4 +552,4 @@ def follow_camera(x: float, y: float, yaw: float, width: int, height: int, *, cl
             eye = origin + (eye - origin) * frac
     near = 0.05
     far = 40.0
-    return Camera(tuple(eye), tuple(target), (0, 0, 1), fov, near, far, width, height, name="follow")  # type: ignore[arg-type]
+    return Camera(tuple(eye), tuple(target), (0, 0, 1), fov, near, far, width, height, name="follow")

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import io
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from PIL import Image
 
@@ -38,12 +39,15 @@ class Layout:
 
 
 #: Every layout, by name.
-LAYOUTS: dict[str, Layout] = {lay.name: lay for lay in (
-    Layout("single", "single", "perspective", "every trail in one image, from the perspective camera"),
-    Layout("single_top", "single", "top", "every trail in one image, seen from straight above"),
-    Layout("multi", "multi", "perspective", "one image per trail, from the perspective camera"),
-    Layout("gallery", "gallery", None, "one row of robot frames along each trail"),
-)}
+LAYOUTS: dict[str, Layout] = {
+    lay.name: lay
+    for lay in (
+        Layout("single", "single", "perspective", "every trail in one image, from the perspective camera"),
+        Layout("single_top", "single", "top", "every trail in one image, seen from straight above"),
+        Layout("multi", "multi", "perspective", "one image per trail, from the perspective camera"),
+        Layout("gallery", "gallery", None, "one row of robot frames along each trail"),
+    )
+}
 
 
 def layout(name: str) -> Layout:
@@ -78,8 +82,13 @@ class ImageSettings:
         return {"width": self.width, "height": self.height}
 
 
-def render_layouts(renderer: Any, candidates: Sequence[Any], names: Iterable[str],
-                   settings: ImageSettings | None = None, colors: Sequence[Any] | None = None) -> dict[str, list[Image.Image]]:
+def render_layouts(
+    renderer: Any,
+    candidates: Sequence[Any],
+    names: Iterable[str],
+    settings: ImageSettings | None = None,
+    colors: Sequence[Any] | None = None,
+) -> dict[str, list[Image.Image]]:
     """The images of each layout in ``names`` (a list of images per layout; ``multi`` has one per
     candidate), drawn by a :class:`~vlmplan.render.Renderer` at ``settings``' sizes."""
     settings = settings or ImageSettings()
@@ -140,8 +149,13 @@ class RenderedImages:
     :class:`vlmplan.scoring.ImageSource` a scorer reads). Every layout is rendered at most once,
     in the candidates' colours, at ``settings``' sizes."""
 
-    def __init__(self, renderer: Any, candidates: Sequence[Any], colors: Sequence[Any] | None = None,
-                 settings: ImageSettings | None = None) -> None:
+    def __init__(
+        self,
+        renderer: Any,
+        candidates: Sequence[Any],
+        colors: Sequence[Any] | None = None,
+        settings: ImageSettings | None = None,
+    ) -> None:
         self.renderer = renderer
         self.candidates = list(candidates)
         self.colors = colors

@@ -9,9 +9,9 @@ Pillow), so the same inputs give the same pixels.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -41,7 +41,7 @@ class Style:
     unit: float
 
     @classmethod
-    def for_size(cls, width: int, height: int) -> "Style":
+    def for_size(cls, width: int, height: int) -> Style:
         return cls(max(0.45, min(width, height) / 480.0))
 
     @property
@@ -93,8 +93,15 @@ def draw_dots(draw: ImageDraw.ImageDraw, xy: np.ndarray, hidden: np.ndarray, col
             draw.ellipse(box, fill=color, outline=OUTLINE, width=ow)
 
 
-def _text(draw: ImageDraw.ImageDraw, xy: tuple[float, float], text: str, size: int, fill: RGB = OUTLINE,
-          stroke: RGB = WHITE, anchor: str = "lm") -> None:
+def _text(
+    draw: ImageDraw.ImageDraw,
+    xy: tuple[float, float],
+    text: str,
+    size: int,
+    fill: RGB = OUTLINE,
+    stroke: RGB = WHITE,
+    anchor: str = "lm",
+) -> None:
     draw.text(xy, text, font=font(size), fill=fill, anchor=anchor, stroke_width=max(1, size // 7), stroke_fill=stroke)
 
 
@@ -107,8 +114,14 @@ def _label_beside(draw: ImageDraw.ImageDraw, x: float, y: float, r: float, text:
         _text(draw, (x - r - 4, y), text, size, anchor="rm")
 
 
-def draw_start(draw: ImageDraw.ImageDraw, xy: Sequence[float], style: Style, width: int, label: bool = True,
-               radius: float | None = None) -> None:
+def draw_start(
+    draw: ImageDraw.ImageDraw,
+    xy: Sequence[float],
+    style: Style,
+    width: int,
+    label: bool = True,
+    radius: float | None = None,
+) -> None:
     """The start: a white ring with black edges (hollow, so the robot standing there shows through)
     and a black centre point, labelled "start". ``radius`` defaults to the style's marker radius."""
     x, y = float(xy[0]), float(xy[1])
@@ -151,7 +164,9 @@ def draw_ring(draw: ImageDraw.ImageDraw, xy: Sequence[float], r: float, color: R
     draw.ellipse([x - r, y - r, x + r, y + r], outline=color, width=w)
 
 
-def legend_size(draw: ImageDraw.ImageDraw, names: Sequence[str], style: Style, max_width: int) -> tuple[int, int, list[list[int]]]:
+def legend_size(
+    draw: ImageDraw.ImageDraw, names: Sequence[str], style: Style, max_width: int
+) -> tuple[int, int, list[list[int]]]:
     """Size of the legend box and its rows (indices into ``names``), wrapping at ``max_width``."""
     f = font(style.font_size)
     pad = int(round(5 * style.unit)) + 2
@@ -171,8 +186,9 @@ def legend_size(draw: ImageDraw.ImageDraw, names: Sequence[str], style: Style, m
     return box_w, box_h, rows
 
 
-def draw_legend(draw: ImageDraw.ImageDraw, entries: Sequence[tuple[str, RGB]], style: Style, corner: tuple[int, int],
-                max_width: int) -> tuple[int, int, int, int]:
+def draw_legend(
+    draw: ImageDraw.ImageDraw, entries: Sequence[tuple[str, RGB]], style: Style, corner: tuple[int, int], max_width: int
+) -> tuple[int, int, int, int]:
     """A white box listing each colour as a dot and its name; ``corner`` is its top-left pixel.
     Returns the box."""
     names = [n for n, _ in entries]
@@ -188,10 +204,12 @@ def draw_legend(draw: ImageDraw.ImageDraw, entries: Sequence[tuple[str, RGB]], s
         cx = x0 + pad
         for i in row:
             name, color = entries[i]
-            draw.ellipse([cx, cy - r, cx + 2 * r, cy + r], fill=color, outline=OUTLINE, width=max(1, int(round(r / 3.5))))
+            draw.ellipse(
+                [cx, cy - r, cx + 2 * r, cy + r], fill=color, outline=OUTLINE, width=max(1, int(round(r / 3.5)))
+            )
             tx = cx + 2 * r + 4
             draw.text((tx, cy), name, font=f, fill=OUTLINE, anchor="lm")
-            cx = tx + int(math.ceil(draw.textlength(name, font=f))) + pad
+            cx = int(tx + math.ceil(draw.textlength(name, font=f)) + pad)
     return (x0, y0, x0 + bw - 1, y0 + bh - 1)
 
 
@@ -200,12 +218,21 @@ def best_corner(size: tuple[int, int], box: tuple[int, int], avoid: np.ndarray, 
     preference) where a ``box`` covers the fewest of the ``avoid`` points."""
     W, H = size
     bw, bh = box
-    corners = [(margin, margin), (W - bw - margin, margin), (margin, H - bh - margin), (W - bw - margin, H - bh - margin)]
+    corners = [
+        (margin, margin),
+        (W - bw - margin, margin),
+        (margin, H - bh - margin),
+        (W - bw - margin, H - bh - margin),
+    ]
     best, best_n = corners[0], None
     for c in corners:
         if len(avoid):
-            inside = ((avoid[:, 0] >= c[0] - 6) & (avoid[:, 0] <= c[0] + bw + 6)
-                      & (avoid[:, 1] >= c[1] - 6) & (avoid[:, 1] <= c[1] + bh + 6))
+            inside = (
+                (avoid[:, 0] >= c[0] - 6)
+                & (avoid[:, 0] <= c[0] + bw + 6)
+                & (avoid[:, 1] >= c[1] - 6)
+                & (avoid[:, 1] <= c[1] + bh + 6)
+            )
             n = int(inside.sum())
         else:
             n = 0
@@ -224,7 +251,18 @@ def draw_row_label(img: Image.Image, box: tuple[int, int, int, int], name: str, 
         style_size -= 1
         f = font(style_size)
     r = max(4.0, style_size * 0.45)
-    draw.ellipse([cx - r, cy - style_size * 0.9 - r, cx + r, cy - style_size * 0.9 + r], fill=color, outline=OUTLINE,
-                 width=max(1, int(round(r / 4))))
-    draw.text((cx, cy + style_size * 0.35), name, font=f, fill=color, anchor="mm",
-              stroke_width=max(1, style_size // 8), stroke_fill=OUTLINE)
+    draw.ellipse(
+        [cx - r, cy - style_size * 0.9 - r, cx + r, cy - style_size * 0.9 + r],
+        fill=color,
+        outline=OUTLINE,
+        width=max(1, int(round(r / 4))),
+    )
+    draw.text(
+        (cx, cy + style_size * 0.35),
+        name,
+        font=f,
+        fill=color,
+        anchor="mm",
+        stroke_width=max(1, style_size // 8),
+        stroke_fill=OUTLINE,
+    )

@@ -6,7 +6,7 @@ difference; two colours a person names alike are typically within ~20).
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -43,9 +43,9 @@ def srgb_to_lab(rgb: np.ndarray | Sequence[float]) -> np.ndarray:
     """CIELAB (D65) of sRGB colours given as 0–255 values, shape (..., 3)."""
     c = np.asarray(rgb, dtype=float) / 255.0
     lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    m = np.array([[0.4124564, 0.3575761, 0.1804375],
-                  [0.2126729, 0.7151522, 0.0721750],
-                  [0.0193339, 0.1191920, 0.9503041]])
+    m = np.array(
+        [[0.4124564, 0.3575761, 0.1804375], [0.2126729, 0.7151522, 0.0721750], [0.0193339, 0.1191920, 0.9503041]]
+    )
     xyz = lin @ m.T / np.array([0.95047, 1.0, 1.08883])
     eps, kappa = 216 / 24389, 24389 / 27
     f = np.where(xyz > eps, np.cbrt(xyz), (kappa * xyz + 16) / 116)
@@ -68,8 +68,9 @@ def scene_colors(scene: Scene) -> list[RGB]:
     return out
 
 
-def palette_for(scene: Scene | None, k: int, *, extra_colors: Iterable[Sequence[int]] = (),
-                min_delta_e: float = MIN_SCENE_DELTA_E) -> list[tuple[str, RGB]]:
+def palette_for(
+    scene: Scene | None, k: int, *, extra_colors: Iterable[Sequence[int]] = (), min_delta_e: float = MIN_SCENE_DELTA_E
+) -> list[tuple[str, RGB]]:
     """``k`` palette entries for trails drawn over ``scene``.
 
     Palette colours within ``min_delta_e`` of a scene object's colour (or of ``extra_colors``, e.g.
@@ -80,7 +81,7 @@ def palette_for(scene: Scene | None, k: int, *, extra_colors: Iterable[Sequence[
     if k < 0:
         raise RenderError(f"k must be >= 0, got {k}")
     avoid = list(scene_colors(scene)) if scene is not None else []
-    avoid += [tuple(int(v) for v in c) for c in extra_colors]
+    avoid += [(int(c[0]), int(c[1]), int(c[2])) for c in extra_colors]
     rgb = np.array([c for _, c in PALETTE], dtype=float)
     if avoid:
         dist = delta_e(rgb[:, None, :], np.array(avoid, dtype=float)[None, :, :]).min(axis=1)
@@ -92,8 +93,12 @@ def palette_for(scene: Scene | None, k: int, *, extra_colors: Iterable[Sequence[
     return [PALETTE[order[j % len(order)]] for j in range(k)]
 
 
-def resolve_colors(colors: Sequence[str | Sequence[int]] | None, scene: Scene | None, k: int,
-                   extra_colors: Iterable[Sequence[int]] = ()) -> list[tuple[str, RGB]]:
+def resolve_colors(
+    colors: Sequence[str | Sequence[int]] | None,
+    scene: Scene | None,
+    k: int,
+    extra_colors: Iterable[Sequence[int]] = (),
+) -> list[tuple[str, RGB]]:
     """``colors`` given by the caller (palette names, or ``(name, (r, g, b))`` pairs, or bare RGB
     triples named ``"colour i"``) or, when ``None``, :func:`palette_for`."""
     if colors is None:
@@ -106,13 +111,13 @@ def resolve_colors(colors: Sequence[str | Sequence[int]] | None, scene: Scene | 
                 raise RenderError(f"unknown colour name '{c}'; palette names: {[n for n, _ in PALETTE]}")
             out.append((c, names[c]))
         elif len(c) == 2 and isinstance(c[0], str):
-            name, rgb = c  # type: ignore[misc]
-            out.append((str(name), tuple(int(v) for v in rgb)))  # type: ignore[arg-type]
+            name, rgb = c
+            out.append((str(name), (int(rgb[0]), int(rgb[1]), int(rgb[2]))))
         else:
-            vals = tuple(int(v) for v in c)  # type: ignore[union-attr]
+            vals = tuple(int(v) for v in c)
             if len(vals) != 3 or not all(0 <= v <= 255 for v in vals):
                 raise RenderError(f"colour {c!r} must be a palette name, (name, (r, g, b)) or (r, g, b) in 0..255")
-            out.append((f"colour {i + 1}", vals))  # type: ignore[arg-type]
+            out.append((f"colour {i + 1}", (vals[0], vals[1], vals[2])))
     if len(out) < k:
         raise RenderError(f"{k} trails need {k} colours, got {len(out)}")
     return out[:k]

@@ -11,13 +11,14 @@ from __future__ import annotations
 import hashlib
 import weakref
 from collections import OrderedDict
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
-import pybullet
 from PIL import Image, ImageDraw
 
+from .._pybullet import pybullet
 from ..errors import RenderError
 from . import overlay as _ov
 from . import screen as _sc
@@ -29,8 +30,13 @@ from .robots import RobotView, Trail, view_for
 SKY = (205, 214, 226)
 GALLERY_BG = (244, 244, 244)
 #: TinyRenderer lighting (a fixed light from above-left-front; no shadows).
-LIGHT = {"lightDirection": [-2.0, -3.0, 6.0], "lightAmbientCoeff": 0.6, "lightDiffuseCoeff": 0.5,
-         "lightSpecularCoeff": 0.05, "shadow": 0}
+LIGHT = {
+    "lightDirection": [-2.0, -3.0, 6.0],
+    "lightAmbientCoeff": 0.6,
+    "lightDiffuseCoeff": 0.5,
+    "lightSpecularCoeff": 0.05,
+    "shadow": 0,
+}
 
 
 @dataclass
@@ -71,8 +77,9 @@ class Renderer:
         tops = [pybullet.getAABB(b, -1, physicsClientId=cid)[1][2] for b in self.world.body_to_object]
         self._scene_top = float(max(tops)) if tops else 0.0
         for half, centre, rgba in self.view.floors():
-            vis = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba),
-                                             physicsClientId=cid)
+            vis = pybullet.createVisualShape(
+                pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=cid
+            )
             self.view.floor_bodies.append(pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid))
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
         self._cams: OrderedDict[tuple, dict[str, Camera]] = OrderedDict()
@@ -89,7 +96,7 @@ class Renderer:
         self.world.close()
         self._bg.clear()
 
-    def __enter__(self) -> "Renderer":
+    def __enter__(self) -> Renderer:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -118,8 +125,9 @@ class Renderer:
         return [c if isinstance(c, Trail) else self.trail(c) for c in candidates]
 
     # ------------------------------------------------------------------ cameras
-    def cameras(self, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1],
-                candidates: Iterable[Any] | None = None) -> dict[str, Camera]:
+    def cameras(
+        self, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1], candidates: Iterable[Any] | None = None
+    ) -> dict[str, Camera]:
         """The camera presets (``"perspective"``, ``"top"``) for this image size, fitted so the
         start, the goal, the robot and the trails of ``candidates`` (if given) are in view. Cached."""
         trails = self._trails(candidates or [])
@@ -157,9 +165,15 @@ class Renderer:
         if cid < 0:
             raise RenderError("this Renderer is closed")
         w, h = camera.width, camera.height
-        _, _, rgba, depth, seg = pybullet.getCameraImage(w, h, list(camera.view), list(camera.projection),
-                                                         renderer=pybullet.ER_TINY_RENDERER, physicsClientId=cid,
-                                                         **LIGHT)
+        _, _, rgba, depth, seg = pybullet.getCameraImage(
+            w,
+            h,
+            list(camera.view),
+            list(camera.projection),
+            renderer=pybullet.ER_TINY_RENDERER,
+            physicsClientId=cid,
+            **LIGHT,
+        )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
         seg = np.asarray(seg).reshape(h, w)
         depth = camera.linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w)).astype(np.float32)
@@ -195,10 +209,20 @@ class Renderer:
             self.pose_robot(None)
 
     # ------------------------------------------------------------------ overlay
-    def _overlay(self, frame: Frame, trails: Sequence[Trail], entries: Sequence[tuple[str, tuple[int, int, int]]], *,
-                 legend: bool, labels: bool = True, ring: tuple[np.ndarray, tuple[int, int, int]] | None = None,
-                 tag: str | None = None, show_start: bool = True, show_goal: bool = True,
-                 spare_robot: bool = False) -> Image.Image:
+    def _overlay(
+        self,
+        frame: Frame,
+        trails: Sequence[Trail],
+        entries: Sequence[tuple[str, tuple[int, int, int]]],
+        *,
+        legend: bool,
+        labels: bool = True,
+        ring: tuple[np.ndarray, tuple[int, int, int]] | None = None,
+        tag: str | None = None,
+        show_start: bool = True,
+        show_goal: bool = True,
+        spare_robot: bool = False,
+    ) -> Image.Image:
         cam = frame.camera
         style = _ov.Style.for_size(cam.width, cam.height)
         img = Image.fromarray(frame.rgb)
@@ -235,13 +259,29 @@ class Renderer:
             _ov.draw_legend(draw, entries, style, corner, cam.width - 8)
         if tag:
             size = max(8, style.font_size)
-            draw.text((3, 2), tag, font=_ov.font(size), fill=_ov.OUTLINE, anchor="la",
-                      stroke_width=max(1, size // 7), stroke_fill=_ov.WHITE)
+            draw.text(
+                (3, 2),
+                tag,
+                font=_ov.font(size),
+                fill=_ov.OUTLINE,
+                anchor="la",
+                stroke_width=max(1, size // 7),
+                stroke_fill=_ov.WHITE,
+            )
         return img
 
-    def render(self, candidates: Iterable[Any], layout: str = "single", camera: str | Camera | None = None,
-               width: int | None = None, height: int | None = None, max_pixels: int | None = None,
-               colors: Sequence[Any] | None = None, frames: int = 4, legend: bool = True) -> list[Image.Image]:
+    def render(
+        self,
+        candidates: Iterable[Any],
+        layout: str = "single",
+        camera: str | Camera | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        max_pixels: int | None = None,
+        colors: Sequence[Any] | None = None,
+        frames: int = 4,
+        legend: bool = True,
+    ) -> list[Image.Image]:
         """Images of ``candidates`` in a layout of :data:`~vlmplan.render.layouts.LAYOUTS` (see
         :func:`vlmplan.render.render`)."""
         spec = LAYOUTS.get(layout)
@@ -269,8 +309,9 @@ class Renderer:
             return [self._overlay(bg, trails, entries, legend=legend)]
         return [self._overlay(bg, [t], [e], legend=legend) for t, e in zip(trails, entries)]
 
-    def gallery_geometry(self, rows: int, frames: int, width: int | None, height: int | None,
-                         max_pixels: int | None) -> dict[str, int]:
+    def gallery_geometry(
+        self, rows: int, frames: int, width: int | None, height: int | None, max_pixels: int | None
+    ) -> dict[str, int]:
         """Sizes of a gallery: total ``width``/``height``, label column, gap, frame size."""
         if frames < 2:
             raise RenderError(f"a gallery row needs at least 2 frames, got {frames}")
@@ -290,12 +331,22 @@ class Renderer:
         label, gap, fw = parts(W)
         fh = (H - gap * (rows + 1)) // rows
         if fw < 16 or fh < 12:
-            raise RenderError(f"a {W}x{H} gallery of {rows} rows x {frames} frames leaves frames of {fw}x{fh} px; "
-                              "make it larger or use fewer frames")
+            raise RenderError(
+                f"a {W}x{H} gallery of {rows} rows x {frames} frames leaves frames of {fw}x{fh} px; "
+                "make it larger or use fewer frames"
+            )
         return {"width": W, "height": H, "label": label, "gap": gap, "frame_width": fw, "frame_height": fh}
 
-    def _gallery(self, trails: list[Trail], entries: list, camera: str | Camera, width: int | None,
-                 height: int | None, max_pixels: int | None, frames: int) -> Image.Image:
+    def _gallery(
+        self,
+        trails: list[Trail],
+        entries: list,
+        camera: str | Camera,
+        width: int | None,
+        height: int | None,
+        max_pixels: int | None,
+        frames: int,
+    ) -> Image.Image:
         if not trails:
             raise RenderError("a gallery needs at least one candidate")
         g = self.gallery_geometry(len(trails), int(frames), width, height, max_pixels)
@@ -320,16 +371,24 @@ class Renderer:
                     frame = renders[key] = self.frame(fcam, pose)
                 # a ring marks the robot's point when the view is wide (in a follow view the robot is
                 # big and in the middle); the start/goal marker under the robot is left out
-                img = self._overlay(frame, [trail], [entry], legend=False, labels=False,
-                                    ring=None if follow else (point, entry[1]), tag=str(j + 1),
-                                    show_start=j != 0 or not follow, show_goal=j != int(frames) - 1 or not follow,
-                                    spare_robot=True)
+                img = self._overlay(
+                    frame,
+                    [trail],
+                    [entry],
+                    legend=False,
+                    labels=False,
+                    ring=None if follow else (point, entry[1]),
+                    tag=str(j + 1),
+                    show_start=j != 0 or not follow,
+                    show_goal=j != int(frames) - 1 or not follow,
+                    spare_robot=True,
+                )
                 canvas.paste(img, (label + gap + j * (fw + gap), y))
         return canvas
 
 
 # ------------------------------------------------------------------------------------ module API
-_SHARED: "OrderedDict[int, tuple[weakref.ref, Renderer]]" = OrderedDict()
+_SHARED: OrderedDict[int, tuple[weakref.ref, Renderer]] = OrderedDict()
 _SHARED_MAX = 4
 
 
@@ -367,10 +426,18 @@ def _renderer(problem_or_renderer: Any) -> Renderer:
     return problem_or_renderer if isinstance(problem_or_renderer, Renderer) else renderer_for(problem_or_renderer)
 
 
-def render(problem_or_renderer: Any, candidates: Iterable[Any], layout: str = "single",
-           camera: str | Camera | None = None, width: int | None = None, height: int | None = None,
-           max_pixels: int | None = None, colors: Sequence[Any] | None = None, frames: int = 4,
-           legend: bool = True) -> list[Image.Image]:
+def render(
+    problem_or_renderer: Any,
+    candidates: Iterable[Any],
+    layout: str = "single",
+    camera: str | Camera | None = None,
+    width: int | None = None,
+    height: int | None = None,
+    max_pixels: int | None = None,
+    colors: Sequence[Any] | None = None,
+    frames: int = 4,
+    legend: bool = True,
+) -> list[Image.Image]:
     """Render candidate trails over the problem's scene.
 
     ``problem_or_renderer``: a :class:`~vlmplan.NavigationProblem` / :class:`~vlmplan.ArmProblem`
@@ -388,18 +455,32 @@ def render(problem_or_renderer: Any, candidates: Iterable[Any], layout: str = "s
     per candidate (default :func:`palette_for` the scene). ``legend``: the colour-name box on
     single/multi images.
     """
-    return _renderer(problem_or_renderer).render(candidates, layout=layout, camera=camera, width=width, height=height,
-                                                 max_pixels=max_pixels, colors=colors, frames=frames, legend=legend)
+    return _renderer(problem_or_renderer).render(
+        candidates,
+        layout=layout,
+        camera=camera,
+        width=width,
+        height=height,
+        max_pixels=max_pixels,
+        colors=colors,
+        frames=frames,
+        legend=legend,
+    )
 
 
-def camera_presets(problem_or_renderer: Any, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1],
-                   candidates: Iterable[Any] | None = None) -> dict[str, Camera]:
+def camera_presets(
+    problem_or_renderer: Any,
+    width: int = DEFAULT_SIZE[0],
+    height: int = DEFAULT_SIZE[1],
+    candidates: Iterable[Any] | None = None,
+) -> dict[str, Camera]:
     """The ``{"perspective": Camera, "top": Camera}`` presets of a problem at this size, fitted to
     the trails of ``candidates`` when given (what :func:`render` uses for those candidates)."""
     return _renderer(problem_or_renderer).cameras(width, height, candidates)
 
 
-def trail_colors(problem_or_renderer: Any, k: int, colors: Sequence[Any] | None = None) -> list[tuple[str, tuple[int, int, int]]]:
+def trail_colors(
+    problem_or_renderer: Any, k: int, colors: Sequence[Any] | None = None
+) -> list[tuple[str, tuple[int, int, int]]]:
     """The ``(name, rgb)`` :func:`render` gives each of ``k`` candidates."""
     return _renderer(problem_or_renderer).trail_colors(k, colors)
-

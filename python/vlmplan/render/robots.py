@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-import pybullet
-import pybullet_data
 
+from .._pybullet import pybullet, pybullet_data
 from .._util import quiet_output
 from ..errors import RenderError
 from ..problems import densify
@@ -43,9 +43,13 @@ HUSKY_URDF = os.path.join(pybullet_data.getDataPath(), "husky", "husky.urdf")
 #: Length (m, bumper to bumper) of the unscaled Husky chassis, measured from its link AABBs.
 HUSKY_LENGTH = 1.01
 #: Husky repaint by link name: a dark chassis, light top plate, black wheels.
-HUSKY_COLORS = {"base_link": (0.28, 0.29, 0.31, 1.0), "top_plate_link": (0.78, 0.79, 0.80, 1.0),
-                "user_rail_link": (0.55, 0.56, 0.58, 1.0), "front_bumper_link": (0.55, 0.56, 0.58, 1.0),
-                "rear_bumper_link": (0.55, 0.56, 0.58, 1.0)}
+HUSKY_COLORS = {
+    "base_link": (0.28, 0.29, 0.31, 1.0),
+    "top_plate_link": (0.78, 0.79, 0.80, 1.0),
+    "user_rail_link": (0.55, 0.56, 0.58, 1.0),
+    "front_bumper_link": (0.55, 0.56, 0.58, 1.0),
+    "rear_bumper_link": (0.55, 0.56, 0.58, 1.0),
+}
 HUSKY_WHEEL = (0.08, 0.08, 0.09, 1.0)
 
 
@@ -149,8 +153,9 @@ class NavigationView(RobotView):
         cid = self.world.client
         scale = 2.0 * float(self.problem.robot_radius) / HUSKY_LENGTH
         with quiet_output():  # the Husky URDF has links without inertia: Bullet prints a warning each
-            body = pybullet.loadURDF(HUSKY_URDF, [0.0, 0.0, 0.0], useFixedBase=True, globalScaling=scale,
-                                     physicsClientId=cid)
+            body = pybullet.loadURDF(
+                HUSKY_URDF, [0.0, 0.0, 0.0], useFixedBase=True, globalScaling=scale, physicsClientId=cid
+            )
         if body < 0:  # pragma: no cover - pybullet_data ships it
             raise RenderError(f"PyBullet could not load {HUSKY_URDF}")
         names = {-1: pybullet.getBodyInfo(body, physicsClientId=cid)[0].decode()}
@@ -182,9 +187,12 @@ class NavigationView(RobotView):
         else:
             x, y = float(config[0]), float(config[1])
             yaw = float(config[2]) if len(config) > 2 else self._start_yaw()
-        pybullet.resetBasePositionAndOrientation(self.robot_body, [x, y, 0.0],
-                                                 pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
-                                                 physicsClientId=self.world.client)
+        pybullet.resetBasePositionAndOrientation(
+            self.robot_body,
+            [x, y, 0.0],
+            pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
+            physicsClientId=self.world.client,
+        )
         self.pose = (x, y, yaw)
 
     def trail(self, path: np.ndarray) -> Trail:
@@ -209,8 +217,15 @@ class NavigationView(RobotView):
         return (float(config[0]), float(config[1]), yaw), np.array([config[0], config[1], TRAIL_HEIGHT])
 
     def follow(self, pose: tuple[float, ...], width: int, height: int) -> Camera:
-        return follow_camera(pose[0], pose[1], pose[2], width, height, client=self.world.client,
-                             ignore_bodies=[self.robot_body, *self.floor_bodies])
+        return follow_camera(
+            pose[0],
+            pose[1],
+            pose[2],
+            width,
+            height,
+            client=self.world.client,
+            ignore_bodies=[self.robot_body, *self.floor_bodies],
+        )
 
     def interest(self, trails: Sequence[Trail]) -> dict[str, Any]:
         start, goal = self.endpoints()
@@ -235,13 +250,25 @@ class NavigationView(RobotView):
         return {"fit": fit, "vis": np.vstack(vis), "region": region, "top": fit, "up": (0.0, 1.0, 0.0)}
 
     def perspective(self, it: dict[str, Any], width: int, height: int) -> Camera:
-        return nav_perspective(self.problem.scene.bounds, it["region"], it["fit"], it["vis"], width, height,
-                               client=self.world.client, ignore_bodies=[self.robot_body, *self.floor_bodies])
+        return nav_perspective(
+            self.problem.scene.bounds,
+            it["region"],
+            it["fit"],
+            it["vis"],
+            width,
+            height,
+            client=self.world.client,
+            ignore_bodies=[self.robot_body, *self.floor_bodies],
+        )
 
     def footprint_px(self, cam: Camera, centre: np.ndarray) -> float | None:
         r = float(self.problem.robot_radius)
-        ring = np.array([[centre[0] + r * math.cos(a), centre[1] + r * math.sin(a), 0.0]
-                         for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
+        ring = np.array(
+            [
+                [centre[0] + r * math.cos(a), centre[1] + r * math.sin(a), 0.0]
+                for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)
+            ]
+        )
         uv = cam.pixels(ring)
         c = cam.pixels(np.array([[centre[0], centre[1], 0.0]]))[0]
         if not np.all(np.isfinite(uv)):
@@ -254,8 +281,9 @@ class ArmView(RobotView):
 
     def make_world(self) -> PyBulletScene:
         p = self.problem
-        return PyBulletScene(p.scene, arm_base=p.base, arm_base_yaw=float(p.base_yaw),
-                             finger_opening=float(p.finger_opening))
+        return PyBulletScene(
+            p.scene, arm_base=p.base, arm_base_yaw=float(p.base_yaw), finger_opening=float(p.finger_opening)
+        )
 
     def load_robot(self) -> int:
         return int(self.world.arm)  # type: ignore[arg-type]
@@ -285,8 +313,10 @@ class ArmView(RobotView):
         cid = self.world.client
         arm = self.robot_body
         self.pose_robot(None)
-        boxes = [pybullet.getAABB(arm, i, physicsClientId=cid)
-                 for i in range(-1, pybullet.getNumJoints(arm, physicsClientId=cid))]
+        boxes = [
+            pybullet.getAABB(arm, i, physicsClientId=cid)
+            for i in range(-1, pybullet.getNumJoints(arm, physicsClientId=cid))
+        ]
         lo = np.min([b[0] for b in boxes], axis=0)
         hi = np.max([b[1] for b in boxes], axis=0)
         arm_box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -296,7 +326,7 @@ class ArmView(RobotView):
         wlo, whi = allp.min(axis=0) - m, allp.max(axis=0) + m
         tops = []
         for obj in self.problem.scene.objects:
-            body = self.world.object_to_body[obj.id]  # type: ignore[index]
+            body = self.world.object_to_body[str(obj.id)]
             (olo, ohi) = pybullet.getAABB(body, -1, physicsClientId=cid)
             lx, hx = max(olo[0], wlo[0]), min(ohi[0], whi[0])
             ly, hy = max(olo[1], wlo[1]), min(ohi[1], whi[1])
@@ -309,8 +339,16 @@ class ArmView(RobotView):
 
     def perspective(self, it: dict[str, Any], width: int, height: int) -> Camera:
         self.pose_robot(None)
-        return arm_perspective(self.problem.base, float(self.problem.base_yaw), it["fit"], it["vis"], width, height,
-                               client=self.world.client, ignore_bodies=self.floor_bodies)
+        return arm_perspective(
+            self.problem.base,
+            float(self.problem.base_yaw),
+            it["fit"],
+            it["vis"],
+            width,
+            height,
+            client=self.world.client,
+            ignore_bodies=self.floor_bodies,
+        )
 
 
 VIEWS: dict[str, type[RobotView]] = {"navigation": NavigationView, "manipulation": ArmView}
@@ -320,6 +358,7 @@ def view_for(problem: Any) -> RobotView:
     """The :class:`RobotView` of a problem's task."""
     cls = VIEWS.get(getattr(problem, "task", None))  # type: ignore[arg-type]
     if cls is None:
-        raise RenderError(f"cannot render a problem of task {getattr(problem, 'task', None)!r}; "
-                          f"known tasks: {sorted(VIEWS)}")
+        raise RenderError(
+            f"cannot render a problem of task {getattr(problem, 'task', None)!r}; known tasks: {sorted(VIEWS)}"
+        )
     return cls(problem)

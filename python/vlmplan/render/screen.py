@@ -8,8 +8,8 @@ deterministic, so the same inputs give the same dots.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -25,7 +25,7 @@ class ScreenTrail:
     w: np.ndarray  # (n,) distance along the viewing axis
 
     @classmethod
-    def of(cls, camera: Camera, points: np.ndarray) -> "ScreenTrail":
+    def of(cls, camera: Camera, points: np.ndarray) -> ScreenTrail:
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         w = camera.depth(pts)
         pix = camera.pixels(pts)
@@ -104,7 +104,7 @@ def place_dots(trails: Sequence[ScreenTrail], spacing: float, radius: float) -> 
             clash = False
             for ox in (-1, 0, 1):
                 for oy in (-1, 0, 1):
-                    for (px, py, owner) in grid.get((gx + ox, gy + oy), ()):
+                    for px, py, owner in grid.get((gx + ox, gy + oy), ()):
                         if owner != i and (px - x) ** 2 + (py - y) ** 2 < min_d * min_d:
                             clash = True
                             break

@@ -7,5 +7,15 @@ from __future__ import annotations
 from .check import URDF_HULL_MARGIN, PyBulletWorld, path_collisions_arm, path_collisions_disc
 from .scene import PANDA_FINGER_JOINTS, PANDA_FINGER_MAX, PANDA_NEUTRAL, PANDA_TOOL_LINK, PANDA_URDF, PyBulletScene
 
-__all__ = ["PyBulletScene", "PyBulletWorld", "path_collisions_arm", "path_collisions_disc", "URDF_HULL_MARGIN",
-           "PANDA_NEUTRAL", "PANDA_URDF", "PANDA_TOOL_LINK", "PANDA_FINGER_JOINTS", "PANDA_FINGER_MAX"]
+__all__ = [
+    "PyBulletScene",
+    "PyBulletWorld",
+    "path_collisions_arm",
+    "path_collisions_disc",
+    "URDF_HULL_MARGIN",
+    "PANDA_NEUTRAL",
+    "PANDA_URDF",
+    "PANDA_TOOL_LINK",
+    "PANDA_FINGER_JOINTS",
+    "PANDA_FINGER_MAX",
+]

@@ -40,13 +40,14 @@ neither for the arm nor for the disc.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..errors import InvalidProblemError, RobotModelError, SceneError, SettingsError
 from ..scene import Box, Cylinder, Scene, SceneObject, Sphere
-from .scene import PANDA_TOOL_LINK, PyBulletScene, _pose_matrix, finite_vec, pybullet
+from .scene import PyBulletScene, finite_vec, pybullet
 
 #: Collision margin (m) PyBullet gives convex hulls loaded from URDF (``gUrdfDefaultCollisionMargin``);
 #: it cannot be changed after loading, so it is added back to every reported distance.
@@ -69,9 +70,14 @@ def _object_z_range(obj: SceneObject) -> tuple[float, float]:
 
 def _aabb_overlap(a: tuple, b: tuple, pad: float) -> bool:
     (alo, ahi), (blo, bhi) = a, b
-    return (alo[0] - pad <= bhi[0] and blo[0] - pad <= ahi[0]
-            and alo[1] - pad <= bhi[1] and blo[1] - pad <= ahi[1]
-            and alo[2] - pad <= bhi[2] and blo[2] - pad <= ahi[2])
+    return (
+        alo[0] - pad <= bhi[0]
+        and blo[0] - pad <= ahi[0]
+        and alo[1] - pad <= bhi[1]
+        and blo[1] - pad <= ahi[1]
+        and alo[2] - pad <= bhi[2]
+        and blo[2] - pad <= ahi[2]
+    )
 
 
 class PyBulletWorld(PyBulletScene):
@@ -81,12 +87,20 @@ class PyBulletWorld(PyBulletScene):
     up front).
     """
 
-    def __init__(self, scene: Scene, *, arm_base: Sequence[float] | None = None, arm_base_yaw: float = 0.0,
-                 finger_opening: float = 0.0, nav_robot_radius: float | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        arm_base: Sequence[float] | None = None,
+        arm_base_yaw: float = 0.0,
+        finger_opening: float = 0.0,
+        nav_robot_radius: float | None = None,
+    ) -> None:
         super().__init__(scene, arm_base=arm_base, arm_base_yaw=arm_base_yaw, finger_opening=finger_opening)
         cid = self.client
-        self._obstacle_bodies = [(self.object_to_body[o.id], o.id) for o in scene.objects  # type: ignore[index]
-                                 if o.obstacle]  # obstacle=True only, scene order
+        self._obstacle_bodies = [
+            (self.object_to_body[str(o.id)], str(o.id)) for o in scene.objects if o.obstacle
+        ]  # obstacle=True only, scene order
         self._body_aabb = {b: pybullet.getAABB(b, -1, physicsClientId=cid) for b in self.body_to_object}
         zs = [_object_z_range(o) for o in scene.objects] or [(0.0, 0.0)]
         self._probe_z = (min(-1.0, min(z[0] for z in zs) - 1.0), max(10.0, max(z[1] for z in zs) + 1.0))
@@ -117,7 +131,7 @@ class PyBulletWorld(PyBulletScene):
         pairs = []
         links = self._collision_links
         for a_i, a in enumerate(links):
-            for b in links[a_i + 1:]:
+            for b in links[a_i + 1 :]:
                 if parent[a] == b or parent[b] == a:
                     continue
                 if parent[a] is not None and parent[a] == parent[b]:
@@ -125,8 +139,14 @@ class PyBulletWorld(PyBulletScene):
                 pairs.append((self._link_names[a], self._link_names[b]))
         return pairs
 
-    def arm_collisions(self, q: Sequence[float], *, self_pairs: Iterable[tuple[str, str]] | None = None,
-                       support_ids: Iterable[str] = (), tolerance: float = 0.0) -> list[str]:
+    def arm_collisions(
+        self,
+        q: Sequence[float],
+        *,
+        self_pairs: Iterable[tuple[str, str]] | None = None,
+        support_ids: Iterable[str] = (),
+        tolerance: float = 0.0,
+    ) -> list[str]:
         """Everything the arm touches at ``q``.
 
         Returns the ids of the obstacle objects any arm link touches (scene order), then
@@ -153,7 +173,9 @@ class PyBulletWorld(PyBulletScene):
                     a, b = pair
                     pairs.append((a, b, self._link_index[a], self._link_index[b]))
                 except (KeyError, ValueError, TypeError):
-                    raise RobotModelError(f"self pair {pair!r} must name two links of {sorted(self._link_index.values())}") from None
+                    raise RobotModelError(
+                        f"self pair {pair!r} must name two links of {sorted(self._link_index.values())}"
+                    ) from None
         self.set_arm(q)
 
         # reported distance + margin = true distance; contact when true distance < -tol
@@ -179,13 +201,16 @@ class PyBulletWorld(PyBulletScene):
             for a, b, ia, ib in pairs:
                 if not _aabb_overlap(link_aabb[ia], link_aabb[ib], query):
                     continue
-                pts = pybullet.getClosestPoints(arm, arm, distance=query, linkIndexA=ia, linkIndexB=ib,
-                                                physicsClientId=cid)
+                pts = pybullet.getClosestPoints(
+                    arm, arm, distance=query, linkIndexA=ia, linkIndexB=ib, physicsClientId=cid
+                )
                 if any(pt[8] + 2 * URDF_HULL_MARGIN < limit for pt in pts):
                     hits.append(f"self:{a}|{b}")
         return hits
 
-    def arm_distances(self, q: Sequence[float], *, support_ids: Iterable[str] = (), max_distance: float = 1.0) -> dict[str, float]:
+    def arm_distances(
+        self, q: Sequence[float], *, support_ids: Iterable[str] = (), max_distance: float = 1.0
+    ) -> dict[str, float]:
         """True signed distance (margin-compensated) from the arm to each obstacle object within
         ``max_distance``; objects farther away are left out. Negative = penetration depth."""
         arm = self._need_arm()
@@ -220,10 +245,16 @@ class PyBulletWorld(PyBulletScene):
         if body is None:
             cid = self._client
             z0, z1 = self._probe_z
-            col = pybullet.createCollisionShape(pybullet.GEOM_CYLINDER, radius=radius, height=z1 - z0,
-                                                physicsClientId=cid)
-            body = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=-1,
-                                            basePosition=[0.0, 0.0, (z0 + z1) / 2], physicsClientId=cid)
+            col = pybullet.createCollisionShape(
+                pybullet.GEOM_CYLINDER, radius=radius, height=z1 - z0, physicsClientId=cid
+            )
+            body = pybullet.createMultiBody(
+                baseMass=0.0,
+                baseCollisionShapeIndex=col,
+                baseVisualShapeIndex=-1,
+                basePosition=[0.0, 0.0, (z0 + z1) / 2],
+                physicsClientId=cid,
+            )
             pybullet.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
             self._probes[radius] = body
         return body
@@ -295,7 +326,9 @@ def _samples(path: np.ndarray, resolution: float):
     yield float(m - 1), path[m - 1]
 
 
-def path_collisions_arm(world: PyBulletWorld, path: Any, resolution: float, **kwargs: Any) -> list[tuple[float, list[str]]]:
+def path_collisions_arm(
+    world: PyBulletWorld, path: Any, resolution: float, **kwargs: Any
+) -> list[tuple[float, list[str]]]:
     """Re-check an arm path (``(m, dof)`` array) every ``resolution`` radians (Euclidean in joint
     space) along each segment. Returns ``[(param, names), ...]`` for the colliding samples only,
     ``param = i + t`` meaning fraction ``t`` of segment ``i``. ``kwargs`` go to
@@ -309,8 +342,9 @@ def path_collisions_arm(world: PyBulletWorld, path: Any, resolution: float, **kw
     return out
 
 
-def path_collisions_disc(world: PyBulletWorld, path: Any, resolution: float, radius: float | None = None,
-                         *, tolerance: float = 0.0) -> list[tuple[float, list[str]]]:
+def path_collisions_disc(
+    world: PyBulletWorld, path: Any, resolution: float, radius: float | None = None, *, tolerance: float = 0.0
+) -> list[tuple[float, list[str]]]:
     """Re-check a navigation path (``(m, 2)`` array of xy) every ``resolution`` metres. Returns
     ``[(param, names), ...]`` for the colliding samples (see :func:`path_collisions_arm`)."""
     arr = _as_path(path, 2, "disc path")
@@ -322,5 +356,4 @@ def path_collisions_disc(world: PyBulletWorld, path: Any, resolution: float, rad
     return out
 
 
-__all__ = ["PyBulletWorld", "path_collisions_arm", "path_collisions_disc", "URDF_HULL_MARGIN", "PANDA_NEUTRAL",
-           "PANDA_URDF"]
+__all__ = ["PyBulletWorld", "path_collisions_arm", "path_collisions_disc", "URDF_HULL_MARGIN"]

@@ -10,16 +10,12 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from .._util import quiet_output
-
-with quiet_output(1, 2):  # pybullet prints its build time (to stderr) on first import
-    import pybullet
-import pybullet_data  # noqa: E402
-
+from .._pybullet import pybullet, pybullet_data
 from ..errors import InvalidProblemError, RobotModelError, SceneError
 from ..scene import Box, Cylinder, Mesh, Scene, SceneObject, Sphere
 
@@ -92,8 +88,14 @@ class PyBulletScene:
     :meth:`close`.
     """
 
-    def __init__(self, scene: Scene, *, arm_base: Sequence[float] | None = None, arm_base_yaw: float = 0.0,
-                 finger_opening: float = 0.0) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        arm_base: Sequence[float] | None = None,
+        arm_base_yaw: float = 0.0,
+        finger_opening: float = 0.0,
+    ) -> None:
         if not isinstance(scene, Scene):
             raise SceneError(f"PyBulletScene needs a vlmplan Scene, got {type(scene).__name__}")
         self.scene = scene
@@ -128,7 +130,7 @@ class PyBulletScene:
             finally:
                 self._client = -1
 
-    def __enter__(self) -> "PyBulletScene":
+    def __enter__(self) -> PyBulletScene:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -155,31 +157,39 @@ class PyBulletScene:
             col = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half, physicsClientId=cid)
             vis = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=cid)
         elif isinstance(obj, Cylinder):
-            col = pybullet.createCollisionShape(pybullet.GEOM_CYLINDER, radius=obj.radius, height=obj.height,
-                                                physicsClientId=cid)
+            col = pybullet.createCollisionShape(
+                pybullet.GEOM_CYLINDER, radius=obj.radius, height=obj.height, physicsClientId=cid
+            )
             # createVisualShape calls the cylinder's height "length"
-            vis = pybullet.createVisualShape(pybullet.GEOM_CYLINDER, radius=obj.radius, length=obj.height,
-                                             rgbaColor=rgba, physicsClientId=cid)
+            vis = pybullet.createVisualShape(
+                pybullet.GEOM_CYLINDER, radius=obj.radius, length=obj.height, rgbaColor=rgba, physicsClientId=cid
+            )
         elif isinstance(obj, Sphere):
             col = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=obj.radius, physicsClientId=cid)
-            vis = pybullet.createVisualShape(pybullet.GEOM_SPHERE, radius=obj.radius, rgbaColor=rgba,
-                                             physicsClientId=cid)
+            vis = pybullet.createVisualShape(
+                pybullet.GEOM_SPHERE, radius=obj.radius, rgbaColor=rgba, physicsClientId=cid
+            )
         elif isinstance(obj, Mesh):
             verts = [list(v) for v in obj.vertices]
             # a non-concave GEOM_MESH built from vertices is a btConvexHullShape of those points
             col = pybullet.createCollisionShape(pybullet.GEOM_MESH, vertices=verts, physicsClientId=cid)
             tris = _hull_triangles(verts)
             if tris:
-                vis = pybullet.createVisualShape(pybullet.GEOM_MESH, vertices=verts, indices=tris, rgbaColor=rgba,
-                                                 physicsClientId=cid)
+                vis = pybullet.createVisualShape(
+                    pybullet.GEOM_MESH, vertices=verts, indices=tris, rgbaColor=rgba, physicsClientId=cid
+                )
         else:  # pragma: no cover - Scene validates kinds
             raise SceneError(f"object '{obj.id}': unsupported kind {type(obj).__name__}")
         if col < 0:
             raise SceneError(f"object '{obj.id}': PyBullet could not create its collision shape")
-        body = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-                                        basePosition=list(obj.center),
-                                        baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, obj.yaw]),
-                                        physicsClientId=cid)
+        body = pybullet.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=col,
+            baseVisualShapeIndex=vis,
+            basePosition=list(obj.center),
+            baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, obj.yaw]),
+            physicsClientId=cid,
+        )
         # exact geometry: no rounded corners, no inflated hulls
         pybullet.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
         return body
@@ -202,9 +212,14 @@ class PyBulletScene:
         self.arm_base = tuple(float(v) for v in base_v)
         self.arm_base_yaw = yaw
         self.finger_opening = finger_opening
-        self.arm = pybullet.loadURDF(PANDA_URDF, basePosition=list(base_v),
-                                     baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
-                                     useFixedBase=True, flags=0, physicsClientId=cid)
+        self.arm = pybullet.loadURDF(
+            PANDA_URDF,
+            basePosition=list(base_v),
+            baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
+            useFixedBase=True,
+            flags=0,
+            physicsClientId=cid,
+        )
         if self.arm < 0:
             raise RobotModelError(f"PyBullet could not load {PANDA_URDF}")
         arm = self.arm
@@ -229,9 +244,10 @@ class PyBulletScene:
         self._lower = np.array(lower)
         self._upper = np.array(upper)
         self._link_index = {n: i for i, n in self._link_names.items()}
-        self._collision_links = [i for i in sorted(self._link_names)
-                                 if pybullet.getCollisionShapeData(arm, i, physicsClientId=cid)]
-        self._q = None
+        self._collision_links = [
+            i for i in sorted(self._link_names) if pybullet.getCollisionShapeData(arm, i, physicsClientId=cid)
+        ]
+        self._q: np.ndarray | None = None
 
     def _need_arm(self) -> int:
         self._cid()
@@ -295,8 +311,9 @@ class PyBulletScene:
         """World position of the tool point (origin of link ``panda_grasptarget``)."""
         arm = self._need_arm()
         self.set_arm(q)
-        st = pybullet.getLinkState(arm, self._link_index[PANDA_TOOL_LINK], computeForwardKinematics=True,
-                                   physicsClientId=self._client)
+        st = pybullet.getLinkState(
+            arm, self._link_index[PANDA_TOOL_LINK], computeForwardKinematics=True, physicsClientId=self._client
+        )
         return np.array(st[4], dtype=float)
 
     # ------------------------------------------------------------------ navigation disc

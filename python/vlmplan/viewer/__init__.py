@@ -48,8 +48,8 @@ Modules: :mod:`.data` (the dataset, runs and annotations, re-read when they chan
 
 from __future__ import annotations
 
+from ..errors import ViewerError
 from .data import PAGE_SIZE, Run, ViewerData, run_summary
 from .server import ViewerServer, make_server
-from ..errors import ViewerError
 
 __all__ = ["ViewerData", "ViewerServer", "make_server", "run_summary", "Run", "ViewerError", "PAGE_SIZE"]

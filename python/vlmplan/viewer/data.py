@@ -9,9 +9,10 @@ import io
 import json
 import os
 import threading
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 from ..dataset import Dataset, instruction_key
 from ..errors import DatasetError, RecordsError, ViewerError, VlmplanError
@@ -43,6 +44,7 @@ def field_of(item: Item, name: str) -> str:
 
 # ------------------------------------------------------------------ data
 
+
 @dataclass
 class Run:
     label: str
@@ -68,7 +70,7 @@ def _looks_like_records(path: Path) -> bool:
 
 
 def _stamp(paths: Iterable[Path]) -> tuple:
-    out = []
+    out: list[tuple[str, int | None, int | None]] = []
     for p in paths:
         try:
             st = p.stat()
@@ -81,15 +83,18 @@ def _stamp(paths: Iterable[Path]) -> tuple:
 class ViewerData:
     """A dataset directory, its eval runs and its annotations file, re-read when they change."""
 
-    def __init__(self, dataset_dir: str | Path, runs: Sequence[str | Path] = (),
-                 annotations: str | Path | None = None) -> None:
+    def __init__(
+        self, dataset_dir: str | Path, runs: Sequence[str | Path] = (), annotations: str | Path | None = None
+    ) -> None:
         try:
             self.dataset = Dataset(Path(dataset_dir).resolve())
         except DatasetError as e:
             raise ViewerError(str(e)) from None
         self.root = self.dataset.root
         self.manifest_path = self.dataset.manifest_path
-        self.annotations_path = Path(annotations).resolve() if annotations is not None else self.dataset.annotations_file
+        self.annotations_path = (
+            Path(annotations).resolve() if annotations is not None else self.dataset.annotations_file
+        )
         if self.annotations_path.suffix.lower() not in (".jsonl", ".csv"):
             raise ViewerError(f"annotations file {self.annotations_path} must be .jsonl or .csv")
         self.explicit_runs = [Path(p).resolve() for p in runs]
@@ -186,8 +191,11 @@ class ViewerData:
         return sorted({r.method for r in self.runs.values()})
 
     def selected_runs(self, f: dict[str, str]) -> list[Run]:
-        return [r for lab, r in self.runs.items()
-                if (not f.get("run") or f["run"] == lab) and (not f.get("method") or f["method"] == r.method)]
+        return [
+            r
+            for lab, r in self.runs.items()
+            if (not f.get("run") or f["run"] == lab) and (not f.get("method") or f["method"] == r.method)
+        ]
 
     def filter(self, f: dict[str, str]) -> list[Item]:
         """The items passing the filters ``f`` (query-string values; see the module docs)."""
@@ -219,25 +227,35 @@ class ViewerData:
                 raise ViewerError(f"no item '{item_id}' in this dataset")
             colour = colour.strip().lower()
             if colour not in item.colours:
-                raise ViewerError(f"colour '{colour}' is not shown in item {item_id}; choose one of "
-                                  f"{', '.join(item.colours)}")
+                raise ViewerError(
+                    f"colour '{colour}' is not shown in item {item_id}; choose one of {', '.join(item.colours)}"
+                )
             instruction = " ".join(instruction.split())
             if not instruction:
                 raise ViewerError("the instruction is empty; write the instruction the chosen path follows")
             if len(instruction) > MAX_INSTRUCTION:
                 raise ViewerError(f"the instruction is longer than {MAX_INSTRUCTION} characters")
             annotator = " ".join(annotator.split())[:MAX_ANNOTATOR]
-            row = {"problem_id": item.problem_id, "instruction": instruction, "colour": colour,
-                   "item_id": item_id, "annotator": annotator,
-                   "saved_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+            row = {
+                "problem_id": item.problem_id,
+                "instruction": instruction,
+                "colour": colour,
+                "item_id": item_id,
+                "annotator": annotator,
+                "saved_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            }
             target = self.annotations_path.resolve()  # through a symlink: the file it names
             with _file_lock(target):  # another viewer (process) on the same file waits here
                 try:  # as it is on disk now: another process may have written since
                     rows = read_annotation_rows(target)
                 except VlmplanError as e:
                     raise ViewerError(f"the annotations file does not parse, so it is left as it is: {e}") from None
-                same = [k for k, a in enumerate(rows) if a.get("problem_id") == row["problem_id"]
-                        and instruction_key(str(a.get("instruction", ""))) == instruction_key(instruction)]
+                same = [
+                    k
+                    for k, a in enumerate(rows)
+                    if a.get("problem_id") == row["problem_id"]
+                    and instruction_key(str(a.get("instruction", ""))) == instruction_key(instruction)
+                ]
                 if same:  # replaced where it stood: human item ids and order do not move
                     rows[same[0]] = row
                     rows = [a for k, a in enumerate(rows) if k not in same[1:]]
@@ -271,7 +289,7 @@ class _file_lock:
         self.path = path.with_name(f".{path.name}.lock")
         self.fh: Any = None
 
-    def __enter__(self) -> "_file_lock":
+    def __enter__(self) -> _file_lock:
         try:
             import fcntl
         except ImportError:  # pragma: no cover - not POSIX
@@ -317,15 +335,24 @@ def write_annotation_rows(path: Path, rows: list[dict]) -> None:
 
 # ------------------------------------------------------------------ figures
 
+
 def run_summary(data: ViewerData, run: Run, items: Sequence[Item] | None = None) -> dict[str, Any]:
     """A run's figures over ``items`` (default: every dataset item it answered)."""
     ids = [i.id for i in (data.items if items is None else items)]
     recs = [run.records[i] for i in ids if i in run.records]
     n = len(recs)
-    out: dict[str, Any] = {"label": run.label, "model": run.model, "method": run.method, "files": run.files,
-                           "answered": n, "unmatched": run.unmatched, "skipped_lines": run.skipped_lines,
-                           "regraded": run.stale,
-                           "overall": accuracy([r.correct for r in recs]), "by": {}}
+    out: dict[str, Any] = {
+        "label": run.label,
+        "model": run.model,
+        "method": run.method,
+        "files": run.files,
+        "answered": n,
+        "unmatched": run.unmatched,
+        "skipped_lines": run.skipped_lines,
+        "regraded": run.stale,
+        "overall": accuracy([r.correct for r in recs]),
+        "by": {},
+    }
     for key in ("task", "preference_type"):
         groups: dict[str, list[EvalRecord]] = {}
         for r in recs:

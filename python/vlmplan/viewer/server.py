@@ -7,10 +7,11 @@ import json
 import mimetypes
 import sys
 import traceback
+from collections.abc import Sequence
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 from urllib.parse import parse_qs, quote, unquote, urlsplit
 
 from ..errors import ViewerError
@@ -34,8 +35,9 @@ def _split_host(netloc: str, default_port: int) -> tuple[str, int] | None:
 
 # ------------------------------------------------------------------ HTTP
 
+
 class _Handler(BaseHTTPRequestHandler):
-    server: "ViewerServer"
+    server: ViewerServer
     timeout = 30  # a stalled client frees its thread
     server_version = "vlmplan-viewer"
 
@@ -44,8 +46,9 @@ class _Handler(BaseHTTPRequestHandler):
             super().log_message(fmt, *args)
 
     # -- helpers
-    def _send(self, status: int, body: bytes, ctype: str = "text/html; charset=utf-8",
-              headers: dict[str, str] | None = None) -> None:
+    def _send(
+        self, status: int, body: bytes, ctype: str = "text/html; charset=utf-8", headers: dict[str, str] | None = None
+    ) -> None:
         self.send_response(status)
         self.send_header("Content-Type", ctype)
         self.send_header("Content-Length", str(len(body)))
@@ -88,8 +91,10 @@ class _Handler(BaseHTTPRequestHandler):
     def _guard(self, fn: Any) -> None:
         try:
             if not self._host_ok():
-                self._send(HTTPStatus.FORBIDDEN, error_page(403, "unexpected Host header; open the viewer at "
-                                                             f"{self.server.url}"))
+                self._send(
+                    HTTPStatus.FORBIDDEN,
+                    error_page(403, f"unexpected Host header; open the viewer at {self.server.url}"),
+                )
                 return
             self.server.data.refresh()
             fn()
@@ -118,7 +123,7 @@ class _Handler(BaseHTTPRequestHandler):
         if path == "/":
             self._send(200, page_index(data, f, self.server.page_size))
         elif path.startswith("/item/"):
-            item_id = path[len("/item/"):]
+            item_id = path[len("/item/") :]
             if item_id not in data.by_id:
                 self._send(HTTPStatus.NOT_FOUND, error_page(404, f"no item '{item_id}' in this dataset"))
                 return
@@ -126,20 +131,44 @@ class _Handler(BaseHTTPRequestHandler):
         elif path == "/runs":
             self._send(200, page_runs(data))
         elif path.startswith("/files/"):
-            self._file(path[len("/files/"):])
+            self._file(path[len("/files/") :])
         elif path == "/api/items":
             items = data.filter(f)
             runs = data.selected_runs(f)
-            self._json({"total": len(items), "items": [
-                {**{k: getattr(it, k) for k in ("id", "problem_id", "scene", "task", "preference_type", "instruction",
-                                                "truth_colour", "colours")},
-                 "answers": {r.label: {"best": r.records[it.id].best, "correct": r.records[it.id].correct}
-                             for r in runs if it.id in r.records}} for it in items]})
+            self._json(
+                {
+                    "total": len(items),
+                    "items": [
+                        {
+                            **{
+                                k: getattr(it, k)
+                                for k in (
+                                    "id",
+                                    "problem_id",
+                                    "scene",
+                                    "task",
+                                    "preference_type",
+                                    "instruction",
+                                    "truth_colour",
+                                    "colours",
+                                )
+                            },
+                            "answers": {
+                                r.label: {"best": r.records[it.id].best, "correct": r.records[it.id].correct}
+                                for r in runs
+                                if it.id in r.records
+                            },
+                        }
+                        for it in items
+                    ],
+                }
+            )
         elif path == "/api/runs":
             self._json([run_summary(data, r) for r in data.runs.values()])
         elif path == "/api/annotations":
-            self._json({"path": str(data.annotations_path), "error": data.annotation_error,
-                        "annotations": data.annotations})
+            self._json(
+                {"path": str(data.annotations_path), "error": data.annotation_error, "annotations": data.annotations}
+            )
         elif path == "/favicon.ico":
             self._send(HTTPStatus.NO_CONTENT, b"", "image/x-icon")
         else:
@@ -164,7 +193,9 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(HTTPStatus.NOT_FOUND, error_page(404, f"no form at {self.path}"))
             return
         if not self._origin_ok():
-            self._send(HTTPStatus.FORBIDDEN, error_page(403, "annotations are only accepted from the viewer's own pages"))
+            self._send(
+                HTTPStatus.FORBIDDEN, error_page(403, "annotations are only accepted from the viewer's own pages")
+            )
             return
         try:
             length = int(self.headers.get("Content-Length") or 0)
@@ -180,7 +211,9 @@ class _Handler(BaseHTTPRequestHandler):
         if item_id not in data.by_id:
             raise ViewerError(f"no item '{item_id}' in this dataset")
         try:
-            data.save_annotation(item_id, form.get("colour", ""), form.get("instruction", ""), form.get("annotator", ""))
+            data.save_annotation(
+                item_id, form.get("colour", ""), form.get("instruction", ""), form.get("annotator", "")
+            )
         except ViewerError as e:
             f = self._filters(back)
             self._send(HTTPStatus.BAD_REQUEST, page_item(data, item_id, f, error=str(e)))
@@ -194,8 +227,14 @@ class ViewerServer(ThreadingHTTPServer):
 
     daemon_threads = True
 
-    def __init__(self, data: ViewerData, host: str = "127.0.0.1", port: int = 8000, verbose: bool = False,
-                 page_size: int = PAGE_SIZE) -> None:
+    def __init__(
+        self,
+        data: ViewerData,
+        host: str = "127.0.0.1",
+        port: int = 8000,
+        verbose: bool = False,
+        page_size: int = PAGE_SIZE,
+    ) -> None:
         import ipaddress
         import socket
 
@@ -212,14 +251,22 @@ class ViewerServer(ThreadingHTTPServer):
             super().__init__((host, port), _Handler)
         except OSError as e:
             if e.errno == errno.EADDRINUSE:
-                raise ViewerError(f"port {port} on {host} is in use; pass another --port (0 picks a free one)") from None
+                raise ViewerError(
+                    f"port {port} on {host} is in use; pass another --port (0 picks a free one)"
+                ) from None
             raise ViewerError(f"cannot serve on {host}:{port}: {e.strerror or e}") from None
         p = self.server_address[1]
         self.url = f"http://{host if ':' not in host else f'[{host}]'}:{p}/"
 
 
-def make_server(dataset_dir: str | Path, runs: Sequence[str | Path] = (), annotations: str | Path | None = None,
-                host: str = "127.0.0.1", port: int = 8000, verbose: bool = False,
-                page_size: int = PAGE_SIZE) -> ViewerServer:
+def make_server(
+    dataset_dir: str | Path,
+    runs: Sequence[str | Path] = (),
+    annotations: str | Path | None = None,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    verbose: bool = False,
+    page_size: int = PAGE_SIZE,
+) -> ViewerServer:
     """A viewer server for ``dataset_dir`` (not yet serving: call ``serve_forever()``, e.g. in a thread)."""
     return ViewerServer(ViewerData(dataset_dir, runs, annotations), host, port, verbose, page_size)

@@ -16,10 +16,11 @@ import json
 import sqlite3
 import threading
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 #: Version of the key encoding; bump it when :func:`key_for` changes so old entries stop matching.
 KEY_VERSION = 1
@@ -36,8 +37,7 @@ CREATE TABLE IF NOT EXISTS responses (
 """
 
 
-def key_for(model: str, method: str, prompt: str, images: Sequence[bytes],
-            params: Mapping[str, Any]) -> str:
+def key_for(model: str, method: str, prompt: str, images: Sequence[bytes], params: Mapping[str, Any]) -> str:
     """The cache key (hex sha256) of one query: a canonical JSON encoding of the model, the
     prompting ``method`` label, the prompt, the sha256 of each image (order matters) and
     ``params`` (sorted keys; values must be JSON-encodable)."""
@@ -49,8 +49,7 @@ def key_for(model: str, method: str, prompt: str, images: Sequence[bytes],
         "images": [hashlib.sha256(bytes(b)).hexdigest() for b in images],
         "params": params,
     }
-    blob = json.dumps(doc, sort_keys=True, ensure_ascii=True, separators=(",", ":"),
-                      allow_nan=False)
+    blob = json.dumps(doc, sort_keys=True, ensure_ascii=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(blob.encode("ascii")).hexdigest()
 
 
@@ -79,7 +78,8 @@ class ResponseCache:
         self._lock = threading.Lock()
         # isolation_level=None: autocommit; each statement is its own committed transaction.
         self._conn: sqlite3.Connection | None = sqlite3.connect(
-            str(self.path), check_same_thread=False, isolation_level=None, timeout=30.0)
+            str(self.path), check_same_thread=False, isolation_level=None, timeout=30.0
+        )
         try:
             self._conn.execute("PRAGMA journal_mode=WAL")
             self._conn.execute("PRAGMA synchronous=NORMAL")
@@ -100,9 +100,13 @@ class ResponseCache:
     def get(self, key: str) -> CachedResponse | None:
         """The stored answer for ``key``, or None."""
         with self._lock:
-            row = self._connection().execute(
-                "SELECT model, text, prompt_tokens, completion_tokens, created FROM responses"
-                " WHERE key = ?", (key,)).fetchone()
+            row = (
+                self._connection()
+                .execute(
+                    "SELECT model, text, prompt_tokens, completion_tokens, created FROM responses WHERE key = ?", (key,)
+                )
+                .fetchone()
+            )
         return None if row is None else CachedResponse(*row)
 
     def put(self, key: str, completion: Any) -> None:
@@ -112,13 +116,19 @@ class ResponseCache:
                 "INSERT OR REPLACE INTO responses"
                 " (key, model, text, prompt_tokens, completion_tokens, created)"
                 " VALUES (?, ?, ?, ?, ?, ?)",
-                (key, str(completion.model), str(completion.text),
-                 int(completion.prompt_tokens), int(completion.completion_tokens), time.time()))
+                (
+                    key,
+                    str(completion.model),
+                    str(completion.text),
+                    int(completion.prompt_tokens),
+                    int(completion.completion_tokens),
+                    time.time(),
+                ),
+            )
 
     def __contains__(self, key: object) -> bool:
         with self._lock:
-            return self._connection().execute(
-                "SELECT 1 FROM responses WHERE key = ?", (key,)).fetchone() is not None
+            return self._connection().execute("SELECT 1 FROM responses WHERE key = ?", (key,)).fetchone() is not None
 
     def __len__(self) -> int:
         with self._lock:
@@ -131,7 +141,7 @@ class ResponseCache:
                 self._conn.close()
                 self._conn = None
 
-    def __enter__(self) -> "ResponseCache":
+    def __enter__(self) -> ResponseCache:
         return self
 
     def __exit__(self, *exc: object) -> None:

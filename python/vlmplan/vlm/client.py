@@ -33,8 +33,9 @@ import os
 import random
 import threading
 import time
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Coroutine, Sequence, TypeVar
+from typing import Any, TypeVar
 
 import httpx
 
@@ -65,6 +66,7 @@ _BODY_EXCERPT = 300
 
 
 # ---------------------------------------------------------------------------------- data types
+
 
 @dataclass(frozen=True)
 class ClientConfig:
@@ -164,9 +166,10 @@ class Query:
     def response_format(self) -> dict[str, Any] | None:
         if self.json_colours is None:
             return None
-        return {"type": "json_schema",
-                "json_schema": {"name": "colour_scores", "schema": colour_schema(self.json_colours),
-                                "strict": False}}
+        return {
+            "type": "json_schema",
+            "json_schema": {"name": "colour_scores", "schema": colour_schema(self.json_colours), "strict": False},
+        }
 
 
 @dataclass(frozen=True)
@@ -234,6 +237,7 @@ def retry_after_seconds(value: str | None, now: float | None = None) -> float | 
 
 # ------------------------------------------------------------------------------------- client
 
+
 class AsyncVLMClient:
     """An asynchronous OpenAI-compatible client; use ``async with``.
 
@@ -242,9 +246,13 @@ class AsyncVLMClient:
     (a seeded :class:`random.Random` makes backoff reproducible).
     """
 
-    def __init__(self, config: ClientConfig, cache: ResponseCache | None = None,
-                 transport: httpx.AsyncBaseTransport | None = None,
-                 rng: random.Random | None = None) -> None:
+    def __init__(
+        self,
+        config: ClientConfig,
+        cache: ResponseCache | None = None,
+        transport: httpx.AsyncBaseTransport | None = None,
+        rng: random.Random | None = None,
+    ) -> None:
         self.config = config
         self.cache = cache
         self.usage = Usage()
@@ -255,15 +263,20 @@ class AsyncVLMClient:
             headers["Authorization"] = f"Bearer {key}"
         del key
         self._http = httpx.AsyncClient(
-            base_url=config.api_root, headers=headers,
+            base_url=config.api_root,
+            headers=headers,
             transport=transport if transport is not None else default_transport(),
-            timeout=httpx.Timeout(config.timeout), trust_env=False)
+            timeout=httpx.Timeout(config.timeout),
+            trust_env=False,
+        )
         self._closed = False
 
     def __repr__(self) -> str:
         c = self.config
-        return (f"AsyncVLMClient(base_url={c.base_url!r}, model={c.model!r}, "
-                f"api_key_env={c.api_key_env!r}, cache={self.cache!r})")
+        return (
+            f"AsyncVLMClient(base_url={c.base_url!r}, model={c.model!r}, "
+            f"api_key_env={c.api_key_env!r}, cache={self.cache!r})"
+        )
 
     @property
     def has_api_key(self) -> bool:
@@ -275,7 +288,7 @@ class AsyncVLMClient:
             self._closed = True
             await self._http.aclose()
 
-    async def __aenter__(self) -> "AsyncVLMClient":
+    async def __aenter__(self) -> AsyncVLMClient:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -295,34 +308,41 @@ class AsyncVLMClient:
         except httpx.TransportError as e:
             raise VLMError(f"health check: cannot reach {url}: {type(e).__name__}: {e}") from e
         if resp.status_code != 200:
-            raise VLMHTTPError(f"health check: GET {url} answered HTTP {resp.status_code}: "
-                               f"{resp.text[:_BODY_EXCERPT]!r}", resp.status_code)
+            raise VLMHTTPError(
+                f"health check: GET {url} answered HTTP {resp.status_code}: {resp.text[:_BODY_EXCERPT]!r}",
+                resp.status_code,
+            )
         try:
             ids = [str(m["id"]) for m in resp.json()["data"]]
         except (ValueError, KeyError, TypeError) as e:
-            raise VLMBadResponse(f"health check: GET {url} is not an OpenAI model list: "
-                                 f"{resp.text[:_BODY_EXCERPT]!r}") from e
+            raise VLMBadResponse(
+                f"health check: GET {url} is not an OpenAI model list: {resp.text[:_BODY_EXCERPT]!r}"
+            ) from e
         if self.config.model not in ids:
-            raise VLMError(f"health check: {url} does not serve model {self.config.model!r}; "
-                           f"it serves {ids}")
+            raise VLMError(f"health check: {url} does not serve model {self.config.model!r}; it serves {ids}")
         return ids
 
     # ---------------------------------------------------------------- requests
     def _params(self, query: Query) -> dict[str, Any]:
-        return {"system": query.system,
-                "json_colours": list(query.json_colours) if query.json_colours else None,
-                "temperature": self.config.temperature, "max_tokens": self.config.max_tokens}
+        return {
+            "system": query.system,
+            "json_colours": list(query.json_colours) if query.json_colours else None,
+            "temperature": self.config.temperature,
+            "max_tokens": self.config.max_tokens,
+        }
 
     def cache_key(self, query: Query) -> str:
         """The :func:`~vlmplan.vlm.cache.key_for` key of ``query`` under this configuration."""
-        return key_for(self.config.model, query.method, query.prompt, query.images,
-                       self._params(query))
+        return key_for(self.config.model, query.method, query.prompt, query.images, self._params(query))
 
     def request_body(self, query: Query) -> dict[str, Any]:
         """The JSON body sent for ``query``."""
-        body: dict[str, Any] = {"model": self.config.model, "messages": query.messages(),
-                                "temperature": self.config.temperature,
-                                "max_tokens": self.config.max_tokens}
+        body: dict[str, Any] = {
+            "model": self.config.model,
+            "messages": query.messages(),
+            "temperature": self.config.temperature,
+            "max_tokens": self.config.max_tokens,
+        }
         rf = query.response_format()
         if rf is not None:
             body["response_format"] = rf
@@ -332,7 +352,7 @@ class AsyncVLMClient:
         cap = self.config.backoff_cap
         if retry_after is not None:
             return min(cap, retry_after)
-        return self._rng.uniform(0.0, min(cap, self.config.backoff_base * (2.0 ** retry)))
+        return self._rng.uniform(0.0, min(cap, self.config.backoff_base * (2.0**retry)))
 
     async def _attempt(self, body: bytes) -> Completion:
         """One HTTP attempt; raises a VLMError. ``attempts`` is filled in by the caller."""
@@ -340,8 +360,9 @@ class AsyncVLMClient:
         timeout = self.config.timeout
 
         async def go() -> tuple[httpx.Response, bytes]:
-            r = await self._http.post("/v1/chat/completions", content=body,
-                                      headers={"Content-Type": "application/json"})
+            r = await self._http.post(
+                "/v1/chat/completions", content=body, headers={"Content-Type": "application/json"}
+            )
             return r, r.content
 
         try:
@@ -352,16 +373,19 @@ class AsyncVLMClient:
             raise VLMError(f"connection failed: {type(e).__name__}: {e}") from e
         latency = time.perf_counter() - t0
         if resp.status_code >= 300:
-            err = VLMHTTPError(f"HTTP {resp.status_code} from {resp.request.url}: "
-                               f"{raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}",
-                               resp.status_code)
+            err = VLMHTTPError(
+                f"HTTP {resp.status_code} from {resp.request.url}: {raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}",
+                resp.status_code,
+            )
             err.retry_after = retry_after_seconds(resp.headers.get("Retry-After"))  # type: ignore[attr-defined]
             raise err
         try:
             doc = json.loads(raw)
         except ValueError as e:
-            raise VLMBadResponse(f"the response body is not JSON (malformed or truncated): "
-                                 f"{raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}") from e
+            raise VLMBadResponse(
+                f"the response body is not JSON (malformed or truncated): "
+                f"{raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}"
+            ) from e
         try:
             choices = doc["choices"]
             if not choices:
@@ -377,8 +401,9 @@ class AsyncVLMClient:
             raise
         except (KeyError, IndexError, TypeError, ValueError, AttributeError) as e:
             raise VLMBadResponse(f"not a chat completion: {raw[:_BODY_EXCERPT]!r}") from e
-        return Completion(text=text, prompt_tokens=pt, completion_tokens=ct, latency_s=latency,
-                          attempts=0, cached=False, model=model)
+        return Completion(
+            text=text, prompt_tokens=pt, completion_tokens=ct, latency_s=latency, attempts=0, cached=False, model=model
+        )
 
     @staticmethod
     def _retryable(err: VLMError) -> bool:
@@ -399,9 +424,15 @@ class AsyncVLMClient:
             if hit is not None:
                 self.usage.cache_hits += 1
                 self.usage.completed += 1
-                return Completion(text=hit.text, prompt_tokens=hit.prompt_tokens,
-                                  completion_tokens=hit.completion_tokens, latency_s=0.0,
-                                  attempts=0, cached=True, model=hit.model)
+                return Completion(
+                    text=hit.text,
+                    prompt_tokens=hit.prompt_tokens,
+                    completion_tokens=hit.completion_tokens,
+                    latency_s=0.0,
+                    attempts=0,
+                    cached=True,
+                    model=hit.model,
+                )
         body = json.dumps(self.request_body(query), separators=(",", ":")).encode("utf-8")
         attempts = 0
         while True:
@@ -420,9 +451,15 @@ class AsyncVLMClient:
                 logger.info("VLM attempt %d failed (%s); retrying in %.2f s", attempts, err, delay)
                 await asyncio.sleep(delay)
                 continue
-            done = Completion(text=done.text, prompt_tokens=done.prompt_tokens,
-                              completion_tokens=done.completion_tokens, latency_s=done.latency_s,
-                              attempts=attempts, cached=False, model=done.model)
+            done = Completion(
+                text=done.text,
+                prompt_tokens=done.prompt_tokens,
+                completion_tokens=done.completion_tokens,
+                latency_s=done.latency_s,
+                attempts=attempts,
+                cached=False,
+                model=done.model,
+            )
             self.usage.prompt_tokens += done.prompt_tokens
             self.usage.completion_tokens += done.completion_tokens
             self.usage.completed += 1
@@ -430,9 +467,9 @@ class AsyncVLMClient:
                 self.cache.put(key, done)  # type: ignore[union-attr]
             return done
 
-    async def complete_many(self, queries: Sequence[Query],
-                            on_result: Callable[[int, Result], Any] | None = None
-                            ) -> list[Result]:
+    async def complete_many(
+        self, queries: Sequence[Query], on_result: Callable[[int, Result], Any] | None = None
+    ) -> list[Result]:
         """Answer ``queries`` with up to ``concurrency`` in flight; results in input order. A
         query that fails is *returned* as its :class:`VLMError` (the batch never raises for one
         query). ``on_result(index, result)`` is called as each finishes (an exception it raises
@@ -465,12 +502,15 @@ class VLMClient:
     private daemon thread and keeps one pooled connection set across calls. Use ``with`` or call
     :meth:`close`."""
 
-    def __init__(self, config: ClientConfig, cache: ResponseCache | None = None,
-                 transport: httpx.AsyncBaseTransport | None = None,
-                 rng: random.Random | None = None) -> None:
+    def __init__(
+        self,
+        config: ClientConfig,
+        cache: ResponseCache | None = None,
+        transport: httpx.AsyncBaseTransport | None = None,
+        rng: random.Random | None = None,
+    ) -> None:
         self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, name="vlmplan-vlm-client",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._loop.run_forever, name="vlmplan-vlm-client", daemon=True)
         self._thread.start()
         self._closed = False
 
@@ -484,7 +524,7 @@ class VLMClient:
             raise
 
     def __repr__(self) -> str:
-        return "VLMClient(" + repr(self._client)[len("AsyncVLMClient("):]
+        return "VLMClient(" + repr(self._client)[len("AsyncVLMClient(") :]
 
     @property
     def config(self) -> ClientConfig:
@@ -503,8 +543,9 @@ class VLMClient:
     def complete(self, query: Query) -> Completion:
         return self._run(self._client.complete(query))
 
-    def complete_many(self, queries: Sequence[Query],
-                      on_result: Callable[[int, Result], Any] | None = None) -> list[Result]:
+    def complete_many(
+        self, queries: Sequence[Query], on_result: Callable[[int, Result], Any] | None = None
+    ) -> list[Result]:
         """As :meth:`AsyncVLMClient.complete_many`; ``on_result`` runs in the client's thread."""
         return self._run(self._client.complete_many(queries, on_result))
 
@@ -523,14 +564,30 @@ class VLMClient:
         finally:
             self._stop_loop()
 
-    def __enter__(self) -> "VLMClient":
+    def __enter__(self) -> VLMClient:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-__all__ = ["ClientConfig", "Query", "Completion", "Usage", "Result", "AsyncVLMClient", "VLMClient",
-           "VLMError", "VLMQueryError", "VLMHTTPError", "VLMTimeout", "VLMBadResponse",
-           "colour_schema", "image_mime", "retry_after_seconds", "default_transport",
-           "RETRY_STATUSES", "HEALTH_TIMEOUT_S"]
+__all__ = [
+    "ClientConfig",
+    "Query",
+    "Completion",
+    "Usage",
+    "Result",
+    "AsyncVLMClient",
+    "VLMClient",
+    "VLMError",
+    "VLMQueryError",
+    "VLMHTTPError",
+    "VLMTimeout",
+    "VLMBadResponse",
+    "colour_schema",
+    "image_mime",
+    "retry_after_seconds",
+    "default_transport",
+    "RETRY_STATUSES",
+    "HEALTH_TIMEOUT_S",
+]

@@ -17,9 +17,10 @@ and the next step may use the previous step's answers (``context``).
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -52,8 +53,9 @@ def load_template(name: str, templates_dir: str | Path | None = None) -> str:
         raise SettingsError(f"cannot read prompt template {path}: {e.strerror}") from None
 
 
-def trail_features(problem: Any, candidates: Sequence[Any], colours: Sequence[str],
-                   instruction: str = "") -> list[tuple[str, dict[str, str]]]:
+def trail_features(
+    problem: Any, candidates: Sequence[Any], colours: Sequence[str], instruction: str = ""
+) -> list[tuple[str, dict[str, str]]]:
     """The geometry method's table: per colour, the trail's length and turning and its clearance to
     the objects the instruction names (or, when it names none, to the three objects nearest it)."""
     try:
@@ -63,8 +65,10 @@ def trail_features(problem: Any, candidates: Sequence[Any], colours: Sequence[st
     rows = []
     for colour, c in zip(colours, candidates):
         ctx = context(problem, c)
-        f = {"length": f"{ctx.features['length']:.2f} m",
-             "turning": f"{np.degrees(ctx.features['total_turning']):.0f} deg"}
+        f = {
+            "length": f"{ctx.features['length']:.2f} m",
+            "turning": f"{np.degrees(ctx.features['total_turning']):.0f} deg",
+        }
         if named:
             f.update({f"clearance to {o}": f"{ctx.clearance(o):.2f} m" for o in dict.fromkeys(named)})
         else:
@@ -107,8 +111,13 @@ class QueryMethod:
         if self.name not in METHODS:
             raise SettingsError(f"unknown query method '{self.name}'; use one of {', '.join(METHODS)}")
 
-    def first_step(self, instruction: str, colours: Sequence[str], images: dict[str, Any],
-                   features: Sequence[tuple[str, dict[str, Any]]] | None = None) -> list[Request]:
+    def first_step(
+        self,
+        instruction: str,
+        colours: Sequence[str],
+        images: dict[str, Any],
+        features: Sequence[tuple[str, dict[str, Any]]] | None = None,
+    ) -> list[Request]:
         """``images``: layout → PNG bytes ("single", "gallery") or list of PNG bytes ("multi")."""
         t = lambda n: load_template(n, self.templates_dir)  # noqa: E731
         cs = ", ".join(colours)
@@ -118,24 +127,32 @@ class QueryMethod:
             multi = _need(images, "multi")
             if len(multi) != len(colours):
                 raise SettingsError(f"multi needs one image per colour: {len(multi)} images, {len(colours)} colours")
-            return [Request(t("multi").format(instruction=instruction, colour=c, colours=cs), (img,), colour=c)
-                    for c, img in zip(colours, multi)]
+            return [
+                Request(t("multi").format(instruction=instruction, colour=c, colours=cs), (img,), colour=c)
+                for c, img in zip(colours, multi)
+            ]
         if self.name == "context":
             return [Request(t("context").format(colours=cs), (_need(images, "single"),), role="describe")]
         if self.name == "gallery":
             return [Request(t("gallery").format(instruction=instruction, colours=cs), (_need(images, "gallery"),))]
         if features is None:
             raise SettingsError("the geometry method needs the trails' measured features")
-        return [Request(t("geometry").format(instruction=instruction, colours=cs, features=features_table(features)),
-                        (_need(images, "single"),))]
+        return [
+            Request(
+                t("geometry").format(instruction=instruction, colours=cs, features=features_table(features)),
+                (_need(images, "single"),),
+            )
+        ]
 
-    def next_step(self, instruction: str, colours: Sequence[str], images: dict[str, Any],
-                  previous: Sequence[str]) -> list[Request]:
+    def next_step(
+        self, instruction: str, colours: Sequence[str], images: dict[str, Any], previous: Sequence[str]
+    ) -> list[Request]:
         """The second step's requests (``context`` only; empty for the other methods)."""
         if self.name != "context":
             return []
         prompt = load_template("context_rate", self.templates_dir).format(
-            instruction=instruction, colours=", ".join(colours), context=previous[0].strip())
+            instruction=instruction, colours=", ".join(colours), context=previous[0].strip()
+        )
         return [Request(prompt, (_need(images, "single"),))]
 
     def combine(self, colours: Sequence[str], requests: Sequence[Request], texts: Sequence[str]) -> Answer:
@@ -159,9 +176,14 @@ def _need(images: dict[str, Any], layout: str) -> Any:
     return images[layout]
 
 
-def run_method(method: QueryMethod, instruction: str, colours: Sequence[str], images: dict[str, Any],
-               send: Callable[[list[Request]], list[str]],
-               features: Sequence[tuple[str, dict[str, Any]]] | None = None) -> tuple[Answer, list[Request]]:
+def run_method(
+    method: QueryMethod,
+    instruction: str,
+    colours: Sequence[str],
+    images: dict[str, Any],
+    send: Callable[[list[Request]], list[str]],
+    features: Sequence[tuple[str, dict[str, Any]]] | None = None,
+) -> tuple[Answer, list[Request]]:
     """Runs a method's steps with ``send`` (requests → answer texts, e.g. a VLM client's batch
     call) and returns the combined answer and every request sent."""
     sent: list[Request] = []

@@ -32,34 +32,78 @@ import bisect
 import json
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 from ..scoring import Answer
 
 #: The trail palette's colour names (the same as :data:`vlmplan.render.PALETTE`, in order).
-ALL_COLOUR_NAMES: tuple[str, ...] = ("red", "blue", "green", "yellow", "purple", "orange", "cyan",
-                                     "magenta", "pink", "lime", "black", "brown")
+ALL_COLOUR_NAMES: tuple[str, ...] = (
+    "red",
+    "blue",
+    "green",
+    "yellow",
+    "purple",
+    "orange",
+    "cyan",
+    "magenta",
+    "pink",
+    "lime",
+    "black",
+    "brown",
+)
 
 #: Other colour words a model may answer with; naming one that is not shown is a hallucination.
 EXTRA_COLOUR_WORDS: tuple[str, ...] = (
-    "white", "grey", "gray", "violet", "teal", "gold", "golden", "navy", "silver", "beige", "maroon",
-    "turquoise", "indigo", "olive", "aqua", "crimson", "lavender", "scarlet", "amber", "fuchsia",
-    "khaki", "coral", "salmon", "ivory", "mauve", "lilac", "burgundy", "azure", "cerulean", "mint",
+    "white",
+    "grey",
+    "gray",
+    "violet",
+    "teal",
+    "gold",
+    "golden",
+    "navy",
+    "silver",
+    "beige",
+    "maroon",
+    "turquoise",
+    "indigo",
+    "olive",
+    "aqua",
+    "crimson",
+    "lavender",
+    "scarlet",
+    "amber",
+    "fuchsia",
+    "khaki",
+    "coral",
+    "salmon",
+    "ivory",
+    "mauve",
+    "lilac",
+    "burgundy",
+    "azure",
+    "cerulean",
+    "mint",
 )
 
 _LETTER_BEFORE = r"(?<![^\W\d_])"
 _LETTER_AFTER = r"(?![^\W\d_])"
 _NUM = r"(\d{1,6}(?:\.\d{1,6})?)"
 # What may stand between a colour and its score: markdown, punctuation and a few filler words.
-_GAP = (r"(?:[\s*_`'\"\[\]()|:=~\-\u2013\u2014>,]"
-        r"|(?:trajectory|trajectories|path|line|route|one|option|candidate|scores?|scored|rating"
-        r"|rated|gets?|got|has|is|with|an?|of|at|receives?|earns?|deserves?)" + _LETTER_AFTER + r")"
-        r"{0,24}?")
+_GAP = (
+    r"(?:[\s*_`'\"\[\]()|:=~\-\u2013\u2014>,]"
+    r"|(?:trajectory|trajectories|path|line|route|one|option|candidate|scores?|scored|rating"
+    r"|rated|gets?|got|has|is|with|an?|of|at|receives?|earns?|deserves?)" + _LETTER_AFTER + r")"
+    r"{0,24}?"
+)
 _SCORE = re.compile(_GAP + _NUM + r"(?:\s*(?:/|out\s+of)\s*" + _NUM + r"|\s*(%))?", re.IGNORECASE)
 _TRIGGER = re.compile(
     _LETTER_BEFORE + r"(?:highest|best|answer|final|winner|choice|chosen|choose|pick(?:ed)?"
-    r"|select(?:ed)?|recommend(?:ed)?|prefer(?:red)?|go\s+with)" + _LETTER_AFTER, re.IGNORECASE)
+    r"|select(?:ed)?|recommend(?:ed)?|prefer(?:red)?|go\s+with)" + _LETTER_AFTER,
+    re.IGNORECASE,
+)
 _TRIGGER_WINDOW = 60  # characters after a trigger word searched for the colour
 _CLAUSE_END = re.compile(r"[\n.!?;,|]")
 _AFTER_COLOUR = re.compile(
@@ -67,10 +111,24 @@ _AFTER_COLOUR = re.compile(
     r"(?:(?:is|was|seems|looks|appears)(?:\s+to\s+be)?(?:\s+(?:clearly|definitely|probably|overall"
     r"|still|also))?\s+(?:the\s+)?(?:best|winner|top|highest|preferred)"
     r"|(?:has|gets|receives|earns)\s+the\s+highest|wins|scores\s+(?:the\s+)?highest)" + _LETTER_AFTER,
-    re.IGNORECASE)
+    re.IGNORECASE,
+)
 _FENCE = re.compile(r"```(?:json|JSON)?\s*(.*?)```", re.DOTALL)
-_BEST_KEYS = ("best", "best_color", "best_colour", "bestcolor", "best_trajectory", "answer",
-              "final", "final_answer", "choice", "chosen", "winner", "highest", "selected")
+_BEST_KEYS = (
+    "best",
+    "best_color",
+    "best_colour",
+    "bestcolor",
+    "best_trajectory",
+    "answer",
+    "final",
+    "final_answer",
+    "choice",
+    "chosen",
+    "winner",
+    "highest",
+    "selected",
+)
 _SCORES_KEYS = ("scores", "score", "ratings", "rating")
 
 
@@ -107,12 +165,12 @@ class ParsedAnswer:
     def to_answer(self) -> Answer:
         """The answer as :class:`vlmplan.scoring.Answer` (``scores`` holds only the colours the
         model scored)."""
-        return Answer(dict(self.scores), self.best if self.understood else None,
-                      understood=self.understood, message=self.message)
+        return Answer(
+            dict(self.scores), self.best if self.understood else None, understood=self.understood, message=self.message
+        )
 
 
-def parse_answer(text: str, colours: Sequence[str], *,
-                 palette: Sequence[str] = ALL_COLOUR_NAMES) -> ParsedAnswer:
+def parse_answer(text: str, colours: Sequence[str], *, palette: Sequence[str] = ALL_COLOUR_NAMES) -> ParsedAnswer:
     """Read per-colour scores and the final colour from a VLM's answer ``text``; ``colours`` are
     the colours shown in the image. Never raises on a string."""
     if not isinstance(text, str):
@@ -120,9 +178,14 @@ def parse_answer(text: str, colours: Sequence[str], *,
     shown = {str(c).strip().lower(): str(c) for c in colours}
     words = {w.lower() for w in (*palette, *EXTRA_COLOUR_WORDS)} | set(shown)
     words.discard("")
-    colour_re = re.compile(_LETTER_BEFORE + "(" + "|".join(
-        re.escape(w).replace(r"\ ", r"\s+") for w in sorted(words, key=len, reverse=True))
-        + ")" + _LETTER_AFTER, re.IGNORECASE)
+    colour_re = re.compile(
+        _LETTER_BEFORE
+        + "("
+        + "|".join(re.escape(w).replace(r"\ ", r"\s+") for w in sorted(words, key=len, reverse=True))
+        + ")"
+        + _LETTER_AFTER,
+        re.IGNORECASE,
+    )
 
     def norm(s: str) -> str:
         return re.sub(r"\s+", " ", s.lower())
@@ -148,21 +211,27 @@ def parse_answer(text: str, colours: Sequence[str], *,
     hallucination = (named is not None and named not in shown) or top_unknown
     best = shown[named] if named is not None and named in shown else None
     return ParsedAnswer(
-        scores={shown[c]: s for c, s in found.items() if c in shown}, best=best,
-        named=named, hallucination=hallucination, parse_failure=not any_colour, raw=text,
-        unknown_colours=unknown)
+        scores={shown[c]: s for c, s in found.items() if c in shown},
+        best=best,
+        named=named,
+        hallucination=hallucination,
+        parse_failure=not any_colour,
+        raw=text,
+        unknown_colours=unknown,
+    )
 
 
 # --- JSON ---------------------------------------------------------------------------------------
+
 
 def _load_json(text: str) -> Any:
     candidates = [m.group(1) for m in _FENCE.finditer(text)] + [text]
     start, end = text.find("{"), text.rfind("}")
     if 0 <= start < end:
-        candidates.append(text[start:end + 1])
+        candidates.append(text[start : end + 1])
     start, end = text.find("["), text.rfind("]")
     if 0 <= start < end:
-        candidates.append(text[start:end + 1])
+        candidates.append(text[start : end + 1])
     for c in candidates:
         c = c.strip()
         if not c or c[0] not in "{[":
@@ -199,8 +268,9 @@ def _from_json(data: Any, colour_re: re.Pattern, norm, shown) -> tuple[dict[str,
             for e in obj:
                 if isinstance(e, dict):
                     lower = {str(k).lower(): v for k, v in e.items()}
-                    name = next((lower[k] for k in ("color", "colour", "name", "trajectory", "label")
-                                 if k in lower), None)
+                    name = next(
+                        (lower[k] for k in ("color", "colour", "name", "trajectory", "label") if k in lower), None
+                    )
                     value = next((lower[k] for k in ("score", "rating", "value") if k in lower), None)
                     items.append((name, value))
         for k, v in items:
@@ -250,6 +320,7 @@ def _json_score(v: Any) -> float | None:
 
 # --- free text ----------------------------------------------------------------------------------
 
+
 def _value(m: re.Match) -> float | None:
     try:
         value = float(m.group(1))
@@ -266,7 +337,7 @@ def _from_text(text: str, colour_re: re.Pattern, norm, shown) -> tuple[dict[str,
     hits = [(m.start(), m.end(), norm(m.group(1))) for m in colour_re.finditer(text)]
     found: dict[str, float] = {}
     statements: list[tuple[int, str]] = []  # (position, colour)
-    for i, (start, end, colour) in enumerate(hits):
+    for i, (_start, end, colour) in enumerate(hits):
         stop = hits[i + 1][0] if i + 1 < len(hits) else len(text)
         newline = text.find("\n", end, stop)
         stop = newline if newline >= 0 else stop

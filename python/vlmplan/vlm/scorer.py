@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import io
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..errors import SettingsError
 from ..scoring import Answer, Shown
@@ -40,8 +41,15 @@ class VLMScorer:
     the scorer unless the scorer made it: :meth:`from_options`). ``max_image_tokens`` resizes
     every image to that many image tokens of ``token_family`` first."""
 
-    def __init__(self, client: Any, method: str = "single", *, templates_dir: str | Path | None = None,
-                 max_image_tokens: int | None = None, token_family: str = "qwen2.5-vl") -> None:
+    def __init__(
+        self,
+        client: Any,
+        method: str = "single",
+        *,
+        templates_dir: str | Path | None = None,
+        max_image_tokens: int | None = None,
+        token_family: str = "qwen2.5-vl",
+    ) -> None:
         self.client, self.method = client, QueryMethod(method, templates_dir)
         self.name = f"vlm:{method}"
         self.budget = (token_family, int(max_image_tokens)) if max_image_tokens else None
@@ -49,10 +57,21 @@ class VLMScorer:
         self._owned: list[Any] = []
 
     @classmethod
-    def from_options(cls, *, base_url: str | None = None, model: str | None = None, method: str = "single",
-                     api_key_env: str = "OPENAI_API_KEY", cache: str | Path | None = None, concurrency: int = 16,
-                     timeout: float = 60.0, max_image_tokens: int | None = None, token_family: str = "qwen2.5-vl",
-                     templates_dir: str | Path | None = None, health_check: bool = True) -> "VLMScorer":
+    def from_options(
+        cls,
+        *,
+        base_url: str | None = None,
+        model: str | None = None,
+        method: str = "single",
+        api_key_env: str = "OPENAI_API_KEY",
+        cache: str | Path | None = None,
+        concurrency: int = 16,
+        timeout: float = 60.0,
+        max_image_tokens: int | None = None,
+        token_family: str = "qwen2.5-vl",
+        templates_dir: str | Path | None = None,
+        health_check: bool = True,
+    ) -> VLMScorer:
         """A scorer with its own client (and SQLite answer cache at ``cache``), closed by
         :meth:`close`; the server's health is checked first unless ``health_check`` is False."""
         if not base_url or not model:
@@ -61,14 +80,19 @@ class VLMScorer:
 
         cache_db = ResponseCache(cache) if cache is not None else None
         try:
-            client = VLMClient(ClientConfig(base_url=base_url, model=model, api_key_env=api_key_env,
-                                            concurrency=concurrency, timeout=timeout), cache=cache_db)
+            client = VLMClient(
+                ClientConfig(
+                    base_url=base_url, model=model, api_key_env=api_key_env, concurrency=concurrency, timeout=timeout
+                ),
+                cache=cache_db,
+            )
         except BaseException:
             if cache_db is not None:
                 cache_db.close()
             raise
-        scorer = cls(client, method, templates_dir=templates_dir, max_image_tokens=max_image_tokens,
-                     token_family=token_family)
+        scorer = cls(
+            client, method, templates_dir=templates_dir, max_image_tokens=max_image_tokens, token_family=token_family
+        )
         scorer._owned = [client] + ([cache_db] if cache_db is not None else [])
         try:
             if health_check:
@@ -84,7 +108,7 @@ class VLMScorer:
         for thing in owned:
             thing.close()
 
-    def __enter__(self) -> "VLMScorer":
+    def __enter__(self) -> VLMScorer:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -97,7 +121,7 @@ class VLMScorer:
         features = None
         if self.method.name == "geometry":
             features = trail_features(shown.problem, shown.candidates, shown.colours, instruction)
-        usage = {"prompt_tokens": 0, "completion_tokens": 0, "requests": 0}
+        usage: dict[str, Any] = {"prompt_tokens": 0, "completion_tokens": 0, "requests": 0}
         texts: list[str] = []
 
         def send(requests: Sequence[Request]) -> list[str]:

@@ -28,8 +28,15 @@ QWEN_MAX_RATIO = 200
 GPT4O_BASE, GPT4O_PER_TILE, GPT4O_TILE = 85, 170, 512
 GPT4O_MAX_SIDE, GPT4O_SHORT_SIDE = 2048, 768
 
-FAMILIES = {"qwen2.5-vl": "qwen2.5-vl", "qwen25vl": "qwen2.5-vl", "qwen2.5vl": "qwen2.5-vl",
-            "qwen2_5_vl": "qwen2.5-vl", "qwen": "qwen2.5-vl", "gpt-4o": "gpt-4o", "gpt4o": "gpt-4o"}
+FAMILIES = {
+    "qwen2.5-vl": "qwen2.5-vl",
+    "qwen25vl": "qwen2.5-vl",
+    "qwen2.5vl": "qwen2.5-vl",
+    "qwen2_5_vl": "qwen2.5-vl",
+    "qwen": "qwen2.5-vl",
+    "gpt-4o": "gpt-4o",
+    "gpt4o": "gpt-4o",
+}
 
 
 def _family(name: str) -> str:
@@ -44,8 +51,13 @@ def _check_size(width: int, height: int) -> None:
         raise SettingsError(f"an image size must be positive integers, got {width}×{height}")
 
 
-def qwen25vl_resize(width: int, height: int, min_pixels: int = QWEN_MIN_PIXELS,
-                    max_pixels: int = QWEN_MAX_PIXELS, factor: int = QWEN_FACTOR) -> tuple[int, int]:
+def qwen25vl_resize(
+    width: int,
+    height: int,
+    min_pixels: int = QWEN_MIN_PIXELS,
+    max_pixels: int = QWEN_MAX_PIXELS,
+    factor: int = QWEN_FACTOR,
+) -> tuple[int, int]:
     """The ``(width, height)`` Qwen2.5-VL resizes an image to (``qwen_vl_utils.smart_resize``;
     note that function takes and returns height first).
 
@@ -56,8 +68,10 @@ def qwen25vl_resize(width: int, height: int, min_pixels: int = QWEN_MIN_PIXELS,
     Python's ``round`` (half to even) is what Qwen's code uses too."""
     _check_size(width, height)
     if max(width, height) / min(width, height) > QWEN_MAX_RATIO:
-        raise SettingsError(f"absolute aspect ratio must be smaller than {QWEN_MAX_RATIO}, "
-                            f"got {max(width, height) / min(width, height)}")
+        raise SettingsError(
+            f"absolute aspect ratio must be smaller than {QWEN_MAX_RATIO}, "
+            f"got {max(width, height) / min(width, height)}"
+        )
     h_bar = max(factor, round(height / factor) * factor)
     w_bar = max(factor, round(width / factor) * factor)
     if h_bar * w_bar > max_pixels:
@@ -112,8 +126,7 @@ def _scaled(width: int, height: int, long_side: int) -> tuple[int, int]:
     return max(1, math.floor(long_side * width / height + 0.5)), long_side
 
 
-def size_for_budget(model_family: str, width: int, height: int, max_tokens: int,
-                    **kw) -> tuple[int, int]:
+def size_for_budget(model_family: str, width: int, height: int, max_tokens: int, **kw) -> tuple[int, int]:
     """The largest size, at most the original and with the same aspect ratio (the short side
     rounded to the nearest pixel), whose predicted tokens are ≤ ``max_tokens``: a binary search on
     the long side. One pixel more on the long side would exceed the budget (unless the original
@@ -124,8 +137,7 @@ def size_for_budget(model_family: str, width: int, height: int, max_tokens: int,
         return int(width), int(height)
     lo, hi = 1, max(width, height)  # tokens(hi) > budget
     if image_tokens(model_family, *_scaled(width, height, lo), **kw) > max_tokens:
-        raise SettingsError(f"no {width}×{height}-shaped image fits in {max_tokens} tokens "
-                            f"for {model_family}")
+        raise SettingsError(f"no {width}×{height}-shaped image fits in {max_tokens} tokens for {model_family}")
     while hi - lo > 1:  # invariant: tokens(lo) ≤ budget < tokens(hi)
         mid = (lo + hi) // 2
         if image_tokens(model_family, *_scaled(width, height, mid), **kw) <= max_tokens:
