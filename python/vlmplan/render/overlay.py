@@ -201,7 +201,7 @@ def draw_legend(
     line_h = int(round(style.font_size * 1.35))
     for ri, row in enumerate(rows):
         cy = y0 + pad + line_h * ri + line_h / 2 - 1
-        cx = x0 + pad
+        cx: float = x0 + pad
         for i in row:
             name, color = entries[i]
             draw.ellipse(
@@ -209,7 +209,7 @@ def draw_legend(
             )
             tx = cx + 2 * r + 4
             draw.text((tx, cy), name, font=f, fill=OUTLINE, anchor="lm")
-            cx = int(tx + math.ceil(draw.textlength(name, font=f)) + pad)
+            cx = tx + int(math.ceil(draw.textlength(name, font=f))) + pad
     return (x0, y0, x0 + bw - 1, y0 + bh - 1)
 
 
