@@ -74,10 +74,18 @@ def test_candidates_api_arm(arm_problem, arm_candidates):
     assert len(c.ee_paths) == 50
     for cand, path, ee in zip(c, c.paths, c.ee_paths):
         assert path.dtype == np.float64 and path.shape[1] == 7 and path.shape[0] >= 2
-        assert ee is cand.ee_path
-        assert ee.dtype == np.float64 and ee.shape == (path.shape[0], 3)
-        expected = np.array([w.end_effector(list(q)) for q in path])
+        assert ee is cand.ee_path and ee is cand.trail
+        # the trail is the tool point along the joint path densified to ARM_TRAIL_STEP (one rule,
+        # the one the images draw): every waypoint's tool point is on it, in order
+        dense = vlmplan.problems.densify(path, vlmplan.problems.ARM_TRAIL_STEP)
+        assert np.max(np.linalg.norm(np.diff(dense, axis=0), axis=1)) <= vlmplan.problems.ARM_TRAIL_STEP + 1e-12
+        assert ee.dtype == np.float64 and ee.shape == (len(dense), 3)
+        expected = np.array([w.end_effector(list(q)) for q in dense])
         np.testing.assert_allclose(ee, expected, rtol=0, atol=1e-12)
+        at_waypoints = np.array([w.end_effector(list(q)) for q in path])
+        idx = [int(np.argmin(np.linalg.norm(ee - p, axis=1))) for p in at_waypoints]
+        assert idx == sorted(idx) and idx[0] == 0 and idx[-1] == len(ee) - 1
+        np.testing.assert_allclose(ee[idx], at_waypoints, rtol=0, atol=1e-12)
         assert cand.ee_length == pytest.approx(np.linalg.norm(np.diff(ee, axis=0), axis=1).sum())
         lo, hi = map(np.array, w.limits)
         assert np.all(path >= lo) and np.all(path <= hi), "waypoints must respect the joint limits"

@@ -23,11 +23,6 @@ DEFAULT_K = 6
 DEFAULT_WAYPOINTS = 50
 
 
-def trail(candidate: Candidate) -> np.ndarray:
-    """The workspace trail of a candidate: (m, 2) base path or (m, 3) end-effector path."""
-    return candidate.ee_path if candidate.ee_path is not None else candidate.path[:, :2]
-
-
 def resample(points: np.ndarray, count: int) -> np.ndarray:
     """``count`` points evenly spaced by arc length along a polyline (its ends kept)."""
     pts = np.asarray(points, dtype=float)
@@ -90,7 +85,7 @@ def cluster(
         raise SettingsError(f"k must be a positive integer, got {k!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
         raise SettingsError(f"seed must be an integer in [0, 2**32), got {seed!r}")
-    features = np.stack([resample(trail(c), waypoints).ravel() for c in items])
+    features = np.stack([resample(np.asarray(c.trail), waypoints).ravel() for c in items])
     distinct = np.unique(np.round(features, 9), axis=0)
     k_eff = int(min(k, len(distinct)))
     if k_eff == 1:

@@ -84,7 +84,10 @@ DEFAULT_SETTINGS: dict[str, PlannerSettings] = {
 
 @dataclass(frozen=True)
 class Candidate:
-    """One solved run: its path and how it was made."""
+    """One solved run: its configuration-space ``path``, how it was made, and its workspace
+    ``trail`` — :meth:`vlmplan.problems.NavigationProblem.trail`: the base path for navigation, the
+    tool point along the densified joint path for the arm. The trail is what clustering groups,
+    the preferences score, the images draw and datasets store."""
 
     index: int
     path: np.ndarray
@@ -95,7 +98,13 @@ class Candidate:
     planning_time: float
     iterations: int
     planner_cost: float
-    ee_path: np.ndarray | None = None
+    trail: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.trail is None:  # a navigation path is its own trail
+            if self.path.ndim != 2 or self.path.shape[1] != 2:
+                raise SettingsError("an arm candidate needs its trail: make it with Candidate.from_path(problem, path)")
+            object.__setattr__(self, "trail", np.ascontiguousarray(self.path, dtype=float))
 
     @classmethod
     def from_path(
@@ -113,11 +122,10 @@ class Candidate:
         planner_cost: float | None = None,
     ) -> Candidate:
         """A candidate of ``problem`` from a configuration-space path (checked: finite, ``(m >= 2,
-        dof)``); ``length`` defaults to the path's length, ``planner_cost`` to ``length``."""
+        dof)``), with its trail; ``length`` defaults to the path's length, ``planner_cost`` to it."""
         arr = problem.path_array(path, f"path {index}")
         if length is None:
             length = float(np.linalg.norm(np.diff(arr, axis=0), axis=1).sum())
-        ee = problem.waypoint_trail(arr) if isinstance(problem, ArmProblem) else None
         return cls(
             int(index),
             arr,
@@ -128,14 +136,18 @@ class Candidate:
             float(planning_time),
             int(iterations),
             float(length if planner_cost is None else planner_cost),
-            ee,
+            problem.trail(arr),
         )
 
     @property
+    def ee_path(self) -> np.ndarray | None:
+        """The end-effector trail of an arm candidate (None for navigation)."""
+        return self.trail if self.path.shape[1] != 2 else None
+
+    @property
     def ee_length(self) -> float | None:
-        if self.ee_path is None:
-            return None
-        return float(np.linalg.norm(np.diff(self.ee_path, axis=0), axis=1).sum())
+        ee = self.ee_path
+        return None if ee is None else float(np.linalg.norm(np.diff(ee, axis=0), axis=1).sum())
 
 
 @dataclass(frozen=True)
@@ -295,9 +307,19 @@ def sample(
         if r.status is not _core.PlanStatus.SOLVED:
             failed.append(FailedRun(r.index, r.planner, r.cost_name, r.seed, r.status.value, r.seconds, r.iterations))
             continue
-        ee = problem.waypoint_trail(r.path) if isinstance(problem, ArmProblem) else None
         candidates.append(
-            Candidate(r.index, r.path, r.planner, r.cost_name, r.seed, r.length, r.seconds, r.iterations, r.cost, ee)
+            Candidate(
+                r.index,
+                r.path,
+                r.planner,
+                r.cost_name,
+                r.seed,
+                r.length,
+                r.seconds,
+                r.iterations,
+                r.cost,
+                problem.trail(r.path),
+            )
         )
     return Candidates(problem, candidates, failed, wall)
 

@@ -57,7 +57,7 @@ class TrailContext:
 
 def context(problem: Problem, candidate: Candidate) -> TrailContext:
     """Measures a candidate's trail (base path for navigation, end-effector path for the arm)."""
-    trail = candidate.ee_path if candidate.ee_path is not None else candidate.path[:, :2]
+    trail = candidate.trail
     trail = np.ascontiguousarray(trail, dtype=float)
     return TrailContext(trail, _core.trail_features(trail), problem.world.trail_clearances(trail), problem.scene)
 

@@ -228,10 +228,6 @@ class ArmProblem(_Problem):
         dense = densify(np.asarray(path, dtype=float), ARM_TRAIL_STEP)
         return np.asarray(self.world.end_effector_path(np.ascontiguousarray(dense)), dtype=float)
 
-    def waypoint_trail(self, path: np.ndarray) -> np.ndarray:
-        """The tool point at the path's own waypoints only, ``(m, 3)``."""
-        return np.asarray(self.world.end_effector_path(np.ascontiguousarray(path, dtype=float)), dtype=float)
-
     def workspace_point(self, q: Sequence[float]) -> np.ndarray:
         return np.asarray(self.world.end_effector([float(v) for v in q]), dtype=float)
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .. import scenes
-from ..cluster import Clusters, cluster, trail
+from ..cluster import Clusters, cluster
 from ..errors import SettingsError
 from ..planning import sample
 from ..plot import draw_map
@@ -56,7 +56,7 @@ def _write_outputs(problem: Problem, candidates, clusters: Clusters, colors: lis
     start, goal = problem.endpoints
     written.append(
         draw_map(
-            problem.scene, [trail(c) for c in candidates], out / "candidates.png", start=tuple(start), goal=tuple(goal)
+            problem.scene, [c.trail for c in candidates], out / "candidates.png", start=tuple(start), goal=tuple(goal)
         )
     )
     arrays = {f"path_{c.index:03d}": c.path for c in candidates}

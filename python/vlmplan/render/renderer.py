@@ -110,7 +110,8 @@ class Renderer:
 
     def trail(self, candidate: Any) -> Trail:
         """The world polyline drawn for a candidate (a :class:`~vlmplan.Candidate` or a bare path)."""
-        return self.view.trail(_config_path(candidate))
+        trail = getattr(candidate, "trail", None)
+        return self.view.trail(_config_path(candidate), None if trail is None else np.asarray(trail, dtype=float))
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
         """World points of the start and goal markers."""

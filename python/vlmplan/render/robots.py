@@ -118,7 +118,9 @@ class RobotView:
     def pose_robot(self, config: Sequence[float] | None) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
 
-    def trail(self, path: np.ndarray) -> Trail:  # pragma: no cover - overridden
+    def trail(self, path: np.ndarray, trail: np.ndarray | None = None) -> Trail:  # pragma: no cover - overridden
+        """The drawn trail of a configuration path: ``trail`` (a candidate's own) or the
+        problem's :meth:`~vlmplan.problems.NavigationProblem.trail` of ``path``."""
         raise NotImplementedError
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - overridden
@@ -195,10 +197,10 @@ class NavigationView(RobotView):
         )
         self.pose = (x, y, yaw)
 
-    def trail(self, path: np.ndarray) -> Trail:
+    def trail(self, path: np.ndarray, trail: np.ndarray | None = None) -> Trail:
         if path.shape[1] < 2:
             raise RenderError(f"a navigation path must have x, y columns, got shape {path.shape}")
-        xy = self.problem.trail(path)
+        xy = self.problem.trail(path) if trail is None else trail
         pts = np.column_stack([xy, np.full(len(xy), TRAIL_HEIGHT)])
         return Trail(pts, xy, arc_length(xy))
 
@@ -294,10 +296,10 @@ class ArmView(RobotView):
         self.world.set_arm(q)
         self.pose = tuple(float(v) for v in q)
 
-    def trail(self, path: np.ndarray) -> Trail:
+    def trail(self, path: np.ndarray, trail: np.ndarray | None = None) -> Trail:
         if path.shape[1] != 7:
             raise RenderError(f"an arm path must have 7 joint columns, got shape {path.shape}")
-        return Trail(self.problem.trail(path), path, arc_length(path))
+        return Trail(self.problem.trail(path) if trail is None else trail, path, arc_length(path))
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
         return self.problem.endpoints
