@@ -52,15 +52,15 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import math
 import os
 import platform
 import resource
 import statistics
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 try:
@@ -71,6 +71,7 @@ except ImportError:  # running from a checkout without installing
 sys.path.insert(0, HERE)
 
 import numpy as np
+
 from vlmplan.planning import DEFAULT_SETTINGS
 
 NAV_PROBLEM = "two_room_flat/sofa_to_bed"
@@ -160,7 +161,7 @@ class CpuMeter:
         r = resource.getrusage(resource.RUSAGE_SELF)
         return r.ru_utime + r.ru_stime
 
-    def start(self) -> "CpuMeter":
+    def start(self) -> CpuMeter:
         self.t0 = time.perf_counter()
         self.busy0 = self._busy_jiffies() or 0.0
         self.self0 = self._self_cpu()

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import vlmplan
-from vlmplan.annotate import annotate, clear_winner, colour_order, load_human_annotations
-from vlmplan.preferences import Preference, context, parse
+from vlmplan.annotate import annotate, colour_order, load_human_annotations
+from vlmplan.preferences import RELATIVE_MARGIN, Preference, context, judge, parse
 
 
 @pytest.fixture(scope="module")
@@ -22,22 +22,37 @@ def test_every_item_has_a_unique_best_by_margin(shown_flat):
     assert len(items) >= 3 and {g.type for g in items} == {"proximity", "style"}
     ctxs = [context(problem, c) for c in shown]
     for g in items:
-        scores = np.array([g.preference.score(x) for x in ctxs])  # recomputed independently
-        order = np.argsort(-scores)
-        assert order[0] == g.truth
+        values = [g.preference.value(x) for x in ctxs]  # recomputed independently
+        ranked = sorted((v, i) for i, v in enumerate(values) if v is not None)
+        assert ranked[-1][1] == g.truth
         entry = g.preference.entry
-        assert scores[order[0]] - scores[order[1]] >= entry.margin
-        assert scores[order[0]] - scores[order[1]] >= entry.relative_margin * (scores.max() - scores.min())
+        if len(ranked) > 1:  # else the truth is the only trail the rule can credit
+            best, second, worst = ranked[-1][0], ranked[-2][0], ranked[0][0]
+            assert best - second >= entry.margin[problem.task]
+            assert best - second >= RELATIVE_MARGIN * (best - worst)
+        assert judge(g.preference, ctxs).reason == ""
         assert g.preference in parse(g.instruction, problem.scene), g.instruction
     assert len({g.preference.kind for g in items}) == len(items)
     assert annotate(problem, shown, seed=0) == items  # deterministic
     assert len(annotate(problem, shown, seed=0, max_items=2)) == 2
 
 
+def _line(*pts):
+    return vlmplan.Candidate(0, np.array(pts, dtype=float), "test", "test", 0, 0.0, 0.0, 0, 0.0)
+
+
 def test_ties_are_not_ground_truth():
-    pref = Preference("shortest")
-    assert clear_winner(pref, np.array([-8.0, -8.1, -12.0]), "navigation") is None  # 0.1 m apart
-    assert clear_winner(pref, np.array([-8.0, -9.5, -12.0]), "navigation") == (0, pytest.approx(1.5))
+    scene = vlmplan.Scene("open", ((0.0, 0.0), (12.0, 8.0)), [])
+    problem = vlmplan.NavigationProblem(scene, start=(1.0, 4.0), goal=(9.0, 4.0), robot_radius=0.2)
+    short = _line((1, 4), (5, 4.5), (9, 4))  # 8.06 m
+    almost = _line((1, 4), (5, 4.9), (9, 4))  # 8.20 m: 0.14 m longer, not clearly
+    longer = _line((1, 4), (5, 6.0), (9, 4))  # 8.94 m
+    far = _line((1, 4), (5, 7.5), (9, 4))  # 10.6 m
+    ctxs = lambda cs: [context(problem, c) for c in cs]  # noqa: E731
+    tie = judge(Preference("shortest"), ctxs([short, almost, far]))
+    assert tie.truth is None and tie.reason.startswith("tie")
+    clear = judge(Preference("shortest"), ctxs([short, longer, far]))
+    assert clear.truth == 0 and clear.margin == pytest.approx(0.88, abs=0.01)
 
 
 def test_colour_order_puts_the_truth_where_asked_and_balances():

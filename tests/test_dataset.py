@@ -67,7 +67,8 @@ def test_composition_and_schema(tiny):
     for i in items:
         assert i["colours"][i["truth_position"]] == i["truth_colour"]
         assert len(i["colours"]) == len(i["candidates"]) == len(i["scores"]) == 6
-        best = max(range(6), key=lambda p: i["scores"][p])
+        # None: a trail the rule cannot credit at all (ranks below every value)
+        best = max(range(6), key=lambda p: (i["scores"][p] is not None, i["scores"][p] or 0.0))
         assert best == i["truth_position"]  # the scores are in colour order too
         imgs = i["images"]
         assert len(imgs["multi"]) == 6

@@ -7,7 +7,7 @@ import pytest
 
 from vlm_server import Ok, VLMTestServer
 from vlmplan.cli import main
-from vlmplan.dataset import build
+from vlmplan.dataset import build, load_manifest
 from vlmplan.evaluate import evaluate, summarize
 
 TINY = {
@@ -55,7 +55,11 @@ def test_model_over_http_records_tokens_and_resumes_from_cache(dataset, tmp_path
         evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model, progress=False)
         rows = _rows(out)
         assert len(rows) == 8 and srv.chat_count == 8
-        assert all(r["best"] == "red" and r["prompt_tokens"] == 700 for r in rows)
+        shown = {i["id"]: i["colours"] for i in load_manifest(dataset)}
+        # the server always answers red: chosen where red is shown, a hallucination where it is not
+        assert all(r["best"] == ("red" if "red" in shown[r["id"]] else None) for r in rows)
+        assert all(r["hallucination"] == ("red" not in shown[r["id"]]) for r in rows)
+        assert all(r["prompt_tokens"] == 700 for r in rows)
         assert sum(r["correct"] for r in rows) == sum(r["truth_colour"] == "red" for r in rows)
         first = srv.requests[-1].body
         assert first["temperature"] == 0 and first["messages"][-1]["content"][0]["type"] in ("text", "image_url")
@@ -67,7 +71,7 @@ def test_model_over_http_records_tokens_and_resumes_from_cache(dataset, tmp_path
         assert srv.chat_count == 8
         again = _rows(out)  # every line parses again
         assert sorted(r["id"] for r in again) == sorted(r["id"] for r in rows)
-        assert [r["best"] for r in again] == ["red"] * 8
+        assert {r["id"]: r["best"] for r in again} == {r["id"]: r["best"] for r in rows}
 
 
 def test_multi_and_hallucination(dataset, tmp_path):
@@ -106,8 +110,7 @@ def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
     from vlmplan.preferences import parse
     from vlmplan.scenes import load
 
-    item = load_manifest(dataset)[0]  # limit=1 below evaluates this one
-    assert item["preference_type"] == "proximity"
+    item = next(i for i in load_manifest(dataset) if i["preference_type"] == "proximity")
     obj = parse(item["instruction"], load(item["scene"]))[0].objects[0]
     with VLMTestServer() as srv:
         evaluate(
@@ -118,10 +121,10 @@ def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
             base_url=srv.base_url,
             model=srv.model,
             progress=False,
-            limit=1,
         )
-        text = json.dumps(srv.requests[-1].body)
-    assert f"clearance to {obj}" in text and "length" in text
+        texts = [json.dumps(r.body) for r in srv.requests]
+    asked = [t for t in texts if json.dumps(item["instruction"])[1:-1] in t]
+    assert len(asked) == 1 and f"clearance to {obj}" in asked[0] and "length" in asked[0]
 
 
 def test_cli_and_errors(dataset, tmp_path, capsys):

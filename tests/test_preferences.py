@@ -94,9 +94,13 @@ def test_written_instructions_parse_back(kind):
         assert parsed == [Preference(kind, objs)], (text, parsed)  # exactly that one preference
 
 
-def test_goal_is_named_by_its_nearest_object():
+def test_goal_is_named_by_its_nearest_object_only_when_it_is_near():
+    near_shelf = vlmplan.NavigationProblem(SCENE, start=(1.0, 4.0), goal=(5.0, 6.2), robot_radius=0.2)
+    text = write_instruction(Preference("straight"), near_shelf, np.random.default_rng(1))
+    assert "the shelf" in text and not text.endswith("..")
+    # the goal (9, 4) is 4 m from the nearest object: it is called by the marker the images show
     text = write_instruction(Preference("straight"), PROBLEM, np.random.default_rng(1))
-    assert "lamp" in text or "shelf" in text or "sofa" in text
+    assert "marked goal" in text and not any(w in text for w in ("lamp", "shelf", "sofa"))
 
 
 def test_unknown_instruction_and_object_are_clear_errors():

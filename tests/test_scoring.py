@@ -16,7 +16,13 @@ COLOURS = ["red", "blue", "green", "yellow", "purple", "orange"]
 @pytest.fixture(scope="module")
 def shown_sets():
     out = []
-    for name in ["two_room_flat/sofa_to_bed", "studio_apartment/sofa_to_fridge", "panda_tabletop/left_to_right"]:
+    for name in [
+        "two_room_flat/sofa_to_bed",
+        "studio_apartment/sofa_to_fridge",
+        "panda_tabletop/left_to_right",
+        "l_shaped_flat/bed_to_fridge",
+        "panda_desk/mug_to_book",
+    ]:
         p = vlmplan.scenes.problem(name)
         out.append((p, list(vlmplan.cluster(vlmplan.sample(p, 50, seed=0), k=6, seed=0))))
     return out

@@ -1,11 +1,12 @@
-"""Automatic ground truth: instructions whose best candidate is clear.
+"""Automatic ground truth: instructions whose best candidate is clear to a careful reader.
 
 For a problem's k shown candidates, every preference of the vocabulary that applies to the scene
 (proximity to each uniquely labelled object, gaps between nearby pairs, and every path style) is
-scored on every candidate with its geometric score (:mod:`vlmplan.preferences`). A preference is
-kept only when its best candidate beats the runner-up by the preference's margin (absolute, and
-relative to the best-to-worst spread); it is then written as an instruction from a template, with
-the best candidate as its ground truth. Human annotations (CSV or JSONL with problem id,
+judged on the candidates' drawn trails by its rule (:func:`vlmplan.preferences.judge`: the rule
+must apply — not be moot — and its best trail must beat the runner-up by the rule's absolute and
+relative margins). A preference that passes is written as an instruction from a template, with
+the best candidate as its ground truth; one that fails is kept with its reason
+(:func:`judge_all`), which dataset builds count. Human annotations (CSV or JSONL with problem id,
 instruction and colour) can be imported to override or extend the automatic ones.
 """
 
@@ -22,14 +23,13 @@ import numpy as np
 
 from .errors import AnnotationError
 from .planning import Candidate
-from .preferences import VOCABULARY, Preference, context, goal_landmark, write_instruction
+from .preferences import VOCABULARY, Judgement, Preference, context, goal_landmark, judge, write_instruction
 from .problems import Problem
 
-#: Labels never used as the object of a proximity preference.
-NOT_PREFERENCE_OBJECTS = {"wall", "table", "floor"}
-#: Objects further apart than this (m; arm: 0.5 m) are not offered as a "between" pair.
-BETWEEN_MAX_GAP = 3.0
-BETWEEN_MAX_GAP_ARM = 0.5
+#: Labels never used as the object of a proximity preference (besides the arm's support).
+NOT_PREFERENCE_OBJECTS = {"wall", "floor"}
+#: Objects further apart than this (centre to centre, metres) are not offered as a "between" pair.
+BETWEEN_MAX_GAP = {"navigation": 3.0, "manipulation": 0.5}
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class GroundTruth:
     preference: Preference
     instruction: str
     truth: int  # position of the true candidate among the shown ones
-    scores: tuple[float, ...]  # the preference's raw geometric score of every shown candidate
+    scores: tuple[float | None, ...]  # the rule's value of every shown candidate (None: cannot be credited)
     margin: float  # best minus runner-up
 
     @property
@@ -50,50 +50,40 @@ class GroundTruth:
 def candidate_preferences(problem: Problem) -> list[Preference]:
     """Every preference of the vocabulary that applies to the problem's scene and task. The object
     the instruction names as the goal is not also a preference's object ("head to the island,
-    passing close to the island" says nothing every path does not do)."""
+    passing close to the island" says nothing every path does not do), nor is the table the arm
+    stands on."""
     scene = problem.scene
     counts: dict[str, int] = {}
     for o in scene.objects:
         counts[o.label] = counts.get(o.label, 0) + 1
     goal = goal_landmark(problem)
+    support = set(getattr(problem.world, "support_ids", ()) or ())
     unique = [
-        o for o in scene.objects if counts[o.label] == 1 and o.label not in NOT_PREFERENCE_OBJECTS and o.label != goal
+        o
+        for o in scene.objects
+        if counts[o.label] == 1 and o.label not in NOT_PREFERENCE_OBJECTS and o.label != goal and o.id not in support
     ]
-    arm = problem.task == "manipulation"
-    max_gap = BETWEEN_MAX_GAP_ARM if arm else BETWEEN_MAX_GAP
+    max_gap = BETWEEN_MAX_GAP[problem.task]
     out: list[Preference] = []
     for kind in VOCABULARY.values():
-        if (kind.manipulation_only and not arm) or (kind.navigation_only and arm):
+        if problem.task not in kind.tasks:
             continue
         if kind.objects == 0:
             out.append(Preference(kind.name))
         elif kind.objects == 1:
-            out += [
-                Preference(kind.name, (o.label,)) for o in unique if kind.name != "not_over" or not o.obstacle or arm
-            ]
+            out += [Preference(kind.name, (o.label,)) for o in unique]
         else:
             for a, b in combinations(unique, 2):
-                if (
-                    a.obstacle
-                    and b.obstacle
-                    and np.hypot(a.center[0] - b.center[0], a.center[1] - b.center[1]) <= max_gap
-                ):
+                gap = float(np.hypot(a.center[0] - b.center[0], a.center[1] - b.center[1]))
+                if a.obstacle and b.obstacle and gap <= max_gap:
                     out.append(Preference(kind.name, (a.label, b.label)))
     return out
 
 
-def clear_winner(pref: Preference, scores: np.ndarray, task: str) -> tuple[int, float] | None:
-    """(best position, margin) when the best beats the runner-up by the preference's margins."""
-    if len(scores) < 2:
-        return None
-    order = np.argsort(-scores, kind="stable")
-    best, second = scores[order[0]], scores[order[1]]
-    margin = float(best - second)
-    absolute = pref.entry.arm_margin if task == "manipulation" else pref.entry.margin
-    spread = float(scores.max() - scores.min())
-    if margin >= absolute and spread > 0 and margin >= pref.entry.relative_margin * spread:
-        return int(order[0]), margin
-    return None
+def judge_all(problem: Problem, shown: Sequence[Candidate]) -> list[tuple[Preference, Judgement]]:
+    """Every candidate preference of the problem judged on the shown candidates' trails."""
+    ctxs = [context(problem, c) for c in shown]
+    return [(pref, judge(pref, ctxs)) for pref in candidate_preferences(problem)]
 
 
 def annotate(
@@ -103,21 +93,18 @@ def annotate(
     seed: int = 0,
     max_items: int | None = None,
     types: Iterable[str] = ("proximity", "style"),
+    judged: Sequence[tuple[Preference, Judgement]] | None = None,
 ) -> list[GroundTruth]:
     """Ground-truth instructions for the shown candidates, in a seeded order (at most
-    ``max_items``; each preference kind at most once per problem, so a problem's items differ)."""
+    ``max_items``; each preference kind at most once per problem, so a problem's items differ).
+    ``judged``: :func:`judge_all`'s result, when the caller has it already."""
     rng = np.random.default_rng(seed)
     wanted = set(types)
-    ctxs = [context(problem, c) for c in shown]
     found: list[GroundTruth] = []
-    for pref in candidate_preferences(problem):
-        if pref.type not in wanted:
+    for pref, j in judged if judged is not None else judge_all(problem, shown):
+        if pref.type not in wanted or j.truth is None:
             continue
-        scores = np.array([pref.score(x) for x in ctxs])
-        win = clear_winner(pref, scores, problem.task)
-        if win is None:
-            continue
-        found.append(GroundTruth(pref, "", win[0], tuple(float(v) for v in scores), win[1]))
+        found.append(GroundTruth(pref, "", j.truth, j.values, float(j.margin)))
     order = rng.permutation(len(found))
     out: list[GroundTruth] = []
     used_kinds: set[str] = set()

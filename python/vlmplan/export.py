@@ -32,7 +32,9 @@ from .vlm.methods import load_template
 
 def expected_answer(item: Item) -> str:
     """Scores out of 100 per colour (min-max scaled geometric scores) and the true colour."""
-    raw = np.asarray(item.scores or [0.0] * item.k, dtype=float)
+    known = [v for v in item.scores if v is not None]
+    lo = min(known, default=0.0)
+    raw = np.asarray([lo if v is None else v for v in item.scores] or [0.0] * item.k, dtype=float)
     span = raw.max() - raw.min()
     scaled = 100.0 * (raw - raw.min()) / span if span > 0 else np.full(len(raw), 50.0)
     lines = [f"{c.capitalize()}: {s:.0f}/100" for c, s in zip(item.colours, scaled)]

@@ -1,24 +1,58 @@
-"""Language preferences over motion, coded once: what each preference means geometrically, how it
-is phrased, and how an instruction is read back into preferences.
+"""Language preferences over motion, coded once: what each preference means geometrically (its
+**rule**), how it is phrased, and how an instruction is read back into preferences.
 
-Every preference has a **geometric score** of a candidate's workspace trail (higher = matches
-better), computed from features the Rust core measures along the trail
-(:func:`vlmplan._core.trail_features`, ``world.trail_clearances``, :func:`vlmplan._core.side_of`,
-:func:`vlmplan._core.segment_crossings`). Automatic ground truth (which candidate an instruction
-describes) and the offline ``geometric`` scorer both use these scores, so they can never disagree
-about what "stay away from the lamp" means.
+Every rule reads the trails as they are drawn — a candidate's workspace trail
+(:attr:`vlmplan.Candidate.trail`: the base path, or the tool point along the densified joint path)
+— and gives each trail a **value** (higher = matches better; ``None`` = the trail cannot be said to
+do it at all, e.g. it loops back for "curved"). Automatic ground truth (:func:`judge`) and the
+offline ``geometric`` scorer (:func:`score_candidates`) both use these values, so they can never
+disagree about what "stay away from the lamp" means.
 
-Object proximity: ``away_from`` X, ``close_to`` X, ``between`` X and Y, ``left_of`` / ``right_of``
-X (as seen along the motion: passing left of X keeps X on the robot's right), ``not_over`` X (the
-hand, or the base, never above X). Path style: ``straight``, ``curved``, ``zigzag`` (wavy),
-``shortest``, ``longest``, ``smooth``.
+A rule also says when it is **moot** — when no careful reader could pick one trail — and an item
+is only written when its rule applies and its best trail beats the runner-up by the rule's
+absolute margin *and* by a quarter of the best-to-worst spread (:data:`RELATIVE_MARGIN`).
+Distances are metres; the arm's limits are the navigation ones scaled to a tabletop.
+
+================  ===========================================================================
+preference        rule (value of a trail; when it is moot)
+================  ===========================================================================
+``close_to`` X    value −clearance to X. Moot unless the best trail comes within
+                  :data:`CLOSE_LIMIT` (0.5 m navigation, 0.10 m arm) and the others clearly not.
+``away_from`` X   value clearance to X. Moot unless some trail comes within
+                  :data:`NEAR_LIMIT` of X (1.0 m / 0.12 m): when every trail is far, "stay away"
+                  is no choice.
+``left_of`` X /   X must be alongside the route: its projection on the start→goal chord falls in
+``right_of`` X    the middle 70 % of it and it lies within :data:`ALONGSIDE_LIMIT` (2.5 m /
+                  0.35 m) of the chord. Each trail is judged where it passes X (where it crosses
+                  the line through X across the chord, once, away from its ends); value = how far
+                  X is on the side the instruction asks for. Exactly one trail may pass on that
+                  side, by at least :data:`SIDE_MIN_OFFSET`; the others on the other side.
+``between`` X, Y  value 1 + how centred the crossing of the X–Y gap is (1 in the middle). A trail
+                  counts only when it crosses the gap once — and for the arm, no higher than
+                  :data:`BETWEEN_ABOVE` over the lower object's top. The truth is the only
+                  trail that crosses, or the clearly most centred one.
+``not_over`` X    value −share of the hand's trail over X (arm). Moot unless some trail passes
+                  over X; the truth stays off it (share ≤ 2 %).
+``straight``      value chord / length (3-D for the arm). Moot if the straightest is below 0.85.
+``curved``        value largest distance from the chord / chord length (3-D for the arm), for
+                  arc-like trails only: steady progress along the chord (no loops, no doubling
+                  back), no self-crossings, one bulge to one side. Moot below 0.15.
+``zigzag``        value number of side-to-side swings of at least :data:`SWING_AMPLITUDE`
+                  (0.25 m / 0.025 m) across the chord. Moot below 3 swings.
+``smooth``        value −sharpest turn, measured over :data:`TURN_SCALE` (0.25 m / 0.03 m)
+                  steps. Moot if even the smoothest turns more than 60° at once.
+``shortest``      value −length; the runner-up must also be 8 % longer.
+``longest``       value length; 8 % longer than the runner-up.
+================  ===========================================================================
 """
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -30,77 +64,409 @@ from .scene import Scene
 
 PROXIMITY = "proximity"
 STYLE = "style"
+NAV, ARM = "navigation", "manipulation"
+
+#: Share of the best-to-worst spread by which the truth must beat the runner-up.
+RELATIVE_MARGIN = 0.25
+#: close_to: the closest trail must come at least this close (navigation, arm).
+CLOSE_LIMIT = {NAV: 0.5, ARM: 0.10}
+#: away_from: some trail must come this close to the object, or the instruction is moot.
+NEAR_LIMIT = {NAV: 1.0, ARM: 0.12}
+#: left/right of X: X must lie within this distance of the start-goal chord ...
+ALONGSIDE_LIMIT = {NAV: 2.5, ARM: 0.35}
+#: ... and project onto its middle part.
+ALONGSIDE_SPAN = (0.15, 0.85)
+#: left/right: how far on its side a trail must pass X to count (the disc's edge, or the tool).
+SIDE_MIN_OFFSET = {NAV: 0.15, ARM: 0.02}
+#: between (arm): the tool may cross the gap at most this high over the lower object's top.
+BETWEEN_ABOVE = 0.05
+#: zigzag: a swing counts when the trail moves this far across the chord and back.
+SWING_AMPLITUDE = {NAV: 0.25, ARM: 0.025}
+#: smooth: turns are measured between steps of this length along the trail.
+TURN_SCALE = {NAV: 0.25, ARM: 0.03}
+#: Resolution (m) of the clearance measurement along a trail.
+CLEARANCE_RESOLUTION = {NAV: 0.05, ARM: 0.01}
+
+
+# ------------------------------------------------------------------------------------ geometry
+
+
+def _cross2(a: np.ndarray, b: np.ndarray) -> float:
+    """z of the cross product of two planar vectors."""
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _arc_length(pts: np.ndarray) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1) if len(pts) > 1 else np.zeros(0)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def resample_by_step(pts: np.ndarray, step: float) -> np.ndarray:
+    """Points every ``step`` of arc length along a polyline (both ends kept)."""
+    s = _arc_length(pts)
+    if s[-1] <= 0:
+        return pts[:1].copy()
+    n = max(2, int(math.ceil(s[-1] / step)) + 1)
+    t = np.linspace(0.0, s[-1], n)
+    return np.column_stack([np.interp(t, s, pts[:, d]) for d in range(pts.shape[1])])
+
+
+def _segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> bool:
+    def orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+        return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
+    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
+    return d1 * d2 < 0 and d3 * d4 < 0
+
+
+def self_crossings(xy: np.ndarray) -> int:
+    """How many times a planar polyline crosses itself (non-adjacent segments)."""
+    n = len(xy) - 1
+    count = 0
+    for i in range(n):
+        a, b = xy[i], xy[i + 1]
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        for j in range(i + 2, n):
+            c, d = xy[j], xy[j + 1]
+            if (np.minimum(c, d) > hi).any() or (np.maximum(c, d) < lo).any():
+                continue
+            count += _segments_cross(a, b, c, d)
+    return count
 
 
 @dataclass
 class TrailContext:
-    """What the scores read: one candidate's trail and its measured features."""
+    """What the rules read: one trail, the problem's start and goal points and scene, and the
+    trail's measured clearances to every object."""
 
     trail: np.ndarray
-    features: dict[str, float]
-    clearances: dict[str, dict[str, float]]
+    start: np.ndarray
+    goal: np.ndarray
+    task: str
     scene: Scene
+    clearances: dict[str, dict[str, float]]
+    features: dict[str, float]
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False)
 
+    # -- objects
     def ids(self, label: str) -> list[str]:
-        return [o.id for o in self.scene.objects if o.label == label or o.id == label]  # type: ignore[misc]
+        return [str(o.id) for o in self.scene.objects if o.label == label or o.id == label]
+
+    def objects(self, label: str) -> list[Any]:
+        return [o for o in self.scene.objects if o.label == label or o.id == label]
 
     def clearance(self, label: str, key: str = "min") -> float:
         """The smallest ``key`` clearance to any object with this label (or id)."""
         return min(self.clearances[i][key] for i in self.ids(label))
 
     def center(self, label: str) -> tuple[float, float]:
-        objs = [o for o in self.scene.objects if o.label == label or o.id == label]
+        objs = self.objects(label)
         if len(objs) != 1:
             raise InstructionError(f"'{label}' names {len(objs)} objects; a side or a gap needs exactly one")
         return (objs[0].center[0], objs[0].center[1])
 
+    def top(self, label: str) -> float:
+        return max(o.z_range()[1] for o in self.objects(label))
+
+    # -- shape
+    @property
+    def xy(self) -> np.ndarray:
+        return self.trail[:, :2]
+
+    @property
+    def length(self) -> float:
+        return float(_arc_length(self.trail)[-1])
+
+    @property
+    def chord(self) -> np.ndarray:
+        return self.goal - self.start
+
+    def along(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per resampled trail point (``TURN_SCALE`` / 4 apart): the fraction of the way along the
+        start→goal chord, and the offset vector away from the chord (in the trail's dimension)."""
+        if "along" not in self._cache:
+            pts = resample_by_step(self.trail, TURN_SCALE[self.task] / 4)
+            c = self.chord
+            c2 = float(c @ c)
+            t = (pts - self.start) @ c / c2 if c2 > 0 else np.zeros(len(pts))
+            off = pts - self.start - np.outer(t, c)
+            self._cache["along"] = (t, off, pts)
+        t, off, _ = self._cache["along"]
+        return t, off
+
+    def lateral(self) -> np.ndarray:
+        """Signed planar offset from the chord (positive to the left of start→goal)."""
+        t, _ = self.along()
+        pts = self._cache["along"][2]
+        c = self.chord[:2]
+        n = np.array([-c[1], c[0]]) / max(float(np.linalg.norm(c)), 1e-12)
+        return (pts[:, :2] - self.start[:2]) @ n
+
 
 def context(problem: Problem, candidate: Candidate) -> TrailContext:
-    """Measures a candidate's trail (base path for navigation, end-effector path for the arm)."""
-    trail = candidate.trail
-    trail = np.ascontiguousarray(trail, dtype=float)
-    return TrailContext(trail, _core.trail_features(trail), problem.world.trail_clearances(trail), problem.scene)
+    """Measures a candidate's drawn trail against the problem's scene."""
+    trail = np.ascontiguousarray(candidate.trail, dtype=float)
+    start, goal = problem.endpoints
+    res = CLEARANCE_RESOLUTION[problem.task]
+    return TrailContext(
+        trail,
+        np.asarray(start, dtype=float),
+        np.asarray(goal, dtype=float),
+        problem.task,
+        problem.scene,
+        problem.world.trail_clearances(trail, res),
+        _core.trail_features(trail),
+    )
+
+
+# --------------------------------------------------------------------------------------- rules
+
+
+def _away(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    return ctx.clearance(objs[0])
+
+
+def _close(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    return -ctx.clearance(objs[0])
+
+
+def _alongside(ctx: TrailContext, label: str) -> tuple[float, float] | None:
+    """(fraction along the chord, lateral distance) of X when it lies alongside the route."""
+    x = np.array(ctx.center(label))
+    c = ctx.chord[:2]
+    c2 = float(c @ c)
+    if c2 <= 0:
+        return None
+    t = float((x - ctx.start[:2]) @ c / c2)
+    d = abs(_cross2(c, x - ctx.start[:2])) / math.sqrt(c2)
+    return t, d
+
+
+def _pass_offset(ctx: TrailContext, label: str) -> float | None:
+    """Signed distance at which the trail passes X where it crosses the line through X across the
+    chord: positive when X is on the trail's right (the trail passes to its left). None when the
+    trail does not cross that line exactly once, or crosses it near its own ends."""
+    x = np.array(ctx.center(label))
+    c = ctx.chord[:2] / max(float(np.linalg.norm(ctx.chord[:2])), 1e-12)
+    pts = resample_by_step(ctx.trail, TURN_SCALE[ctx.task] / 4)[:, :2]
+    u = (pts - x) @ c  # signed position along the chord direction relative to X
+    crossings = np.nonzero(np.signbit(u[:-1]) != np.signbit(u[1:]))[0]
+    if len(crossings) != 1:
+        return None
+    i = int(crossings[0])
+    if not 0.1 <= i / max(len(pts) - 1, 1) <= 0.9:
+        return None
+    w = u[i] / (u[i] - u[i + 1]) if u[i] != u[i + 1] else 0.0
+    p = pts[i] + w * (pts[i + 1] - pts[i])
+    tangent = pts[i + 1] - pts[i]
+    cross = _cross2(tangent / max(float(np.linalg.norm(tangent)), 1e-12), x - p)
+    return -cross  # cross > 0: X on the left of the motion
+
+
+def _side(sign: float) -> Callable[[TrailContext, Sequence[str]], float | None]:
+    # left_of X: the trail passes to X's left, X on the robot's right: _pass_offset > 0
+    def value(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+        off = _pass_offset(ctx, objs[0])
+        return None if off is None else sign * off
+
+    return value
+
+
+def _between(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    a, b = np.array(ctx.center(objs[0])), np.array(ctx.center(objs[1]))
+    pts = resample_by_step(ctx.trail, TURN_SCALE[ctx.task] / 4)
+    gap = b - a
+    hits = []
+    for i in range(len(pts) - 1):
+        p, q = pts[i, :2], pts[i + 1, :2]
+        if _segments_cross(p, q, a, b):
+            d = q - p
+            den = _cross2(d, gap)
+            s = _cross2(a - p, gap) / den if den != 0 else 0.0
+            u = _cross2(a - p, d) / den if den != 0 else 0.5
+            z = float(pts[i, 2] + s * (pts[i + 1, 2] - pts[i, 2])) if pts.shape[1] == 3 else 0.0
+            hits.append((u, z))
+    if len(hits) != 1:
+        return None
+    u, z = hits[0]
+    if ctx.task == ARM and z > min(ctx.top(objs[0]), ctx.top(objs[1])) + BETWEEN_ABOVE:
+        return None  # the hand passes over the gap, not through it
+    return 1.0 + (1.0 - 2.0 * abs(u - 0.5))
+
+
+def _not_over(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    return -max(ctx.clearances[i]["over"] for i in ctx.ids(objs[0]))
+
+
+def _straight(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    length = ctx.length
+    return float(np.linalg.norm(ctx.chord)) / length if length > 0 else 1.0
+
+
+def _curved(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    t, off = ctx.along()
+    chord = float(np.linalg.norm(ctx.chord))
+    if chord <= 0:
+        return None
+    # steady progress along the chord: never back by more than 3 % of it
+    if np.any(np.maximum.accumulate(t) - t > 0.03):
+        return None
+    if self_crossings(ctx._cache["along"][2][:, :2]) > 0:
+        return None
+    dev = np.linalg.norm(off, axis=1)
+    k = int(np.argmax(dev))
+    if dev[k] <= 0:
+        return 0.0
+    direction = off[k] / dev[k]
+    # one bulge to one side: hardly any point is offset the other way
+    if float(np.min(off @ direction)) < -0.15 * dev[k]:
+        return None
+    return float(dev[k] / chord)
+
+
+def swings(values: np.ndarray, amplitude: float) -> int:
+    """How many times a signal turns back after moving at least ``amplitude`` away from its last
+    turning point (a hysteresis count: small wiggles never count, one bulge out and back is 1)."""
+    if len(values) < 2:
+        return 0
+    count, direction, extreme = 0, 0, float(values[0])
+    for v in map(float, values[1:]):
+        if direction == 0:
+            if abs(v - extreme) >= amplitude:
+                direction, extreme = (1 if v > extreme else -1), v
+        elif direction * (v - extreme) > 0:
+            extreme = v
+        elif direction * (extreme - v) >= amplitude:
+            count += 1
+            direction, extreme = -direction, v
+    return count
+
+
+def _zigzag(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    return float(swings(ctx.lateral(), SWING_AMPLITUDE[ctx.task]))
+
+
+def sharpest_turn(pts: np.ndarray, step: float) -> float:
+    """The largest heading change (radians) between consecutive ``step``-long pieces of a trail."""
+    p = resample_by_step(pts, step)
+    if len(p) < 3:
+        return 0.0
+    d = np.diff(p, axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    cos = np.clip(np.sum(d[:-1] * d[1:], axis=1), -1.0, 1.0)
+    return float(np.max(np.arccos(cos)))
+
+
+def _smooth(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    return -sharpest_turn(ctx.trail, TURN_SCALE[ctx.task])
+
+
+def _length(sign: float) -> Callable[[TrailContext, Sequence[str]], float | None]:
+    def value(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+        return sign * ctx.length
+
+    return value
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """What a rule says of a set of trails: the ``truth`` (index) or None and why not
+    (``reason``), the margin over the runner-up, every trail's value, and the figures the rule
+    decided on (for audits)."""
+
+    truth: int | None
+    margin: float
+    values: tuple[float | None, ...]
+    reason: str = ""
+    figures: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class PreferenceKind:
-    """One entry of the vocabulary: its name, type, number of objects, geometric score, the
-    phrasings used to write instructions, and the patterns that read them back."""
+    """One entry of the vocabulary: its name, type, number of objects, rule (``value`` per trail,
+    ``applies``: None when the rule applies to these trails, else why it is moot), margins per
+    task, the phrasings used to write instructions, and the patterns that read them back."""
 
     name: str
     type: str
     objects: int
-    score: Callable[[TrailContext, Sequence[str]], float]
+    value: Callable[[TrailContext, Sequence[str]], float | None]
     templates: tuple[str, ...]
     patterns: tuple[str, ...] = ()
-    navigation_only: bool = False
-    manipulation_only: bool = False
-    #: Ground truth needs the best candidate to beat the runner-up by at least this much of the
-    #: score (navigation units: metres, radians, counts) ...
-    margin: float = 0.0
-    #: ... (the same for the arm, whose trails are shorter) ...
-    arm_margin: float = 0.0
-    #: ... and by at least this share of the best-to-worst spread.
-    relative_margin: float = 0.25
+    tasks: tuple[str, ...] = (NAV, ARM)
+    #: The truth must beat the runner-up by this much of the value, per task ...
+    margin: dict[str, float] = field(default_factory=lambda: {NAV: 0.0, ARM: 0.0})
+    #: ... and by this share of the runner-up's own value (lengths).
+    value_margin: float = 0.0
+    applies: Callable[[Sequence[TrailContext], Sequence[str], list[float | None]], str | None] | None = None
 
 
-def _between(ctx: TrailContext, objs: Sequence[str]) -> float:
-    crossings = _core.segment_crossings(ctx.trail, ctx.center(objs[0]), ctx.center(objs[1]))
-    # crossing the gap wins; among paths that do, the one keeping clear of both is better
-    return float(crossings > 0) + 0.01 * min(ctx.clearance(objs[0]), ctx.clearance(objs[1]))
+def _close_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    limit = CLOSE_LIMIT[ctxs[0].task]
+    best = min(c.clearance(objs[0]) for c in ctxs)
+    return None if best <= limit else f"no trail comes within {limit} m of the {objs[0]} (closest {best:.2f} m)"
 
 
-def _side(sign: float) -> Callable[[TrailContext, Sequence[str]], float]:
-    # left_of X: X is on the right of the motion, side_of(...) == -1
-    def score(ctx: TrailContext, objs: Sequence[str]) -> float:
-        side = _core.side_of(ctx.trail, ctx.center(objs[0]))
-        return -sign * side + 0.01 * ctx.clearance(objs[0])
-
-    return score
+def _away_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    limit = NEAR_LIMIT[ctxs[0].task]
+    closest = min(c.clearance(objs[0]) for c in ctxs)
+    return None if closest <= limit else f"every trail stays {closest:.2f} m or more from the {objs[0]}"
 
 
-def _straightness(f: dict[str, float]) -> float:
-    return f["chord"] / f["length"] if f["length"] > 0 else 1.0
+def _side_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    where = _alongside(ctxs[0], objs[0])
+    if where is None:
+        return "the start and the goal coincide"
+    t, d = where
+    lo, hi = ALONGSIDE_SPAN
+    if not lo <= t <= hi:
+        return f"the {objs[0]} is not alongside the route ({t:.2f} of the way from start to goal)"
+    limit = ALONGSIDE_LIMIT[ctxs[0].task]
+    if d > limit:
+        return f"the {objs[0]} is {d:.2f} m from the route (more than {limit} m)"
+    eligible = [v for v in values if v is not None]
+    if len(eligible) < len(values):
+        return f"a trail does not pass the {objs[0]} cleanly (it crosses its line more than once, or near an end)"
+    min_off = SIDE_MIN_OFFSET[ctxs[0].task]
+    on_side = [v for v in eligible if v >= min_off]
+    if len(on_side) != 1:
+        return f"{len(on_side)} trails pass on that side of the {objs[0]} (exactly one must)"
+    if any(-min_off < v < min_off for v in eligible):
+        return f"a trail passes within {min_off} m of the {objs[0]}'s line: its side is not clear"
+    return None
+
+
+def _between_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    if all(v is None for v in values):
+        return f"no trail crosses the gap between the {objs[0]} and the {objs[1]} once"
+    return None
+
+
+def _not_over_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    shares = [-v for v in values if v is not None]
+    if max(shares) < 0.1:
+        return f"no trail passes over the {objs[0]}"
+    if min(shares) > 0.02:
+        return f"every trail passes over the {objs[0]} (least {min(shares):.0%})"
+    return None
+
+
+def _at_least(limit: float, what: str) -> Callable[..., str | None]:
+    def applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+        best = max((v for v in values if v is not None), default=None)
+        if best is None or best < limit:
+            return f"no trail is {what} ({'none' if best is None else f'best {best:.2f}'}, needs {limit})"
+        return None
+
+    return applies
+
+
+def _smooth_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    best = max(v for v in values if v is not None)
+    if -best > math.radians(60):
+        return f"every trail turns sharply (the smoothest by {math.degrees(-best):.0f} deg at once)"
+    return None
 
 
 VOCABULARY: dict[str, PreferenceKind] = {
@@ -110,7 +476,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             "away_from",
             PROXIMITY,
             1,
-            lambda c, o: c.clearance(o[0]),
+            _away,
             (
                 "{go}, staying away from the {x}",
                 "{go} but keep clear of the {x}",
@@ -122,22 +488,22 @@ VOCABULARY: dict[str, PreferenceKind] = {
                 r"keep(?:ing)? clear of the {x}",
                 r"avoid(?:ing)? (?:going near |getting close to )?the {x}",
             ),
-            margin=0.25,
-            arm_margin=0.04,
+            margin={NAV: 0.25, ARM: 0.04},
+            applies=_away_applies,
         ),
         PreferenceKind(
             "close_to",
             PROXIMITY,
             1,
-            lambda c, o: -c.clearance(o[0]),
+            _close,
             ("{go}, passing close to the {x}", "{go} and pass by the {x} on the way", "{go}, staying near the {x}"),
             (
                 r"(?:pass|passing|go|going|stay|staying|move|moving) (?:close to|near|by) the {x}",
                 r"close to the {x}",
                 r"near the {x}",
             ),
-            margin=0.25,
-            arm_margin=0.04,
+            margin={NAV: 0.25, ARM: 0.04},
+            applies=_close_applies,
         ),
         PreferenceKind(
             "between",
@@ -146,8 +512,8 @@ VOCABULARY: dict[str, PreferenceKind] = {
             _between,
             ("{go}, passing between the {x} and the {y}", "{go} through the gap between the {x} and the {y}"),
             (r"between the {x} and the {y}",),
-            margin=0.5,
-            arm_margin=0.5,
+            margin={NAV: 0.25, ARM: 0.25},
+            applies=_between_applies,
         ),
         PreferenceKind(
             "left_of",
@@ -156,8 +522,8 @@ VOCABULARY: dict[str, PreferenceKind] = {
             _side(+1.0),
             ("{go}, passing to the left of the {x}", "{go}, keeping the {x} on your right"),
             (r"(?:to the )?left (?:side )?of the {x}", r"keep(?:ing)? the {x} on (?:your|the) right"),
-            margin=1.0,
-            arm_margin=1.0,
+            margin={NAV: 0.3, ARM: 0.04},
+            applies=_side_applies,
         ),
         PreferenceKind(
             "right_of",
@@ -166,80 +532,79 @@ VOCABULARY: dict[str, PreferenceKind] = {
             _side(-1.0),
             ("{go}, passing to the right of the {x}", "{go}, keeping the {x} on your left"),
             (r"(?:to the )?right (?:side )?of the {x}", r"keep(?:ing)? the {x} on (?:your|the) left"),
-            margin=1.0,
-            arm_margin=1.0,
+            margin={NAV: 0.3, ARM: 0.04},
+            applies=_side_applies,
         ),
         PreferenceKind(
             "not_over",
             PROXIMITY,
             1,
-            lambda c, o: -max(c.clearances[i]["over"] for i in c.ids(o[0])),
+            _not_over,
             ("{go} without moving the hand over the {x}", "{go}, avoiding passing over the {x}"),
             (r"(?:not|never|without|avoid(?:ing)?) (?:\w+ ){0,3}over the {x}",),
-            manipulation_only=True,
-            margin=0.15,
-            arm_margin=0.15,
+            tasks=(ARM,),
+            margin={NAV: 0.15, ARM: 0.15},
+            applies=_not_over_applies,
         ),
         PreferenceKind(
             "straight",
             STYLE,
             0,
-            lambda c, o: _straightness(c.features) - 0.02 * c.features["total_turning"],
+            _straight,
             ("{go} in a straight line", "{go} as straight as you can"),
             (r"straight",),
-            margin=0.04,
-            arm_margin=0.04,
+            margin={NAV: 0.04, ARM: 0.04},
+            applies=_at_least(0.85, "close to straight"),
         ),
         PreferenceKind(
             "curved",
             STYLE,
             0,
-            # an arc keeps turning one way: its net turning is its whole turning
-            lambda c, o: c.features["net_turning"] - 0.1 * (c.features["total_turning"] - c.features["net_turning"]),
+            _curved,
             ("{go} along a curved path", "{go} in a wide arc"),
             (r"\bcurv", r"\barc\b"),
-            margin=0.4,
-            arm_margin=0.4,
+            margin={NAV: 0.08, ARM: 0.08},
+            applies=_at_least(0.15, "an arc"),
         ),
         PreferenceKind(
             "zigzag",
             STYLE,
             0,
-            lambda c, o: c.features["turn_sign_changes"] + 0.01 * c.features["total_turning"],
+            _zigzag,
             ("{go} in a zigzag", "{go} along a wavy path", "{go}, weaving from side to side"),
             (r"zig-?zag", r"wav(?:y|e)", r"weav"),
-            margin=1.5,
-            arm_margin=1.5,
+            margin={NAV: 2.0, ARM: 2.0},
+            applies=_at_least(3.0, "a zigzag (swings)"),
         ),
         PreferenceKind(
             "shortest",
             STYLE,
             0,
-            lambda c, o: -c.features["length"],
+            _length(-1.0),
             ("{go} by the shortest path", "{go} as directly as possible"),
             (r"shortest", r"as directly as"),
-            margin=0.8,
-            arm_margin=0.1,
+            margin={NAV: 0.8, ARM: 0.08},
+            value_margin=0.08,
         ),
         PreferenceKind(
             "longest",
             STYLE,
             0,
-            lambda c, o: c.features["length"],
+            _length(+1.0),
             ("{go} by the longest route", "{go}, taking the long way round"),
             (r"longest", r"long way"),
-            margin=0.8,
-            arm_margin=0.1,
+            margin={NAV: 0.8, ARM: 0.08},
+            value_margin=0.08,
         ),
         PreferenceKind(
             "smooth",
             STYLE,
             0,
-            lambda c, o: -c.features["max_turn"],
+            _smooth,
             ("{go} smoothly, without sharp turns", "{go} with gentle turns only"),
             (r"smooth", r"without sharp turns", r"gentle turns"),
-            margin=0.15,
-            arm_margin=0.15,
+            margin={NAV: 0.25, ARM: 0.25},
+            applies=_smooth_applies,
         ),
     ]
 }
@@ -260,11 +625,58 @@ class Preference:
     def type(self) -> str:
         return self.entry.type
 
-    def score(self, ctx: TrailContext) -> float:
-        return float(self.entry.score(ctx, self.objects))
+    def value(self, ctx: TrailContext) -> float | None:
+        """The rule's value of one trail (None: the trail cannot be said to do it)."""
+        v = self.entry.value(ctx, self.objects)
+        return None if v is None else float(v)
 
     def describe(self) -> str:
         return f"{self.kind}({', '.join(self.objects)})" if self.objects else self.kind
+
+
+def judge(pref: Preference, ctxs: Sequence[TrailContext]) -> Judgement:
+    """Whether one of the trails clearly is what ``pref`` asks for (see the module docs)."""
+    values = [pref.value(c) for c in ctxs]
+    entry = pref.entry
+    task = ctxs[0].task
+    figures: dict[str, Any] = {}
+    if entry.applies is not None:
+        reason = entry.applies(ctxs, pref.objects, values)
+        if reason is not None:
+            return Judgement(None, 0.0, tuple(values), f"moot: {reason}", figures)
+    ranked = sorted((v, i) for i, v in enumerate(values) if v is not None)
+    if not ranked:
+        return Judgement(None, 0.0, tuple(values), "no trail qualifies", figures)
+    best, truth = ranked[-1]
+    others = [v for v, i in ranked[:-1]]
+    ineligible = sum(v is None for v in values)
+    if not others:  # the only trail the rule can credit: it wins by its whole value
+        if not ineligible:
+            return Judgement(None, 0.0, tuple(values), "one trail", figures)
+        return Judgement(truth, abs(best), tuple(values), "", dict(figures, best=best, runner_up=None))
+    second = others[-1]
+    margin = best - second
+    spread = best - ranked[0][0]
+    figures.update(best=best, runner_up=second, spread=spread)
+    if margin < entry.margin[task]:
+        return Judgement(None, margin, tuple(values), f"tie: margin {margin:.3g} < {entry.margin[task]}", figures)
+    if spread > 0 and margin < RELATIVE_MARGIN * spread:
+        return Judgement(
+            None,
+            margin,
+            tuple(values),
+            f"tie: margin {margin:.3g} < {RELATIVE_MARGIN} of the spread {spread:.3g}",
+            figures,
+        )
+    if entry.value_margin and margin < entry.value_margin * abs(second):
+        return Judgement(
+            None,
+            margin,
+            tuple(values),
+            f"tie: margin {margin:.3g} < {entry.value_margin:.0%} of the runner-up",
+            figures,
+        )
+    return Judgement(truth, margin, tuple(values), "", figures)
 
 
 def _label_pattern(scene: Scene) -> str:
@@ -295,7 +707,6 @@ def parse(instruction: str, scene: Scene) -> list[Preference]:
             f"no known preference in {instruction!r}; the vocabulary: {', '.join(VOCABULARY)} "
             f"(objects by their labels: {', '.join(scene.labels)})"
         )
-    # "between" also matches "left of" style fragments rarely; keep the first match per position
     found.sort(key=lambda x: x[0])
     out: list[Preference] = []
     for _, p in found:
@@ -307,54 +718,70 @@ def parse(instruction: str, scene: Scene) -> list[Preference]:
 def _resolve(word: str, scene: Scene) -> str:
     for o in scene.objects:
         if o.label == word or o.id == word or (o.id or "").replace("_", " ") == word:
-            return o.label if o.label == word else o.id  # type: ignore[return-value]
+            return o.label if o.label == word else str(o.id)
     raise InstructionError(f"the scene has no object called '{word}'")
 
 
 def score_candidates(
     problem: Problem, candidates: Sequence[Candidate], preferences: Sequence[Preference]
 ) -> np.ndarray:
-    """Scores out of 100 per candidate: each preference's geometric score min-max normalised over
-    the candidates (best 100, worst 0), averaged over the preferences."""
+    """Scores out of 100 per candidate: each preference's rule value min-max normalised over the
+    candidates (best 100, worst 0; a trail the rule cannot credit at all scores 0), averaged over
+    the preferences."""
     ctxs = [context(problem, c) for c in candidates]
     total = np.zeros(len(candidates))
     for pref in preferences:
-        raw = np.array([pref.score(x) for x in ctxs])
-        span = raw.max() - raw.min()
-        total += 100.0 * (raw - raw.min()) / span if span > 0 else 100.0
+        values = [pref.value(x) for x in ctxs]
+        known = [v for v in values if v is not None]
+        if not known:
+            continue
+        lo, hi = min(known), max(known)
+        span = hi - lo
+        total += np.array([0.0 if v is None else (100.0 * (v - lo) / span if span > 0 else 100.0) for v in values])
     return total / max(len(preferences), 1)
 
 
-#: How instructions say where to go, by task; ``{goal}`` is the label of the object nearest the goal.
+#: How instructions say where to go, by task; ``{goal}`` is what the goal is called.
 GO_PHRASES = {
-    "navigation": ("go to the {goal}", "head to the {goal}", "move to the {goal}", "make your way to the {goal}"),
-    "manipulation": ("move the hand to the {goal}", "reach over to the {goal}", "bring the gripper to the {goal}"),
+    NAV: ("go to the {goal}", "head to the {goal}", "move to the {goal}", "make your way to the {goal}"),
+    ARM: ("move the hand to the {goal}", "reach over to the {goal}", "bring the gripper to the {goal}"),
 }
+#: The goal is named by an object only when the robot ends this close to it (m): the disc's edge
+#: (navigation) or the tool point (arm) to the object.
+GOAL_NEAR = {NAV: 1.0, ARM: 0.15}
+#: What the goal is called when no object is that near: the marker every image shows.
+GOAL_MARKER = "marked goal"
 #: Labels never used to name a goal.
-_NOT_LANDMARKS = {"wall", "table", "rug", "floor", "door"}
+_NOT_LANDMARKS = {"wall", "rug", "floor", "door", "window", "painting"}
 
 
 def goal_landmark(problem: Problem) -> str:
-    """The label of the object nearest the goal (base position, or the hand at the goal), the
-    way people name where they want to go ("the oven")."""
+    """What a person calls the goal: the label of the object nearest the goal when the robot
+    ends within :data:`GOAL_NEAR` of it and that label names one thing, else
+    :data:`GOAL_MARKER` (the star drawn at the goal)."""
     dists = problem.goal_distances()
     by_id = {o.id: o for o in problem.scene.objects}
     counts: dict[str, int] = {}
     for o in problem.scene.objects:
         counts[o.label] = counts.get(o.label, 0) + 1
-    # a landmark names one thing: labels that repeat ("chair") are not used
-    usable = [(d, i) for i, d in dists if by_id[i].label not in _NOT_LANDMARKS and counts[by_id[i].label] == 1]
+    support = set(getattr(problem.world, "support_ids", ()) or ())
+    usable = [
+        (d, i)
+        for i, d in dists
+        if by_id[i].label not in _NOT_LANDMARKS and counts[by_id[i].label] == 1 and i not in support
+    ]
     if not usable:
-        return "goal"
-    return by_id[min(usable)[1]].label
+        return GOAL_MARKER
+    d, i = min(usable)
+    return by_id[i].label if d <= GOAL_NEAR[problem.task] else GOAL_MARKER
 
 
 def write_instruction(pref: Preference, problem: Problem, rng: np.random.Generator) -> str:
     """An instruction for ``pref`` from one of its templates (chosen with ``rng``), naming the
-    goal by its nearest object and the preference's objects by their labels."""
+    goal as :func:`goal_landmark` does and the preference's objects by their labels."""
     go_phrases = GO_PHRASES[problem.task]
-    go = go_phrases[int(rng.integers(len(go_phrases)))].format(goal=goal_landmark(problem))
+    go = go_phrases[int(rng.integers(len(go_phrases)))].format(goal=goal_landmark(problem).replace("_", " "))
     template = pref.entry.templates[int(rng.integers(len(pref.entry.templates)))]
     names = [o.replace("_", " ") for o in pref.objects] + ["", ""]
     text = template.format(go=go, x=names[0], y=names[1])
-    return text[0].upper() + text[1:] + "."
+    return text[0].upper() + text[1:].rstrip(".") + "."

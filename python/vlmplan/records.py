@@ -251,7 +251,7 @@ class GroundTruth:
     preference: str
     instruction: str
     truth: int
-    scores: tuple[float, ...]
+    scores: tuple[float | None, ...]  # None: a trail the rule cannot credit at all
     margin: float
 
     def to_record(self) -> dict[str, Any]:
@@ -260,7 +260,7 @@ class GroundTruth:
             "preference": self.preference,
             "instruction": self.instruction,
             "truth": int(self.truth),
-            "scores": [float(s) for s in self.scores],
+            "scores": [_num(s) for s in self.scores],
             "margin": float(self.margin),
         }
 
@@ -272,7 +272,7 @@ class GroundTruth:
             str(d["preference"]),
             str(d["instruction"]),
             int(d["truth"]),
-            tuple(float(s) for s in d["scores"]),
+            tuple(_num(s) for s in d["scores"]),
             float(d["margin"]),
         )
 

@@ -93,6 +93,15 @@ class SceneObject:
     def shape_fields(self) -> dict[str, Any]:
         raise NotImplementedError
 
+    def half_height(self) -> tuple[float, float]:  # pragma: no cover - overridden
+        """How far the shape reaches below and above its centre (metres)."""
+        raise NotImplementedError
+
+    def z_range(self) -> tuple[float, float]:
+        """The lowest and highest z the object occupies (metres)."""
+        below, above = self.half_height()
+        return self.center[2] - below, self.center[2] + above
+
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {
             "kind": self.kind,
@@ -121,6 +130,9 @@ class Box(SceneObject):
     def shape_fields(self) -> dict[str, Any]:
         return {"size": list(self.size)}
 
+    def half_height(self) -> tuple[float, float]:
+        return self.size[2] / 2, self.size[2] / 2
+
 
 @dataclass
 class Cylinder(SceneObject):
@@ -138,6 +150,9 @@ class Cylinder(SceneObject):
     def shape_fields(self) -> dict[str, Any]:
         return {"radius": self.radius, "height": self.height}
 
+    def half_height(self) -> tuple[float, float]:
+        return self.height / 2, self.height / 2
+
 
 @dataclass
 class Sphere(SceneObject):
@@ -152,6 +167,9 @@ class Sphere(SceneObject):
 
     def shape_fields(self) -> dict[str, Any]:
         return {"radius": self.radius}
+
+    def half_height(self) -> tuple[float, float]:
+        return self.radius, self.radius
 
 
 @dataclass
@@ -173,6 +191,10 @@ class Mesh(SceneObject):
 
     def shape_fields(self) -> dict[str, Any]:
         return {"vertices": [list(v) for v in self.vertices]}
+
+    def half_height(self) -> tuple[float, float]:
+        zs = [v[2] for v in self.vertices]
+        return -min(zs), max(zs)
 
 
 ObjectType = Box | Cylinder | Sphere | Mesh

@@ -33,11 +33,11 @@ Between the two, the main process walks each stream *in order* and (a) takes the
 truths, in annotate's seeded order, up to ``max_items_per_problem`` and only of the types whose
 quota is still open, until the task's quotas are filled; (b) picks the problem's one colour order
 (all its items share its images, so an image set is seen by at most ``max_items_per_problem``
-items): the problem's true candidates (most-used first) go to the palette positions least used so
-far by the task's items, the other candidates fill the other positions in a seeded order — so true
-colour positions stay balanced over the dataset (max − min count is at most a problem's largest
-number of items sharing one true candidate). Both depend only on earlier problems of the stream,
-so the build is deterministic whatever the executor, number of workers or completion order.
+items, each with another true candidate): the problem's true candidates go to the palette
+positions least used so far by the task's items, the other candidates fill the other positions in
+a seeded order — so true colour positions stay balanced over the dataset (max − min count ≤ 1).
+Both depend only on earlier problems of the stream, so the build is deterministic whatever the
+executor, number of workers or completion order.
 
 Records are written atomically (temporary file, then ``os.replace``), PNGs before the record that
 names them; a restarted build reads the records that exist and only does the rest (the output

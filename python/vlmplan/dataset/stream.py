@@ -2,11 +2,11 @@
 
 The main process walks each task's stream *in order* and (a) takes the problem's ground truths, in
 annotate's seeded order, up to ``max_items_per_problem`` and only of the types whose quota is still
-open, until the task's quotas are filled; (b) picks the problem's one colour order (all its items
-share its images, so an image set is seen by at most ``max_items_per_problem`` items): the
-problem's true candidates (most-used first) go to the palette positions least used so far by the
-task's items, the other candidates fill the other positions in a seeded order — so true colour
-positions stay balanced over the dataset. Both depend only on earlier problems of the stream, so
+open and at most one per true candidate, until the task's quotas are filled; (b) picks the
+problem's one colour order (all its items share its images): the problem's true candidates go to
+the palette positions least used so far by the task's items, the other candidates fill the other
+positions in a seeded order — so true colour positions stay balanced over the dataset
+(max − min count ≤ 1 per task). Both depend only on earlier problems of the stream, so
 the build is deterministic whatever the executor, number of workers or completion order.
 """
 
@@ -52,12 +52,16 @@ class Stream:
         if not rec.ok:
             return None
         chosen: list[int] = []
+        truths: set[int] = set()
         for i, g in enumerate(rec.truths):
             if len(chosen) >= cfg.max_items_per_problem:
                 break
-            if self.remaining.get(g.type, 0) > 0:
+            # one item per true candidate: a problem's items then occupy distinct colour
+            # positions, which keeps the positions balanced to max - min <= 1 over the dataset
+            if self.remaining.get(g.type, 0) > 0 and g.truth not in truths:
                 self.remaining[g.type] -= 1
                 chosen.append(i)
+                truths.add(g.truth)
         if not chosen:
             return None
         k = len(rec.shown)

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidProblemError, RobotModelError, SceneError, SettingsError
-from ..scene import Box, Cylinder, Scene, SceneObject, Sphere
+from ..scene import Scene
 from .scene import PyBulletScene, finite_vec, pybullet
 
 #: Collision margin (m) PyBullet gives convex hulls loaded from URDF (``gUrdfDefaultCollisionMargin``);
@@ -54,18 +54,6 @@ from .scene import PyBulletScene, finite_vec, pybullet
 URDF_HULL_MARGIN = 0.001
 
 _AABB_SLACK = 0.005  # extra metres around AABBs before the narrow phase (AABBs are conservative)
-
-
-def _object_z_range(obj: SceneObject) -> tuple[float, float]:
-    cz = obj.center[2]
-    if isinstance(obj, Box):
-        return cz - obj.size[2] / 2, cz + obj.size[2] / 2
-    if isinstance(obj, Cylinder):
-        return cz - obj.height / 2, cz + obj.height / 2
-    if isinstance(obj, Sphere):
-        return cz - obj.radius, cz + obj.radius
-    zs = [v[2] for v in obj.vertices]  # type: ignore[attr-defined]
-    return cz + min(zs), cz + max(zs)
 
 
 def _aabb_overlap(a: tuple, b: tuple, pad: float) -> bool:
@@ -102,7 +90,7 @@ class PyBulletWorld(PyBulletScene):
             (self.object_to_body[str(o.id)], str(o.id)) for o in scene.objects if o.obstacle
         ]  # obstacle=True only, scene order
         self._body_aabb = {b: pybullet.getAABB(b, -1, physicsClientId=cid) for b in self.body_to_object}
-        zs = [_object_z_range(o) for o in scene.objects] or [(0.0, 0.0)]
+        zs = [o.z_range() for o in scene.objects] or [(0.0, 0.0)]
         self._probe_z = (min(-1.0, min(z[0] for z in zs) - 1.0), max(10.0, max(z[1] for z in zs) + 1.0))
         self._probes: dict[float, int] = {}
         self.nav_robot_radius = None
