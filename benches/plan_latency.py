@@ -42,6 +42,17 @@ Usage::
     python benches/plan_latency.py                 # full run (~1 minute on 2 cores)
     python benches/plan_latency.py --quick         # smoke run (a few seconds)
     python benches/plan_latency.py --json out.json
+    python benches/plan_latency.py --mbm               # MotionBenchMaker per-family table only (~15 min)
+    python benches/plan_latency.py --mbm --families box,cage --problems 10
+
+MotionBenchMaker part (``--mbm``, or ``mbm`` in ``--tasks``): the Panda problems 21-100 of the seven
+MBM families vendored in ``benches/data/mbm`` (``vlmplan.mbm``; fingers at 0.04 m). Per family it
+counts the problems whose endpoints are free, and those whose endpoints are free but closer to an
+obstacle than the 5 mm motion margin (no motion can leave them: not planned at that margin); on
+the others it times one BiRRT plan (1 thread, several seeds), the default 50-candidate job on
+1 and on all threads, and ``ArmProblem.world`` (the world build); every problem with free endpoints
+is also planned with a 2 mm margin. OMPL RRTConnect (PyBullet validity) solves the first few planned
+problems of each family as the peer.
 
 The OMPL wheel prints nanobind "leaked" warnings at interpreter exit; the script ends with
 ``os._exit`` after flushing to skip them (``--keep-exit-noise`` to let the interpreter exit normally).
@@ -59,6 +70,7 @@ import resource
 import statistics
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -400,6 +412,181 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
             "cpu": {"vlmplan": cpu_vlm, "ompl": cpu_ompl}}
 
 
+# --------------------------------------------------------------------------- MotionBenchMaker
+
+#: Targets of issue 13 on the MotionBenchMaker problems (2 cores).
+MBM_SINGLE_TARGET_MS = 1.5
+MBM_JOB_TARGET_MS = 30.0
+MBM_OMPL_RATIO_TARGET = 25.0
+#: The second margin the MBM part plans with (issue 13: near-contact endpoints).
+MBM_SMALL_MARGIN = 0.002
+#: A batch time limit (s) so that no MBM job can hang the benchmark (runs still going are reported).
+MBM_JOB_TIME_LIMIT = 60.0
+
+
+def _median(xs: Sequence[float]) -> float:
+    return statistics.median(xs) if xs else float("nan")
+
+
+def _clearance(world: Any, q: Sequence[float]) -> float:
+    """Exact distance (m) from the arm at ``q`` to the nearest obstacle."""
+    return min((d for _, d in world.distances(list(q))), default=math.inf)
+
+
+def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
+    """Per MBM family: endpoint validity, then on every problem whose endpoints are free and clear
+    of the motion margin: a single BiRRT plan (``--mbm-seeds`` seeds, 1 thread), the default
+    50-candidate job on 1 and on ``cores`` threads, and the same job with a 2 mm margin (for every
+    problem with free endpoints); OMPL RRTConnect single plans on the first ``--mbm-ompl``
+    planned problems. World build: a fresh ``ArmProblem.world`` per problem."""
+    import dataclasses
+
+    import ompl_peer
+    from vlmplan import mbm
+
+    families = [f.strip() for f in args.families.split(",")] if args.families else list(mbm.FAMILIES)
+    out: dict[str, Any] = {"families": {}, "n": args.n, "seeds": args.mbm_seeds, "ompl_problems": args.mbm_ompl}
+    # warm-up: the URDF in the page cache, the thread pool, first allocations
+    warm = mbm.load(args.mbm_data, families=[families[0]])[0].problem
+    vlmplan.sample(warm, 4, seed=0, threads=cores)
+    cpu = CpuMeter().start()
+    for fam in families:
+        problems = mbm.load(args.mbm_data, families=[fam])[: args.problems]
+        f: dict[str, Any] = {"problems": len(problems), "contact": [], "near": [], "planned": [], "build_ms": [],
+                             "single_ms": [], "single_solved": 0, "single_runs": 0, "job_ms_1": [],
+                             "job_ms_n": [], "paths": [], "solved": 0, "solved_small": 0, "free": 0,
+                             "job_small_paths": [], "ompl_ms": [], "ompl_over_single": [], "failures": []}
+        print(f"- {fam}: {len(problems)} problems ...", flush=True)
+        for k, p in enumerate(problems):
+            pr = dataclasses.replace(p.problem)  # a fresh problem: its world is not built yet
+            gc.collect()
+            t0 = time.perf_counter()
+            world = pr.world
+            f["build_ms"].append((time.perf_counter() - t0) * 1e3)
+            if not (world.is_free(list(pr.start)) and world.is_free(list(pr.goal))):
+                hits = sorted(set(world.collisions(list(pr.start))) | set(world.collisions(list(pr.goal))))
+                f["contact"].append(f"{p.index} ({', '.join(hits) or 'joint limits'})")
+                continue
+            f["free"] += 1
+            clear = min(_clearance(world, pr.start), _clearance(world, pr.goal))
+            if clear < pr.margin:
+                f["near"].append(f"{p.index} ({clear * 1e3:.1f} mm)")
+            else:
+                f["planned"].append(p.index)
+                for s in range(args.mbm_seeds):
+                    gc.collect()
+                    t0 = time.perf_counter()
+                    c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1)
+                    dt = time.perf_counter() - t0
+                    f["single_runs"] += 1
+                    if len(c):
+                        f["single_solved"] += 1
+                        f["single_ms"].append(dt * 1e3)
+                order = (1, cores) if k % 2 == 0 else (cores, 1)
+                for threads in order:
+                    gc.collect()
+                    t0 = time.perf_counter()
+                    c = vlmplan.sample(pr, args.n, seed=0, threads=threads, time_limit=MBM_JOB_TIME_LIMIT)
+                    dt = time.perf_counter() - t0
+                    f["job_ms_1" if threads == 1 else "job_ms_n"].append(dt * 1e3)
+                    if threads == cores:
+                        f["paths"].append(len(c))
+                        f["solved"] += bool(len(c))
+                        if len(c) < args.n:
+                            why = Counter(f"{x.planner}:{x.status}" for x in c.failed)
+                            f["failures"].append(f"{p.index}: {len(c)}/{args.n} ({dict(why)})")
+                if len(f["planned"]) <= args.mbm_ompl:
+                    lower, upper = world.limits
+                    fraction = float(pr.resolution) / ompl_extent(lower, upper)
+                    res = ompl_peer.ompl_rrtconnect_panda(
+                        pr.scene, pr.base, pr.base_yaw, pr.start, pr.goal, n=args.mbm_seeds,
+                        time_limit=pr.default_settings["birrt"]["time_limit"], resolution=fraction,
+                        range_=pr.default_settings["birrt"]["step_size"], seed=1 + 1000 * p.index,
+                        support_ids=tuple(world.support_ids), finger_opening=pr.finger_opening)
+                    f["ompl_ms"] += [r["time"] * 1e3 for r in res if r["solved"]]
+            small = dataclasses.replace(pr, margin=MBM_SMALL_MARGIN)
+            c = vlmplan.sample(small, args.n, seed=0, threads=cores, time_limit=MBM_JOB_TIME_LIMIT)
+            f["solved_small"] += bool(len(c))
+            f["job_small_paths"].append(len(c))
+        out["families"][fam] = f
+    out["cpu"] = cpu.stop()
+    return out
+
+
+def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
+    n = res["n"]
+    fams = res["families"]
+    print(f"\n## MotionBenchMaker (Panda, problems 21-100 of each family; fingers 0.04 m; default margin "
+          f"0.005 m)\n")
+    print(f"| family | problems | endpoints free | free but < margin (not planned) | planned | solved | "
+          f"solved, {MBM_SMALL_MARGIN * 1e3:g} mm margin | paths per {n}-job median (min) | 1 BiRRT plan ms | "
+          f"{n}-job ms 1 thr | {n}-job ms {cores} thr | world build ms | OMPL RRTConnect 1 plan ms |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    total: dict[str, list] = {k: [] for k in ("single_ms", "job_ms_1", "job_ms_n", "build_ms", "paths", "ompl_ms")}
+    sums = Counter()
+    for fam, f in fams.items():
+        for k in total:
+            total[k] += f[k]
+        for k in ("problems", "free", "solved", "solved_small"):
+            sums[k] += f[k]
+        sums["near"] += len(f["near"])
+        sums["planned"] += len(f["planned"])
+        paths = f"{_median(f['paths']):.0f} ({min(f['paths'])})" if f["paths"] else "-"
+        ompl = f"{_median(f['ompl_ms']):.0f}" if f["ompl_ms"] else "-"
+        print(f"| {fam} | {f['problems']} | {f['free']} | {len(f['near'])} | {len(f['planned'])} | {f['solved']} | "
+              f"{f['solved_small']}/{f['free']} | {paths} | {_median(f['single_ms']):.1f} | "
+              f"{_median(f['job_ms_1']):.0f} | {_median(f['job_ms_n']):.0f} | {_median(f['build_ms']):.1f} | {ompl} |")
+    paths = f"{_median(total['paths']):.0f} ({min(total['paths'])})" if total["paths"] else "-"
+    ompl = f"{_median(total['ompl_ms']):.0f}" if total["ompl_ms"] else "-"
+    print(f"| **all** | {sums['problems']} | {sums['free']} | {sums['near']} | {sums['planned']} | {sums['solved']} | "
+          f"{sums['solved_small']}/{sums['free']} | {paths} | {_median(total['single_ms']):.1f} | "
+          f"{_median(total['job_ms_1']):.0f} | {_median(total['job_ms_n']):.0f} | {_median(total['build_ms']):.1f} | "
+          f"{ompl} |")
+    print(f"\nColumns: endpoints free = start and goal within the joint limits and collision-free (exact hulls); "
+          f"'< margin' = free, but an endpoint is closer to an obstacle than the motion margin (no motion can "
+          f"leave it: not planned, issue 13 item 2); solved = the default {n}-job ({cores} threads, seed 0) "
+          f"returned >= 1 path; the {MBM_SMALL_MARGIN * 1e3:g} mm column plans every problem with free endpoints; "
+          f"times are medians over the planned problems (1 BiRRT plan: {res['seeds']} seeds each, solved runs, "
+          f"1 thread, wall around sample()); OMPL RRTConnect (PyBullet validity, range 0.4 rad, unsimplified): "
+          f"{res['seeds']} solves on each of the first {res['ompl_problems']} planned problems per family.")
+    for fam, f in fams.items():
+        if f["contact"]:
+            print(f"  {fam}: endpoints in contact: {len(f['contact'])}: " + "; ".join(f["contact"][:6])
+                  + (" ..." if len(f["contact"]) > 6 else ""))
+        if f["near"]:
+            print(f"  {fam}: endpoints closer than the margin: " + "; ".join(f["near"][:8])
+                  + (" ..." if len(f["near"]) > 8 else ""))
+        if f["single_runs"] != f["single_solved"]:
+            print(f"  {fam}: single BiRRT plans solved {f['single_solved']}/{f['single_runs']}")
+        for line in f["failures"][:5]:
+            print(f"  {fam}: short job {line}")
+        if len(f["failures"]) > 5:
+            print(f"  {fam}: ... {len(f['failures']) - 5} more short jobs")
+    c = res["cpu"]
+    if c["other_cores"] is not None:
+        print(f"CPU during the MBM part: {c['wall_s']:.1f} s wall, this process {c['self_cpu_s']:.1f} s CPU, other "
+              f"processes {c['other_cpu_s']:.1f} s CPU (~{c['other_cores'] * 100:.0f}% of a core).")
+        if c["other_cores"] > 0.2:
+            print("  ! another process was busy during the MBM part: its figures may be noisy")
+    single, job = _median(total["single_ms"]), _median(total["job_ms_n"])
+    checks = [
+        {"what": "MBM: single BiRRT plan, median", "value": single, "target": MBM_SINGLE_TARGET_MS, "unit": "ms",
+         "comparison": "<=", "pass": single <= MBM_SINGLE_TARGET_MS, "primary": True},
+        {"what": f"MBM: default {n}-job, {cores} threads, median", "value": job, "target": MBM_JOB_TARGET_MS,
+         "unit": "ms", "comparison": "<=", "pass": job <= MBM_JOB_TARGET_MS, "primary": True},
+        {"what": "MBM: problems with free endpoints solved", "value": sums["solved"] / max(1, sums["free"]),
+         "target": 1.0, "unit": "x", "comparison": ">=", "pass": sums["solved"] == sums["free"], "primary": True},
+    ]
+    if total["ompl_ms"]:
+        ratio = _median(total["ompl_ms"]) / single
+        checks.append({"what": "MBM: OMPL RRTConnect / vlmplan BiRRT, single plan (medians)", "value": ratio,
+                       "target": MBM_OMPL_RATIO_TARGET, "unit": "x", "comparison": ">=",
+                       "pass": ratio >= MBM_OMPL_RATIO_TARGET, "primary": True})
+    res["summary"] = {"single_ms": single, "job_ms_n": job, "job_ms_1": _median(total["job_ms_1"]),
+                      "build_ms": _median(total["build_ms"]), **sums}
+    return checks
+
+
 # --------------------------------------------------------------------------- report
 
 
@@ -450,7 +637,8 @@ def print_task(res: dict[str, Any]) -> dict[str, Any]:
     return figures
 
 
-def print_targets(results: list[dict[str, Any]], cores: int) -> list[dict[str, Any]]:
+def print_targets(results: list[dict[str, Any]], cores: int,
+                  extra: Sequence[dict[str, Any]] = ()) -> list[dict[str, Any]]:
     checks: list[dict[str, Any]] = []
 
     def add(what: str, value: float, target: float, unit: str, higher_is_better: bool, primary: bool = True) -> None:
@@ -474,6 +662,7 @@ def print_targets(results: list[dict[str, Any]], cores: int) -> list[dict[str, A
         add(f"{short}: thread scaling, BiRRT no smoothing (info)", f["scaling_birrt_no_smoothing"], SCALING_TARGET, "x",
             True, primary=False)
 
+    checks += list(extra)
     print(f"\n## Targets ({cores}-core machine)\n")
     print("| figure | value | target | |")
     print("|---|---:|---:|---|")
@@ -496,10 +685,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--panda-repeats", type=int, default=11)
     ap.add_argument("--ompl-repeats", type=int, default=5)
     ap.add_argument("--tasks", default="navigation,manipulation",
-                    help="comma-separated: navigation, manipulation (default both)")
+                    help="comma-separated: navigation, manipulation, mbm (default the first two)")
+    ap.add_argument("--mbm", action="store_true", help="only the MotionBenchMaker per-family table (--tasks mbm)")
+    ap.add_argument("--families", default=None,
+                    help="MBM families, comma-separated (default all seven)")
+    ap.add_argument("--problems", type=int, default=80, help="MBM problems per family (default all 80: 21-100)")
+    ap.add_argument("--mbm-data", default=os.path.join(HERE, "data", "mbm"), help="converted MBM problems")
+    ap.add_argument("--mbm-seeds", type=int, default=3, help="single BiRRT plans per MBM problem (seeds)")
+    ap.add_argument("--mbm-ompl", type=int, default=2,
+                    help="MBM problems per family OMPL RRTConnect solves as the peer (0: none)")
     ap.add_argument("--ompl-range", choices=("step", "default"), default="step",
                     help="RRTConnect range: our BiRRT step (default) or OMPL's 0.2 x max extent")
-    ap.add_argument("--quick", action="store_true", help="smoke run: 3 / 2 / 1 repetitions")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: 3 / 2 / 1 repetitions; MBM: 2 problems per family, 1 seed")
     ap.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
     ap.add_argument("--keep-exit-noise", action="store_true", help="exit normally (OMPL then prints 'leaked' lines)")
     args = ap.parse_args(argv)
@@ -508,15 +706,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.nav_repeats = args.panda_repeats = args.repeats
     if args.quick:
         args.nav_repeats, args.panda_repeats, args.ompl_repeats = 3, 2, 1
-    for what in ("n", "nav_repeats", "panda_repeats", "ompl_repeats"):
+        args.problems, args.mbm_seeds, args.mbm_ompl = min(args.problems, 2), 1, min(args.mbm_ompl, 1)
+    if args.mbm:
+        args.tasks = "mbm"
+    for what in ("n", "nav_repeats", "panda_repeats", "ompl_repeats", "problems", "mbm_seeds"):
         if getattr(args, what) < 1:
             ap.error(f"--{what.replace('_', '-')} must be >= 1")
     tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
     aliases = {"nav": "navigation", "navigation": "navigation", "panda": "manipulation", "arm": "manipulation",
-               "manipulation": "manipulation"}
+               "manipulation": "manipulation", "mbm": "mbm"}
     if not tasks or any(t not in aliases for t in tasks):
-        ap.error(f"--tasks takes navigation and/or manipulation, got {args.tasks!r}")
+        ap.error(f"--tasks takes navigation, manipulation and/or mbm, got {args.tasks!r}")
     tasks = list(dict.fromkeys(aliases[t] for t in tasks))
+    if args.mbm_ompl < 0:
+        ap.error("--mbm-ompl must be >= 0")
+    if "mbm" in tasks:
+        from vlmplan import mbm
+
+        fams = [f.strip() for f in (args.families or ",".join(mbm.FAMILIES)).split(",") if f.strip()]
+        bad = [f for f in fams if f not in mbm.FAMILIES]
+        if bad or not fams:
+            ap.error(f"--families takes some of {', '.join(mbm.FAMILIES)}, got {args.families!r}")
+        args.families = ",".join(fams)
+        try:
+            mbm.load(args.mbm_data, families=fams[:1], indices=[])
+        except vlmplan.VlmplanError as e:
+            ap.error(f"--mbm-data: {e}")
 
     try:  # fail early when the bench extra is missing
         import ompl  # noqa: F401
@@ -551,18 +766,28 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     results = []
     for task in tasks:
+        if task == "mbm":
+            continue
         res = run_task(task, args, cores)
         res["figures"] = print_task(res)
         results.append(res)
-    checks = print_targets(results, cores)
+    mbm_res, mbm_checks = None, []
+    if "mbm" in tasks:
+        print(f"\n## MotionBenchMaker: {args.families} ({args.problems} problems per family from {args.mbm_data})",
+              flush=True)
+        mbm_res = run_mbm(args, cores)
+        mbm_checks = print_mbm(mbm_res, cores)
+    checks = print_targets(results, cores, mbm_checks)
 
     total = time.perf_counter() - t_start
     load1 = loadavg()
-    peak_all = max(max(r["memory"]["peak_vlmplan_mib"], r["memory"]["peak_ompl_mib"]) for r in results)
+    peak_all = max([max(r["memory"]["peak_vlmplan_mib"], r["memory"]["peak_ompl_mib"]) for r in results]
+                   + [peak_rss_mib()])
     print(f"\nProcess peak RSS {peak_all:.1f} MiB; total benchmark time {total:.1f} s; load average now {load1}.")
-    print("Notes: times are per 50-path job (vlmplan: perf_counter around sample(); OMPL: sum of the 50 solve times, "
-          "world/space setup excluded); candidates/s = n / median; thread scaling = median(1 thread) / "
-          f"median({cores} threads); 'busy threads' = sum of per-run planning times / core wall time.", flush=True)
+    if results:
+        print("Notes: times are per 50-path job (vlmplan: perf_counter around sample(); OMPL: sum of the 50 solve times, "
+              "world/space setup excluded); candidates/s = n / median; thread scaling = median(1 thread) / "
+              f"median({cores} threads); 'busy threads' = sum of per-run planning times / core wall time.", flush=True)
 
     if args.json:
         out = {
@@ -577,6 +802,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   "figures": r["figures"], "ompl_settings": r["ompl_settings"],
                                   "memory": r["memory"], "cpu": r["cpu"]} for r in results},
         }
+        if mbm_res is not None:
+            out["mbm"] = mbm_res
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2, default=float)
         print(f"Figures written to {args.json}.")
