@@ -428,6 +428,11 @@ def _median(xs: Sequence[float]) -> float:
     return statistics.median(xs) if xs else float("nan")
 
 
+def _ms(xs: Sequence[float], digits: int) -> str:
+    """The median of ``xs`` with ``digits`` decimals, or "-" when nothing was measured."""
+    return f"{statistics.median(xs):.{digits}f}" if xs else "-"
+
+
 def _clearance(world: Any, q: Sequence[float]) -> float:
     """Exact distance (m) from the arm at ``q`` to the nearest obstacle."""
     return min((d for _, d in world.distances(list(q))), default=math.inf)
@@ -534,17 +539,17 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
         paths = f"{_median(f['paths']):.0f} ({min(f['paths'])})" if f["paths"] else "-"
         ompl = f"{_median(f['ompl_ms']):.0f}" if f["ompl_ms"] else "-"
         print(f"| {fam} | {f['problems']} | {f['free']} | {len(f['near'])} | {len(f['planned'])} | {f['solved']} | "
-              f"{f['solved_small']}/{f['free']} | {paths} | {_median(f['single_ms']):.1f} | "
-              f"{_median(f['job_ms_1']):.0f} | {_median(f['job_ms_n']):.0f} | {_median(f['build_ms']):.1f} | {ompl} |")
+              f"{f['solved_small']}/{f['free']} | {paths} | {_ms(f['single_ms'], 1)} | "
+              f"{_ms(f['job_ms_1'], 0)} | {_ms(f['job_ms_n'], 0)} | {_ms(f['build_ms'], 1)} | {ompl} |")
     paths = f"{_median(total['paths']):.0f} ({min(total['paths'])})" if total["paths"] else "-"
     ompl = f"{_median(total['ompl_ms']):.0f}" if total["ompl_ms"] else "-"
     print(f"| **all** | {sums['problems']} | {sums['free']} | {sums['near']} | {sums['planned']} | {sums['solved']} | "
-          f"{sums['solved_small']}/{sums['free']} | {paths} | {_median(total['single_ms']):.1f} | "
-          f"{_median(total['job_ms_1']):.0f} | {_median(total['job_ms_n']):.0f} | {_median(total['build_ms']):.1f} | "
-          f"{ompl} |")
+          f"{sums['solved_small']}/{sums['free']} | {paths} | {_ms(total['single_ms'], 1)} | "
+          f"{_ms(total['job_ms_1'], 0)} | {_ms(total['job_ms_n'], 0)} | {_ms(total['build_ms'], 1)} | {ompl} |")
     print(f"\nColumns: endpoints free = start and goal within the joint limits and collision-free (exact hulls); "
           f"'< margin' = free, but an endpoint is closer to an obstacle than the motion margin (no motion can "
-          f"leave it: not planned, issue 13 item 2); solved = the default {n}-job ({cores} threads, seed 0) "
+          f"leave it: not planned, issue 13 item 2; the padded link hulls reach up to 1 mm beyond the margin, so an "
+          f"endpoint up to margin + 1 mm away can be stuck too); solved = the default {n}-job ({cores} threads, seed 0) "
           f"returned >= 1 path; the {MBM_SMALL_MARGIN * 1e3:g} mm column plans every problem with free endpoints; "
           f"times are medians over the planned problems (1 BiRRT plan: {res['seeds']} seeds each, solved runs, "
           f"1 thread, wall around sample()); OMPL RRTConnect (PyBullet validity, range 0.4 rad, unsimplified): "
