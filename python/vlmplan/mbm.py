@@ -149,6 +149,10 @@ def _label(oid: str) -> str:
     return words or oid
 
 
+def _v3(v: Any) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 def convert_primitive(oid: str, kind: str, dims: Sequence[float], pose: np.ndarray) -> SceneObject:
     """One MoveIt primitive (``box`` dims = full sizes, ``cylinder`` dims = [height, radius],
     ``sphere`` dims = [radius]) at the 4x4 world ``pose`` as a vlmplan object."""
@@ -157,7 +161,7 @@ def convert_primitive(oid: str, kind: str, dims: Sequence[float], pose: np.ndarr
         d = [float(v) for v in dims]
     except (TypeError, ValueError):
         raise SceneError(f"{where}: dimensions must be numbers, got {dims!r}") from None
-    r, c = pose[:3, :3], tuple(float(v) for v in pose[:3, 3])
+    r, c = pose[:3, :3], _v3(pose[:3, 3])
     label = _label(oid)
     if kind == "sphere":
         if len(d) != 1:
@@ -172,7 +176,7 @@ def convert_primitive(oid: str, kind: str, dims: Sequence[float], pose: np.ndarr
             corners = [
                 r @ (half * np.array(s)) for s in [(sx, sy, sz) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
             ]
-            return Mesh(label, center=c, vertices=[tuple(float(v) for v in p) for p in corners], id=oid)
+            return Mesh(label, center=c, vertices=[_v3(p) for p in corners], id=oid)
         a, b = [k for k in range(3) if k != up]
         yaw = math.atan2(r[1, a], r[0, a])
         return Box(label, center=c, size=(d[a], d[b], d[up]), yaw=yaw, id=oid)
@@ -188,7 +192,7 @@ def convert_primitive(oid: str, kind: str, dims: Sequence[float], pose: np.ndarr
         for z in (-height / 2, height / 2):
             for k in range(CYLINDER_SIDES):
                 t = 2 * math.pi * (k + 0.5) / CYLINDER_SIDES
-                verts.append(tuple(float(v) for v in r @ np.array([out * math.cos(t), out * math.sin(t), z])))
+                verts.append(_v3(r @ np.array([out * math.cos(t), out * math.sin(t), z])))
         return Mesh(label, center=c, vertices=verts, id=oid)
     raise SceneError(f"{where}: unsupported primitive type {kind!r} (box, cylinder and sphere are)")
 
@@ -325,9 +329,9 @@ def _source_files(path: Path, wanted: set[tuple[str, int]]) -> dict[tuple[str, i
             for member in tar.getmembers():
                 m = _NAME.match(member.name)
                 if member.isfile() and m and (m["family"], int(m["index"])) in wanted:
-                    f = tar.extractfile(member)
-                    if f is not None:
-                        out[(m["family"], int(m["index"]), m["kind"])] = (member.name, f.read())
+                    fh = tar.extractfile(member)
+                    if fh is not None:
+                        out[(m["family"], int(m["index"]), m["kind"])] = (member.name, fh.read())
     except (OSError, tarfile.TarError) as e:
         raise SceneError(f"cannot read the MotionBenchMaker archive {path}: {e}") from None
     return out
