@@ -22,6 +22,9 @@ TINY = {
     "height": 72,
     "gallery_width": 192,
     "gallery_frames": 2,
+    # thumbnails this small cannot show every trail clearly; the visibility gate is tested at
+    # full size (tests/test_showing.py)
+    "min_visible": {"truth": 0.0, "rival": 0.0},
 }
 
 

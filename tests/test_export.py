@@ -18,6 +18,9 @@ SMALL = {
     "layouts": ["single"],
     "width": 96,
     "height": 72,
+    # thumbnails this small cannot show every trail clearly; the visibility gate is tested at
+    # full size (tests/test_showing.py)
+    "min_visible": {"truth": 0.0, "rival": 0.0},
 }
 
 

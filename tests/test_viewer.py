@@ -37,6 +37,9 @@ SMALL = {
     "height": 72,
     "gallery_width": 128,
     "gallery_frames": 2,
+    # thumbnails this small cannot show every trail clearly; the visibility gate is tested at
+    # full size (tests/test_showing.py)
+    "min_visible": {"truth": 0.0, "rival": 0.0},
 }
 
 

@@ -122,16 +122,16 @@ def _segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarr
 
 def self_crossings(xy: np.ndarray) -> int:
     """How many times a planar polyline crosses itself (non-adjacent segments)."""
-    n = len(xy) - 1
+    a, b = xy[:-1], xy[1:]
     count = 0
-    for i in range(n):
-        a, b = xy[i], xy[i + 1]
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-        for j in range(i + 2, n):
-            c, d = xy[j], xy[j + 1]
-            if (np.minimum(c, d) > hi).any() or (np.maximum(c, d) < lo).any():
-                continue
-            count += _segments_cross(a, b, c, d)
+    for i in range(len(a) - 2):
+        c, d = a[i + 2 :], b[i + 2 :]
+        p, q = a[i], b[i]
+        d1 = (d[:, 0] - c[:, 0]) * (p[1] - c[:, 1]) - (d[:, 1] - c[:, 1]) * (p[0] - c[:, 0])
+        d2 = (d[:, 0] - c[:, 0]) * (q[1] - c[:, 1]) - (d[:, 1] - c[:, 1]) * (q[0] - c[:, 0])
+        d3 = (q[0] - p[0]) * (c[:, 1] - p[1]) - (q[1] - p[1]) * (c[:, 0] - p[0])
+        d4 = (q[0] - p[0]) * (d[:, 1] - p[1]) - (q[1] - p[1]) * (d[:, 0] - p[0])
+        count += int(np.count_nonzero((d1 * d2 < 0) & (d3 * d4 < 0)))
     return count
 
 

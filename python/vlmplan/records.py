@@ -147,6 +147,11 @@ class Item:
                        (empty for human items)
     margin             best minus runner-up score (None for human items)
     source             ``"auto"`` or ``"human"``
+    geometry           the image set's geometry file (``images/<key>/geometry.npz``: per
+                       colour ``path_<i>`` the joint/base path and ``trail_<i>`` the drawn
+                       workspace trail; see :meth:`vlmplan.Dataset.candidates`)
+    visibility         {layout: share of each colour's trail dots on top in that image}
+    tags               ids of the objects whose labels the images show
     =================  ======================================================================
     """
 
@@ -168,6 +173,9 @@ class Item:
     scores: tuple[float | None, ...] = ()
     margin: float | None = None
     source: str = "auto"
+    geometry: str | None = None
+    visibility: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    tags: tuple[str, ...] = ()
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -189,6 +197,9 @@ class Item:
             "scores": [_num(s) for s in self.scores],
             "margin": self.margin,
             "source": self.source,
+            "geometry": self.geometry,
+            "visibility": {k: [round(float(v), 4) for v in vs] for k, vs in self.visibility.items()},
+            "tags": list(self.tags),
         }
 
     @classmethod
@@ -231,6 +242,9 @@ class Item:
             tuple(_num(s) for s in d.get("scores") or ()),
             _num(d.get("margin")),
             str(d.get("source") or "auto"),
+            d.get("geometry"),
+            {str(k): tuple(float(v) for v in vs) for k, vs in (d.get("visibility") or {}).items()},
+            tuple(str(t) for t in d.get("tags") or ()),
         )
 
     def replace(self, **changes: Any) -> Item:
@@ -285,7 +299,10 @@ class PlanRecord:
     candidates). ``problem`` is the problem itself (:func:`vlmplan.problems.problem_to_dict`), so
     the record can be re-opened without the scene it came from; ``shown`` and ``paths`` are the
     shown candidates in plan order with their joint paths; ``truths`` the ground truths in
-    annotate's seeded order."""
+    annotate's seeded order. How they are shown (:mod:`vlmplan.dataset.showing`): ``draw_order``
+    (plan indices, bottom first), ``tags`` (object ids labelled), ``cameras`` (layout → camera
+    fields) and ``visibility`` (layout → each candidate's visible share, plan order).
+    ``rejected``: every preference its rules did not accept, with the reason."""
 
     key: str
     task: str
@@ -301,6 +318,11 @@ class PlanRecord:
     shown: tuple[ShownCandidate, ...] = ()
     paths: tuple[np.ndarray, ...] = field(default=(), compare=False)
     truths: tuple[GroundTruth, ...] = ()
+    draw_order: tuple[int, ...] = ()
+    tags: tuple[str, ...] = ()
+    cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
+    visibility: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    rejected: tuple[tuple[str, str], ...] = ()
 
     def to_record(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -319,6 +341,11 @@ class PlanRecord:
                 dict(c.to_record(), path=np.asarray(p, dtype=float).tolist()) for c, p in zip(self.shown, self.paths)
             ]
             d["truths"] = [g.to_record() for g in self.truths]
+            d["draw_order"] = [int(i) for i in self.draw_order]
+            d["tags"] = list(self.tags)
+            d["cameras"] = self.cameras
+            d["visibility"] = {k: [round(float(v), 4) for v in vs] for k, vs in self.visibility.items()}
+            d["rejected"] = [list(r) for r in self.rejected]
         return d
 
     @classmethod
@@ -341,6 +368,11 @@ class PlanRecord:
             shown,
             paths,
             tuple(GroundTruth.from_record(g) for g in d.get("truths") or ()),
+            tuple(int(i) for i in d.get("draw_order") or ()),
+            tuple(str(t) for t in d.get("tags") or ()),
+            dict(d.get("cameras") or {}),
+            {str(k): tuple(float(v) for v in vs) for k, vs in (d.get("visibility") or {}).items()},
+            tuple((str(a), str(b)) for a, b in d.get("rejected") or ()),
         )
 
     @property

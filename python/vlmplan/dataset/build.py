@@ -23,7 +23,7 @@ ANNOTATIONS = "annotations.jsonl"
 CONFIG = "config.json"
 BUILD_STATS = "build_stats.json"
 #: Version of the records' layout: a directory written with another one is not resumed.
-RECORDS_FORMAT = 2
+RECORDS_FORMAT = 3
 
 
 def _fingerprint(cfg: DatasetConfig) -> dict:
@@ -57,6 +57,19 @@ def annotations_file(dataset_dir: str | Path) -> Path:
     if isinstance(stored, dict) and isinstance(stored.get("annotations"), str):
         return Path(stored["annotations"])
     return Path(dataset_dir) / ANNOTATIONS
+
+
+def _count_rejections(counter: dict[str, int], rec: PlanRecord) -> None:
+    """Adds a considered problem's rejected preferences to ``counter``, by kind of reason (the
+    text before its first colon: moot, tie, hidden, ...) and preference; a problem that gave no
+    candidates counts under its status."""
+    if not rec.ok:
+        key = f"problem: {rec.status}"
+        counter[key] = counter.get(key, 0) + 1
+        return
+    for pref, reason in rec.rejected:
+        key = f"{reason.split(':')[0]} ({pref.split('(')[0]})"
+        counter[key] = counter.get(key, 0) + 1
 
 
 def build(
@@ -106,6 +119,7 @@ def build(
     streams = [Stream(cfg, t) for t in TASKS]
     times = dict.fromkeys(STAGES, 0.0)
     counts = {"planned": 0, "rendered": 0, "reused_plans": 0, "reused_renders": 0}
+    rejections: dict[str, dict[str, int]] = {t: {} for t in TASKS}  # why preferences gave no item
     total = sum(sum(cfg.quota(t).values()) for t in TASKS)
     bar = Progress(total, progress)
     t_start = time.perf_counter()
@@ -120,6 +134,7 @@ def build(
                 while s.active and s.next_select in s.plans:
                     rec = s.plans.pop(s.next_select)
                     s.next_select += 1
+                    _count_rejections(rejections[s.task], rec)
                     sel = s.select(cfg, rec)
                     if sel is not None:
                         order, chosen = sel
@@ -186,6 +201,7 @@ def build(
         "problems_with_items": {s.task: len(s.selected) for s in streams},
         "items": n_items,
         **counts,
+        "rejections": {t: dict(sorted(r.items(), key=lambda kv: -kv[1])) for t, r in rejections.items()},
     }
     atomic_write(out / BUILD_STATS, stats)
     return manifest

@@ -35,6 +35,8 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "height": 480,
     "gallery_width": 1024,
     "gallery_frames": 4,
+    "tags": "named",
+    "min_visible": {"truth": 0.7, "rival": 0.5},
     "annotations": None,
 }
 
@@ -69,6 +71,9 @@ class DatasetConfig:
     height: int = 480
     gallery_width: int = 1024
     gallery_frames: int = 4
+    tags: str = "named"  # object labels drawn in the images: named | all | none
+    #: an item's true trail / runner-up must keep these shares of their dots on top (see showing)
+    min_visible: dict = field(default_factory=lambda: dict(DEFAULT_CONFIG["min_visible"]))
     annotations: str | None = None
     base_dir: str | None = field(default=None, compare=False)  # resolves a relative annotations path
 
@@ -128,6 +133,13 @@ class DatasetConfig:
         for key in ("width", "height", "gallery_width"):
             _int(getattr(self, key), key, 16)
         _int(self.gallery_frames, "gallery_frames", 2)
+        if not isinstance(self.min_visible, dict) or set(self.min_visible) - {"truth", "rival"}:
+            raise DatasetConfigError("config field 'min_visible' must be an object {truth, rival} of shares in [0, 1]")
+        for key, v in self.min_visible.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+                raise DatasetConfigError(f"config field 'min_visible.{key}' must be a share in [0, 1], got {v!r}")
+        if self.tags not in ("named", "all", "none"):
+            raise DatasetConfigError(f"config field 'tags' must be named, all or none, got {self.tags!r}")
         if self.annotations is not None and not isinstance(self.annotations, str):
             raise DatasetConfigError(
                 f"config field 'annotations' must be null or a file path, got {self.annotations!r}"
@@ -149,6 +161,8 @@ class DatasetConfig:
         d = copy.deepcopy(d)
         if isinstance(d.get("jitter"), dict):
             d["jitter"] = {**DEFAULT_CONFIG["jitter"], **d["jitter"]}
+        if isinstance(d.get("min_visible"), dict):
+            d["min_visible"] = {**DEFAULT_CONFIG["min_visible"], **d["min_visible"]}
         return cls(**d, base_dir=base_dir)
 
     @classmethod

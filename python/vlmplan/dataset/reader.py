@@ -10,6 +10,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import DatasetError, SettingsError
 from ..planning import Candidate
 from ..problems import Problem, problem_from_dict
@@ -152,28 +154,39 @@ class Dataset:
             raise DatasetError(f"plan record {rec.key} holds no problem ({rec.status})")
         return problem_from_dict(rec.problem, f"plan record {rec.key}: problem")
 
+    def geometry(self, item: Item) -> dict[str, list[np.ndarray]]:
+        """The item's shown geometry in colour order, as stored with its image set:
+        ``{"paths": [joint/base path per colour], "trails": [drawn workspace trail per colour]}``."""
+        if item.geometry is None:
+            raise DatasetError(f"item {item.id} has no geometry file; rebuild the dataset with this version")
+        p = self.root / item.geometry
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                paths = [z[f"path_{i}"] for i in range(item.k)]
+                trails = [z[f"trail_{i}"] for i in range(item.k)]
+        except (OSError, KeyError, ValueError) as e:
+            raise DatasetError(f"cannot read geometry {p}: {e}; rebuild the dataset") from None
+        return {"paths": paths, "trails": trails}
+
     def candidates(self, item: Item) -> list[Candidate]:
-        """The item's shown candidates in its colour order, with their joint paths and trails."""
-        rec = self.plan(item.problem_key)
-        problem = self.problem(item)
-        by_run = {s.run: p for s, p in zip(rec.shown, rec.paths)}
-        out = []
-        for c in item.candidates:
-            if c.run not in by_run:
-                raise DatasetError(f"item {item.id} shows run {c.run}, which plan record {rec.key} does not hold")
-            out.append(
-                Candidate.from_path(
-                    problem,
-                    by_run[c.run],
-                    index=c.run,
-                    planner=c.planner,
-                    cost_name=c.cost,
-                    seed=c.seed,
-                    length=c.length,
-                    planner_cost=c.planner_cost,
-                )
+        """The item's shown candidates in its colour order, with their joint paths and the very
+        trails the images draw (read from its geometry file)."""
+        g = self.geometry(item)
+        return [
+            Candidate(
+                c.run,
+                path,
+                c.planner,
+                c.cost,
+                c.seed,
+                float(c.length or 0.0),
+                0.0,
+                0,
+                float(c.planner_cost or 0.0),
+                trail,
             )
-        return out
+            for c, path, trail in zip(item.candidates, g["paths"], g["trails"])
+        ]
 
     def images(self, item: Item) -> DatasetImages:
         """The item's image files."""

@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..problems import problem_from_dict, problem_to_dict
 from ..records import GroundTruth, ImageSet, Item, PlanRecord, ShownCandidate
 from .config import DatasetConfig
@@ -103,11 +105,13 @@ def items_path(out: Path, key: str) -> Path:
 
 
 def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict:
-    """Step 1 of a problem: plan, cluster, annotate; writes ``records/plan/<key>.json``."""
+    """Step 1 of a problem: plan, cluster, judge every preference, choose how the candidates are
+    shown (:mod:`.showing`), annotate; writes ``records/plan/<key>.json``."""
     init_worker()
-    from ..annotate import annotate
+    from ..annotate import annotate, judge_all
     from ..cluster import cluster
     from ..planning import sample
+    from .showing import camera_to_dict, hidden_reason, plan_showing
 
     cfg = DatasetConfig.from_dict(cfg_dict)
     times = dict.fromkeys(STAGES, 0.0)
@@ -133,7 +137,25 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
             shown = cluster(cands, k=cfg.k, seed=seed)
             t2 = time.perf_counter()
             times["cluster"] = t2 - t1
-            truths = annotate(problem, shown.candidates, seed=seed)
+            judged = judge_all(problem, shown.candidates)
+            showing = plan_showing(
+                problem,
+                shown.candidates,
+                judged,
+                layouts=cfg.layouts,
+                size=(cfg.width, cfg.height),
+                tag_mode=cfg.tags,
+                seed=stream_seed(cfg, task, j, 3),
+            )
+            rejected = [(pref.describe(), jd.reason) for pref, jd in judged if jd.truth is None]
+            kept = []
+            for pref, jd in judged:
+                why = hidden_reason(jd, showing, cfg.min_visible["truth"], cfg.min_visible["rival"])
+                if why is None:
+                    kept.append((pref, jd))
+                else:
+                    rejected.append((pref.describe(), why))
+            truths = annotate(problem, shown.candidates, seed=seed, judged=kept)
             times["annotate"] = time.perf_counter() - t2
             rec = PlanRecord(
                 key,
@@ -153,6 +175,11 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
                     GroundTruth(g.type, g.preference.describe(), g.instruction, g.truth, g.scores, g.margin)
                     for g in truths
                 ),
+                draw_order=showing.order,
+                tags=showing.tags,
+                cameras={lay: camera_to_dict(cam) for lay, cam in showing.cameras.items()},
+                visibility=showing.visibility,
+                rejected=tuple(rejected),
             )
     t3 = time.perf_counter()
     atomic_write(plan_path(Path(out_dir), key), rec.to_record())
@@ -161,25 +188,37 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
 
 
 def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[int], out_dir: str) -> dict:
-    """Step 2 of a problem: render its layouts in colour ``order``, write the PNGs and
+    """Step 2 of a problem: render its layouts in colour ``order`` (the plan record's draw order,
+    tags and cameras), write the PNGs, the image set's geometry (``geometry.npz``) and
     ``records/items/<key>.json`` (the items ``chosen``: indices into the plan record's truths)."""
     init_worker()
+    from ..planning import Candidate
     from ..render import Renderer, save_images
-    from ..render.layouts import render_layouts
+    from .showing import camera_from_dict
 
     cfg = DatasetConfig.from_dict(cfg_dict)
     times = dict.fromkeys(STAGES, 0.0)
     out = Path(out_dir)
     img_dir = out / "images" / rec.key
     problem = problem_from_dict(rec.problem)
-    paths = [rec.paths[i] for i in order]
+    cands = [Candidate.from_path(problem, rec.paths[i], index=rec.shown[i].run) for i in order]
+    # the z-order in colour positions: the plan's draw order (plan indices, bottom first)
+    z = [order.index(i) for i in rec.draw_order] if rec.draw_order else None
+    cams = {lay: camera_from_dict(d) for lay, d in rec.cameras.items()}
     settings = cfg.image_settings()
     t0 = time.perf_counter()
     files: dict[str, Any] = {}
+    visibility: dict[str, tuple[float, ...]] = {}
     with Renderer(problem) as r:
-        colours = tuple(name for name, _ in r.trail_colors(len(paths)))
+        colours = tuple(name for name, _ in r.trail_colors(len(cands)))
         for lay in cfg.layouts:
-            imgs = render_layouts(r, paths, [lay], settings)[lay]
+            size: dict[str, Any] = {} if lay in cams or lay == "multi" and "single" in cams else settings.size_of(lay)
+            cam = cams.get("single" if lay == "multi" else lay)
+            imgs, vis = r.render_and_measure(
+                cands, lay, camera=cam, order=z if lay != "multi" else None, tags=rec.tags, **size
+            )
+            if vis is not None and lay != "multi":
+                visibility[lay] = tuple(vis[0])
             t1 = time.perf_counter()
             written = [p.relative_to(out).as_posix() for p in save_images(imgs, img_dir, prefix=lay)]
             times["write"] += time.perf_counter() - t1
@@ -188,6 +227,12 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
     images = ImageSet(**files)
     t2 = time.perf_counter()
     times["render"] = t2 - t0 - times["write"]  # renderer set-up (PyBullet world) included
+    geometry = img_dir / "geometry.npz"
+    arrays: dict[str, np.ndarray] = {}
+    for pos, c in enumerate(cands):
+        arrays[f"path_{pos}"] = c.path
+        arrays[f"trail_{pos}"] = np.asarray(c.trail)
+    _save_npz(geometry, arrays)
     shown = tuple(rec.shown[i] for i in order)
     pos_of = {shown_i: pos for pos, shown_i in enumerate(order)}
     items = []
@@ -214,6 +259,9 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
                 scores=tuple(g.scores[i] for i in order),
                 margin=g.margin,
                 source="auto",
+                geometry=geometry.relative_to(out).as_posix(),
+                visibility=visibility,
+                tags=rec.tags,
             )
         )
     atomic_write(
@@ -222,3 +270,19 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
     )
     times["write"] += time.perf_counter() - t2
     return {"kind": "render", "task": rec.task, "index": rec.index, "n_items": len(items), "times": times}
+
+
+def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``arrays`` as an uncompressed .npz, written atomically; the same arrays give the same bytes."""
+    import io
+    import zipfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
+        for name, arr in arrays.items():
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            zf.writestr(info, buf.getvalue())
+    os.replace(tmp, path)

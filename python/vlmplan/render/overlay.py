@@ -12,6 +12,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -266,3 +267,125 @@ def draw_row_label(img: Image.Image, box: tuple[int, int, int, int], name: str, 
         stroke_width=max(1, style_size // 8),
         stroke_fill=OUTLINE,
     )
+
+
+# ------------------------------------------------------------------------------- object tags
+def tag_box(draw: Any, text: str, style: Style) -> tuple[int, int]:
+    """Width and height of an object's tag (its label in a small white box)."""
+    size = max(8, int(round(style.font_size * 0.85)))
+    w = int(math.ceil(draw.textlength(text, font=font(size)))) + 6
+    return w, size + 5
+
+
+def draw_tag(draw: Any, box: tuple[float, float, float, float], text: str, style: Style) -> None:
+    """An object's label in a small white box with a thin dark edge (``box``: x0, y0, x1, y1)."""
+    size = max(8, int(round(style.font_size * 0.85)))
+    draw.rectangle(list(box), fill=WHITE, outline=(90, 90, 90), width=1)
+    draw.text(((box[0] + box[2]) / 2, (box[1] + box[3]) / 2), text, font=font(size), fill=OUTLINE, anchor="mm")
+
+
+def place_tag(
+    anchor: Sequence[float] | np.ndarray,
+    size: tuple[int, int],
+    image: tuple[int, int],
+    avoid: np.ndarray,
+    taken: Sequence[tuple[float, float, float, float]],
+) -> tuple[float, float, float, float] | None:
+    """Where an object's tag goes: of the boxes just above, below, left and right of the object's
+    anchor point (and diagonally), the one inside the image that covers the fewest ``avoid`` points
+    (trail dots) and no tag already placed; None when none fits."""
+    w, h = size
+    x, y = float(anchor[0]), float(anchor[1])
+    W, H = image
+    gap = 4.0
+    offsets = [
+        (-w / 2, -h - gap),
+        (-w / 2, gap),
+        (gap, -h / 2),
+        (-w - gap, -h / 2),
+        (gap, -h - gap),
+        (-w - gap, -h - gap),
+        (gap, gap),
+        (-w - gap, gap),
+    ]
+    best, best_n = None, None
+    for dx, dy in offsets:
+        x0, y0 = x + dx, y + dy
+        box = (x0, y0, x0 + w, y0 + h)
+        if x0 < 1 or y0 < 1 or box[2] > W - 1 or box[3] > H - 1:
+            continue
+        if any(not (box[2] < t[0] or t[2] < box[0] or box[3] < t[1] or t[3] < box[1]) for t in taken):
+            continue
+        n = 0
+        if len(avoid):
+            n = int(
+                (
+                    (avoid[:, 0] >= x0 - 4)
+                    & (avoid[:, 0] <= box[2] + 4)
+                    & (avoid[:, 1] >= y0 - 4)
+                    & (avoid[:, 1] <= box[3] + 4)
+                ).sum()
+            )
+        if best_n is None or n < best_n:
+            best, best_n = box, n
+    return best
+
+
+# ---------------------------------------------------------------------------- owner masks
+#: Owner id of everything drawn on top that is not a trail (markers, legend, tags).
+OVERLAY_OWNER = -1
+
+
+class OwnerDraw:
+    """Draws what the overlay draws twice: in colour on the image (``draw``), and as the id of
+    its owner on an integer mask of the same size (``mask``), so that after drawing, every mask
+    pixel says who is on top there. Set :attr:`owner` before drawing a trail's dots; lines are
+    drawn under all dots and never own a pixel; text owns its bounding box."""
+
+    def __init__(self, draw: ImageDraw.ImageDraw | None, mask: Image.Image) -> None:
+        self.draw = draw
+        self.mask = ImageDraw.Draw(mask)
+        self.owner = OVERLAY_OWNER
+        self._probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+
+    def textlength(self, *args: Any, **kwargs: Any) -> float:
+        return float((self.draw or self._probe).textlength(*args, **kwargs))
+
+    def _own(self, value: Any) -> int | None:
+        return None if value is None else self.owner
+
+    def line(self, xy: Any, fill: Any = None, width: int = 0, joint: str | None = None) -> None:
+        if self.draw is not None:
+            self.draw.line(xy, fill=fill, width=width, joint=joint)
+
+    def ellipse(self, xy: Any, fill: Any = None, outline: Any = None, width: int = 1) -> None:
+        if self.draw is not None:
+            self.draw.ellipse(xy, fill=fill, outline=outline, width=width)
+        self.mask.ellipse(xy, fill=self._own(fill), outline=self._own(outline), width=width)
+
+    def polygon(self, xy: Any, fill: Any = None, outline: Any = None, width: int = 1) -> None:
+        if self.draw is not None:
+            self.draw.polygon(xy, fill=fill, outline=outline, width=width)
+        self.mask.polygon(xy, fill=self._own(fill), outline=self._own(outline), width=width)
+
+    def rectangle(self, xy: Any, fill: Any = None, outline: Any = None, width: int = 1) -> None:
+        if self.draw is not None:
+            self.draw.rectangle(xy, fill=fill, outline=outline, width=width)
+        self.mask.rectangle(xy, fill=self._own(fill), outline=self._own(outline), width=width)
+
+    def text(self, xy: Any, text: str, **kwargs: Any) -> None:
+        if self.draw is not None:
+            self.draw.text(xy, text, **kwargs)
+        box = self._probe.textbbox(
+            xy, text, font=kwargs.get("font"), anchor=kwargs.get("anchor"), stroke_width=kwargs.get("stroke_width", 0)
+        )
+        self.mask.rectangle(box, fill=self.owner)
+
+
+def ink(xy: np.ndarray, hidden: np.ndarray, radius: float, size: tuple[int, int]) -> int:
+    """How many pixels a trail's dots cover when drawn alone (the visibility denominator)."""
+    mask = Image.new("I", size, 0)
+    d = OwnerDraw(None, mask)
+    d.owner = 1
+    draw_dots(d, xy, hidden, (0, 0, 0), radius)  # type: ignore[arg-type]
+    return int((np.asarray(mask) == 1).sum())

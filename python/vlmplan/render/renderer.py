@@ -50,6 +50,23 @@ class Frame:
     robot_mask: np.ndarray | None = None  # True where the robot is
 
 
+def _marker_box(p: np.ndarray, style: Any, labelled: bool) -> tuple[float, float, float, float]:
+    """A box around a start/goal marker and its label (either side of it), for tags to avoid."""
+    r = style.marker_radius * 1.6
+    reach = r + (4 + 3.2 * style.font_size if labelled else 0)
+    return (float(p[0]) - reach, float(p[1]) - r, float(p[0]) + reach, float(p[1]) + r)
+
+
+def _measured(drawn: tuple[Image.Image | None, list[float] | None]) -> list[float]:
+    assert drawn[1] is not None  # measure=True
+    return drawn[1]
+
+
+def _drawn(drawn: tuple[Image.Image | None, list[float] | None]) -> Image.Image:
+    assert drawn[0] is not None  # a frame with pixels
+    return drawn[0]
+
+
 def _config_path(c: Any) -> np.ndarray:
     path = c.path if hasattr(c, "path") else c
     arr = np.asarray(path, dtype=float)
@@ -223,41 +240,69 @@ class Renderer:
         show_start: bool = True,
         show_goal: bool = True,
         spare_robot: bool = False,
-    ) -> Image.Image:
+        order: Sequence[int] | None = None,
+        tags: Sequence[str] = (),
+        measure: bool = False,
+    ) -> tuple[Image.Image | None, list[float] | None]:
+        """Draws the trails (in the z-``order`` given, first at the bottom; default the given
+        order), markers, object ``tags`` and legend over ``frame``; with ``measure`` also returns
+        each trail's visible fraction (see :meth:`visibility`). ``frame.rgb`` None: measure only."""
         cam = frame.camera
         style = _ov.Style.for_size(cam.width, cam.height)
-        img = Image.fromarray(frame.rgb)
-        draw = ImageDraw.Draw(img)
+        img = Image.fromarray(frame.rgb) if frame.rgb is not None else None
+        base = ImageDraw.Draw(img) if img is not None else None
+        mask = Image.new("I", (cam.width, cam.height), 0) if measure else None
+        draw: Any = _ov.OwnerDraw(base, mask) if mask is not None else base
+        k = len(trails)
+        z = list(range(k)) if order is None else [int(i) for i in order]
+        if sorted(z) != list(range(k)):
+            raise RenderError(f"a draw order must be a permutation of 0..{k - 1}, got {list(order or [])}")
         screens = [_sc.ScreenTrail.of(cam, t.points) for t in trails]
         if not spare_robot:
-            for s, (_, c) in zip(screens, entries):
-                _ov.draw_line(draw, s, c, style.line_width)
-        dots = _sc.place_dots(screens, style.dot_spacing, style.dot_radius)
+            for i in z:
+                _ov.draw_line(draw, screens[i], entries[i][1], style.line_width)
+        kept = _sc.place_dots([screens[i] for i in z], style.dot_spacing, style.dot_radius)
         avoid = [np.zeros((0, 2))]
-        for (xy, w), (_, c) in zip(dots, entries):
+        for rank, i in enumerate(z):
+            xy, w = kept[rank]
             hidden = _sc.hidden_mask(xy, w, frame.occluder_depth)
             if spare_robot and frame.robot_mask is not None and len(xy):  # leave the robot uncovered
                 keep = ~_sc.sample_mask(frame.robot_mask, xy)
                 xy, hidden = xy[keep], hidden[keep]
-            _ov.draw_dots(draw, xy, hidden, c, style.dot_radius)
+            if mask is not None:
+                draw.owner = i + 1
+            _ov.draw_dots(draw, xy, hidden, entries[i][1], style.dot_radius)
             avoid.append(xy)
+        if mask is not None:
+            draw.owner = _ov.OVERLAY_OWNER
         if ring is not None:
             p = cam.pixels(ring[0][None])[0]
             if np.all(np.isfinite(p)):
                 _ov.draw_ring(draw, p, style.marker_radius * 1.6, ring[1])
         start, goal = self.endpoints()
         sp, gp = cam.pixels(np.vstack([start, goal]))
+        taken: list[tuple[float, float, float, float]] = []  # boxes tags must not cover
         if show_goal and np.all(np.isfinite(gp)):
             _ov.draw_goal(draw, gp, style, cam.width, label=labels)
             avoid.append(gp[None])
+            taken.append(_marker_box(gp, style, labels))
         if show_start and np.all(np.isfinite(sp)):
             _ov.draw_start(draw, sp, style, cam.width, label=labels, radius=self.view.footprint_px(cam, start))
             avoid.append(sp[None])
+            taken.append(_marker_box(sp, style, labels))
         if legend and entries:
             names = [n for n, _ in entries]
-            bw, bh, _ = _ov.legend_size(draw, names, style, cam.width - 8)
+            measure_draw = draw if draw is not None else ImageDraw.Draw(Image.new("RGB", (1, 1)))
+            bw, bh, _ = _ov.legend_size(measure_draw, names, style, cam.width - 8)
             corner = _ov.best_corner((cam.width, cam.height), (bw, bh), np.vstack(avoid), 4)
             _ov.draw_legend(draw, entries, style, corner, cam.width - 8)
+            taken.append((corner[0], corner[1], corner[0] + bw, corner[1] + bh))
+        for text, anchor in self._tag_anchors(cam, tags):
+            tag_size = _ov.tag_box(draw, text, style)
+            box = _ov.place_tag(anchor, tag_size, (cam.width, cam.height), np.vstack(avoid), taken)
+            if box is not None:
+                _ov.draw_tag(draw, box, text, style)
+                taken.append(box)
         if tag:
             size = max(8, style.font_size)
             draw.text(
@@ -269,7 +314,128 @@ class Renderer:
                 stroke_width=max(1, size // 7),
                 stroke_fill=_ov.WHITE,
             )
-        return img
+        if mask is None:
+            return img, None
+        owners = np.asarray(mask)
+        fractions = []
+        for i, screen in enumerate(screens):
+            raw_xy, raw_w = _sc.dots_along(
+                screen, style.dot_spacing, phase=(z.index(i) / max(k, 1)) * style.dot_spacing
+            )
+            if not len(raw_xy):
+                fractions.append(0.0)
+                continue
+            inside = (
+                (raw_xy[:, 0] >= 0) & (raw_xy[:, 0] < cam.width) & (raw_xy[:, 1] >= 0) & (raw_xy[:, 1] < cam.height)
+            )
+            hidden = _sc.hidden_mask(raw_xy, raw_w, frame.occluder_depth)
+            alone = _ov.ink(raw_xy[inside], hidden[inside], style.dot_radius, (cam.width, cam.height))
+            owned = int((owners == i + 1).sum())
+            fractions.append(min(1.0, owned / alone) * float(inside.mean()) if alone else 0.0)
+        return img, fractions
+
+    def _tag_anchors(self, cam: Camera, tags: Sequence[str]) -> list[tuple[str, np.ndarray]]:
+        """(text, image point) of each object to tag: its label at the top of its shape."""
+        out = []
+        for oid in tags:
+            obj = self.problem.scene.object(oid)
+            top = obj.z_range()[1]
+            p = cam.pixels(np.array([[obj.center[0], obj.center[1], top]]))[0]
+            if np.all(np.isfinite(p)) and 0 <= p[0] < cam.width and 0 <= p[1] < cam.height:
+                out.append((obj.label.replace("_", " "), p))
+        return out
+
+    def visibility(
+        self,
+        candidates: Iterable[Any],
+        layout: str = "single",
+        camera: str | Camera | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        order: Sequence[int] | None = None,
+        tags: Sequence[str] = (),
+        colors: Sequence[Any] | None = None,
+        legend: bool = True,
+    ) -> list[list[float]]:
+        """How much of each trail shows in each image of a layout (``single``, ``single_top``,
+        ``multi``), without rendering the scene: per image, per candidate drawn in it, the share
+        of its dots' pixels that are on top once everything is drawn (trails drawn later, the
+        markers, object tags and legend cover them; dots off the image or dropped where trails
+        overlap count as hidden). Dots behind scene objects are not told apart here (they need the
+        render's depth); :meth:`render_and_measure` measures on the real images."""
+        trails = self._trails(candidates)
+        entries = self.trail_colors(len(trails), colors)
+        cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
+        frame = Frame(None, None, cam)  # type: ignore[arg-type]
+        if kind == "single":
+            return [
+                _measured(self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True))
+            ]
+        return [
+            _measured(self._overlay(frame, [t], [e], legend=legend, tags=tags, measure=True))
+            for t, e in zip(trails, entries)
+        ]
+
+    def _layout_camera(
+        self,
+        layout: str,
+        camera: str | Camera | None,
+        width: int | None,
+        height: int | None,
+        max_pixels: int | None,
+        trails: list[Trail],
+    ) -> tuple[Any, str]:
+        """The camera (a :class:`Camera`, or for a gallery the preset name) and renderer kind of a
+        layout at the asked size."""
+        spec = LAYOUTS.get(layout)
+        if spec is None:
+            raise RenderError(f"unknown layout '{layout}'; use one of {sorted(LAYOUTS)}")
+        kind = spec.kind
+        if camera is None:
+            camera = spec.camera or (self.view.gallery_camera if kind == "gallery" else "perspective")
+        if camera == "follow" and kind != "gallery":
+            raise RenderError("the 'follow' camera moves with the robot: use it with layout='gallery'")
+        if kind == "gallery":
+            return camera, kind
+        if width is None and height is None:
+            width, height = camera.size if isinstance(camera, Camera) else DEFAULT_SIZE
+        elif width is None or height is None:
+            base = camera.aspect if isinstance(camera, Camera) else DEFAULT_SIZE[0] / DEFAULT_SIZE[1]
+            width = width if width is not None else int(round(height * base))  # type: ignore[operator]
+            height = height if height is not None else int(round(width / base))
+        w, h = image_size(width, height, max_pixels)
+        return self.camera(camera, w, h, trails), kind
+
+    def render_and_measure(
+        self,
+        candidates: Iterable[Any],
+        layout: str = "single",
+        camera: str | Camera | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        max_pixels: int | None = None,
+        colors: Sequence[Any] | None = None,
+        frames: int = 4,
+        legend: bool = True,
+        order: Sequence[int] | None = None,
+        tags: Sequence[str] = (),
+    ) -> tuple[list[Image.Image], list[list[float]] | None]:
+        """:meth:`render`, and how much of each trail shows in each image (as :meth:`visibility`
+        measures, on the real images: dots behind objects are the hollow rings drawn); None for a
+        gallery."""
+        trails = self._trails(candidates)
+        entries = self.trail_colors(len(trails), colors)
+        cam, kind = self._layout_camera(layout, camera, width, height, max_pixels, trails)
+        if kind == "gallery":
+            return [self._gallery(trails, entries, cam, width, height, max_pixels, frames)], None
+        bg = self.background(cam)
+        if kind == "single":
+            drawn = [self._overlay(bg, trails, entries, legend=legend, order=order, tags=tags, measure=True)]
+        else:
+            drawn = [
+                self._overlay(bg, [t], [e], legend=legend, tags=tags, measure=True) for t, e in zip(trails, entries)
+            ]
+        return [img for img, _ in drawn], [f for _, f in drawn]  # type: ignore[misc]
 
     def render(
         self,
@@ -282,33 +448,21 @@ class Renderer:
         colors: Sequence[Any] | None = None,
         frames: int = 4,
         legend: bool = True,
+        order: Sequence[int] | None = None,
+        tags: Sequence[str] = (),
     ) -> list[Image.Image]:
         """Images of ``candidates`` in a layout of :data:`~vlmplan.render.layouts.LAYOUTS` (see
-        :func:`vlmplan.render.render`)."""
-        spec = LAYOUTS.get(layout)
-        if spec is None:
-            raise RenderError(f"unknown layout '{layout}'; use one of {sorted(LAYOUTS)}")
-        kind = spec.kind
-        if camera is None:
-            camera = spec.camera or (self.view.gallery_camera if kind == "gallery" else "perspective")
-        if camera == "follow" and kind != "gallery":
-            raise RenderError("the 'follow' camera moves with the robot: use it with layout='gallery'")
+        :func:`vlmplan.render.render`); ``order``: the trails' z-order in single images (first at
+        the bottom; default the candidates' order); ``tags``: ids of objects to label."""
         trails = self._trails(candidates)
         entries = self.trail_colors(len(trails), colors)
+        cam, kind = self._layout_camera(layout, camera, width, height, max_pixels, trails)
         if kind == "gallery":
-            return [self._gallery(trails, entries, camera, width, height, max_pixels, frames)]
-        if width is None and height is None:
-            width, height = camera.size if isinstance(camera, Camera) else DEFAULT_SIZE
-        elif width is None or height is None:
-            base = camera.aspect if isinstance(camera, Camera) else DEFAULT_SIZE[0] / DEFAULT_SIZE[1]
-            width = width if width is not None else int(round(height * base))  # type: ignore[operator]
-            height = height if height is not None else int(round(width / base))
-        w, h = image_size(width, height, max_pixels)
-        cam = self.camera(camera, w, h, trails)
+            return [self._gallery(trails, entries, cam, width, height, max_pixels, frames)]
         bg = self.background(cam)
         if kind == "single":
-            return [self._overlay(bg, trails, entries, legend=legend)]
-        return [self._overlay(bg, [t], [e], legend=legend) for t, e in zip(trails, entries)]
+            return [_drawn(self._overlay(bg, trails, entries, legend=legend, order=order, tags=tags))]
+        return [_drawn(self._overlay(bg, [t], [e], legend=legend, tags=tags)) for t, e in zip(trails, entries)]
 
     def gallery_geometry(
         self, rows: int, frames: int, width: int | None, height: int | None, max_pixels: int | None
@@ -372,7 +526,7 @@ class Renderer:
                     frame = renders[key] = self.frame(fcam, pose)
                 # a ring marks the robot's point when the view is wide (in a follow view the robot is
                 # big and in the middle); the start/goal marker under the robot is left out
-                img = self._overlay(
+                img, _ = self._overlay(
                     frame,
                     [trail],
                     [entry],
@@ -384,6 +538,7 @@ class Renderer:
                     show_goal=j != int(frames) - 1 or not follow,
                     spare_robot=True,
                 )
+                assert img is not None  # a frame with pixels draws an image
                 canvas.paste(img, (label + gap + j * (fw + gap), y))
         return canvas
 

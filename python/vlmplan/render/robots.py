@@ -313,15 +313,7 @@ class ArmView(RobotView):
         tpts = [t.points for t in trails]
         allp = np.vstack([start[None], goal[None]] + tpts)
         cid = self.world.client
-        arm = self.robot_body
         self.pose_robot(None)
-        boxes = [
-            pybullet.getAABB(arm, i, physicsClientId=cid)
-            for i in range(-1, pybullet.getNumJoints(arm, physicsClientId=cid))
-        ]
-        lo = np.min([b[0] for b in boxes], axis=0)
-        hi = np.max([b[1] for b in boxes], axis=0)
-        arm_box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         # the top faces of the objects under and around the trails, clipped to a window 0.2 m
         # around them (a table shows as the part of its top the arm works over)
         m = ARM_CONTEXT_MARGIN
@@ -334,10 +326,14 @@ class ArmView(RobotView):
             ly, hy = max(olo[1], wlo[1]), min(ohi[1], whi[1])
             if lx <= hx and ly <= hy and ohi[2] <= whi[2] + 0.5:
                 tops += [[x, y, ohi[2]] for x in (lx, hx) for y in (ly, hy)]
-        fit = np.vstack([allp, arm_box] + ([np.array(tops)] if tops else []))
+        context = [np.array(tops)] if tops else []
+        # the views frame the trails and what they pass; the robot stands at the edge of the
+        # view, partly out of it (fitting its whole arm shrank the trails into a thin band)
+        fit = np.vstack([allp, *context])
+        top = fit
         vis = np.vstack([start[None], goal[None]] + [_sample(t, VIS_SAMPLES) for t in tpts])
         yaw = float(self.problem.base_yaw)
-        return {"fit": fit, "vis": vis, "region": None, "top": fit, "up": (math.cos(yaw), math.sin(yaw), 0.0)}
+        return {"fit": fit, "vis": vis, "region": None, "top": top, "up": (math.cos(yaw), math.sin(yaw), 0.0)}
 
     def perspective(self, it: dict[str, Any], width: int, height: int) -> Camera:
         self.pose_robot(None)

@@ -37,40 +37,40 @@ class ScreenTrail:
 
 def dots_along(trail: ScreenTrail, spacing: float, phase: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Points every ``spacing`` pixels of image-space arc length along the trail (starting
-    ``phase`` pixels in, the trail's last point always included, no two closer than 0.65 ·
-    ``spacing``). Returns ``(xy (m, 2), w (m,))``;
+    ``phase`` pixels in, restarting after a stretch behind the near plane, the trail's last point
+    always included, no two closer than 0.65 · ``spacing``). Returns ``(xy (m, 2), w (m,))``;
     ``w`` is interpolated perspective-correctly (1/w is linear on screen)."""
     pix, w = trail.pix, trail.w
-    out_xy: list[np.ndarray] = []
-    out_w: list[float] = []
-    carry = phase
     n = len(pix)
-    if n == 1 and np.all(np.isfinite(pix[0])):
+    finite = np.all(np.isfinite(pix), axis=1) if n else np.zeros(0, dtype=bool)
+    if n == 1 and finite[0]:
         return pix.copy(), w.copy()
-    for i in range(n - 1):
-        a, b = pix[i], pix[i + 1]
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-            carry = phase
-            continue
-        seg = float(np.hypot(*(b - a)))
-        s = carry
-        while s <= seg + 1e-9:
-            t = s / seg if seg > 0 else 0.0
-            out_xy.append(a + t * (b - a))
-            inv = (1 - t) / w[i] + t / w[i + 1]
-            out_w.append(1.0 / inv)
-            s += spacing
-        carry = s - seg
-    if n and np.all(np.isfinite(pix[-1])):  # end exactly on the trail's end point
+    out_xy: list[np.ndarray] = []
+    out_w: list[np.ndarray] = []
+    ok = np.nonzero(finite[:-1] & finite[1:])[0] if n > 1 else np.zeros(0, dtype=int)
+    if len(ok):
+        cut = np.nonzero(np.diff(ok) > 1)[0] + 1
+        for segs in np.split(ok, cut):  # runs of consecutive drawable segments
+            p0, p1 = pix[segs], pix[segs + 1]
+            length = np.hypot(*(p1 - p0).T)
+            cum = np.concatenate([[0.0], np.cumsum(length)])
+            if phase > cum[-1] + 1e-9:
+                continue
+            pos = phase + spacing * np.arange(int(np.floor((cum[-1] + 1e-9 - phase) / spacing)) + 1)
+            k = np.clip(np.searchsorted(cum, pos, side="right") - 1, 0, len(segs) - 1)
+            seg = length[k]
+            t = np.where(seg > 0, (pos - cum[k]) / np.where(seg > 0, seg, 1.0), 0.0)
+            out_xy.append(p0[k] + t[:, None] * (p1[k] - p0[k]))
+            out_w.append(1.0 / ((1 - t) / w[segs[k]] + t / w[segs[k] + 1]))
+    xy = np.vstack(out_xy) if out_xy else np.zeros((0, 2))
+    ww = np.concatenate(out_w) if out_w else np.zeros(0)
+    if n and finite[-1]:  # end exactly on the trail's end point
         last = pix[-1]
-        if out_xy and float(np.hypot(*(out_xy[-1] - last))) < 0.65 * spacing:
-            out_xy.pop()
-            out_w.pop()
-        out_xy.append(last.copy())
-        out_w.append(float(w[-1]))
-    if not out_xy:
-        return np.zeros((0, 2)), np.zeros(0)
-    return np.array(out_xy), np.array(out_w)
+        if len(xy) and float(np.hypot(*(xy[-1] - last))) < 0.65 * spacing:
+            xy, ww = xy[:-1], ww[:-1]
+        xy = np.vstack([xy, last[None]])
+        ww = np.concatenate([ww, [float(w[-1])]])
+    return xy, ww
 
 
 def place_dots(trails: Sequence[ScreenTrail], spacing: float, radius: float) -> list[tuple[np.ndarray, np.ndarray]]:

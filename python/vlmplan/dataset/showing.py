@@ -1,0 +1,160 @@
+"""How a problem's shown candidates are shown, decided before its items are chosen: which objects
+get a label tag, in which z-order the trails are drawn, and how much of each trail then shows.
+
+- **Tags**: with the config's ``tags = "named"`` (the default) every object an instruction of the
+  problem could name — the objects of the preferences its rules accepted, and the goal's object —
+  gets its label drawn as a small tag at its projected top (``"all"``: every labelled object but
+  walls and floors; ``"none"``: no tags). The study's scenes had realistic furniture a model can
+  recognise; ours are boxes and cylinders, so the words are drawn.
+- **Draw order**: the trails' z-order is a seeded permutation of the candidates (not their colour
+  order), so no colour or palette position is always on top; of :data:`ORDER_TRIES` seeded
+  orders the one whose least visible trail shows most is kept.
+- **Visibility**: for each single-image layout the share of each trail's dots that stays on top
+  (:meth:`vlmplan.render.Renderer.visibility`). An item whose true trail shows less than
+  :data:`MIN_TRUTH_VISIBLE`, or whose runner-up (the rival it is judged against) less than
+  :data:`MIN_RIVAL_VISIBLE`, in any of them is dropped: nobody can be asked to pick a trail they
+  cannot see.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..preferences import GOAL_MARKER, Judgement, Preference, goal_landmark
+from ..problems import Problem
+from ..render.camera import Camera
+
+#: Seeded draw orders tried per problem (the first whose every trail shows enough is kept).
+ORDER_TRIES = 4
+#: The true trail must keep at least this share of its dots on top in every single image ...
+MIN_TRUTH_VISIBLE = 0.7
+#: ... and its runner-up at least this share (a dataset config's ``min_visible`` may set others).
+MIN_RIVAL_VISIBLE = 0.5
+#: The single-image layouts whose visibility is measured.
+MEASURED = ("single", "single_top")
+#: Labels never tagged.
+UNTAGGED = {"wall", "floor"}
+TAG_MODES = ("named", "all", "none")
+
+
+@dataclass(frozen=True)
+class Showing:
+    """How a problem's candidates are shown: the z-order (plan indices, bottom first), the tagged
+    object ids, the cameras of the measured layouts, and per layout each candidate's visible
+    share (plan order)."""
+
+    order: tuple[int, ...]
+    tags: tuple[str, ...]
+    cameras: dict[str, Camera]
+    visibility: dict[str, tuple[float, ...]]
+
+
+def tagged_objects(problem: Problem, judged: Sequence[tuple[Preference, Judgement]], mode: str) -> tuple[str, ...]:
+    """The ids of the objects to tag (see the module docs)."""
+    if mode == "none":
+        return ()
+    scene = problem.scene
+    if mode == "all":
+        return tuple(str(o.id) for o in scene.objects if o.label not in UNTAGGED)
+    names = {o for pref, j in judged if j.truth is not None for o in pref.objects}
+    goal = goal_landmark(problem)
+    if goal != GOAL_MARKER:
+        names.add(goal)
+    out = []
+    for o in scene.objects:
+        if (o.label in names or o.id in names) and o.label not in UNTAGGED:
+            out.append(str(o.id))
+    return tuple(out)
+
+
+def plan_showing(
+    problem: Problem,
+    shown: Sequence[Any],
+    judged: Sequence[tuple[Preference, Judgement]],
+    *,
+    layouts: Sequence[str],
+    size: tuple[int, int],
+    tag_mode: str,
+    seed: int,
+) -> Showing:
+    """Chooses the tags and the draw order and measures every trail's visibility (no scene
+    render: the overlay's own geometry)."""
+    from ..render import Renderer
+
+    measured = [lay for lay in MEASURED if lay in layouts] or ["single"]
+    tags = tagged_objects(problem, judged, tag_mode)
+    k = len(shown)
+    rng = np.random.default_rng(seed)
+    with Renderer(problem) as r:
+        cams = r.cameras(size[0], size[1], shown)
+        cameras = {lay: cams["perspective" if lay == "single" else "top"] for lay in measured}
+        best: tuple[float, tuple[int, ...], dict[str, tuple[float, ...]]] | None = None
+        for _ in range(ORDER_TRIES):
+            order = tuple(int(i) for i in rng.permutation(k))
+            vis = {
+                lay: tuple(r.visibility(shown, lay, camera=cameras[lay], order=order, tags=tags)[0]) for lay in measured
+            }
+            worst = min(min(v) for v in vis.values())
+            if best is None or worst > best[0]:
+                best = (worst, order, vis)
+            if worst >= MIN_TRUTH_VISIBLE:
+                break
+    assert best is not None
+    return Showing(best[1], tags, cameras, best[2])
+
+
+def hidden_reason(
+    judgement: Judgement,
+    showing: Showing,
+    min_truth: float = MIN_TRUTH_VISIBLE,
+    min_rival: float = MIN_RIVAL_VISIBLE,
+) -> str | None:
+    """Why an accepted item cannot be shown (its truth or runner-up too hidden), or None."""
+    truth = judgement.truth
+    if truth is None:
+        return None
+    values = judgement.values
+    rivals = sorted((v, i) for i, v in enumerate(values) if v is not None and i != truth)
+    runner_up = rivals[-1][1] if rivals else None
+    for lay, vis in showing.visibility.items():
+        if vis[truth] < min_truth:
+            return f"hidden: the true trail shows {vis[truth]:.0%} in {lay} (needs {min_truth:.0%})"
+        if runner_up is not None and vis[runner_up] < min_rival:
+            return f"hidden: the runner-up shows {vis[runner_up]:.0%} in {lay} (needs {min_rival:.0%})"
+    return None
+
+
+def camera_to_dict(cam: Camera) -> dict[str, Any]:
+    return {
+        "eye": list(cam.eye),
+        "target": list(cam.target),
+        "up": list(cam.up),
+        "fov": cam.fov,
+        "near": cam.near,
+        "far": cam.far,
+        "width": cam.width,
+        "height": cam.height,
+        "name": cam.name,
+    }
+
+
+def _v3(v: Any) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def camera_from_dict(d: dict[str, Any]) -> Camera:
+    return Camera(
+        _v3(d["eye"]),
+        _v3(d["target"]),
+        _v3(d["up"]),
+        d["fov"],
+        d["near"],
+        d["far"],
+        d["width"],
+        d["height"],
+        name=d.get("name", "custom"),
+    )

@@ -1,0 +1,158 @@
+"""What a dataset shows and asks is what a careful reader sees: the trail that is drawn is the
+trail that is scored; a trail covered by others is measured as hidden and its items are dropped;
+the preference rules apply only where they make sense (an object alongside the route, an arc
+that is an arc)."""
+
+import numpy as np
+import pytest
+
+import vlmplan
+from vlmplan.dataset.showing import MIN_TRUTH_VISIBLE, Showing, hidden_reason, plan_showing
+from vlmplan.planning import Candidate
+from vlmplan.preferences import Judgement, Preference, context, judge
+from vlmplan.render import Renderer
+
+SCENE = vlmplan.Scene(
+    "room",
+    ((0.0, 0.0), (12.0, 8.0)),
+    [
+        vlmplan.Cylinder("lamp", center=(6.0, 4.0, 0.8), radius=0.2, height=1.6),
+        vlmplan.Box("crate", center=(0.2, 4.0, 0.4), size=(0.3, 0.3, 0.8)),  # behind the start
+        vlmplan.Box("shelf", center=(11.8, 0.8, 1.0), size=(0.3, 1.0, 2.0)),
+    ],
+)
+PROBLEM = vlmplan.NavigationProblem(SCENE, start=(1.0, 4.0), goal=(11.0, 4.0), robot_radius=0.2)
+
+
+def _cand(i, pts):
+    pts = np.asarray(pts, dtype=float)
+    return Candidate(i, pts, "test", "test", i, 0.0, 0.0, 0, 0.0)
+
+
+def _bulge(b, n=41):
+    x = np.linspace(1.0, 11.0, n)
+    return np.column_stack([x, 4.0 + b * np.sin(np.pi * (x - 1.0) / 10.0)])
+
+
+def test_the_drawn_trail_is_the_scored_and_the_stored_trail(tmp_path):
+    """Arm (where the trail is the tool point along the densified joint path): every layout draws
+    exactly the candidate's trail, the rules measure exactly it, and a dataset stores exactly it."""
+    problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")
+    shown = vlmplan.cluster(vlmplan.sample(problem, 12, seed=0), k=3, seed=0).candidates
+    with Renderer(problem) as r:
+        for c in shown:
+            np.testing.assert_array_equal(r.trail(c).points, c.trail)  # single, multi and gallery use it
+            np.testing.assert_array_equal(context(problem, c).trail, c.trail)
+            np.testing.assert_array_equal(problem.trail(c.path), c.trail)
+    nav = vlmplan.scenes.problem("two_room_flat/sofa_to_bed")
+    for c in vlmplan.cluster(vlmplan.sample(nav, 8, seed=0), k=3, seed=0).candidates:
+        with Renderer(nav) as r:
+            drawn = r.trail(c).points
+        np.testing.assert_array_equal(drawn[:, :2], c.trail)  # the base path, just above the floor
+        np.testing.assert_array_equal(context(nav, c).trail, c.trail)
+    cfg = {
+        "name": "t",
+        "seed": 2,
+        "n_candidates": 12,
+        "k": 3,
+        "layouts": ["single", "multi", "gallery"],
+        "quotas": {"navigation": {"proximity": 0, "style": 1}, "manipulation": {"proximity": 0, "style": 1}},
+        "width": 160,
+        "height": 120,
+        "gallery_width": 256,
+        "gallery_frames": 2,
+        "min_visible": {"truth": 0.0, "rival": 0.0},
+    }
+    vlmplan.dataset.build(cfg, tmp_path, executor="serial", progress=False)
+    ds = vlmplan.Dataset(tmp_path)
+    assert len(ds) == 2
+    for item in ds:
+        p = ds.problem(item)
+        geometry = ds.geometry(item)
+        with Renderer(p) as r:
+            for c, path, trail in zip(ds.candidates(item), geometry["paths"], geometry["trails"]):
+                np.testing.assert_array_equal(p.trail(path), trail)
+                np.testing.assert_array_equal(c.trail, trail)
+                np.testing.assert_array_equal(r.trail(c).points[:, : trail.shape[1]], trail)
+
+
+def test_a_covered_trail_is_measured_hidden_and_its_item_dropped():
+    base = _bulge(1.5)
+    twin = base + [0.0, 0.02]  # drawn over the first almost everywhere
+    other = _bulge(-2.0)
+    cands = [_cand(0, base), _cand(1, twin), _cand(2, other)]
+    with Renderer(PROBLEM) as r:
+        vis = r.visibility(cands, "single", width=640, height=480)[0]
+        # the colours take turns where trails overlap: each twin keeps about half of its dots
+        assert vis[2] > 0.85 and vis[0] < 0.7 and vis[1] < 0.7 and 0.7 < vis[0] + vis[1] < 1.2
+        flipped = r.visibility(cands, "single", width=640, height=480, order=[2, 1, 0])[0]
+        assert flipped != vis  # the draw order decides who is on top
+    showing = Showing((0, 1, 2), (), {}, {"single": tuple(vis)})
+    hidden = Judgement(0, 1.0, (3.0, 1.0, 2.0))  # the truth is a covered twin
+    assert hidden_reason(hidden, showing).startswith("hidden: the true trail")
+    visible = Judgement(2, 1.0, (1.0, 0.5, 3.0))  # the truth shows; its runner-up (0) is half covered
+    assert hidden_reason(visible, showing, min_rival=0.4) is None
+    assert hidden_reason(visible, showing, min_rival=0.6).startswith("hidden: the runner-up")
+
+
+def test_plan_showing_keeps_every_trail_visible_when_it_can():
+    problem = vlmplan.scenes.problem("two_room_flat/sofa_to_bed")
+    shown = vlmplan.cluster(vlmplan.sample(problem, 50, seed=0), k=6, seed=0).candidates
+    judged = [(Preference("away_from", ("lamp",)), Judgement(0, 1.0, (1.0,) * 6))]
+    s = plan_showing(
+        problem, shown, judged, layouts=["single", "single_top"], size=(640, 480), tag_mode="named", seed=0
+    )
+    assert sorted(s.order) == list(range(6)) and set(s.visibility) == {"single", "single_top"}
+    assert "lamp" in s.tags and "bed" in s.tags  # the named object and the goal's
+    again = plan_showing(problem, shown, judged, layouts=["single"], size=(640, 480), tag_mode="none", seed=0)
+    assert again.tags == ()
+    assert min(s.visibility["single"]) >= min(MIN_TRUTH_VISIBLE, 0.3)
+
+
+def test_left_of_is_moot_for_an_object_behind_the_start():
+    north, south = _cand(0, _bulge(1.0)), _cand(1, _bulge(-1.0))
+    ctxs = [context(PROBLEM, c) for c in (north, south)]
+    alongside = judge(Preference("left_of", ("lamp",)), ctxs)  # the lamp is halfway: north keeps it right
+    assert alongside.truth == 0 and alongside.reason == ""
+    assert judge(Preference("right_of", ("lamp",)), ctxs).truth == 1
+    behind = judge(Preference("left_of", ("crate",)), ctxs)
+    assert behind.truth is None and "not alongside" in behind.reason
+    far = judge(Preference("left_of", ("shelf",)), ctxs)  # beyond the goal and off to the side
+    assert far.truth is None and far.reason.startswith("moot")
+
+
+def test_a_hook_is_not_an_arc():
+    arc = _bulge(2.0)
+    hook = np.vstack(
+        [
+            np.column_stack([np.linspace(1, 10, 19), np.full(19, 4.0)]),
+            [[10.8, 5.0], [10.0, 6.2], [9.0, 5.5], [10.0, 4.5], [11.0, 4.0]],
+        ]
+    )  # loops before the goal
+    straightish = _bulge(0.2)
+    ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate([hook, arc, straightish])]
+    pref = Preference("curved")
+    assert pref.value(ctxs[0]) is None  # doubles back: not arc-like
+    j = judge(pref, ctxs)
+    assert j.truth == 1 and j.reason == ""
+    assert judge(pref, [ctxs[0], ctxs[2]]).truth is None  # no trail is an arc: moot
+
+
+def test_zigzag_needs_real_swings():
+    x = np.linspace(1, 11, 41)
+    wiggle = np.column_stack([x, 4.0 + 0.05 * np.sin(8 * x)])  # 5 cm wiggles: not a zigzag
+    zig = np.column_stack([x, 4.0 + 1.0 * np.sign(np.sin(2.5 * x)) * (np.abs(x - 6) < 4.5)])
+    ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate([wiggle, zig])]
+    assert Preference("zigzag").value(ctxs[0]) == 0
+    assert Preference("zigzag").value(ctxs[1]) >= 3
+    assert judge(Preference("zigzag"), ctxs).truth == 1
+    assert judge(Preference("zigzag"), [ctxs[0], ctxs[0]]).reason.startswith("moot")
+
+
+@pytest.mark.parametrize("limit", [0.3, 3.0])
+def test_close_to_needs_a_trail_that_is_close(limit):
+    lamp_side = _bulge(0.2 + limit)  # passes the lamp at about `limit`
+    far = _bulge(-3.0)
+    ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate([lamp_side, far])]
+    j = judge(Preference("close_to", ("lamp",)), ctxs)
+    assert (j.truth == 0) == (limit < 0.5), j
