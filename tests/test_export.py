@@ -6,7 +6,7 @@ import json
 import pytest
 
 from vlmplan.cli import main
-from vlmplan.dataset import build
+from vlmplan.dataset import build, load_manifest
 from vlmplan.vlm.parse import parse_answer
 
 SMALL = {
@@ -41,8 +41,11 @@ def test_export_splits_by_problem_and_answers_parse_back(dataset, tmp_path):
     trl = [json.loads(x) for x in (tmp_path / "trl" / "test.jsonl").read_text().splitlines()]
     problems = lambda rows: {r["id"].rsplit("_", 1)[0] for r in rows}  # noqa: E731
     assert not problems(train) & problems(test)  # no problem (image set) in both splits
+    bases = {i["id"]: i["problem_id"].split("@")[0] for i in load_manifest(dataset)}
+    # no jitter of a test problem in train: the base problems are apart too
+    assert not {bases[r["id"]] for r in train} & {bases[r["id"]] for r in trl}
     types = [r["preference_type"] for r in trl]
-    assert abs(types.count("proximity") - types.count("style")) <= 4
+    assert types.count("proximity") == types.count("style") == 4  # the study's balance: half and half
     for row in trl:
         answer = row["messages"][1]["content"][0]["text"]
         colours = [line.split(":")[0].lower() for line in answer.splitlines()[:-1]]

@@ -2,9 +2,10 @@
 
 ``vlmplan export-sft --dataset DIR --out DIR [--task navigation] [--train 98] [--test 28]``
 
-Splits the items **by problem** (no image set in both splits), aiming at ``train``/``test`` items
-(the reference study: 98 and 28 navigation items) with the test split balanced between proximity
-and style where the data allows. Writes, with the images copied beside them:
+Splits the items **by base problem** (:func:`split_by_problem`: no jitter of a test problem, and
+so no image set, in both splits): ``train``/``test`` items, the study's 98 and 28 navigation
+items by default, with the test split half proximity, half style (the study's 14 + 14).
+Writes, with the images copied beside them:
 
 - LLaMA-Factory (sharegpt): ``llamafactory/{train,test}.json`` + ``dataset_info.json``;
 - TRL (messages): ``trl/{train,test}.jsonl``.
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -41,35 +42,56 @@ def expected_answer(item: Item) -> str:
     return "\n".join(lines + [f"The color with the highest score is {item.truth_colour}."])
 
 
+def base_problem(item: Item) -> str:
+    """The base problem an item's problem varies (``two_room_flat/sofa_to_bed`` for
+    ``two_room_flat/sofa_to_bed@3``): jitters of one start and goal belong to one split."""
+    return item.problem_id.split("@", 1)[0]
+
+
 def split_by_problem(items: list[Item], train: int, test: int, seed: int = 0) -> tuple[list[Item], list[Item]]:
-    """Whole problems go to test (preferring ones that keep proximity/style balanced) until it
-    holds ``test`` items; the rest, up to ``train`` items, to train."""
-    by_problem: dict[str, list[Item]] = defaultdict(list)
+    """Splits by base problem, as the study's 98 / 28: the test split takes whole base problems
+    (every jitter of their start and goal) and from them ``test / 2`` proximity and ``test / 2``
+    style items (seeded); the train split takes up to ``train`` items (seeded, in dataset order)
+    of the other base problems only. Of all sets of base problems that can fill the test split,
+    the one holding the fewest items is used, so the train split loses the least."""
+    by_base: dict[str, list[Item]] = defaultdict(list)
     for it in items:
-        by_problem[it.problem_key].append(it)
-    keys = sorted(by_problem)
+        by_base[base_problem(it)].append(it)
+    bases = sorted(by_base)
+    want = {"proximity": test // 2, "style": test - test // 2}
+    counts = {b: Counter(i.preference_type for i in by_base[b]) for b in bases}
     rng = np.random.default_rng(seed)
-    rng.shuffle(keys)
+    order = [bases[i] for i in rng.permutation(len(bases))]
+    best: tuple[int, int, tuple[str, ...]] | None = None  # (items held, rank, bases)
+    if len(order) <= 20:  # every subset: exact and still quick (2^20 at most)
+        for mask in range(1, 1 << len(order)):
+            chosen = tuple(order[i] for i in range(len(order)) if mask >> i & 1)
+            have = sum((counts[b] for b in chosen), Counter())
+            if all(have[t] >= n for t, n in want.items()):
+                held = sum(len(by_base[b]) for b in chosen)
+                if best is None or (held, mask) < best[:2]:
+                    best = (held, mask, chosen)
+    else:  # greedy: add the base problems in seeded order until the test split can be filled
+        chosen_list: list[str] = []
+        have = Counter()
+        for b in order:
+            if all(have[t] >= n for t, n in want.items()):
+                break
+            chosen_list.append(b)
+            have += counts[b]
+        if all(have[t] >= n for t, n in want.items()):
+            best = (0, 0, tuple(chosen_list))
+    if best is None:  # not enough of one type anywhere: take what there is
+        best = (0, 0, tuple(order))
+    test_bases = set(best[2])
     test_items: list[Item] = []
-    counts = {"proximity": 0, "style": 0}
-    rest = []
-    for k in keys:
-        group = by_problem[k]
-        if len(test_items) + len(group) <= test:
-            gain = sum(1 for g in group if g.preference_type in counts and counts[g.preference_type] < test / 2)
-            if gain >= len(group) / 2:
-                test_items += group
-                for g in group:
-                    counts[g.preference_type] = counts.get(g.preference_type, 0) + 1
-                continue
-        rest.append(k)
-    for k in rest:  # fill up if balance left room
-        group = by_problem[k]
-        if len(test_items) + len(group) <= test and k not in {t.problem_key for t in test_items}:
-            test_items += group
-    test_keys = {t.problem_key for t in test_items}
-    train_items = [it for k in keys if k not in test_keys for it in by_problem[k]][:train]
-    return train_items, test_items
+    for t, n in want.items():
+        pool = [i for b in sorted(test_bases) for i in by_base[b] if i.preference_type == t]
+        pick = sorted(rng.permutation(len(pool))[:n]) if pool else []
+        test_items += [pool[i] for i in pick]
+    rest = [i for i in items if base_problem(i) not in test_bases]
+    pick = sorted(rng.permutation(len(rest))[:train]) if rest else []
+    return [rest[i] for i in pick], test_items
 
 
 def export_sft(

@@ -776,6 +776,30 @@ def goal_landmark(problem: Problem) -> str:
     return by_id[i].label if d <= GOAL_NEAR[problem.task] else GOAL_MARKER
 
 
+#: Labels never tagged in the images.
+UNTAGGED = {"wall", "floor"}
+#: Which objects the images label: the named ones (an instruction's and the goal's), all, none.
+TAG_MODES = ("named", "all", "none")
+
+
+def objects_to_tag(problem: Problem, named: set[str] | Sequence[str], mode: str = "named") -> tuple[str, ...]:
+    """The ids of the objects whose labels the images draw: with ``"named"`` the objects called
+    ``named`` (labels or ids) and the goal's object (:func:`goal_landmark`), with ``"all"`` every
+    labelled object but walls and floors, with ``"none"`` none."""
+    if mode not in TAG_MODES:
+        raise InstructionError(f"tags must be one of {', '.join(TAG_MODES)}, got {mode!r}")
+    if mode == "none":
+        return ()
+    scene = problem.scene
+    if mode == "all":
+        return tuple(str(o.id) for o in scene.objects if o.label not in UNTAGGED)
+    names = set(named)
+    goal = goal_landmark(problem)
+    if goal != GOAL_MARKER:
+        names.add(goal)
+    return tuple(str(o.id) for o in scene.objects if (o.label in names or o.id in names) and o.label not in UNTAGGED)
+
+
 def write_instruction(pref: Preference, problem: Problem, rng: np.random.Generator) -> str:
     """An instruction for ``pref`` from one of its templates (chosen with ``rng``), naming the
     goal as :func:`goal_landmark` does and the preference's objects by their labels."""

@@ -19,8 +19,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from .cluster import Clusters, cluster
-from .errors import InvalidProblemError
+from .errors import InstructionError, InvalidProblemError
 from .planning import Candidate, check_path
+from .preferences import objects_to_tag, parse
 from .problems import Problem
 from .scoring import Answer, Scorer, Shown, close_scorer, get_scorer
 
@@ -41,6 +42,14 @@ def candidates_from_paths(problem: Problem, paths: Sequence[Any], planner: str =
     return [Candidate.from_path(problem, p, index=i, planner=planner) for i, p in enumerate(paths)]
 
 
+def _named(instruction: str, problem: Problem) -> set[str]:
+    """The objects an instruction names (none when the vocabulary cannot read it)."""
+    try:
+        return {o for p in parse(instruction, problem.scene) for o in p.objects}
+    except InstructionError:
+        return set()
+
+
 def select(
     problem: Problem,
     paths: Sequence[Any],
@@ -53,11 +62,13 @@ def select(
     render: bool = True,
     width: int = 640,
     height: int = 480,
+    tags: str = "named",
 ) -> Selection:
     """Clusters the given paths to at most ``k``, renders them (the single layout; what else the
     scorer's query method needs is rendered when it asks), asks the scorer and returns the chosen
     path. Paths are re-checked for collisions (reported, not dropped: a planner's own checker may
-    differ from ours)."""
+    differ from ours). ``tags``: label the objects the instruction names and the goal's
+    (``"named"``), every object (``"all"``) or none (``"none"``)."""
     cands = candidates_from_paths(problem, paths)
     if not cands:
         raise InvalidProblemError("select needs at least one path")
@@ -71,7 +82,12 @@ def select(
 
             with Renderer(problem) as r:
                 colours = [name for name, _ in r.trail_colors(shown.k)]
-                images = RenderedImages(r, list(shown), settings=ImageSettings(width=width, height=height))
+                images = RenderedImages(
+                    r,
+                    list(shown),
+                    settings=ImageSettings(width=width, height=height),
+                    tags=objects_to_tag(problem, _named(instruction, problem), tags),
+                )
                 answer = the_scorer.answer(Shown(problem, tuple(shown), tuple(colours), images), instruction)
                 pictures = images.images("single")
         else:

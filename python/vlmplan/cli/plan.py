@@ -21,9 +21,10 @@ import numpy as np
 
 from .. import scenes
 from ..cluster import Clusters, cluster
-from ..errors import SettingsError
+from ..errors import InstructionError, SettingsError
 from ..planning import sample
 from ..plot import draw_map
+from ..preferences import TAG_MODES, objects_to_tag, parse
 from ..problems import NavigationProblem, Problem
 from ..render.layouts import ImageSettings
 from ._common import positive_float, positive_int, writable_dir
@@ -94,11 +95,23 @@ def _write_outputs(problem: Problem, candidates, clusters: Clusters, colors: lis
     return written
 
 
-def _render_layouts(r, clusters: Clusters, out: Path, settings: ImageSettings) -> list[Path]:
+def _tags(args: argparse.Namespace, problem: Problem) -> tuple[str, ...]:
+    """The objects whose labels the images show (``--tags``; "named": the instruction's and the goal's)."""
+    named: set[str] = set()
+    instruction = getattr(args, "instruction", None)
+    if instruction:
+        try:
+            named = {o for p in parse(instruction, problem.scene) for o in p.objects}
+        except InstructionError:
+            pass
+    return objects_to_tag(problem, named, args.tags)
+
+
+def _render_layouts(r, clusters: Clusters, out: Path, settings: ImageSettings, tags: tuple[str, ...]) -> list[Path]:
     """Every layout of the shown candidates, written as PNGs (``r`` is a vlmplan.render.Renderer)."""
     from ..render import render_layouts, save_images
 
-    images = render_layouts(r, list(clusters), MAIN_JOB_IMAGES, settings)
+    images = render_layouts(r, list(clusters), MAIN_JOB_IMAGES, settings, tags=tags)
     return [p for name, prefix in MAIN_JOB_IMAGES.items() for p in save_images(images[name], out, prefix=prefix)]
 
 
@@ -119,7 +132,7 @@ def _plan_and_render(args: argparse.Namespace, problem: Problem, r) -> tuple:
     colours = [f"trail_{i}" for i in range(clusters.k)]
     if r is not None:
         colours = [name for name, _ in r.trail_colors(clusters.k)]
-        images = _render_layouts(r, clusters, out, settings)
+        images = _render_layouts(r, clusters, out, settings, _tags(args, problem))
     print(
         f"{clusters.k} clusters shown: "
         + ", ".join(
@@ -171,7 +184,9 @@ def cmd_select(args: argparse.Namespace) -> int:
             return 3
         chosen = colours.index(answer.best)
         view = r.camera("perspective", args.width, args.height, list(clusters))  # the single image's view
-        marked = r.render([clusters[chosen]], "single", camera=view, colors=[palette[chosen]])[0]
+        marked = r.render(
+            [clusters[chosen]], "single", camera=view, colors=[palette[chosen]], tags=_tags(args, problem)
+        )[0]
         draw = ImageDraw.Draw(marked)
         score = answer.scores.get(answer.best)
         label = (
@@ -235,11 +250,23 @@ def add_commands(sub: Any) -> None:
     p = sub.add_parser("plan", help="plan diverse candidate paths, cluster them and render the images")
     _problem_args(p)
     p.add_argument("--no-images", action="store_true", help="skip rendering (plan and cluster only)")
+    p.add_argument(
+        "--tags",
+        choices=TAG_MODES,
+        default="all",
+        help="label the objects in the images: all (default), named (the goal's), none",
+    )
     p.set_defaults(func=cmd_plan)
     sel = sub.add_parser("select", help="plan, cluster, render, and choose the path that matches an instruction")
     sel.add_argument("--instruction", required=True, help='e.g. "go to the bed, staying away from the lamp"')
     _problem_args(sel)
     sel.add_argument("--scorer", default="geometric", help="geometric (default, offline) or random")
+    sel.add_argument(
+        "--tags",
+        choices=TAG_MODES,
+        default="named",
+        help="label the objects in the images: named (default: the instruction's and the goal's), all, none",
+    )
     sel.set_defaults(func=cmd_select, no_images=False)
     q = sub.add_parser("problems", help="list the built-in problems")
     q.set_defaults(func=cmd_problems)

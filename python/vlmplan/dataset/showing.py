@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..preferences import GOAL_MARKER, Judgement, Preference, goal_landmark
+from ..preferences import Judgement, Preference, objects_to_tag
 from ..problems import Problem
 from ..render.camera import Camera
 
@@ -36,9 +36,6 @@ MIN_TRUTH_VISIBLE = 0.7
 MIN_RIVAL_VISIBLE = 0.5
 #: The single-image layouts whose visibility is measured.
 MEASURED = ("single", "single_top")
-#: Labels never tagged.
-UNTAGGED = {"wall", "floor"}
-TAG_MODES = ("named", "all", "none")
 
 
 @dataclass(frozen=True)
@@ -55,20 +52,8 @@ class Showing:
 
 def tagged_objects(problem: Problem, judged: Sequence[tuple[Preference, Judgement]], mode: str) -> tuple[str, ...]:
     """The ids of the objects to tag (see the module docs)."""
-    if mode == "none":
-        return ()
-    scene = problem.scene
-    if mode == "all":
-        return tuple(str(o.id) for o in scene.objects if o.label not in UNTAGGED)
-    names = {o for pref, j in judged if j.truth is not None for o in pref.objects}
-    goal = goal_landmark(problem)
-    if goal != GOAL_MARKER:
-        names.add(goal)
-    out = []
-    for o in scene.objects:
-        if (o.label in names or o.id in names) and o.label not in UNTAGGED:
-            out.append(str(o.id))
-    return tuple(out)
+    named = {o for pref, j in judged if j.truth is not None for o in pref.objects}
+    return objects_to_tag(problem, named, mode)
 
 
 def plan_showing(

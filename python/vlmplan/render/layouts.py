@@ -88,11 +88,17 @@ def render_layouts(
     names: Iterable[str],
     settings: ImageSettings | None = None,
     colors: Sequence[Any] | None = None,
+    tags: Sequence[str] = (),
 ) -> dict[str, list[Image.Image]]:
     """The images of each layout in ``names`` (a list of images per layout; ``multi`` has one per
-    candidate), drawn by a :class:`~vlmplan.render.Renderer` at ``settings``' sizes."""
+    candidate), drawn by a :class:`~vlmplan.render.Renderer` at ``settings``' sizes, with the
+    objects ``tags`` names labelled in the single and multi images."""
     settings = settings or ImageSettings()
-    return {name: renderer.render(candidates, name, colors=colors, **settings.size_of(name)) for name in names}
+    out = {}
+    for name in names:
+        extra = {"tags": tags} if tags and layout(name).kind != "gallery" else {}
+        out[name] = renderer.render(candidates, name, colors=colors, **settings.size_of(name), **extra)
+    return out
 
 
 def image_size(width: int, height: int, max_pixels: int | None = None) -> tuple[int, int]:
@@ -155,17 +161,21 @@ class RenderedImages:
         candidates: Sequence[Any],
         colors: Sequence[Any] | None = None,
         settings: ImageSettings | None = None,
+        tags: Sequence[str] = (),
     ) -> None:
         self.renderer = renderer
         self.candidates = list(candidates)
         self.colors = colors
         self.settings = settings or ImageSettings()
+        self.tags = tuple(tags)
         self._images: dict[str, list[Image.Image]] = {}
         self._png: dict[str, list[bytes]] = {}
 
     def images(self, name: str) -> list[Image.Image]:
         if name not in self._images:
-            self._images.update(render_layouts(self.renderer, self.candidates, [name], self.settings, self.colors))
+            self._images.update(
+                render_layouts(self.renderer, self.candidates, [name], self.settings, self.colors, self.tags)
+            )
         return self._images[name]
 
     def png(self, name: str) -> list[bytes]:
