@@ -358,3 +358,57 @@ def test_geometric_is_consistent_and_random_is_chance_on_a_built_dataset(tiny):
         rnd_hits += sum(rnd.answer(shown, item.instruction).best == item.truth_colour for _ in range(30))
     assert geo_hits == len(items)
     assert abs(rnd_hits / (30 * len(items)) - 1 / 6) < 0.05
+
+
+CORRIDOR = {
+    "name": "corridor",
+    "bounds": [[0, 0], [8, 5]],
+    "objects": [
+        {"kind": "box", "label": "table", "center": [4.0, 2.5, 0.4], "size": [1.4, 0.9, 0.8]},
+        {"kind": "cylinder", "label": "lamp", "center": [2.5, 3.8, 0.8], "radius": 0.2, "height": 1.6},
+        {"kind": "box", "label": "sofa", "center": [5.5, 0.6, 0.4], "size": [1.8, 0.8, 0.8]},
+        {"kind": "cylinder", "label": "plant", "center": [6.5, 2.8, 0.5], "radius": 0.25, "height": 1.0},
+    ],
+}
+
+
+def test_a_dataset_on_the_users_own_scene(tmp_path):
+    (tmp_path / "corridor.json").write_text(json.dumps(CORRIDOR))
+    spec = {
+        "name": "corridor/a_to_b",
+        "scene_file": "corridor.json",
+        "start": [1.0, 1.0],
+        "goal": [7.0, 4.0],
+        "robot_radius": 0.25,
+    }
+    cfg = {
+        "name": "mine",
+        "seed": 1,
+        "k": 4,
+        "n_candidates": 16,
+        "layouts": ["single"],
+        "width": 320,
+        "height": 240,
+        "quotas": {"navigation": {"proximity": 2, "style": 1}},
+        "problems": [spec],
+        "min_visible": {"truth": 0.5, "rival": 0.3},
+    }
+    path = _write_config(tmp_path / "cfg.json", cfg)
+    manifest = build(path, tmp_path / "out", executor="serial", progress=False)
+    items = load_manifest(manifest)
+    assert len(items) == 3 and {i["scene"] for i in items} == {"corridor"}
+    assert all(i["problem_id"].startswith("corridor/a_to_b@") for i in items)
+    stored = json.loads((tmp_path / "out" / "config.json").read_text())
+    assert stored["problems"][0]["scene"]["name"] == "corridor"  # the scene itself, not a path to it
+    # the same problem, given badly, is one clear error naming the entry
+    bad = [
+        (dict(spec, start=[4.0, 2.5]), "start .* is in collision"),
+        ({k: v for k, v in spec.items() if k != "goal"}, "needs 'goal'"),
+        (dict(spec, colour="red"), "unknown fields \\['colour'\\]"),
+        (dict(spec, scene_file="nowhere.json"), "cannot read scene file"),
+        (dict(spec, task="flying"), "task must be one of"),
+        ("two_room_flat/nowhere", "no built-in problem"),
+    ]
+    for problem, message in bad:
+        with pytest.raises(DatasetConfigError, match=r"problems\[0\].*" + message):
+            DatasetConfig.from_dict(dict(cfg, problems=[problem]), base_dir=str(tmp_path))

@@ -103,22 +103,15 @@ class DatasetConfig:
         _int(self.max_items_per_problem, "max_items_per_problem", 1)
         _int(self.max_problems, "max_problems", 1)
         if self.problems is not None:
-            from .. import scenes
-
-            if (
-                not isinstance(self.problems, list)
-                or not all(isinstance(p, str) for p in self.problems)
-                or not self.problems
-            ):
+            if not isinstance(self.problems, list) or not self.problems:
                 raise DatasetConfigError(
-                    "config field 'problems' must be null or a non-empty list of built-in problem names"
+                    "config field 'problems' must be null or a non-empty list of built-in problem names "
+                    "and problem objects ({scene_file or scene, start, goal, ...})"
                 )
-            known = set(scenes.problem_names())
-            for p in self.problems:
-                if p not in known:
-                    raise DatasetConfigError(
-                        f"config field 'problems': no built-in problem '{p}'; choose from {sorted(known)}"
-                    )
+            names = [problem_spec_name(p, i) for i, p in enumerate(self.problems)]
+            dup = sorted({n for n in names if names.count(n) > 1})
+            if dup:
+                raise DatasetConfigError(f"config field 'problems' names {dup} more than once")
         if not isinstance(self.jitter, dict):
             raise DatasetConfigError("config field 'jitter' must be an object {position, angle}")
         for key, v in self.jitter.items():
@@ -159,6 +152,8 @@ class DatasetConfig:
         if unknown:
             raise DatasetConfigError(f"unknown config field(s) {unknown}; known fields: {sorted(names)}")
         d = copy.deepcopy(d)
+        if isinstance(d.get("problems"), list):  # user problems: checked, their scenes read in
+            d["problems"] = [resolve_problem_spec(p, i, base_dir) for i, p in enumerate(d["problems"])]
         if isinstance(d.get("jitter"), dict):
             d["jitter"] = {**DEFAULT_CONFIG["jitter"], **d["jitter"]}
         if isinstance(d.get("min_visible"), dict):
@@ -193,6 +188,89 @@ class DatasetConfig:
     def image_settings(self) -> ImageSettings:
         """The layouts' sizes."""
         return ImageSettings(self.width, self.height, self.gallery_width, self.gallery_frames)
+
+
+#: Fields of a user problem in a config's ``problems``.
+SPEC_FIELDS = {
+    "navigation": {"name", "task", "scene", "scene_file", "start", "goal", "robot_radius"},
+    "manipulation": {
+        "name",
+        "task",
+        "scene",
+        "scene_file",
+        "start",
+        "goal",
+        "base",
+        "base_yaw",
+        "finger_opening",
+        "resolution",
+        "margin",
+    },
+}
+
+
+def problem_spec_name(spec: Any, index: int) -> str:
+    """The name a config's problem goes by (a built-in's own, or a user problem's ``name``)."""
+    if isinstance(spec, str):
+        return spec
+    if isinstance(spec, dict):
+        return str(spec.get("name") or f"{(spec.get('scene') or {}).get('name', 'scene')}/problem_{index}")
+    raise DatasetConfigError(f"config field 'problems[{index}]' must be a built-in problem name or an object")
+
+
+def resolve_problem_spec(spec: Any, index: int, base_dir: str | None) -> Any:
+    """A config problem checked: a built-in name that exists, or a user problem
+    ``{"scene_file" | "scene", "start", "goal", ...}`` (navigation: ``robot_radius``; arm:
+    ``"task": "manipulation"``, ``base``, ``base_yaw``, ...) whose scene file is read in (so the
+    stored config holds the scene itself) and whose start and goal are collision-free."""
+    from .. import scenes
+    from ..errors import VlmplanError
+    from ..problems import PROBLEM_CLASSES, problem_from_dict
+
+    where = f"config field 'problems[{index}]'"
+    if isinstance(spec, str):
+        if spec not in set(scenes.problem_names()):
+            raise DatasetConfigError(
+                f"{where}: no built-in problem '{spec}'; choose from {scenes.problem_names()} "
+                "or give a problem object with a scene file"
+            )
+        return spec
+    if not isinstance(spec, dict):
+        raise DatasetConfigError(f"{where} must be a built-in problem name or an object, got {spec!r}")
+    task = spec.get("task", "navigation")
+    if task not in SPEC_FIELDS:
+        raise DatasetConfigError(f"{where}.task must be one of {list(SPEC_FIELDS)}, got {task!r}")
+    unknown = sorted(set(spec) - SPEC_FIELDS[task])
+    if unknown:
+        raise DatasetConfigError(f"{where} ({task}) has unknown fields {unknown}; known: {sorted(SPEC_FIELDS[task])}")
+    out = dict(spec, task=task)
+    if "scene_file" in out:
+        path = Path(out.pop("scene_file"))
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        try:
+            out["scene"] = scenes.load_file(path).to_dict()
+        except VlmplanError as e:
+            raise DatasetConfigError(f"{where}: {e}") from None
+    if "scene" not in out:
+        raise DatasetConfigError(f"{where} needs a 'scene_file' (or an inline 'scene')")
+    for key in ("start", "goal"):
+        if key not in out:
+            raise DatasetConfigError(f"{where} needs '{key}'")
+    out.setdefault("name", problem_spec_name(out, index))
+    fields = {k: v for k, v in out.items() if k not in ("name",)}
+    try:
+        problem = problem_from_dict(fields, where)
+        for key in ("start", "goal"):
+            q = getattr(problem, key)
+            if not problem.is_free(q):
+                raise DatasetConfigError(f"{where}: the {key} {list(q)} is in collision or out of bounds")
+    except DatasetConfigError:
+        raise
+    except VlmplanError as e:
+        raise DatasetConfigError(f"{where}: {e}") from None
+    assert task in PROBLEM_CLASSES
+    return out
 
 
 def as_config(config: Any) -> DatasetConfig:

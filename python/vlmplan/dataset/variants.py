@@ -9,25 +9,52 @@ collision-free ones. Every seed a build uses comes from :func:`stream_seed`.
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 
 import numpy as np
 
 from .. import scenes
-from ..problems import TASKS, Problem
-from .config import DatasetConfig
+from ..problems import TASKS, Problem, problem_from_dict
+from .config import DatasetConfig, problem_spec_name
 
 #: Attempts at a collision-free jitter before a variant is given up.
 JITTER_ATTEMPTS = 100
 
 
+_BASES: dict[str, dict[str, Problem]] = {}
+
+
+def base_problems(cfg: DatasetConfig) -> dict[str, Problem]:
+    """Every base problem of the config by name: the built-in ones it names (all when it names
+    none) and its user problems (``problems`` objects with their scenes). Kept per process, so a
+    base problem's collision world is built once however many variants it has."""
+    key = json.dumps(cfg.problems, sort_keys=True)
+    if key not in _BASES:
+        _BASES[key] = _base_problems(cfg)
+    return _BASES[key]
+
+
+def _base_problems(cfg: DatasetConfig) -> dict[str, Problem]:
+    if cfg.problems is None:
+        return {n: scenes.problem(n) for n in scenes.problem_names()}
+    out: dict[str, Problem] = {}
+    for i, spec in enumerate(cfg.problems):
+        name = problem_spec_name(spec, i)
+        if isinstance(spec, str):
+            out[name] = scenes.problem(spec)
+        else:
+            out[name] = problem_from_dict({k: v for k, v in spec.items() if k != "name"}, name)
+    return out
+
+
 def bases(cfg: DatasetConfig, task: str) -> list[str]:
     """The task's base problems, interleaved round-robin over scenes."""
-    names = cfg.problems if cfg.problems is not None else scenes.problem_names()
+    problems = base_problems(cfg)
     by_scene: dict[str, list[str]] = defaultdict(list)
-    for n in sorted(names):
-        if scenes.problem(n).task == task:
-            by_scene[n.split("/")[0]].append(n)
+    for n in sorted(problems):
+        if problems[n].task == task:
+            by_scene[problems[n].scene.name].append(n)
     out: list[str] = []
     groups = [by_scene[s] for s in sorted(by_scene)]
     for i in range(max((len(g) for g in groups), default=0)):
@@ -48,7 +75,7 @@ def make_problem(cfg: DatasetConfig, task: str, j: int) -> tuple[str, Problem | 
     names = bases(cfg, task)
     base_name = names[j % len(names)]
     variant = j // len(names)
-    base = scenes.problem(base_name)
+    base = base_problems(cfg)[base_name]
     pid = f"{base_name}@{variant}"
     if variant == 0:
         return pid, base
