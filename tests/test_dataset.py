@@ -412,3 +412,30 @@ def test_a_dataset_on_the_users_own_scene(tmp_path):
     for problem, message in bad:
         with pytest.raises(DatasetConfigError, match=r"problems\[0\].*" + message):
             DatasetConfig.from_dict(dict(cfg, problems=[problem]), base_dir=str(tmp_path))
+
+
+def test_audit_rechecks_every_item_and_flags_a_wrong_truth(tiny, tmp_path, capsys):
+    import shutil
+
+    from vlmplan.cli import main
+    from vlmplan.dataset.audit import read_flags
+
+    out = tmp_path / "ds"
+    shutil.copytree(tiny[0], out)
+    assert main(["dataset", "audit", str(out)]) == 0
+    summary = json.loads((out / "audit" / "audit.json").read_text())
+    assert summary["items"] == len(load_manifest(out)) and summary["flagged"] == 0
+    assert all(b["ok"] for b in summary["balance"].values())
+    assert summary["rejections"] == json.loads((out / "build_stats.json").read_text())["rejections"]
+    sheet = (out / "audit" / "contact_sheet.html").read_text()
+    assert sheet.count('class="item"') == min(40, summary["items"]) and "truth:" in sheet
+    # a truth moved to another colour (as a careless edit would) is flagged by the rule check
+    items = load_manifest(out)
+    bad = dict(items[0])
+    bad["truth_position"] = (bad["truth_position"] + 1) % len(bad["colours"])
+    bad["truth_colour"] = bad["colours"][bad["truth_position"]]
+    (out / "manifest.jsonl").write_text("\n".join(json.dumps(i) for i in [bad, *items[1:]]) + "\n")
+    capsys.readouterr()
+    assert main(["dataset", "audit", str(out)]) == 1
+    assert "1 flagged" in capsys.readouterr().out
+    assert {i: f for i, f in read_flags(out).items() if f} == {bad["id"]: ["rule"]}

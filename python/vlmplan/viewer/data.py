@@ -109,6 +109,7 @@ class ViewerData:
         self.file_stats: dict[str, tuple[int, int]] = {}
         self._sniffed: dict[Path, tuple[tuple, bool]] = {}  # path -> (its stamp, is eval records)
         self.annotations: list[dict] = []
+        self.flags: dict[str, list[str]] = {}  # item id -> failed audit checks (vlmplan dataset audit)
         self.annotation_error: str | None = None
         self.builder_annotations = self.dataset.annotations_file.resolve()
         self.refresh()
@@ -138,7 +139,7 @@ class ViewerData:
         """Re-reads whatever changed since the last call (cheap when nothing did)."""
         with self.lock:
             files = self._run_files()
-            stamp = _stamp([self.manifest_path, self.annotations_path, *files])
+            stamp = _stamp([self.manifest_path, self.annotations_path, self.root / "audit" / "audit.jsonl", *files])
             if stamp == self._stamp:
                 return
             self.dataset.reload()
@@ -172,6 +173,9 @@ class ViewerData:
                 for run in runs.values():
                     if str(p) in run.files:
                         run.skipped_lines += skipped
+            from ..dataset.audit import read_flags
+
+            self.flags = read_flags(self.root)
             self.runs = runs
             self._load_annotations()
             self._stamp = stamp

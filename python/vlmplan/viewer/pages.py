@@ -109,6 +109,12 @@ def query_string(f: dict[str, str], **extra: Any) -> str:
     return urlencode(d)
 
 
+def _flags(data: ViewerData, item_id: str) -> str:
+    """The item's audit flags (``vlmplan dataset audit``) as a marker after its instruction."""
+    flags = data.flags.get(item_id)
+    return f' <span class="bad audit-flag" title="audit: {_e(", ".join(flags))}">⚑</span>' if flags else ""
+
+
 def _answer_cell(rec: EvalRecord | None) -> str:
     if rec is None:
         return '<td class="muted">–</td>'
@@ -154,7 +160,7 @@ def page_index(data: ViewerData, f: dict[str, str], page_size: int = PAGE_SIZE) 
             f'<td><a href="{link}">{_e(it.id)}</a><br><span class="muted">{_e(it.scene)}</span></td>'
             f"<td>{_e(it.task)}<br>{_e(it.preference_type)}"
             f"{'<br><b>human</b>' if it.source == 'human' else ''}</td>"
-            f"<td>{_e(it.instruction)}</td><td>{_swatch(it.truth_colour)}</td>"
+            f"<td>{_e(it.instruction)}{_flags(data, it.id)}</td><td>{_swatch(it.truth_colour)}</td>"
             + "".join(_answer_cell(r.records.get(it.id)) for r in runs)
             + "</tr>"
         )
@@ -201,6 +207,11 @@ def page_item(
         body.append(f'<div class="banner error" id="error">{_e(error)}</div>')
     if data.annotation_error:
         body.append(f'<div class="banner error">annotations file: {_e(data.annotation_error)}</div>')
+    if data.flags.get(item_id):
+        body.append(
+            f'<div class="banner error" id="audit-flags">the audit flags this item: '
+            f"{_e(', '.join(data.flags[item_id]))} (see {_e(data.root / 'audit' / 'audit.jsonl')})</div>"
+        )
     margin = it.margin
     info = (
         f'<table><tr><th>instruction</th><td id="instruction">{_e(it.instruction)}</td></tr>'
