@@ -524,6 +524,12 @@ PANDA_RIGHT = (-0.9, 0.3, 0.0, -2.0, 0.0, 2.3, 0.785)
 #: Above the ball (front right) and above the book (back left): the vase stands on the straight line.
 PANDA_ABOVE_BALL = (-0.793, -0.005, 0.007, -2.374, 0.0, 2.367, 0.785)
 PANDA_ABOVE_BOOK = (0.319, 0.981, 0.005, -0.926, -0.004, 1.914, 0.785)
+#: The gripper pointing down 0.12 m above more of the tabletop's objects (inverse kinematics).
+TABLETOP_ABOVE = {
+    "ball": PANDA_ABOVE_BALL,
+    "book": PANDA_ABOVE_BOOK,
+    "mug": (0.271, 0.154, 0.352, -2.177, -0.072, 2.320, 1.455),
+}
 
 #: Arm configurations of the kitchen-table and desk problems: the gripper points down 0.1–0.2 m
 #: above the named object (found by inverse kinematics, rounded to 1 mrad).
@@ -537,6 +543,7 @@ DESK_ABOVE = {
     "book": (-0.365, -0.350, 0.027, -2.486, 0.011, 2.134, 0.785),
     "laptop": (0.690, 0.224, -0.009, -2.249, 0.003, 2.472, 0.785),
     "pen_holder": (-0.255, 0.917, -0.005, -0.837, 0.004, 1.761, 0.785),
+    "plant": (0.360, 1.011, 0.169, -0.574, -0.143, 1.579, 1.237),
 }
 
 #: Navigation problems of the home scenes: (scene, name, start, goal). Each has more than one way
@@ -560,6 +567,28 @@ _NAV_PROBLEMS: list[tuple[str, str, tuple[float, float], tuple[float, float]]] =
 
 def _nav_problem(scene: str, start: tuple[float, float], goal: tuple[float, float]) -> Problem:
     return NavigationProblem(load(scene), start=start, goal=goal, robot_radius=0.3)
+
+
+#: More arm problems: (scene, from, to), the gripper above one object to above another, across
+#: the tall thing in the middle of the table (the box, the lamp) or past it. Kept are the pairs
+#: whose candidates let the preference rules decide often (tabletop mug -> bottle, book ->
+#: bottle, kitchen mug -> bottle and bottle -> bowl gave 0-4 items in 15 jittered problems).
+_ARM_PROBLEMS: list[tuple[str, str, str]] = [
+    ("panda_tabletop", "ball", "mug"),
+    ("panda_desk", "laptop", "book"),
+    ("panda_desk", "plant", "book"),
+    ("panda_desk", "mug", "pen_holder"),
+]
+_ARM_SETUPS = {
+    "panda_tabletop": (TABLETOP_BASE, TABLETOP_ABOVE),
+    "panda_kitchen_table": (KITCHEN_BASE, KITCHEN_ABOVE),
+    "panda_desk": (DESK_BASE, DESK_ABOVE),
+}
+
+
+def _arm_problem(scene: str, a: str, b: str) -> Problem:
+    base, above = _ARM_SETUPS[scene]
+    return ArmProblem(load(scene), base=base, start=above[a], goal=above[b])
 
 
 _PROBLEMS: dict[str, Callable[[], Problem]] = {
@@ -593,6 +622,10 @@ _PROBLEMS: dict[str, Callable[[], Problem]] = {
     "panda_desk/laptop_to_pen_holder": lambda: ArmProblem(
         load("panda_desk"), base=DESK_BASE, start=DESK_ABOVE["laptop"], goal=DESK_ABOVE["pen_holder"]
     ),
+    **{
+        f"{scene}/{a}_to_{b}": functools.partial(_arm_problem, scene, a, b)
+        for scene, a, b in _ARM_PROBLEMS
+    },
 }
 
 #: The main job's default problem.
