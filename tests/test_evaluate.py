@@ -33,7 +33,10 @@ def dataset(tmp_path_factory):
 
 
 def _rows(path):
-    return [json.loads(line) for line in path.read_text().splitlines()]
+    """The eval records of a records file (its first line is the run's manifest)."""
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    assert rows[0]["kind"] == "vlmplan.eval.run"
+    return rows[1:]
 
 
 def test_offline_scorers(dataset, tmp_path):
@@ -59,10 +62,10 @@ def test_model_over_http_records_tokens_and_resumes_from_cache(dataset, tmp_path
         assert sum(r["correct"] for r in rows) == sum(r["truth_colour"] == "red" for r in rows)
         first = srv.requests[-1].body
         assert first["temperature"] == 0 and first["messages"][-1]["content"][0]["type"] in ("text", "image_url")
-        # a kill after 3 items: the records file keeps 3 lines (one cut off); the rerun redoes the
-        # rest from the cache, so the server sees no new request
+        # a kill after 3 items: the records file keeps its manifest and 3 records (one cut off);
+        # the rerun redoes the rest from the cache, so the server sees no new request
         lines = out.read_text().splitlines()
-        out.write_text("\n".join(lines[:3]) + "\n" + lines[3][:20])
+        out.write_text("\n".join(lines[:4]) + "\n" + lines[4][:20])
         evaluate(dataset, out, scorer="openai", method="single", base_url=srv.base_url, model=srv.model, progress=False)
         assert srv.chat_count == 8
         again = _rows(out)  # every line parses again
@@ -106,9 +109,8 @@ def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
     from vlmplan.preferences import parse
     from vlmplan.scenes import load
 
-    item = load_manifest(dataset)[0]  # limit=1 below evaluates this one
-    assert item["preference_type"] == "proximity"
-    obj = parse(item["instruction"], load(item["scene"]))[0].objects[0]
+    items = [i for i in load_manifest(dataset) if i["preference_type"] == "proximity"]
+    assert items
     with VLMTestServer() as srv:
         evaluate(
             dataset,
@@ -118,10 +120,15 @@ def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
             base_url=srv.base_url,
             model=srv.model,
             progress=False,
-            limit=1,
         )
-        text = json.dumps(srv.requests[-1].body)
-    assert f"clearance to {obj}" in text and "length" in text
+        sent = {}
+        for req in srv.requests:
+            text = json.dumps(req.body)
+            sent.update({i["id"]: text for i in items if json.dumps(i["instruction"])[1:-1] in text})
+    assert len(sent) == len(items)  # every proximity item's request, found by its instruction
+    for item in items:
+        obj = parse(item["instruction"], load(item["scene"]))[0].objects[0]
+        assert f"clearance to {obj}" in sent[item["id"]] and "length" in sent[item["id"]]
 
 
 def test_cli_and_errors(dataset, tmp_path, capsys):

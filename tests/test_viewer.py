@@ -117,7 +117,9 @@ def served(request):
 
 
 def _records(path: Path) -> list[dict]:
-    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    """The rows of a JSONL file, without an eval run's manifest line."""
+    rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    return [r for r in rows if r.get("kind") != "vlmplan.eval.run"]
 
 
 def _row_ids(page: str) -> list[str]:

@@ -5,13 +5,17 @@ The server runs an aiohttp.web application on its own event loop in a background
 OS-assigned port. Each ``POST /v1/chat/completions`` takes the next behaviour from
 :attr:`VLMTestServer.script` (a list consumed in order; when it is empty :attr:`default` is used):
 
-* :class:`Ok` — a chat completion with ``text`` and the given usage, after ``delay`` seconds;
-* :class:`Status` — an HTTP error status, with an optional ``Retry-After`` header;
+* :class:`Ok` — a chat completion with ``text`` and the given usage (``usage=False``: none), after
+  ``delay`` seconds;
+* :class:`Status` — an HTTP error status, with an optional ``Retry-After`` header (and any others);
 * :class:`Raw` — a 200 with an arbitrary body (malformed JSON, truncated JSON, no choices...);
 * :class:`Drop` — a 200 whose body is cut off: the connection closes before Content-Length bytes.
 
-It records every request (headers and JSON body) and the largest number of chat requests in
-flight at once. ``GET /v1/models`` lists :attr:`model`.
+:attr:`VLMTestServer.respond`, when set, decides instead: ``respond(n, body)`` (``n`` counts chat
+requests from 1, ``body`` is the parsed JSON) returns the behaviour — e.g. an outage after the
+tenth request. It records every request (headers and JSON body), the largest number of chat
+requests in flight at once and the time-weighted mean (:meth:`VLMTestServer.mean_in_flight`).
+``GET /v1/models`` lists :attr:`model` (``models_status`` makes it answer that status instead).
 
 ``python tests/vlm_server.py`` measures client throughput (200 requests, 64 in flight, 100 ms
 server latency) with httpx's default transport and httpx-aiohttp's, the server in a subprocess.
@@ -25,6 +29,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +44,8 @@ class Ok:
     prompt_tokens: int = 100
     completion_tokens: int = 10
     delay: float = 0.0
+    usage: bool = True
+    finish_reason: str = "stop"
 
 
 @dataclass
@@ -47,6 +54,7 @@ class Status:
     retry_after: str | None = None
     body: str = '{"error": {"message": "scripted error"}}'
     delay: float = 0.0
+    headers: dict[str, str] | None = None
 
 
 @dataclass
@@ -87,6 +95,8 @@ class VLMTestServer:
     script: list[Behaviour] = field(default_factory=list)
     default: Behaviour = field(default_factory=Ok)
     record: bool = True
+    respond: Callable[[int, Any], Behaviour] | None = None
+    models_status: int = 200
 
     def __post_init__(self) -> None:
         self.requests: list[Recorded] = []
@@ -94,6 +104,9 @@ class VLMTestServer:
         self.max_in_flight = 0
         self.chat_count = 0
         self.port = 0
+        self._area = 0.0  # integral of in_flight over time
+        self._t_first: float | None = None
+        self._t_change = 0.0
         self._lock = threading.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -113,6 +126,25 @@ class VLMTestServer:
             self.requests.clear()
             self.max_in_flight = self.in_flight
             self.chat_count = 0
+            self._area, self._t_first = 0.0, None
+
+    def mean_in_flight(self) -> float:
+        """Chat requests in flight, averaged over the time from the first request's arrival to the
+        last change (0 before any request)."""
+        with self._lock:
+            if self._t_first is None or self._t_change <= self._t_first:
+                return 0.0
+            return self._area / (self._t_change - self._t_first)
+
+    def _change(self, delta: int) -> None:  # under the lock
+        now = time.monotonic()
+        if self._t_first is None:
+            self._t_first = now
+        else:
+            self._area += self.in_flight * (now - self._t_change)
+        self._t_change = now
+        self.in_flight += delta
+        self.max_in_flight = max(self.max_in_flight, self.in_flight)
 
     # -------------------------------------------------------------- handlers
     async def _sleep(self, seconds: float) -> None:
@@ -124,24 +156,30 @@ class VLMTestServer:
                 pass
 
     async def _models(self, request: web.Request) -> web.Response:
+        if self.models_status != 200:
+            return web.json_response({"error": {"message": "scripted"}}, status=self.models_status)
         return web.json_response(
             {"object": "list", "data": [{"id": self.model, "object": "model", "created": 0, "owned_by": "vllm"}]}
         )
 
     async def _chat(self, request: web.Request) -> web.StreamResponse:
         raw = await request.read()
-        try:
-            body = json.loads(raw)
-        except ValueError:
-            body = None
+        body = None
+        if self.record or self.respond is not None:
+            try:
+                body = json.loads(raw)
+            except ValueError:
+                body = None
         with self._lock:
-            self.in_flight += 1
-            self.max_in_flight = max(self.max_in_flight, self.in_flight)
+            self._change(+1)
             self.chat_count += 1
             n = self.chat_count
             if self.record:
                 self.requests.append(Recorded(dict(request.headers), body, time.monotonic()))
-            beh = self.script.pop(0) if self.script else self.default
+            if self.respond is not None:
+                beh = self.respond(n, body)
+            else:
+                beh = self.script.pop(0) if self.script else self.default
         try:
             await self._sleep(self.latency + beh.delay)
             if isinstance(beh, Ok):
@@ -155,7 +193,7 @@ class VLMTestServer:
                             "index": 0,
                             "message": {"role": "assistant", "content": beh.text, "tool_calls": []},
                             "logprobs": None,
-                            "finish_reason": "stop",
+                            "finish_reason": beh.finish_reason,
                             "stop_reason": None,
                         }
                     ],
@@ -166,9 +204,13 @@ class VLMTestServer:
                     },
                     "prompt_logprobs": None,
                 }
+                if not beh.usage:
+                    del doc["usage"]
                 return web.json_response(doc)
             if isinstance(beh, Status):
-                headers = {"Retry-After": beh.retry_after} if beh.retry_after is not None else None
+                headers = dict(beh.headers or {})
+                if beh.retry_after is not None:
+                    headers["Retry-After"] = beh.retry_after
                 return web.Response(status=beh.status, text=beh.body, headers=headers, content_type="application/json")
             if isinstance(beh, Raw):
                 return web.Response(status=beh.status, body=beh.body, content_type="application/json")
@@ -184,7 +226,7 @@ class VLMTestServer:
             raise AssertionError(f"unknown behaviour {beh!r}")
         finally:
             with self._lock:
-                self.in_flight -= 1
+                self._change(-1)
 
     # -------------------------------------------------------------- lifecycle
     def _serve(self, ready: threading.Event, errors: list[BaseException]) -> None:

@@ -21,9 +21,14 @@ prints it as one line (``vlmplan: error: ...``) and exits with status 2.
     ├── ViewerError               bad viewer input (a form, a runs file)
     └── VLMError                  a VLM request that failed (after its retries)
         ├── VLMQueryError         a query that cannot be sent (image format, empty colours)
+        ├── VLMConnectionError    the server could not be reached or cut the connection
         ├── VLMHTTPError          an HTTP error status (``status``)
         ├── VLMTimeout            no complete answer within the timeout
         └── VLMBadResponse        a 2xx body that is not a chat completion
+
+Every :class:`VLMError` has a ``kind`` (``"error"``, ``"query"``, ``"connection"``, ``"http"``,
+``"timeout"``, ``"bad_response"``: what an eval record's ``error.kind`` says), a ``status`` (the
+HTTP status, None for the others) and ``attempts``.
 
 Classes that stand for bad input also derive from :class:`ValueError` (and :class:`VLMTimeout`
 from :class:`TimeoutError`), so ``except ValueError`` keeps working for callers that use it.
@@ -91,6 +96,10 @@ class ViewerError(VlmplanError):
 class VLMError(VlmplanError):
     """A VLM request that failed (after its retries, for retryable failures)."""
 
+    #: What failed, as eval records name it.
+    kind: str = "error"
+    #: The HTTP status (None when no status was received).
+    status: int | None = None
     #: Attempts made before giving up (0 when the query never went out).
     attempts: int = 0
 
@@ -98,9 +107,19 @@ class VLMError(VlmplanError):
 class VLMQueryError(VLMError, ValueError):
     """A query that cannot be sent (an image that is neither PNG nor JPEG, an empty colour list)."""
 
+    kind = "query"
+
+
+class VLMConnectionError(VLMError):
+    """The server could not be reached, or closed the connection before a whole answer."""
+
+    kind = "connection"
+
 
 class VLMHTTPError(VLMError):
     """The server answered with an HTTP error status (:attr:`status`)."""
+
+    kind = "http"
 
     def __init__(self, message: str, status: int) -> None:
         super().__init__(message)
@@ -110,10 +129,14 @@ class VLMHTTPError(VLMError):
 class VLMTimeout(VLMError, TimeoutError):
     """An attempt took longer than the per-request timeout (or the connection timed out)."""
 
+    kind = "timeout"
+
 
 class VLMBadResponse(VLMError, ValueError):
     """A 2xx response whose body is not a chat completion: malformed or truncated JSON, no
     choices, no message content."""
+
+    kind = "bad_response"
 
 
 __all__ = [
@@ -132,6 +155,7 @@ __all__ = [
     "ViewerError",
     "VLMError",
     "VLMQueryError",
+    "VLMConnectionError",
     "VLMHTTPError",
     "VLMTimeout",
     "VLMBadResponse",

@@ -15,7 +15,15 @@ Dataset (written by ``vlmplan dataset build``, read through :class:`vlmplan.Data
 
 Evaluation (written by ``vlmplan eval``, read by ``vlmplan report`` and ``vlmplan serve``):
 
-- :class:`EvalRecord` — one line of a records file: one item's answer.
+- :class:`RunManifest` — the first line of a records file: the run's configuration (compared when
+  the run is resumed) and what was observed when it started;
+- :class:`EvalRecord` — one line of a records file: one item's answer, or the error that stopped it;
+- :class:`Call` — one request an item's answer took (in :attr:`EvalRecord.calls`);
+- :class:`ErrorInfo` — a failed request (:attr:`EvalRecord.error`, :attr:`Call.error`).
+
+A records file is JSONL: a :class:`RunManifest` line, then one :class:`EvalRecord` line per item
+(appended as items finish; each names its run by ``run_id``). Files written before run manifests
+existed (or by hand) hold records only; readers accept both.
 """
 
 from __future__ import annotations
@@ -351,30 +359,173 @@ class PlanRecord:
 # ------------------------------------------------------------------------------- evaluation
 
 
+def _int_or_none(v: Any) -> int | None:
+    return int(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and v == v else None
+
+
+def _time(v: Any) -> float | None:
+    return round(float(v), 3) if isinstance(v, (int, float)) and not isinstance(v, bool) and v else None
+
+
+@dataclass(frozen=True)
+class ErrorInfo:
+    """A request that failed: ``kind`` (``http``, ``timeout``, ``connection``, ``bad_response``,
+    ``query``, ``error``; see :class:`vlmplan.errors.VLMError`), the HTTP ``status`` (None
+    without one), the ``message`` and the HTTP ``attempts`` made."""
+
+    kind: str
+    message: str
+    status: int | None = None
+    attempts: int = 0
+
+    @classmethod
+    def of(cls, err: BaseException) -> ErrorInfo:
+        """The record of an exception (a :class:`VLMError`'s kind and status; others: ``error``)."""
+        return cls(
+            kind=str(getattr(err, "kind", "error")),
+            message=str(err) or type(err).__name__,
+            status=_int_or_none(getattr(err, "status", None)),
+            attempts=int(getattr(err, "attempts", 0) or 0),
+        )
+
+    def to_record(self) -> dict[str, Any]:
+        return {"kind": self.kind, "status": self.status, "message": self.message, "attempts": int(self.attempts)}
+
+    @classmethod
+    def from_record(cls, d: Any) -> ErrorInfo:
+        d = _need(d, ("kind", "message"), "an error", RecordsError)
+        return cls(
+            str(d["kind"]), str(d["message"]), _int_or_none(d.get("status")), _int_or_none(d.get("attempts")) or 0
+        )
+
+    def describe(self) -> str:
+        """One line: ``http 401: <message>``."""
+        head = f"{self.kind} {self.status}" if self.status is not None else self.kind
+        return f"{head}: {self.message}"
+
+
+@dataclass(frozen=True)
+class Call:
+    """One request an item's answer took.
+
+    =================  ======================================================================
+    role               ``"rate"`` or ``"describe"`` (``context``'s first step)
+    colour             ``multi``: the one trail its image shows
+    attempts           HTTP attempts made for it (retries = attempts - 1; 0: not sent)
+    cached             answered from the response cache (sent and paid for by an earlier run)
+    shared             answered by an identical request in flight at the same time (another
+                       item's: ``context``'s description of an image set is sent once)
+    prompt_tokens,     what the server reported for the answer (None: no ``usage`` in the
+    completion_tokens  response, or no answer)
+    finish_reason      the server's (``stop``, ``length``: cut off at ``max_tokens``)
+    latency_s          wall time of the successful attempt
+    started_at,        Unix times of its first attempt and of its answer (None from the cache)
+    ended_at
+    model              the model the server said answered
+    error              :class:`ErrorInfo` when the request failed
+    =================  ======================================================================
+    """
+
+    role: str = "rate"
+    colour: str | None = None
+    attempts: int = 0
+    cached: bool = False
+    shared: bool = False
+    prompt_tokens: int | None = None
+    completion_tokens: int | None = None
+    finish_reason: str | None = None
+    latency_s: float = 0.0
+    started_at: float | None = None
+    ended_at: float | None = None
+    model: str | None = None
+    error: ErrorInfo | None = None
+
+    @property
+    def billed(self) -> bool:
+        """Answered by a request this run sent (so its tokens were paid for by this run)."""
+        return self.error is None and not self.cached and not self.shared
+
+    @property
+    def usage_known(self) -> bool:
+        return self.prompt_tokens is not None and self.completion_tokens is not None
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "role": self.role,
+            "colour": self.colour,
+            "attempts": int(self.attempts),
+            "cached": bool(self.cached),
+            "shared": bool(self.shared),
+            "prompt_tokens": self.prompt_tokens,
+            "completion_tokens": self.completion_tokens,
+            "finish_reason": self.finish_reason,
+            "latency_s": round(float(self.latency_s), 4),
+            "started_at": _time(self.started_at),
+            "ended_at": _time(self.ended_at),
+            "model": self.model,
+            "error": None if self.error is None else self.error.to_record(),
+        }
+
+    @classmethod
+    def from_record(cls, d: Any) -> Call:
+        d = _need(d, (), "a call", RecordsError)
+        err = d.get("error")
+        return cls(
+            str(d.get("role") or "rate"),
+            d.get("colour") if isinstance(d.get("colour"), str) else None,
+            _int_or_none(d.get("attempts")) or 0,
+            bool(d.get("cached", False)),
+            bool(d.get("shared", False)),
+            _int_or_none(d.get("prompt_tokens")),
+            _int_or_none(d.get("completion_tokens")),
+            d.get("finish_reason") if isinstance(d.get("finish_reason"), str) else None,
+            float(d["latency_s"]) if isinstance(d.get("latency_s"), (int, float)) else 0.0,
+            _time(d.get("started_at")),
+            _time(d.get("ended_at")),
+            d.get("model") if isinstance(d.get("model"), str) else None,
+            ErrorInfo.from_record(err) if isinstance(err, Mapping) else None,
+        )
+
+
 @dataclass(frozen=True)
 class EvalRecord:
     """One item's answer in an eval-records file.
 
     =================  ======================================================================
     id, problem_id     the item (:class:`Item`)
+    problem_key        its image set (``nav_0007``): items of one set are not independent
+                       (the report's bootstrap resamples sets); None in older records
     task               ``"navigation"`` / ``"manipulation"``
     preference_type    ``"proximity"`` / ``"style"`` / ``"human"``
     method             the query method (``single``, ``multi``, ``context``, ``gallery``,
                        ``geometry``)
     scorer             ``geometric``, ``random``, ``openai`` or a registered scorer's name
     model              the model (an offline scorer: its name)
+    run_id             the :class:`RunManifest` of the run that wrote it (None in older files)
+    error              :class:`ErrorInfo` when a request failed: the item has **no answer**
+                       (not a parse failure, not graded: ``correct`` is False and no reader
+                       counts it in accuracy; a resumed run asks again)
     answer             the model's (last) answer text
     scores             {colour: score out of 100} read from the answer
     best               the colour it chose (None: none could be read)
     truth_colour       the item's true colour the record was graded against
-    correct            ``best == truth_colour``
-    hallucination      the answer named a colour that is not shown
-    parse_failure      no colour could be read from the answer
+    correct            ``best == truth_colour`` (False for an error)
+    hallucination      an answer named a colour that is not shown (``multi``: any trail's)
+    parse_failure      no colour (``multi``: some trail's score) could be read from an answer
     understood         the scorer could rate the trails
-    prompt_tokens,     tokens the server reported (0 for offline scorers)
-    completion_tokens
-    requests           HTTP requests sent
+    prompt_tokens,     tokens *attributed* to the item: every answer its method needed, as the
+    completion_tokens  server reported them (cached and shared answers included: the cost of
+                       the query); 0 for offline scorers
+    usage_known        False when some answer came without ``usage`` (its tokens are missing
+                       from the sums above)
+    billed_prompt_tokens,      the part this run paid for: answers it sent itself (not from the
+    billed_completion_tokens   cache, not shared with another item)
+    requests           HTTP attempts this run sent for the item (retries included)
+    retries            of which retries
+    calls              :class:`Call` per request, in the order sent
     latency_s          wall time of the item
+    started_at,        Unix times the item was started and recorded (None in older records)
+    finished_at
     record_truth       (optional) the truth the record was first graded against, when
                        :meth:`regraded` changed it
     =================  ======================================================================
@@ -400,6 +551,16 @@ class EvalRecord:
     requests: int = 0
     latency_s: float = 0.0
     record_truth: str | None = None
+    problem_key: str | None = None
+    run_id: str | None = None
+    error: ErrorInfo | None = None
+    usage_known: bool = True
+    billed_prompt_tokens: int = 0
+    billed_completion_tokens: int = 0
+    retries: int = 0
+    calls: tuple[Call, ...] = ()
+    started_at: float | None = None
+    finished_at: float | None = None
 
     #: Fields a line must have to count as an eval record.
     REQUIRED = (
@@ -417,7 +578,7 @@ class EvalRecord:
     )
 
     def to_record(self) -> dict[str, Any]:
-        d = {
+        d: dict[str, Any] = {
             "id": self.id,
             "problem_id": self.problem_id,
             "task": self.task,
@@ -440,6 +601,19 @@ class EvalRecord:
         }
         if self.record_truth is not None:
             d["record_truth"] = self.record_truth
+        if self.run_id is not None:  # written by a run with a manifest: the run's fields too
+            d.update(
+                problem_key=self.problem_key,
+                run_id=self.run_id,
+                error=None if self.error is None else self.error.to_record(),
+                usage_known=bool(self.usage_known),
+                billed_prompt_tokens=int(self.billed_prompt_tokens),
+                billed_completion_tokens=int(self.billed_completion_tokens),
+                retries=int(self.retries),
+                started_at=_time(self.started_at),
+                finished_at=_time(self.finished_at),
+                calls=[c.to_record() for c in self.calls],
+            )
         return d
 
     @classmethod
@@ -455,6 +629,8 @@ class EvalRecord:
             return int(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and v == v else 0
 
         scores = d.get("scores")
+        err = d.get("error")
+        calls = d.get("calls")
         return cls(
             str(d["id"]),
             str(d["problem_id"]),
@@ -462,7 +638,7 @@ class EvalRecord:
             str(d["preference_type"]),
             str(d["method"]),
             str(d["model"]),
-            bool(d["correct"]),
+            bool(d["correct"]) and not isinstance(err, Mapping),
             bool(d["hallucination"]),
             bool(d["parse_failure"]),
             count(d["prompt_tokens"]),
@@ -476,6 +652,16 @@ class EvalRecord:
             count(d.get("requests")),
             float(d["latency_s"]) if isinstance(d.get("latency_s"), (int, float)) else 0.0,
             d.get("record_truth"),
+            d.get("problem_key") if isinstance(d.get("problem_key"), str) else None,
+            d.get("run_id") if isinstance(d.get("run_id"), str) else None,
+            ErrorInfo.from_record(err) if isinstance(err, Mapping) else None,
+            bool(d.get("usage_known", True)),
+            count(d.get("billed_prompt_tokens")),
+            count(d.get("billed_completion_tokens")),
+            count(d.get("retries")),
+            tuple(Call.from_record(c) for c in calls if isinstance(c, Mapping)) if isinstance(calls, list) else (),
+            _time(d.get("started_at")),
+            _time(d.get("finished_at")),
         )
 
     @property
@@ -484,8 +670,22 @@ class EvalRecord:
         return f"{self.model}/{self.method}"
 
     @property
+    def answered(self) -> bool:
+        """Whether the item got an answer (no request failed); only answered records are graded."""
+        return self.error is None
+
+    @property
+    def set_key(self) -> str:
+        """The item's image set: ``problem_key``, else (older records) ``problem_id``."""
+        return self.problem_key or self.problem_id
+
+    @property
     def tokens(self) -> int:
         return self.prompt_tokens + self.completion_tokens
+
+    @property
+    def billed_tokens(self) -> int:
+        return self.billed_prompt_tokens + self.billed_completion_tokens
 
     def regraded(self, truth: str) -> EvalRecord:
         """This record graded against ``truth`` (the manifest's true colour now): itself when it
@@ -497,11 +697,83 @@ class EvalRecord:
             self,
             record_truth=self.truth_colour,
             truth_colour=truth,
-            correct=self.best is not None and self.best == truth,
+            correct=self.answered and self.best is not None and self.best == truth,
         )
 
 
-def _eval_lines(path: Any, tolerant: bool) -> tuple[list[EvalRecord], int]:
+@dataclass(frozen=True)
+class RunManifest:
+    """The first line of a records file: ``{"kind": "vlmplan.eval.run", "format": 1, "run_id",
+    "config", "info"}``.
+
+    ``config`` is everything that decides the answers — scorer, model, query method, template
+    hashes, image budget and the server's ``max_pixels``/``min_pixels``, generation settings,
+    dataset, vlmplan version — and is what a resumed run must match; ``run_id`` is a hash of it.
+    ``info`` is what was observed and does not decide answers: the server's host (never the key),
+    the models it lists, when the run started, how requests went (HTTP or batch files)."""
+
+    run_id: str
+    config: dict[str, Any]
+    info: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    KIND = "vlmplan.eval.run"
+    FORMAT = 1
+
+    @classmethod
+    def of(cls, config: Mapping[str, Any], info: Mapping[str, Any] | None = None) -> RunManifest:
+        """The manifest of ``config`` (JSON-ready) with its ``run_id``."""
+        import hashlib
+
+        blob = json.dumps(config, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+        return cls(hashlib.sha256(blob.encode("ascii")).hexdigest()[:16], json.loads(blob), dict(info or {}))
+
+    @classmethod
+    def is_manifest(cls, d: Any) -> bool:
+        return isinstance(d, Mapping) and d.get("kind") == cls.KIND
+
+    def to_record(self) -> dict[str, Any]:
+        return {
+            "kind": self.KIND,
+            "format": self.FORMAT,
+            "run_id": self.run_id,
+            "config": self.config,
+            "info": self.info,
+        }
+
+    @classmethod
+    def from_record(cls, d: Any) -> RunManifest:
+        d = _need(d, ("kind", "run_id", "config"), "a run manifest", RecordsError)
+        if d["kind"] != cls.KIND:
+            raise RecordsError(f"not a run manifest (kind {d['kind']!r})")
+        if not isinstance(d["config"], Mapping):
+            raise RecordsError("a run manifest's config must be a JSON object")
+        info = d.get("info")
+        return cls(str(d["run_id"]), dict(d["config"]), dict(info) if isinstance(info, Mapping) else {})
+
+    def differences(self, other: RunManifest) -> list[tuple[str, Any, Any]]:
+        """``(dotted key, this value, other's value)`` for every config entry that differs."""
+        return diff_configs(self.config, other.config)
+
+
+def flatten_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested config as ``{"images.max_image_tokens": 400, ...}``."""
+    out: dict[str, Any] = {}
+    for k, v in config.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping) and v:
+            out.update(flatten_config(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def diff_configs(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[tuple[str, Any, Any]]:
+    """The entries where two (nested) configs differ, as ``(dotted key, a's, b's)``, sorted."""
+    fa, fb = flatten_config(a), flatten_config(b)
+    return [(k, fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
+
+
+def _eval_lines(path: Any, tolerant: bool) -> tuple[dict[str, RunManifest], list[EvalRecord], int]:
     from pathlib import Path
 
     p = Path(path)
@@ -509,8 +781,11 @@ def _eval_lines(path: Any, tolerant: bool) -> tuple[list[EvalRecord], int]:
         text = p.read_text(encoding="utf-8", errors="replace")
     except FileNotFoundError:
         raise RecordsError(f"records file {p} does not exist") from None
+    except IsADirectoryError:
+        raise RecordsError(f"records file {p} is a directory; give a records file (JSONL)") from None
     except OSError as e:
         raise RecordsError(f"cannot read records file {p}: {e.strerror}") from None
+    runs: dict[str, RunManifest] = {}
     rows: list[EvalRecord] = []
     skipped = 0
     for n, line in enumerate(text.splitlines(), 1):
@@ -523,6 +798,13 @@ def _eval_lines(path: Any, tolerant: bool) -> tuple[list[EvalRecord], int]:
                 raise RecordsError(f"{p} line {n}: not valid JSON ({e.msg})") from None
             if not isinstance(raw, dict):
                 raise RecordsError(f"{p} line {n}: expected an eval record (a JSON object)")
+            if RunManifest.is_manifest(raw):
+                try:
+                    m = RunManifest.from_record(raw)
+                except RecordsError as e:
+                    raise RecordsError(f"{p} line {n}: {e}") from None
+                runs.setdefault(m.run_id, m)
+                continue
             missing = [k for k in EvalRecord.REQUIRED if k not in raw]
             if missing:
                 raise RecordsError(f"{p} line {n}: not an eval record, missing {', '.join(missing)}")
@@ -531,21 +813,33 @@ def _eval_lines(path: Any, tolerant: bool) -> tuple[list[EvalRecord], int]:
             if not tolerant:
                 raise
             skipped += 1
-    return rows, skipped
+    return runs, rows, skipped
+
+
+def read_eval_run(path: Any) -> tuple[dict[str, RunManifest], list[EvalRecord]]:
+    """The run manifests (by ``run_id``; none in files written before manifests existed) and
+    the eval records of a records file; strict as :func:`read_eval_records`."""
+    runs, rows, _ = _eval_lines(path, tolerant=False)
+    if not rows:
+        raise RecordsError(f"no records in {path}")
+    return runs, rows
 
 
 def read_eval_records(path: Any) -> list[EvalRecord]:
-    """The eval records of a records file (JSONL); a line that is not an eval record, or a file
-    without records, is a :class:`RecordsError` naming it."""
-    rows, _ = _eval_lines(path, tolerant=False)
-    if not rows:
-        raise RecordsError(f"no records in {path}")
-    return rows
+    """The eval records of a records file (JSONL; run-manifest lines are not records); a line that
+    is not an eval record, or a file without records, is a :class:`RecordsError` naming it."""
+    return read_eval_run(path)[1]
 
 
 def scan_eval_records(path: Any) -> tuple[list[EvalRecord], int]:
     """The eval records of a file another process may still be appending to: lines that are not
     records (a torn last line) are skipped and counted. Returns ``(records, skipped lines)``."""
+    _, rows, skipped = _eval_lines(path, tolerant=True)
+    return rows, skipped
+
+
+def scan_eval_run(path: Any) -> tuple[dict[str, RunManifest], list[EvalRecord], int]:
+    """As :func:`scan_eval_records`, with the file's run manifests."""
     return _eval_lines(path, tolerant=True)
 
 
@@ -561,7 +855,14 @@ __all__ = [
     "GroundTruth",
     "PlanRecord",
     "EvalRecord",
+    "Call",
+    "ErrorInfo",
+    "RunManifest",
+    "flatten_config",
+    "diff_configs",
+    "read_eval_run",
     "read_eval_records",
     "scan_eval_records",
+    "scan_eval_run",
     "dumps",
 ]

@@ -2,16 +2,26 @@
 
 ``vlmplan report RUN [RUN ...] --out DIR [--dataset DIR]``
 
-Each RUN is a records file written by ``vlmplan eval`` (JSONL). Records are grouped by run label
-``f"{model}/{method}"`` (in the order first seen), so one file may hold several runs and several
-files may add to one run (an item id repeated within a label is counted once, the first time).
+Each RUN is a records file written by ``vlmplan eval`` (JSONL). Records are grouped by run: the
+run manifest's full configuration (``run_id``) together with ``model/method`` (in the order first
+seen), so one file may hold several runs and several files may add to one run (an item id
+repeated within a run is counted once, the first time). Runs are labelled ``model/method``; runs
+that share it are told apart by what differs in their configurations
+(``qwen/single (max_image_tokens=200)``), and ``report.md`` lists each run's differences. Files
+written before run manifests existed group by ``model/method`` alone.
+
+Items that ended in error (a failed request: no answer) are counted per run (``errors``) and
+graded nowhere: accuracy, rates and tokens are over the answered items.
 
 Written to ``DIR``:
 
 - ``report.json``: every figure below, per run (``results[label]``; breakdowns under ``by``):
   accuracy overall and per method, preference type,
-  task and scene, each with its Wilson 95 % interval and the chance level; tokens per query;
-  hallucination and parse-failure rates; confusion matrices (with ``--dataset``);
+  task and scene, each with its Wilson 95 % interval, a bootstrap 95 % interval over image sets
+  (``bootstrap_low``/``bootstrap_high``: items of one set are not independent) and the chance
+  level; tokens per query (attributed) and tokens billed; hallucination and parse-failure rates;
+  errors; the run's configuration and what differs from the other runs; confusion matrices
+  (with ``--dataset``);
 - ``report.csv``: one row per (run, breakdown, group) with n, correct, accuracy, interval, chance;
 - ``report.md``: the same as tables, with the plots linked;
 - PNG plots (matplotlib, Agg, fixed dpi, no timestamps or software tag, so reruns are byte-equal):
@@ -38,7 +48,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import DatasetError, SettingsError
-from .records import EvalRecord, Item, read_eval_records
+from .records import EvalRecord, Item, read_eval_run
 
 #: Default number of colours when neither the dataset nor the record's scores say.
 DEFAULT_K = 6
@@ -72,7 +82,49 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     denom = 1 + z2 / n
     centre = (p + z2 / (2 * n)) / denom
     half = z / denom * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # exact ends at 0 and n (the formula leaves a rounding error there: 2.8e-17 for k = 0)
+    lo = 0.0 if k == 0 else max(0.0, min(p, centre - half))
+    hi = 1.0 if k == n else min(1.0, max(p, centre + half))
+    return (lo, hi)
+
+
+#: Resamples of :func:`bootstrap_interval` (fixed, with a fixed seed, so reports are reproducible).
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def bootstrap_interval(
+    correct: Sequence[bool],
+    groups: Sequence[str],
+    level: float = 0.95,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """A cluster bootstrap interval of an accuracy: the image sets (``groups``, one per answer:
+    items of one set share their images and candidates, so they are not independent) are drawn
+    with replacement ``resamples`` times, each draw's accuracy is the pooled correct over pooled
+    items of the sets drawn, and the interval is the draws' central ``level`` percentiles.
+    Seeded: the same answers give the same interval. No answers give ``(0, 1)``; one set gives
+    its accuracy twice (one set says nothing about others)."""
+    import numpy as np
+
+    if len(correct) != len(groups):
+        raise SettingsError(f"bootstrap_interval needs one group per answer: {len(correct)} vs {len(groups)}")
+    if not correct:
+        return (0.0, 1.0)
+    index: dict[str, int] = {}
+    for g in groups:
+        index.setdefault(g, len(index))
+    k = np.zeros(len(index))
+    n = np.zeros(len(index))
+    for c, g in zip(correct, groups):
+        n[index[g]] += 1
+        k[index[g]] += bool(c)
+    rng = np.random.default_rng(seed)
+    draws = rng.multinomial(len(index), np.full(len(index), 1.0 / len(index)), size=resamples)
+    acc = (draws @ k) / (draws @ n)
+    alpha = (1.0 - level) / 2.0
+    lo, hi = np.quantile(acc, [alpha, 1.0 - alpha])
+    return (float(max(0.0, lo)), float(min(1.0, hi)))
 
 
 # ------------------------------------------------------------------ reading
@@ -102,25 +154,44 @@ def accuracy(correct: Sequence[bool]) -> dict[str, Any]:
 
 
 def _acc(rows: Sequence[dict]) -> dict[str, Any]:
-    """:func:`accuracy` of a report group (never empty) with its chance level (mean 1/k)."""
-    return {**accuracy([r["correct"] for r in rows]), "chance": sum(1 / r["_k"] for r in rows) / len(rows)}
+    """:func:`accuracy` of a report group with its image-set bootstrap interval and its chance
+    level (mean 1/k; None for no rows)."""
+    out = accuracy([r["correct"] for r in rows])
+    out["bootstrap_low"], out["bootstrap_high"] = bootstrap_interval(
+        [r["correct"] for r in rows], [r["_set"] for r in rows]
+    )
+    out["chance"] = sum(1 / r["_k"] for r in rows) / len(rows) if rows else None
+    return out
 
 
-def _run_figures(rows: list[dict], manifest: dict[str, Item] | None) -> dict[str, Any]:
+def _rate(k: int, n: int) -> float | None:
+    return k / n if n else None
+
+
+def _run_figures(
+    rows: list[dict], manifest: dict[str, Item] | None, model: str, method: str, scorer: str | None, errors: int
+) -> dict[str, Any]:
     n = len(rows)
-    tokens = [r["prompt_tokens"] + r["completion_tokens"] for r in rows]
+    known = [r for r in rows if r.get("usage_known", True)]
+    nk = len(known)
+    hall = sum(bool(r["hallucination"]) for r in rows)
+    fail = sum(bool(r["parse_failure"]) for r in rows)
     out: dict[str, Any] = {
-        "model": rows[0]["model"],
-        "method": rows[0]["method"],
-        "scorer": rows[0].get("scorer"),
+        "model": model,
+        "method": method,
+        "scorer": scorer,
         "overall": _acc(rows),
-        "tokens_per_query": sum(tokens) / n,
-        "prompt_tokens_per_query": sum(r["prompt_tokens"] for r in rows) / n,
-        "completion_tokens_per_query": sum(r["completion_tokens"] for r in rows) / n,
-        "hallucination_rate": sum(bool(r["hallucination"]) for r in rows) / n,
-        "parse_failure_rate": sum(bool(r["parse_failure"]) for r in rows) / n,
-        "hallucination": dict(zip(("ci_low", "ci_high"), wilson(sum(bool(r["hallucination"]) for r in rows), n))),
-        "parse_failure": dict(zip(("ci_low", "ci_high"), wilson(sum(bool(r["parse_failure"]) for r in rows), n))),
+        "errors": errors,
+        "image_sets": len({r["_set"] for r in rows}),
+        "tokens_per_query": _rate(sum(r["prompt_tokens"] + r["completion_tokens"] for r in known), nk),
+        "prompt_tokens_per_query": _rate(sum(r["prompt_tokens"] for r in known), nk),
+        "completion_tokens_per_query": _rate(sum(r["completion_tokens"] for r in known), nk),
+        "usage_unknown": n - nk,
+        "billed_tokens": sum(r["_billed"] for r in rows),
+        "hallucination_rate": _rate(hall, n),
+        "parse_failure_rate": _rate(fail, n),
+        "hallucination": dict(zip(("ci_low", "ci_high"), wilson(hall, n))),
+        "parse_failure": dict(zip(("ci_low", "ci_high"), wilson(fail, n))),
         "by": {},
     }
     for key, _ in BREAKDOWNS:
@@ -131,6 +202,50 @@ def _run_figures(rows: list[dict], manifest: dict[str, Item] | None) -> dict[str
     if manifest is not None:
         out["confusion"] = _confusion(rows, manifest)
     return out
+
+
+RunKey = tuple  # (model/method label, run_id or None)
+
+
+def _value(v: Any) -> str:
+    return json.dumps(v) if not isinstance(v, str) else v
+
+
+def label_runs(keys: Sequence[RunKey], configs: dict[str, dict[str, Any]]) -> dict[RunKey, str]:
+    """A label per run: ``model/method``, and for runs that share it, the configuration entries
+    that tell them apart (``qwen/single (max_image_tokens=200)``; ``run <id>`` when their
+    configurations are not known). ``configs``: configuration by ``run_id``."""
+    from .records import flatten_config
+
+    by_label: dict[str, list[RunKey]] = {}
+    for key in keys:
+        by_label.setdefault(key[0], []).append(key)
+    out: dict[RunKey, str] = {}
+    for label, group in by_label.items():
+        if len(group) == 1:
+            out[group[0]] = label
+            continue
+        flat = {k: flatten_config(configs.get(k[1] or "", {})) for k in group}
+        entries = sorted({e for f in flat.values() for e in f})
+        differ = [e for e in entries if len({json.dumps(f.get(e), sort_keys=True) for f in flat.values()}) > 1]
+        for k in group:
+            shown = [f"{e.rsplit('.', 1)[-1]}={_value(flat[k].get(e))}" for e in differ if e in flat[k]]
+            suffix = ", ".join(shown) if shown and (k[1] in configs) else f"run {k[1] or 'without manifest'}"
+            out[k] = f"{label} ({suffix})"
+        if len(set(out[k] for k in group)) < len(group):  # still ambiguous: name the runs
+            for k in group:
+                out[k] = f"{out[k]} [{k[1] or 'no manifest'}]"
+    return out
+
+
+def differences(configs: dict[str, dict[str, Any]], run_ids: Sequence[str | None]) -> dict[str | None, dict[str, Any]]:
+    """Per run, the configuration entries whose values are not the same in every run."""
+    from .records import flatten_config
+
+    flat = {rid: flatten_config(configs.get(rid or "", {})) for rid in run_ids}
+    entries = sorted({e for f in flat.values() for e in f})
+    differ = [e for e in entries if len({json.dumps(f.get(e), sort_keys=True) for f in flat.values()}) > 1]
+    return {rid: {e: flat[rid].get(e) for e in differ} for rid in run_ids}
 
 
 def _confusion(rows: list[dict], manifest: dict[str, Item]) -> dict[str, Any]:
@@ -184,7 +299,7 @@ def _grouped_bars(ax: Any, groups: list[str], labels: list[str], value: Any, err
             ys.append(v)
             if err is not None:
                 a, b = err(lab, g)
-                lo.append(max(0.0, v - a))
+                lo.append(max(0.0, v - a))  # an end a rounding error beyond its point: no bar
                 hi.append(max(0.0, b - v))
         kw = {"yerr": [lo, hi], "capsize": 3} if err is not None and xs else {}
         ax.bar(xs, ys, width=width, label=lab, color=f"C{j % 10}", **kw)
@@ -209,7 +324,8 @@ def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> No
         lambda lab, g: (figs[lab]["by"][key][g]["ci_low"], figs[lab]["by"][key][g]["ci_high"]),
     )
     chance = _pooled_chance(figs)
-    ax.axhline(chance, color="0.3", linestyle="--", linewidth=1, label=f"chance {chance:.2f}")
+    if chance is not None:
+        ax.axhline(chance, color="0.3", linestyle="--", linewidth=1, label=f"chance {chance:.2f}")
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("accuracy (Wilson 95 %)")
     ax.set_title(f"accuracy by {title}")
@@ -218,9 +334,11 @@ def _plot_accuracy(figs: dict[str, Any], key: str, title: str, path: Path) -> No
     save_figure(fig, path)
 
 
-def _pooled_chance(figs: dict[str, Any]) -> float:
+def _pooled_chance(figs: dict[str, Any]) -> float | None:
     n = sum(f["overall"]["n"] for f in figs.values())
-    return sum(f["overall"]["chance"] * f["overall"]["n"] for f in figs.values()) / n
+    if not n:
+        return None
+    return sum(f["overall"]["chance"] * f["overall"]["n"] for f in figs.values() if f["overall"]["n"]) / n
 
 
 def _plot_tokens(figs: dict[str, Any], path: Path) -> None:
@@ -228,8 +346,8 @@ def _plot_tokens(figs: dict[str, Any], path: Path) -> None:
     fig = new_figure(max(4.0, 1.5 + 0.8 * len(labels)), 4.0)
     ax = fig.add_subplot()
     xs = list(range(len(labels)))
-    prompt = [figs[lab]["prompt_tokens_per_query"] for lab in labels]
-    comp = [figs[lab]["completion_tokens_per_query"] for lab in labels]
+    prompt = [figs[lab]["prompt_tokens_per_query"] or 0.0 for lab in labels]
+    comp = [figs[lab]["completion_tokens_per_query"] or 0.0 for lab in labels]
     ax.bar(xs, prompt, color="C0", label="prompt")
     ax.bar(xs, comp, bottom=prompt, color="C1", label="completion")
     ax.set_xticks(xs)
@@ -291,7 +409,13 @@ def _plot_confusion(figs: dict[str, Any], path: Path) -> None:
 
 
 def _fmt(a: dict) -> str:
+    if a["accuracy"] is None:
+        return f"– (n={a['n']})"
     return f"{a['accuracy']:.3f} [{a['ci_low']:.3f}, {a['ci_high']:.3f}] (n={a['n']})"
+
+
+def _num(v: float | None, spec: str) -> str:
+    return "–" if v is None else format(v, spec)
 
 
 def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, plots: dict[str, str]) -> str:
@@ -301,19 +425,31 @@ def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, 
         "",
         "Runs: " + ", ".join(f"`{p}`" for p in runs) + ".",
         f"Dataset: `{dataset}`." if dataset else "Dataset: not given (scene from problem_id; no confusion view).",
-        "Accuracy with Wilson 95 % intervals; chance = mean 1/k over the items.",
+        "Accuracy with Wilson 95 % intervals (items independent) and a bootstrap 95 % interval over image "
+        "sets (items of one set are not); chance = mean 1/k over the items. Items that ended in error "
+        "(a failed request) are not graded.",
         "",
         "## Overview",
         "",
-        "| run | items | accuracy [95 % CI] | chance | tokens/query | hallucination | parse failure |",
-        "|---|---|---|---|---|---|---|",
+        "| run | items | accuracy [Wilson 95 %] | bootstrap 95 % (sets) | chance | errors | tokens/query "
+        "| billed tokens | hallucination | parse failure |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for lab in labels:
         f = figs[lab]
+        o = f["overall"]
+        boot = f"[{o['bootstrap_low']:.3f}, {o['bootstrap_high']:.3f}] ({f['image_sets']} sets)" if o["n"] else "–"
         lines.append(
-            f"| {lab} | {f['overall']['n']} | {_fmt(f['overall'])} | {f['overall']['chance']:.3f} | "
-            f"{f['tokens_per_query']:.1f} | {f['hallucination_rate']:.3f} | {f['parse_failure_rate']:.3f} |"
+            f"| {lab} | {o['n']} | {_fmt(o)} | {boot} | {_num(o['chance'], '.3f')} | {f['errors']} | "
+            f"{_num(f['tokens_per_query'], '.1f')} | {f['billed_tokens']} | {_num(f['hallucination_rate'], '.3f')} | "
+            f"{_num(f['parse_failure_rate'], '.3f')} |"
         )
+    differing = [lab for lab in labels if figs[lab].get("differs")]
+    if differing:
+        lines += ["", "## What differs between the runs", ""]
+        for lab in differing:
+            d = figs[lab]["differs"]
+            lines.append(f"- {lab}: " + ", ".join(f"`{k}` = {_value(v)}" for k, v in d.items()))
     for key, title in BREAKDOWNS:
         groups = sorted({g for f in figs.values() for g in f["by"][key]})
         lines += [
@@ -350,7 +486,25 @@ def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, 
 
 
 def _csv_rows(figs: dict[str, Any]) -> Iterable[list]:
-    yield ["run", "model", "method", "breakdown", "group", "n", "correct", "accuracy", "ci_low", "ci_high", "chance"]
+    yield [
+        "run",
+        "model",
+        "method",
+        "breakdown",
+        "group",
+        "n",
+        "correct",
+        "accuracy",
+        "ci_low",
+        "ci_high",
+        "chance",
+        "bootstrap_low",
+        "bootstrap_high",
+    ]
+
+    def num(v: float | None) -> str:
+        return "" if v is None else f"{v:.6f}"
+
     for lab, f in figs.items():
         entries = [("overall", "all", f["overall"])] + [
             (key, g, a) for key, _ in BREAKDOWNS for g, a in f["by"][key].items()
@@ -364,10 +518,12 @@ def _csv_rows(figs: dict[str, Any]) -> Iterable[list]:
                 g,
                 a["n"],
                 a["correct"],
-                f"{a['accuracy']:.6f}",
-                f"{a['ci_low']:.6f}",
-                f"{a['ci_high']:.6f}",
-                f"{a['chance']:.6f}",
+                num(a["accuracy"]),
+                num(a["ci_low"]),
+                num(a["ci_high"]),
+                num(a["chance"]),
+                num(a["bootstrap_low"]),
+                num(a["bootstrap_high"]),
             ]
 
 
@@ -384,33 +540,60 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
         manifest = {item.id: item for item in Dataset(dataset)}
         if not manifest:
             raise DatasetError(f"dataset {dataset} has no items")
-    by_label: dict[str, list[dict]] = {}
-    seen: set[tuple[str, str]] = set()
+    configs: dict[str, dict[str, Any]] = {}
+    by_run: dict[RunKey, list[dict]] = {}
+    errors: dict[RunKey, int] = {}
+    first: dict[RunKey, EvalRecord] = {}
+    seen: set[tuple[RunKey, str]] = set()
     duplicates = regraded = 0
     for p in paths:
-        for rec in read_eval_records(p):
-            lab = rec.label
-            if (lab, rec.id) in seen:
+        found, records = read_eval_run(p)
+        for rid, m in found.items():
+            configs.setdefault(rid, m.config)
+        for rec in records:
+            key: RunKey = (rec.label, rec.run_id)
+            if (key, rec.id) in seen:
                 duplicates += 1
                 continue
-            seen.add((lab, rec.id))
+            seen.add((key, rec.id))
+            first.setdefault(key, rec)
+            by_run.setdefault(key, [])
+            if not rec.answered:
+                errors[key] = errors.get(key, 0) + 1
+                continue
             item = manifest.get(rec.id) if manifest is not None else None
             if item is not None:
                 # a human annotation may have corrected the truth after the run: grade against it
                 graded = rec.regraded(item.truth_colour)
                 regraded += graded is not rec
                 rec = graded
-            by_label.setdefault(lab, []).append(
-                dict(rec.to_record(), scene=_scene_of(rec, manifest), _k=_k_of(rec, manifest))
+            by_run[key].append(
+                dict(
+                    rec.to_record(),
+                    scene=_scene_of(rec, manifest),
+                    _k=_k_of(rec, manifest),
+                    _set=rec.set_key,
+                    _billed=rec.billed_tokens,
+                    usage_known=rec.usage_known,
+                )
             )
-    figs = {lab: _run_figures(rows, manifest) for lab, rows in by_label.items()}
+    labels = label_runs(list(by_run), configs)
+    diffs = differences(configs, [k[1] for k in by_run]) if len(by_run) > 1 else {}
+    figs: dict[str, Any] = {}
+    for key, rows in by_run.items():
+        rec = first[key]
+        f = _run_figures(rows, manifest, rec.model, rec.method, rec.scorer, errors.get(key, 0))
+        f["run_id"] = key[1]
+        f["config"] = configs.get(key[1] or "")
+        f["differs"] = diffs.get(key[1], {}) if key[1] in configs else {}
+        figs[labels[key]] = f
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plots: dict[str, str] = {}
-    for key, title in BREAKDOWNS:
-        plots[key] = f"accuracy_{key}.png"
-        _plot_accuracy(figs, key, title, out / plots[key])
+    for key_, title in BREAKDOWNS:
+        plots[key_] = f"accuracy_{key_}.png"
+        _plot_accuracy(figs, key_, title, out / plots[key_])
     plots["tokens"] = "tokens.png"
     _plot_tokens(figs, out / plots["tokens"])
     plots["failures"] = "failures.png"
@@ -425,6 +608,7 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
         "labels": list(figs),
         "duplicates_skipped": duplicates,
         "regraded": regraded,
+        "errors": sum(errors.values()),
         "plots": plots,
         "results": figs,
     }
@@ -438,18 +622,21 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
 
 def plot_sweep(points: Sequence[dict], path: Path) -> None:
     """Accuracy (Wilson 95 %) against the prompt tokens used per query, one point per image-token
-    budget of a sweep (``points``: budget, accuracy, ci_low, ci_high, prompt_tokens)."""
+    budget of a sweep (``points``: budget, accuracy, ci_low, ci_high, prompt_tokens). A point
+    without accuracy (every item ended in error) is left out; intervals at 0 or 1 are fine."""
     fig = new_figure(6.0, 4.0)
     ax = fig.add_subplot(111)
-    xs = [p["prompt_tokens"] if p["prompt_tokens"] > 0 else p["budget"] for p in points]
-    ys = [p["accuracy"] for p in points]
-    # an interval end may sit a rounding error beyond its point (2.8e-17 at an accuracy of 0)
+    pts = [p for p in points if p.get("accuracy") is not None]
+    xs = [p["prompt_tokens"] if p["prompt_tokens"] > 0 else p["budget"] for p in pts]
+    ys = [p["accuracy"] for p in pts]
+    # an interval end may sit a rounding error beyond its point: no negative error bars
     err = [
-        [max(0.0, y - p["ci_low"]) for y, p in zip(ys, points)],
-        [max(0.0, p["ci_high"] - y) for y, p in zip(ys, points)],
+        [max(0.0, y - p["ci_low"]) for y, p in zip(ys, pts)],
+        [max(0.0, p["ci_high"] - y) for y, p in zip(ys, pts)],
     ]
-    ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3)
-    for x, y, p in zip(xs, ys, points):
+    if pts:
+        ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3)
+    for x, y, p in zip(xs, ys, pts):
         ax.annotate(f"{p['budget']}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
     ax.set_xlabel("prompt tokens per query (image budget labelled)")
     ax.set_ylabel("accuracy")

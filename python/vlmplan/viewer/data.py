@@ -16,8 +16,8 @@ from typing import Any
 
 from ..dataset import Dataset, instruction_key
 from ..errors import DatasetError, RecordsError, ViewerError, VlmplanError
-from ..records import EvalRecord, Item, scan_eval_records
-from ..report import accuracy
+from ..records import EvalRecord, Item, RunManifest, scan_eval_run
+from ..report import accuracy, label_runs
 
 #: Items per page of the list.
 PAGE_SIZE = 50
@@ -25,10 +25,11 @@ MAX_INSTRUCTION = 2000
 MAX_ANNOTATOR = 100
 #: Outcome filter values and their meaning for one run's record of an item.
 OUTCOMES: dict[str, Callable[[EvalRecord | None], bool]] = {
-    "correct": lambda r: r is not None and r.correct,
-    "wrong": lambda r: r is not None and not r.correct,
+    "correct": lambda r: r is not None and r.answered and r.correct,
+    "wrong": lambda r: r is not None and r.answered and not r.correct,
     "hallucination": lambda r: r is not None and r.hallucination,
     "parse_failure": lambda r: r is not None and r.parse_failure,
+    "error": lambda r: r is not None and not r.answered,
     "missing": lambda r: r is None,
 }
 #: Item filters read from the query string: name -> item field (None: handled specially).
@@ -50,6 +51,7 @@ class Run:
     label: str
     model: str
     method: str
+    run_id: str | None = None
     files: list[str] = field(default_factory=list)
     records: dict[str, EvalRecord] = field(default_factory=dict)
     unmatched: int = 0
@@ -58,12 +60,14 @@ class Run:
 
 
 def _looks_like_records(path: Path) -> bool:
-    """Whether a .jsonl file's first line is an eval record (used to find runs by themselves)."""
+    """Whether a .jsonl file's first line is a run manifest or an eval record (used to find runs
+    by themselves)."""
     try:
         with open(path) as fh:
             for line in fh:
                 if line.strip():
-                    return EvalRecord.is_record(json.loads(line))
+                    first = json.loads(line)
+                    return RunManifest.is_manifest(first) or EvalRecord.is_record(first)
     except (OSError, json.JSONDecodeError, UnicodeDecodeError):
         return False
     return False
@@ -144,17 +148,20 @@ class ViewerData:
             self.dataset.reload()
             self.items = list(self.dataset)
             self.by_id = {i.id: i for i in self.items}
-            runs: dict[str, Run] = {}
+            runs: dict[tuple, Run] = {}
+            configs: dict[str, dict] = {}
             self.file_stats = {}
             for p in files:
                 try:
-                    rows, skipped = scan_eval_records(p)
+                    found, rows, skipped = scan_eval_run(p)
                 except RecordsError as e:
                     raise ViewerError(f"cannot read runs file {p}: {e}") from None
+                for rid, m in found.items():
+                    configs.setdefault(rid, m.config)
                 self.file_stats[str(p)] = (len(rows), skipped)
                 for rec in rows:
-                    lab = rec.label
-                    run = runs.setdefault(lab, Run(lab, rec.model, rec.method))
+                    key = (rec.label, rec.run_id)  # one run: one configuration (report.label_runs)
+                    run = runs.setdefault(key, Run(rec.label, rec.model, rec.method, rec.run_id))
                     if str(p) not in run.files:
                         run.files.append(str(p))
                     if rec.id in run.records:
@@ -172,7 +179,10 @@ class ViewerData:
                 for run in runs.values():
                     if str(p) in run.files:
                         run.skipped_lines += skipped
-            self.runs = runs
+            labels = label_runs(list(runs), configs)
+            for key, run in runs.items():
+                run.label = labels[key]
+            self.runs = {run.label: run for run in runs.values()}
             self._load_annotations()
             self._stamp = stamp
 
@@ -339,7 +349,8 @@ def write_annotation_rows(path: Path, rows: list[dict]) -> None:
 def run_summary(data: ViewerData, run: Run, items: Sequence[Item] | None = None) -> dict[str, Any]:
     """A run's figures over ``items`` (default: every dataset item it answered)."""
     ids = [i.id for i in (data.items if items is None else items)]
-    recs = [run.records[i] for i in ids if i in run.records]
+    every = [run.records[i] for i in ids if i in run.records]
+    recs = [r for r in every if r.answered]  # an item that ended in error has no answer to grade
     n = len(recs)
     out: dict[str, Any] = {
         "label": run.label,
@@ -347,6 +358,7 @@ def run_summary(data: ViewerData, run: Run, items: Sequence[Item] | None = None)
         "method": run.method,
         "files": run.files,
         "answered": n,
+        "errors": len(every) - n,
         "unmatched": run.unmatched,
         "skipped_lines": run.skipped_lines,
         "regraded": run.stale,

@@ -112,6 +112,8 @@ def query_string(f: dict[str, str], **extra: Any) -> str:
 def _answer_cell(rec: EvalRecord | None) -> str:
     if rec is None:
         return '<td class="muted">–</td>'
+    if rec.error is not None:
+        return f'<td class="answer" data-correct="0"><span class="bad" title="{_e(rec.error.describe())}">E</span></td>'
     mark = '<span class="ok">✓</span>' if rec.correct else '<span class="bad">✗</span>'
     if rec.record_truth not in (None, rec.truth_colour):
         mark += '<span class="muted" title="re-graded against the corrected truth">*</span>'
@@ -254,6 +256,8 @@ def page_item(
             flags.append("parse failure")
         if rec.record_truth not in (None, rec.truth_colour):
             flags.append(f"re-graded: the run was graded against {_e(rec.record_truth)}")
+        if rec.error is not None:
+            flags.append(f"no answer, the request failed: {_e(rec.error.describe())}")
         answers.append(
             f'<tr class="run-answer" data-run="{_e(r.label)}"><td>{_e(r.label)}</td>{_answer_cell(rec)}'
             f"<td>{sc_txt}</td><td>{_fmt(rec.prompt_tokens, 'g')} + {_fmt(rec.completion_tokens, 'g')}"
@@ -317,6 +321,11 @@ def page_runs(data: ViewerData) -> bytes:
             warn.append(f"{s['unmatched']} records name items not in this dataset")
         if s["skipped_lines"]:
             warn.append(f"{s['skipped_lines']} unreadable lines skipped")
+        if s["errors"]:
+            warn.append(
+                f"{s['errors']} items ended in error (not graded; re-run `vlmplan eval` on the same --out "
+                "to retry them)"
+            )
         if s["regraded"]:
             warn.append(
                 f"{s['regraded']} records re-graded against corrected truths (re-run `vlmplan eval` "

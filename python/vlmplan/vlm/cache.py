@@ -32,9 +32,12 @@ CREATE TABLE IF NOT EXISTS responses (
     text TEXT NOT NULL,
     prompt_tokens INTEGER NOT NULL,
     completion_tokens INTEGER NOT NULL,
-    created REAL NOT NULL
+    created REAL NOT NULL,
+    finish_reason TEXT
 )
 """
+#: Stored for a token count the server did not report (the columns predate unknown counts).
+_UNKNOWN = -1
 
 
 def key_for(model: str, method: str, prompt: str, images: Sequence[bytes], params: Mapping[str, Any]) -> str:
@@ -55,13 +58,18 @@ def key_for(model: str, method: str, prompt: str, images: Sequence[bytes], param
 
 @dataclass(frozen=True)
 class CachedResponse:
-    """One stored answer."""
+    """One stored answer (token counts None when the server did not report them)."""
 
     model: str
     text: str
-    prompt_tokens: int
-    completion_tokens: int
+    prompt_tokens: int | None
+    completion_tokens: int | None
     created: float
+    finish_reason: str | None = None
+
+
+def _count(v: Any) -> int | None:
+    return None if v is None or v < 0 else int(v)
 
 
 class ResponseCache:
@@ -84,6 +92,9 @@ class ResponseCache:
             self._conn.execute("PRAGMA journal_mode=WAL")
             self._conn.execute("PRAGMA synchronous=NORMAL")
             self._conn.execute(_SCHEMA)
+            columns = {row[1] for row in self._conn.execute("PRAGMA table_info(responses)")}
+            if "finish_reason" not in columns:  # a cache written before finish reasons were kept
+                self._conn.execute("ALTER TABLE responses ADD COLUMN finish_reason TEXT")
         except BaseException:
             self._conn.close()
             self._conn = None
@@ -103,26 +114,32 @@ class ResponseCache:
             row = (
                 self._connection()
                 .execute(
-                    "SELECT model, text, prompt_tokens, completion_tokens, created FROM responses WHERE key = ?", (key,)
+                    "SELECT model, text, prompt_tokens, completion_tokens, created, finish_reason"
+                    " FROM responses WHERE key = ?",
+                    (key,),
                 )
                 .fetchone()
             )
-        return None if row is None else CachedResponse(*row)
+        if row is None:
+            return None
+        model, text, pt, ct, created, finish = row
+        return CachedResponse(model, text, _count(pt), _count(ct), created, finish)
 
     def put(self, key: str, completion: Any) -> None:
         """Store (or replace) the answer for ``key``; committed before this returns."""
         with self._lock:
             self._connection().execute(
                 "INSERT OR REPLACE INTO responses"
-                " (key, model, text, prompt_tokens, completion_tokens, created)"
-                " VALUES (?, ?, ?, ?, ?, ?)",
+                " (key, model, text, prompt_tokens, completion_tokens, created, finish_reason)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?)",
                 (
                     key,
                     str(completion.model),
                     str(completion.text),
-                    int(completion.prompt_tokens),
-                    int(completion.completion_tokens),
+                    _UNKNOWN if completion.prompt_tokens is None else int(completion.prompt_tokens),
+                    _UNKNOWN if completion.completion_tokens is None else int(completion.completion_tokens),
                     time.time(),
+                    getattr(completion, "finish_reason", None),
                 ),
             )
 

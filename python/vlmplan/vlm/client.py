@@ -10,13 +10,19 @@ SGLang, Ollama, LM Studio and OpenAI serve.
 * Requests use the configured temperature (0 by default) and ``max_tokens``; images go as base64
   data URLs (PNG or JPEG, detected from their bytes); :attr:`Query.json_colours` adds a
   ``response_format`` JSON schema that only admits the colours shown (vLLM and OpenAI honour it).
-* Retries: 408, 409, 429, 5xx, timeouts and connection errors are retried up to ``max_retries``
-  times with capped exponential backoff and full jitter; a ``Retry-After`` header (seconds or an
-  HTTP date) replaces the backoff, capped at ``backoff_cap``. Other 4xx and bad response bodies are
-  not retried. ``timeout`` bounds each attempt as a whole.
-* Errors: :meth:`AsyncVLMClient.complete` *raises* a :class:`VLMError` once retries are spent;
-  :meth:`AsyncVLMClient.complete_many` never raises for a single query — its result list holds the
-  :class:`VLMError` instance in that query's place (like ``asyncio.gather(return_exceptions=True)``).
+* Retries: 408, 409, 429, 5xx, timeouts and connection errors (a body cut off mid-way included)
+  are retried up to ``max_retries`` times with capped exponential backoff and full jitter; a
+  ``retry-after-ms`` header (milliseconds, as OpenAI sends it) or else a ``Retry-After`` header
+  (seconds or an HTTP date) replaces the backoff, capped at ``backoff_cap``. Other 4xx and bad
+  response bodies are not retried. ``timeout`` bounds each attempt as a whole.
+* Errors: :meth:`AsyncVLMClient.complete` *raises* a :class:`VLMError` once retries are spent (its
+  ``kind``, ``status`` and ``attempts`` say what happened); :meth:`AsyncVLMClient.complete_many`
+  never raises for a single query — its result list holds the :class:`VLMError` instance in that
+  query's place (like ``asyncio.gather(return_exceptions=True)``).
+* Identical queries in flight at once are sent once: the later ones wait for the first one's answer
+  (``Completion.shared``), so an answer several items need (``context``'s description of an image
+  set) is paid for once.
+* A response without ``usage`` gives ``prompt_tokens``/``completion_tokens`` of None (unknown), not 0.
 * The API key is read from the environment variable ``api_key_env`` when the client is built and is
   sent as ``Authorization: Bearer``; it is never logged, shown in a repr, or part of a cache key.
 """
@@ -25,12 +31,14 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import dataclasses
 import email.utils
 import json
 import logging
 import math
 import os
 import random
+import re
 import threading
 import time
 from collections.abc import Callable, Coroutine, Sequence
@@ -39,7 +47,15 @@ from typing import Any, TypeVar
 
 import httpx
 
-from ..errors import SettingsError, VLMBadResponse, VLMError, VLMHTTPError, VLMQueryError, VLMTimeout
+from ..errors import (
+    SettingsError,
+    VLMBadResponse,
+    VLMConnectionError,
+    VLMError,
+    VLMHTTPError,
+    VLMQueryError,
+    VLMTimeout,
+)
 from .cache import ResponseCache, key_for
 
 logger = logging.getLogger(__name__)
@@ -83,6 +99,8 @@ class ClientConfig:
     concurrency: int = DEFAULT_CONCURRENCY
     max_tokens: int = DEFAULT_MAX_TOKENS
     temperature: float = DEFAULT_TEMPERATURE
+    #: Sent as the request's ``seed`` when set (servers that support it sample reproducibly).
+    seed: int | None = None
 
     def __post_init__(self) -> None:
         if not self.base_url:
@@ -99,12 +117,19 @@ class ClientConfig:
             raise SettingsError(f"concurrency must be >= 1, got {self.concurrency}")
         if self.max_tokens < 1:
             raise SettingsError(f"max_tokens must be >= 1, got {self.max_tokens}")
+        if not (self.temperature >= 0 and math.isfinite(self.temperature)):
+            raise SettingsError(f"temperature must be a number >= 0, got {self.temperature}")
 
     @property
     def api_root(self) -> str:
         """``base_url`` without a trailing ``/`` or ``/v1``; paths are joined as ``/v1/...``."""
         root = self.base_url.rstrip("/")
         return root[:-3] if root.endswith("/v1") else root
+
+    @property
+    def host(self) -> str:
+        """The server's ``host[:port]`` (no scheme, path, user or password), for run manifests."""
+        return httpx.URL(self.api_root).netloc.decode("ascii", "replace").rpartition("@")[2]
 
 
 def image_mime(data: bytes) -> str:
@@ -175,29 +200,50 @@ class Query:
 @dataclass(frozen=True)
 class Completion:
     """A model's answer. ``latency_s`` is the wall time of the successful attempt (0 from the
-    cache); ``attempts`` counts the HTTP attempts made (0 from the cache)."""
+    cache); ``attempts`` counts the HTTP attempts made (0 from the cache or when ``shared``: the
+    answer of an identical query in flight at the same time). Tokens are None when the server sent
+    no ``usage``. ``started_at``/``ended_at`` are Unix times of the first attempt's start and the
+    answer's arrival (0 from the cache)."""
 
     text: str
-    prompt_tokens: int
-    completion_tokens: int
+    prompt_tokens: int | None
+    completion_tokens: int | None
     latency_s: float
     attempts: int
     cached: bool
     model: str
+    finish_reason: str | None = None
+    shared: bool = False
+    started_at: float = 0.0
+    ended_at: float = 0.0
+
+    @property
+    def billed(self) -> bool:
+        """Whether this answer was paid for by this request (not a cache hit, not shared)."""
+        return not self.cached and not self.shared
+
+    @property
+    def retries(self) -> int:
+        return max(0, self.attempts - 1)
 
 
 @dataclass
 class Usage:
     """Running totals of one client. Tokens count answers received from the server (not cache
-    hits); ``requests`` counts HTTP attempts, ``retries`` the attempts after a first one."""
+    hits, not shared answers); ``requests`` counts HTTP attempts, ``retries`` the attempts after a
+    first one, ``usage_unknown`` answers without ``usage``; ``in_flight`` is the number of HTTP
+    attempts under way now."""
 
     prompt_tokens: int = 0
     completion_tokens: int = 0
     requests: int = 0
     retries: int = 0
     cache_hits: int = 0
+    shared: int = 0
     completed: int = 0
     failed: int = 0
+    usage_unknown: int = 0
+    in_flight: int = 0
 
 
 Result = Completion | VLMError
@@ -235,6 +281,111 @@ def retry_after_seconds(value: str | None, now: float | None = None) -> float | 
     return max(0.0, secs)
 
 
+def retry_delay(headers: Any) -> float | None:
+    """The delay a response asks for before a retry: ``retry-after-ms`` (milliseconds, OpenAI's
+    header) if readable, else ``Retry-After``; None when neither says."""
+    ms = headers.get("retry-after-ms")
+    if ms is not None:
+        try:
+            v = float(ms) / 1000.0
+        except ValueError:
+            v = math.nan
+        if math.isfinite(v):
+            return max(0.0, v)
+    return retry_after_seconds(headers.get("Retry-After"))
+
+
+_SSL_REPR = re.compile(r"\s*ssl:<[^>]*>")
+
+
+def _transport_message(e: BaseException) -> str:
+    """A connection error as one short line (aiohttp's messages carry an SSLContext repr)."""
+    text = _SSL_REPR.sub("", str(e)).strip() or type(e).__name__
+    return f"{type(e).__name__}: {text}"
+
+
+def request_body(config: ClientConfig, query: Query) -> dict[str, Any]:
+    """The JSON body of ``query`` under ``config`` (what goes to ``/v1/chat/completions``, and
+    the ``body`` of a Batch API line)."""
+    body: dict[str, Any] = {
+        "model": config.model,
+        "messages": query.messages(),
+        "temperature": config.temperature,
+        "max_tokens": config.max_tokens,
+    }
+    if config.seed is not None:
+        body["seed"] = int(config.seed)
+    rf = query.response_format()
+    if rf is not None:
+        body["response_format"] = rf
+    return body
+
+
+def query_params(config: ClientConfig, query: Query) -> dict[str, Any]:
+    """The parameters besides model, prompt and images that decide an answer (cache keys)."""
+    params: dict[str, Any] = {
+        "system": query.system,
+        "json_colours": list(query.json_colours) if query.json_colours else None,
+        "temperature": config.temperature,
+        "max_tokens": config.max_tokens,
+    }
+    if config.seed is not None:  # absent when unset: keys of runs without a seed stay as they were
+        params["seed"] = int(config.seed)
+    return params
+
+
+def cache_key(config: ClientConfig, query: Query) -> str:
+    """The :func:`~vlmplan.vlm.cache.key_for` key of ``query`` under ``config``."""
+    return key_for(config.model, query.method, query.prompt, query.images, query_params(config, query))
+
+
+def parse_completion(raw: bytes | Any, default_model: str, latency_s: float = 0.0) -> Completion:
+    """A chat-completion body (bytes, or the parsed JSON object) as a :class:`Completion`
+    (``attempts`` 0, to be filled in); :class:`VLMBadResponse` when it is not one."""
+    if isinstance(raw, (bytes, bytearray)):
+        try:
+            doc = json.loads(raw)
+        except ValueError as e:
+            raise VLMBadResponse(
+                f"the response body is not JSON (malformed or truncated): "
+                f"{bytes(raw[:_BODY_EXCERPT]).decode('utf-8', 'replace')!r}"
+            ) from e
+    else:
+        doc = raw
+    try:
+        choices = doc["choices"]
+        if not choices:
+            raise VLMBadResponse("the response has no choices")
+        choice = choices[0]
+        text = choice["message"]["content"]
+        if not isinstance(text, str):
+            raise VLMBadResponse(f"the message content is not a string: {text!r}")
+        usage = doc.get("usage")
+        pt = ct = None
+        if isinstance(usage, dict):
+            if isinstance(usage.get("prompt_tokens"), (int, float)):
+                pt = int(usage["prompt_tokens"])
+            if isinstance(usage.get("completion_tokens"), (int, float)):
+                ct = int(usage["completion_tokens"])
+        finish = choice.get("finish_reason")
+        model = str(doc.get("model") or default_model)
+    except VLMBadResponse:
+        raise
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as e:
+        excerpt = raw[:_BODY_EXCERPT] if isinstance(raw, (bytes, bytearray)) else str(raw)[:_BODY_EXCERPT]
+        raise VLMBadResponse(f"not a chat completion: {excerpt!r}") from e
+    return Completion(
+        text=text,
+        prompt_tokens=pt,
+        completion_tokens=ct,
+        latency_s=latency_s,
+        attempts=0,
+        cached=False,
+        model=model,
+        finish_reason=str(finish) if finish is not None else None,
+    )
+
+
 # ------------------------------------------------------------------------------------- client
 
 
@@ -270,6 +421,8 @@ class AsyncVLMClient:
             trust_env=False,
         )
         self._closed = False
+        self._pending: dict[str, asyncio.Future[Completion]] = {}
+        self._slots: asyncio.Semaphore | None = None
 
     def __repr__(self) -> str:
         c = self.config
@@ -306,10 +459,15 @@ class AsyncVLMClient:
         except (asyncio.TimeoutError, httpx.TimeoutException) as e:
             raise VLMTimeout(f"health check: {url} did not answer within {timeout:g} s") from e
         except httpx.TransportError as e:
-            raise VLMError(f"health check: cannot reach {url}: {type(e).__name__}: {e}") from e
+            raise VLMConnectionError(f"health check: cannot reach {url}: {_transport_message(e)}") from e
         if resp.status_code != 200:
+            hint = ""
+            if resp.status_code in (401, 403):
+                hint = f" (is the API key in ${self.config.api_key_env} right?)" if self.config.api_key_env else ""
+            elif resp.status_code == 404:
+                hint = " (a gateway without /v1/models? pass --no-health-check)"
             raise VLMHTTPError(
-                f"health check: GET {url} answered HTTP {resp.status_code}: {resp.text[:_BODY_EXCERPT]!r}",
+                f"health check: GET {url} answered HTTP {resp.status_code}{hint}: {resp.text[:_BODY_EXCERPT]!r}",
                 resp.status_code,
             )
         try:
@@ -323,30 +481,13 @@ class AsyncVLMClient:
         return ids
 
     # ---------------------------------------------------------------- requests
-    def _params(self, query: Query) -> dict[str, Any]:
-        return {
-            "system": query.system,
-            "json_colours": list(query.json_colours) if query.json_colours else None,
-            "temperature": self.config.temperature,
-            "max_tokens": self.config.max_tokens,
-        }
-
     def cache_key(self, query: Query) -> str:
         """The :func:`~vlmplan.vlm.cache.key_for` key of ``query`` under this configuration."""
-        return key_for(self.config.model, query.method, query.prompt, query.images, self._params(query))
+        return cache_key(self.config, query)
 
     def request_body(self, query: Query) -> dict[str, Any]:
         """The JSON body sent for ``query``."""
-        body: dict[str, Any] = {
-            "model": self.config.model,
-            "messages": query.messages(),
-            "temperature": self.config.temperature,
-            "max_tokens": self.config.max_tokens,
-        }
-        rf = query.response_format()
-        if rf is not None:
-            body["response_format"] = rf
-        return body
+        return request_body(self.config, query)
 
     def _backoff(self, retry: int, retry_after: float | None) -> float:
         cap = self.config.backoff_cap
@@ -365,62 +506,44 @@ class AsyncVLMClient:
             )
             return r, r.content
 
+        self.usage.in_flight += 1
         try:
             resp, raw = await asyncio.wait_for(go(), timeout)
         except (asyncio.TimeoutError, httpx.TimeoutException) as e:
             raise VLMTimeout(f"no complete answer within {timeout:g} s") from e
         except httpx.TransportError as e:
-            raise VLMError(f"connection failed: {type(e).__name__}: {e}") from e
+            raise VLMConnectionError(f"connection failed: {_transport_message(e)}") from e
+        finally:
+            self.usage.in_flight -= 1
         latency = time.perf_counter() - t0
         if resp.status_code >= 300:
             err = VLMHTTPError(
                 f"HTTP {resp.status_code} from {resp.request.url}: {raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}",
                 resp.status_code,
             )
-            err.retry_after = retry_after_seconds(resp.headers.get("Retry-After"))  # type: ignore[attr-defined]
+            err.retry_after = retry_delay(resp.headers)  # type: ignore[attr-defined]
             raise err
-        try:
-            doc = json.loads(raw)
-        except ValueError as e:
-            raise VLMBadResponse(
-                f"the response body is not JSON (malformed or truncated): "
-                f"{raw[:_BODY_EXCERPT].decode('utf-8', 'replace')!r}"
-            ) from e
-        try:
-            choices = doc["choices"]
-            if not choices:
-                raise VLMBadResponse("the response has no choices")
-            text = choices[0]["message"]["content"]
-            if not isinstance(text, str):
-                raise VLMBadResponse(f"the message content is not a string: {text!r}")
-            usage = doc.get("usage") or {}
-            pt = int(usage.get("prompt_tokens") or 0)
-            ct = int(usage.get("completion_tokens") or 0)
-            model = str(doc.get("model") or self.config.model)
-        except VLMBadResponse:
-            raise
-        except (KeyError, IndexError, TypeError, ValueError, AttributeError) as e:
-            raise VLMBadResponse(f"not a chat completion: {raw[:_BODY_EXCERPT]!r}") from e
-        return Completion(
-            text=text, prompt_tokens=pt, completion_tokens=ct, latency_s=latency, attempts=0, cached=False, model=model
-        )
+        return parse_completion(raw, self.config.model, latency)
 
     @staticmethod
     def _retryable(err: VLMError) -> bool:
         if isinstance(err, VLMHTTPError):
-            return err.status in RETRY_STATUSES or 500 <= err.status < 600
-        if isinstance(err, VLMBadResponse):
+            status = err.status or 0
+            return status in RETRY_STATUSES or 500 <= status < 600
+        if isinstance(err, (VLMBadResponse, VLMQueryError)):
             return False
         return True  # timeouts and connection errors
 
     async def complete(self, query: Query) -> Completion:
-        """Answer ``query`` (from the cache if it holds it); raises :class:`VLMError` once the
-        retries are spent (its ``attempts`` says how many were made)."""
+        """Answer ``query`` (from the cache if it holds it; from an identical query already in
+        flight if there is one); raises :class:`VLMError` once the retries are spent (its
+        ``attempts`` says how many were made). At most ``concurrency`` queries are sent at once
+        (:attr:`slots`), however many callers there are."""
         if self._closed:
             raise VLMError("the client is closed")
-        key = self.cache_key(query) if self.cache is not None else None
-        if key is not None:
-            hit = self.cache.get(key)  # type: ignore[union-attr]
+        key = self.cache_key(query)
+        if self.cache is not None:
+            hit = self.cache.get(key)
             if hit is not None:
                 self.usage.cache_hits += 1
                 self.usage.completed += 1
@@ -432,9 +555,42 @@ class AsyncVLMClient:
                     attempts=0,
                     cached=True,
                     model=hit.model,
+                    finish_reason=hit.finish_reason,
                 )
+        while (pending := self._pending.get(key)) is not None:
+            try:
+                done = await asyncio.shield(pending)  # a failure of the first is this one's too
+            except asyncio.CancelledError:
+                task = asyncio.current_task()
+                cancelling = getattr(task, "cancelling", None)
+                if pending.cancelled() and cancelling is not None and not cancelling():
+                    continue  # the first sender was cancelled, not this one: send it ourselves
+                raise
+            self.usage.shared += 1
+            self.usage.completed += 1
+            return dataclasses.replace(done, attempts=0, shared=True, latency_s=0.0)
+        fut: asyncio.Future[Completion] = asyncio.get_running_loop().create_future()
+        self._pending[key] = fut
+        try:
+            async with self.slots:
+                done = await self._send(query, key)
+        except VLMError as e:
+            fut.set_exception(e)
+            fut.exception()  # retrieved here: waiters get it too, and no "never retrieved" warning
+            raise
+        except BaseException:
+            fut.cancel()
+            raise
+        else:
+            fut.set_result(done)
+            return done
+        finally:
+            del self._pending[key]
+
+    async def _send(self, query: Query, key: str) -> Completion:
         body = json.dumps(self.request_body(query), separators=(",", ":")).encode("utf-8")
         attempts = 0
+        started = time.time()
         while True:
             attempts += 1
             self.usage.requests += 1
@@ -451,20 +607,14 @@ class AsyncVLMClient:
                 logger.info("VLM attempt %d failed (%s); retrying in %.2f s", attempts, err, delay)
                 await asyncio.sleep(delay)
                 continue
-            done = Completion(
-                text=done.text,
-                prompt_tokens=done.prompt_tokens,
-                completion_tokens=done.completion_tokens,
-                latency_s=done.latency_s,
-                attempts=attempts,
-                cached=False,
-                model=done.model,
-            )
-            self.usage.prompt_tokens += done.prompt_tokens
-            self.usage.completion_tokens += done.completion_tokens
+            done = dataclasses.replace(done, attempts=attempts, started_at=started, ended_at=time.time())
+            if done.prompt_tokens is None or done.completion_tokens is None:
+                self.usage.usage_unknown += 1
+            self.usage.prompt_tokens += done.prompt_tokens or 0
+            self.usage.completion_tokens += done.completion_tokens or 0
             self.usage.completed += 1
-            if key is not None:
-                self.cache.put(key, done)  # type: ignore[union-attr]
+            if self.cache is not None:
+                self.cache.put(key, done)
             return done
 
     async def complete_many(
@@ -474,15 +624,13 @@ class AsyncVLMClient:
         query that fails is *returned* as its :class:`VLMError` (the batch never raises for one
         query). ``on_result(index, result)`` is called as each finishes (an exception it raises
         does propagate and cancels the rest)."""
-        sem = asyncio.Semaphore(self.config.concurrency)
         results: list[Result | None] = [None] * len(queries)
 
         async def one(i: int, q: Query) -> None:
-            async with sem:
-                try:
-                    r: Result = await self.complete(q)
-                except VLMError as err:
-                    r = err
+            try:
+                r: Result = await self.complete(q)
+            except VLMError as err:
+                r = err
             results[i] = r
             if on_result is not None:
                 on_result(i, r)
@@ -495,6 +643,15 @@ class AsyncVLMClient:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
         return results  # type: ignore[return-value]
+
+    @property
+    def slots(self) -> asyncio.Semaphore:
+        """The client's in-flight limit (``concurrency``): every query sent (retries and their
+        backoff included) holds one, whoever calls :meth:`complete`; cache hits and answers shared
+        with an identical query in flight take none."""
+        if self._slots is None:
+            self._slots = asyncio.Semaphore(self.config.concurrency)
+        return self._slots
 
 
 class VLMClient:
@@ -534,8 +691,31 @@ class VLMClient:
     def usage(self) -> Usage:
         return self._client.usage
 
-    def _run(self, coro: Coroutine[Any, Any, T]) -> T:
-        return asyncio.run_coroutine_threadsafe(coro, self._loop).result()
+    @property
+    def async_client(self) -> AsyncVLMClient:
+        """The asynchronous client; only to be used on :attr:`loop` (through :meth:`run`)."""
+        return self._client
+
+    @property
+    def loop(self) -> asyncio.AbstractEventLoop:
+        """The event loop of the client's thread."""
+        return self._loop
+
+    def run(self, coro: Coroutine[Any, Any, T]) -> T:
+        """Runs a coroutine on the client's loop and waits for it. Ctrl-C (KeyboardInterrupt)
+        cancels it, waits for it to unwind, and is raised again."""
+        fut = asyncio.run_coroutine_threadsafe(coro, self._loop)
+        try:
+            return fut.result()
+        except KeyboardInterrupt:
+            fut.cancel()
+            try:
+                fut.result(timeout=10.0)
+            except BaseException:  # cancelled, as asked: the interrupt is what matters
+                pass
+            raise
+
+    _run = run
 
     def health(self) -> list[str]:
         return self._run(self._client.health())
@@ -581,12 +761,18 @@ __all__ = [
     "VLMClient",
     "VLMError",
     "VLMQueryError",
+    "VLMConnectionError",
     "VLMHTTPError",
     "VLMTimeout",
     "VLMBadResponse",
     "colour_schema",
     "image_mime",
     "retry_after_seconds",
+    "retry_delay",
+    "request_body",
+    "query_params",
+    "cache_key",
+    "parse_completion",
     "default_transport",
     "RETRY_STATUSES",
     "HEALTH_TIMEOUT_S",

@@ -17,7 +17,7 @@ and the next step may use the previous step's answers (``context``).
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Generator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -158,7 +158,7 @@ class QueryMethod:
     def combine(self, colours: Sequence[str], requests: Sequence[Request], texts: Sequence[str]) -> Answer:
         """One answer from the final step's texts."""
         if self.name == "multi":
-            scores = {r.colour: single_score(text) for r, text in zip(requests, texts)}
+            scores = {r.colour: trail_score(text, r.colour) for r, text in zip(requests, texts)}
             got = {c: s for c, s in scores.items() if s is not None and c is not None}
             if not got:
                 return Answer({}, None, understood=False, message="no score in any of the per-image answers")
@@ -169,11 +169,53 @@ class QueryMethod:
             return Answer(got, best[0])
         return parse_answer(texts[-1], list(colours)).to_answer()
 
+    def flags(self, colours: Sequence[str], requests: Sequence[Request], texts: Sequence[str]) -> tuple[bool, bool]:
+        """``(hallucination, parse_failure)`` of the final step's answers: ``multi`` looks at every
+        trail's answer (a colour named that is not shown; a score that cannot be read), the others
+        at the one answer that chooses."""
+        if self.name == "multi":
+            hallucination = any(parse_answer(t, list(colours)).hallucination for t in texts)
+            parse_failure = any(trail_score(t, r.colour) is None for r, t in zip(requests, texts))
+            return hallucination, parse_failure
+        parsed = parse_answer(texts[-1], list(colours))
+        return bool(parsed.hallucination), bool(parsed.parse_failure)
+
+
+def trail_score(text: str, colour: str | None = None) -> float | None:
+    """The score of a one-trail (``multi``) answer: "Score: 85/100" in text, or JSON scoring
+    ``colour`` (what ``--json-schema`` asks for); None when absent."""
+    v = single_score(text)
+    if v is None and colour is not None and "{" in text:
+        v = parse_answer(text, [colour]).scores.get(colour)
+    return v
+
 
 def _need(images: dict[str, Any], layout: str) -> Any:
     if images.get(layout) is None:
         raise SettingsError(f"this query method needs the '{layout}' image(s)")
     return images[layout]
+
+
+def method_steps(
+    method: QueryMethod,
+    instruction: str,
+    colours: Sequence[str],
+    images: dict[str, Any],
+    features: Sequence[tuple[str, dict[str, Any]]] | None = None,
+) -> Generator[list[Request], list[str], tuple[Answer, list[Request], list[str]]]:
+    """A method's steps as a generator: it yields each step's requests and is sent their answer
+    texts; it returns ``(answer, every request sent, the final step's texts)``. :func:`run_method`
+    and :func:`run_method_async` drive it."""
+    sent: list[Request] = []
+    requests = method.first_step(instruction, colours, images, features)
+    texts = yield requests
+    sent += requests
+    follow = method.next_step(instruction, colours, images, texts)
+    if follow:
+        requests = follow
+        texts = yield follow
+        sent += follow
+    return method.combine(colours, requests, texts), sent, texts
 
 
 def run_method(
@@ -186,12 +228,30 @@ def run_method(
 ) -> tuple[Answer, list[Request]]:
     """Runs a method's steps with ``send`` (requests → answer texts, e.g. a VLM client's batch
     call) and returns the combined answer and every request sent."""
-    sent: list[Request] = []
-    requests = method.first_step(instruction, colours, images, features)
-    texts = send(requests)
-    sent += requests
-    follow = method.next_step(instruction, colours, images, texts)
-    if follow:
-        requests, texts = follow, send(follow)
-        sent += follow
-    return method.combine(colours, requests, texts), sent
+    steps = method_steps(method, instruction, colours, images, features)
+    requests = next(steps)
+    while True:
+        try:
+            requests = steps.send(send(requests))
+        except StopIteration as done:
+            answer, sent, _ = done.value
+            return answer, sent
+
+
+async def run_method_async(
+    method: QueryMethod,
+    instruction: str,
+    colours: Sequence[str],
+    images: dict[str, Any],
+    send: Callable[[list[Request]], Awaitable[list[str]]],
+    features: Sequence[tuple[str, dict[str, Any]]] | None = None,
+) -> tuple[Answer, list[Request], list[str]]:
+    """:func:`run_method` with an awaitable ``send``; returns the final step's texts too."""
+    steps = method_steps(method, instruction, colours, images, features)
+    requests = next(steps)
+    while True:
+        texts = await send(requests)
+        try:
+            requests = steps.send(texts)
+        except StopIteration as done:
+            return done.value
