@@ -238,3 +238,47 @@ def test_dataset_truth_corrected_after_the_run_is_used(tmp_path):
     assert (
         json.loads((tmp_path / "plain" / "report.json").read_text())["results"]["m/single"]["overall"]["correct"] == 10
     )
+
+
+def _manifest(run_id, budget):
+    """A records file's first line: the run manifest (vlmplan.records.RunManifest) of a budget run."""
+    config = {"scorer": "openai", "model": "qwen", "method": "single", "images": {"max_image_tokens": budget}}
+    return {"kind": "vlmplan.eval.run", "format": 1, "run_id": run_id, "config": config, "info": {}}
+
+
+def test_runs_group_by_configuration_and_errors_are_not_graded(tmp_path):
+    a_rows = _records("qwen", "single", 20, 7, 0.6)
+    b_rows = _records("qwen", "single", 20, 8, 0.3)
+    for r in a_rows:
+        r["run_id"] = "aaaa"
+    for r in b_rows:
+        r["run_id"] = "bbbb"
+    for r in b_rows[:5]:  # five items of the second run ended in error: no answer
+        r.update(correct=False, best=None, error={"kind": "http", "status": 503, "message": "down", "attempts": 6})
+    a = _write(tmp_path / "a.jsonl", [_manifest("aaaa", 200), *a_rows])
+    b = _write(tmp_path / "b.jsonl", [_manifest("bbbb", 800), *b_rows])
+    md = report([a, b], tmp_path / "out")
+    summary = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert summary["labels"] == ["qwen/single (max_image_tokens=200)", "qwen/single (max_image_tokens=800)"]
+    assert summary["duplicates_skipped"] == 0 and summary["errors"] == 5
+    second = summary["results"]["qwen/single (max_image_tokens=800)"]
+    assert second["errors"] == 5 and second["overall"]["n"] == 15
+    assert second["overall"]["correct"] == sum(r["correct"] for r in b_rows[5:])
+    assert second["differs"] == {"images.max_image_tokens": 800}
+    text = md.read_text()
+    assert "What differs between the runs" in text and "`images.max_image_tokens` = 800" in text
+
+
+def test_bootstrap_over_image_sets():
+    from vlmplan.report import bootstrap_interval
+
+    correct = [True, False] * 20
+    independent = bootstrap_interval(correct, [f"s{i}" for i in range(40)])
+    assert independent == bootstrap_interval(correct, [f"s{i}" for i in range(40)])  # seeded
+    lo, hi = wilson(20, 40)
+    assert abs(independent[0] - lo) < 0.06 and abs(independent[1] - hi) < 0.06  # close to Wilson's
+    # the same 40 answers from 8 sets whose items all agree: far less is known
+    clustered = bootstrap_interval([i % 10 < 5 for i in range(40)], [f"s{i // 5}" for i in range(40)])
+    assert clustered[1] - clustered[0] > 1.4 * (independent[1] - independent[0])
+    assert bootstrap_interval([True, True, False], ["one"] * 3) == pytest.approx((2 / 3, 2 / 3))
+    assert bootstrap_interval([], []) == (0.0, 1.0)

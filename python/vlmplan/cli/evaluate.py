@@ -44,7 +44,7 @@ def non_negative_float(text: str) -> float:
 def _print_summary(records: Any) -> None:
     for k, v in summarize(records).items():
         if isinstance(v, float):
-            print(f"{k}: {v:.3f}")
+            print(f"{k}: {v:.3f}" if v == v else f"{k}: n/a (no answered items)")
         elif isinstance(v, tuple):
             print(f"{k}: [{v[0]:.3f}, {v[1]:.3f}]")
         else:

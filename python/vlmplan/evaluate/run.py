@@ -432,6 +432,7 @@ def run_eval(
         read_batch=list(read_batch) or None,
         write_batch=write_batch,
     )
+    backend = getattr(the_scorer, "backend", None)
     try:
         is_vlm = _is_async(the_scorer)
         model_name = str(model) if scorer == "openai" else scorer
@@ -464,7 +465,6 @@ def run_eval(
             _run_offline(ds, todo, the_scorer, run, keep, method, scorer, model_name, progress, len(items))
     finally:
         close_scorer(the_scorer)
-    backend = getattr(the_scorer, "backend", None)
     if batch and backend is not None:
         run.batch_written, run.batch_missing = backend.written, backend.missing
     return run
@@ -571,8 +571,9 @@ async def _run_async(
             while running - {stopper} and not stopper.done():
                 done, running = await asyncio.wait(running, return_when=asyncio.FIRST_COMPLETED)
                 for t in done:
-                    if t is not stopper and t.exception() is not None:
-                        raise t.exception()  # type: ignore[misc]  # bad input ends the run
+                    failure = None if t is stopper else t.exception()
+                    if failure is not None:
+                        raise failure  # bad input (a missing image file) ends the run
         finally:
             for t in [*workers, stopper]:
                 t.cancel()
