@@ -136,6 +136,11 @@ class VLMTestServer:
                 return 0.0
             return self._area / (self._t_change - self._t_first)
 
+    def span(self) -> float:
+        """Seconds from the first chat request's arrival to the last response (0 before any)."""
+        with self._lock:
+            return 0.0 if self._t_first is None else self._t_change - self._t_first
+
     def _change(self, delta: int) -> None:  # under the lock
         now = time.monotonic()
         if self._t_first is None:

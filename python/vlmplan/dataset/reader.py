@@ -71,6 +71,8 @@ class Dataset:
         self._items: list[Item] | None = None
         self._by_id: dict[str, Item] = {}
         self._plan = lru_cache(maxsize=64)(self._read_plan)
+        # one problem object per key: its collision world (~35 ms to build for the Panda) is built once
+        self._problem = lru_cache(maxsize=64)(self._read_problem)
 
     def __repr__(self) -> str:
         return f"Dataset({str(self.root)!r}, {len(self)} items)"
@@ -91,6 +93,7 @@ class Dataset:
         """Forget what was read (the manifest was rebuilt)."""
         self._items = None
         self._plan.cache_clear()
+        self._problem.cache_clear()
 
     def __len__(self) -> int:
         return len(self.items)
@@ -145,12 +148,16 @@ class Dataset:
         """The plan record of a problem key (``nav_0007``)."""
         return self._plan(key)
 
-    def problem(self, item: Item | str) -> Problem:
-        """The planning problem of an item (or of a problem key)."""
-        rec = self.plan(item.problem_key if isinstance(item, Item) else item)
+    def _read_problem(self, key: str) -> Problem:
+        rec = self.plan(key)
         if rec.problem is None:
             raise DatasetError(f"plan record {rec.key} holds no problem ({rec.status})")
         return problem_from_dict(rec.problem, f"plan record {rec.key}: problem")
+
+    def problem(self, item: Item | str) -> Problem:
+        """The planning problem of an item (or of a problem key); the same object for the items of
+        one image set (so its collision world is built once)."""
+        return self._problem(item.problem_key if isinstance(item, Item) else item)
 
     def candidates(self, item: Item) -> list[Candidate]:
         """The item's shown candidates in its colour order, with their joint paths and trails."""

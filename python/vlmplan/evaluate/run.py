@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import sys
 import time
@@ -563,7 +564,10 @@ async def _run_async(
                 await one(item)
 
         slots = config.concurrency if config is not None else 16
-        n = max(1, min(len(todo), WORKERS_PER_SLOT * slots))
+        per_request = 1
+        if scorer.method.name == "context":  # the items of a set share one description request
+            per_request = 1 + math.ceil(len(todo) / max(1, len({i.problem_key for i in todo})))
+        n = max(1, min(len(todo), WORKERS_PER_SLOT * slots * per_request))
         workers = [asyncio.ensure_future(worker()) for _ in range(n)]
         stopper = asyncio.ensure_future(stop.wait())
         try:

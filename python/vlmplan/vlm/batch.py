@@ -7,7 +7,8 @@ writes too (``python -m vllm.entrypoints.openai.run_batch -i requests.jsonl -o o
   so an answer finds its query again whatever order the output comes back in (a request several
   items need is written once).
 * An output line: ``{"id", "custom_id", "response": {"status_code", "request_id", "body"},
-  "error"}``; a non-200 status or an ``error`` is a failed request (an item error), never an answer.
+  "error"}`` (a ``response`` that is the chat completion itself is read too); a non-200 status or
+  an ``error`` is a failed request (an item error), never an answer.
 
 :class:`BatchBackend` answers queries from batch outputs (and the response cache), and writes every
 query it cannot answer to a request file (raising :class:`BatchPending` for it), so
@@ -67,6 +68,8 @@ def _output_result(d: Any, where: str, default_model: str) -> tuple[str, Complet
         return cid, VLMHTTPError(text, int(status)) if isinstance(status, int) else VLMError(text)
     if not isinstance(resp, dict):
         return cid, VLMError("the batch output line has neither a response nor an error")
+    if "choices" in resp and "body" not in resp:  # a runner that writes the completion itself
+        resp = {"status_code": 200, "body": resp}
     status = resp.get("status_code")
     body = resp.get("body")
     if status != 200:

@@ -11,6 +11,7 @@ event loop (each call is a short local transaction).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import sqlite3
@@ -40,6 +41,13 @@ CREATE TABLE IF NOT EXISTS responses (
 _UNKNOWN = -1
 
 
+@functools.lru_cache(maxsize=128)
+def image_digest(data: bytes) -> str:
+    """sha256 (hex) of an image's bytes; remembered for the last images seen (the items of an image
+    set send the same images)."""
+    return hashlib.sha256(data).hexdigest()
+
+
 def key_for(model: str, method: str, prompt: str, images: Sequence[bytes], params: Mapping[str, Any]) -> str:
     """The cache key (hex sha256) of one query: a canonical JSON encoding of the model, the
     prompting ``method`` label, the prompt, the sha256 of each image (order matters) and
@@ -49,7 +57,7 @@ def key_for(model: str, method: str, prompt: str, images: Sequence[bytes], param
         "model": str(model),
         "method": str(method),
         "prompt": str(prompt),
-        "images": [hashlib.sha256(bytes(b)).hexdigest() for b in images],
+        "images": [image_digest(b) for b in images],
         "params": params,
     }
     blob = json.dumps(doc, sort_keys=True, ensure_ascii=True, separators=(",", ":"), allow_nan=False)

@@ -33,6 +33,7 @@ import asyncio
 import base64
 import dataclasses
 import email.utils
+import functools
 import json
 import logging
 import math
@@ -76,6 +77,7 @@ RETRY_STATUSES = frozenset({408, 409, 429})
 #: The ``method`` part of cache keys for plain chat completions.
 DEFAULT_METHOD = "chat"
 
+_JSON_HEADERS = {"Content-Type": "application/json"}
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 _JPEG_MAGIC = b"\xff\xd8\xff"
 _BODY_EXCERPT = 300
@@ -154,6 +156,13 @@ def colour_schema(colours: Sequence[str]) -> dict[str, Any]:
     }
 
 
+@functools.lru_cache(maxsize=64)
+def data_url(data: bytes) -> str:
+    """An image as a base64 ``data:`` URL; remembered for the last images seen (the items of an
+    image set send the same images)."""
+    return f"data:{image_mime(data)};base64,{base64.b64encode(data).decode('ascii')}"
+
+
 @dataclass(frozen=True)
 class Query:
     """One chat request: a user ``prompt`` with ``images`` (PNG or JPEG bytes, in order), an
@@ -183,8 +192,7 @@ class Query:
             out.append({"role": "system", "content": self.system})
         content: list[dict[str, Any]] = [{"type": "text", "text": self.prompt}]
         for b in self.images:
-            url = f"data:{image_mime(b)};base64,{base64.b64encode(b).decode('ascii')}"
-            content.append({"type": "image_url", "image_url": {"url": url}})
+            content.append({"type": "image_url", "image_url": {"url": data_url(b)}})
         out.append({"role": "user", "content": content})
         return out
 
@@ -250,14 +258,17 @@ Result = Completion | VLMError
 T = TypeVar("T")
 
 
-def default_transport() -> httpx.AsyncBaseTransport:
-    """httpx-aiohttp's ``AiohttpTransport`` if installed, else ``httpx.AsyncHTTPTransport``."""
+def default_transport(base_url: str | None = None) -> httpx.AsyncBaseTransport:
+    """httpx-aiohttp's ``AiohttpTransport`` if installed, else ``httpx.AsyncHTTPTransport``. For a
+    plain ``http://`` ``base_url`` the certificate store is not loaded (no TLS is spoken there; it
+    costs tens of milliseconds at start)."""
     limits = httpx.Limits(max_connections=None, max_keepalive_connections=None)
+    verify = not (base_url or "").lower().startswith("http://")
     try:
         from httpx_aiohttp import AiohttpTransport
     except ImportError:
-        return httpx.AsyncHTTPTransport(limits=limits, trust_env=False)
-    return AiohttpTransport(limits=limits, trust_env=False)
+        return httpx.AsyncHTTPTransport(limits=limits, trust_env=False, verify=verify)
+    return AiohttpTransport(limits=limits, trust_env=False, verify=verify)
 
 
 def retry_after_seconds(value: str | None, now: float | None = None) -> float | None:
@@ -416,11 +427,13 @@ class AsyncVLMClient:
         self._http = httpx.AsyncClient(
             base_url=config.api_root,
             headers=headers,
-            transport=transport if transport is not None else default_transport(),
+            transport=transport if transport is not None else default_transport(config.base_url),
             timeout=httpx.Timeout(config.timeout),
             trust_env=False,
         )
         self._closed = False
+        # an absolute URL object: httpx does not parse and merge the path again for every request
+        self._chat_url = httpx.URL(f"{config.api_root}/v1/chat/completions")
         self._pending: dict[str, asyncio.Future[Completion]] = {}
         self._slots: asyncio.Semaphore | None = None
 
@@ -501,9 +514,7 @@ class AsyncVLMClient:
         timeout = self.config.timeout
 
         async def go() -> tuple[httpx.Response, bytes]:
-            r = await self._http.post(
-                "/v1/chat/completions", content=body, headers={"Content-Type": "application/json"}
-            )
+            r = await self._http.post(self._chat_url, content=body, headers=_JSON_HEADERS)
             return r, r.content
 
         self.usage.in_flight += 1
@@ -572,8 +583,11 @@ class AsyncVLMClient:
         fut: asyncio.Future[Completion] = asyncio.get_running_loop().create_future()
         self._pending[key] = fut
         try:
+            body = json.dumps(self.request_body(query), separators=(",", ":")).encode("utf-8")  # before a slot
             async with self.slots:
-                done = await self._send(query, key)
+                done = await self._send(body)
+            if self.cache is not None:  # stored before the answer is returned: a kill loses nothing
+                self.cache.put(key, done)
         except VLMError as e:
             fut.set_exception(e)
             fut.exception()  # retrieved here: waiters get it too, and no "never retrieved" warning
@@ -587,8 +601,7 @@ class AsyncVLMClient:
         finally:
             del self._pending[key]
 
-    async def _send(self, query: Query, key: str) -> Completion:
-        body = json.dumps(self.request_body(query), separators=(",", ":")).encode("utf-8")
+    async def _send(self, body: bytes) -> Completion:
         attempts = 0
         started = time.time()
         while True:
@@ -613,8 +626,6 @@ class AsyncVLMClient:
             self.usage.prompt_tokens += done.prompt_tokens or 0
             self.usage.completion_tokens += done.completion_tokens or 0
             self.usage.completed += 1
-            if self.cache is not None:
-                self.cache.put(key, done)
             return done
 
     async def complete_many(

@@ -16,6 +16,7 @@ and the next step may use the previous step's answers (``context``).
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Awaitable, Callable, Generator, Sequence
 from dataclasses import dataclass
@@ -54,17 +55,24 @@ def load_template(name: str, templates_dir: str | Path | None = None) -> str:
 
 
 def trail_features(
-    problem: Any, candidates: Sequence[Any], colours: Sequence[str], instruction: str = ""
+    problem: Any,
+    candidates: Sequence[Any],
+    colours: Sequence[str],
+    instruction: str = "",
+    contexts: Sequence[Any] | None = None,
 ) -> list[tuple[str, dict[str, str]]]:
     """The geometry method's table: per colour, the trail's length and turning and its clearance to
-    the objects the instruction names (or, when it names none, to the three objects nearest it)."""
+    the objects the instruction names (or, when it names none, to the three objects nearest it).
+    ``contexts``: the candidates' :func:`vlmplan.preferences.context` when already computed (they
+    do not depend on the instruction)."""
     try:
         named = [o for p in parse(instruction, problem.scene) for o in p.objects]
     except InstructionError:
         named = []
+    if contexts is None:
+        contexts = [context(problem, c) for c in candidates]
     rows = []
-    for colour, c in zip(colours, candidates):
-        ctx = context(problem, c)
+    for colour, ctx in zip(colours, contexts):
         f = {
             "length": f"{ctx.features['length']:.2f} m",
             "turning": f"{np.degrees(ctx.features['total_turning']):.0f} deg",
@@ -167,7 +175,7 @@ class QueryMethod:
             if len(best) != 1:
                 return Answer(got, None, understood=False, message=f"a tie between {', '.join(best)}")
             return Answer(got, best[0])
-        return parse_answer(texts[-1], list(colours)).to_answer()
+        return _parsed(texts[-1], tuple(colours)).to_answer()
 
     def flags(self, colours: Sequence[str], requests: Sequence[Request], texts: Sequence[str]) -> tuple[bool, bool]:
         """``(hallucination, parse_failure)`` of the final step's answers: ``multi`` looks at every
@@ -177,8 +185,14 @@ class QueryMethod:
             hallucination = any(parse_answer(t, list(colours)).hallucination for t in texts)
             parse_failure = any(trail_score(t, r.colour) is None for r, t in zip(requests, texts))
             return hallucination, parse_failure
-        parsed = parse_answer(texts[-1], list(colours))
+        parsed = _parsed(texts[-1], tuple(colours))
         return bool(parsed.hallucination), bool(parsed.parse_failure)
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(text: str, colours: tuple[str, ...]) -> Any:
+    """:func:`parse_answer`, once for :meth:`QueryMethod.combine` and :meth:`QueryMethod.flags`."""
+    return parse_answer(text, list(colours))
 
 
 def trail_score(text: str, colour: str | None = None) -> float | None:

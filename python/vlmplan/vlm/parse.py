@@ -29,6 +29,7 @@ Rules (the ones a reader may need):
 from __future__ import annotations
 
 import bisect
+import functools
 import json
 import math
 import re
@@ -176,16 +177,7 @@ def parse_answer(text: str, colours: Sequence[str], *, palette: Sequence[str] = 
     if not isinstance(text, str):
         raise TypeError(f"an answer must be a str, got {type(text).__name__}")
     shown = {str(c).strip().lower(): str(c) for c in colours}
-    words = {w.lower() for w in (*palette, *EXTRA_COLOUR_WORDS)} | set(shown)
-    words.discard("")
-    colour_re = re.compile(
-        _LETTER_BEFORE
-        + "("
-        + "|".join(re.escape(w).replace(r"\ ", r"\s+") for w in sorted(words, key=len, reverse=True))
-        + ")"
-        + _LETTER_AFTER,
-        re.IGNORECASE,
-    )
+    colour_re = _colour_regex(frozenset(shown), tuple(palette))
 
     def norm(s: str) -> str:
         return re.sub(r"\s+", " ", s.lower())
@@ -218,6 +210,21 @@ def parse_answer(text: str, colours: Sequence[str], *, palette: Sequence[str] = 
         parse_failure=not any_colour,
         raw=text,
         unknown_colours=unknown,
+    )
+
+
+@functools.lru_cache(maxsize=256)
+def _colour_regex(shown: frozenset[str], palette: tuple[str, ...]) -> re.Pattern:
+    """The colour-word pattern of one set of shown colours (compiled once per set)."""
+    words = {w.lower() for w in (*palette, *EXTRA_COLOUR_WORDS)} | set(shown)
+    words.discard("")
+    return re.compile(
+        _LETTER_BEFORE
+        + "("
+        + "|".join(re.escape(w).replace(r"\ ", r"\s+") for w in sorted(words, key=len, reverse=True))
+        + ")"
+        + _LETTER_AFTER,
+        re.IGNORECASE,
     )
 
 

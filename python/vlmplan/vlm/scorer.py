@@ -150,6 +150,7 @@ class VLMScorer:
         self._own_async: AsyncVLMClient | None = None
         self._own_loop: asyncio.AbstractEventLoop | None = None
         self._images: OrderedDict[tuple[bytes, str], bytes] = OrderedDict()
+        self._contexts: OrderedDict[tuple, tuple[Any, list[Any], list[Any]]] = OrderedDict()
         for name in self.templates():  # a missing template is an error now, not at the first item
             load_template(name, templates_dir)
 
@@ -302,8 +303,24 @@ class VLMScorer:
         images = {layout: pngs if layout == "multi" else pngs[0]}
         features = None
         if self.method.name == "geometry":
-            features = trail_features(shown.problem, shown.candidates, shown.colours, instruction)
+            problem, candidates = shown.problem, shown.candidates
+            features = trail_features(
+                problem, candidates, shown.colours, instruction, contexts=self._contexts_of(problem, candidates)
+            )
         return images, features
+
+    def _contexts_of(self, problem: Any, candidates: Sequence[Any]) -> list[Any]:
+        """The candidates' trail contexts, once per image set (the items of a set share them)."""
+        from ..preferences import context
+
+        key = (id(problem), tuple(id(c) for c in candidates))
+        hit = self._contexts.get(key)
+        if hit is None or hit[0] is not problem:  # the entry holds its problem, so ids are not reused
+            hit = (problem, list(candidates), [context(problem, c) for c in candidates])
+            self._contexts[key] = hit
+            if len(self._contexts) > 32:
+                self._contexts.popitem(last=False)
+        return hit[2]
 
     # ------------------------------------------------------------------ clients
     def _backend(self) -> Any:
