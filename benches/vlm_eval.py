@@ -34,7 +34,8 @@ Usage::
 
     python benches/vlm_eval.py --dataset ds              # every method, 3 repeats
     python benches/vlm_eval.py --dataset ds --quick      # 1 repeat, 150 items
-    python benches/vlm_eval.py --latency 1.0 --methods single,geometry --json out.json
+    python benches/vlm_eval.py --latency 0.5 --methods single,geometry --json out.json
+    python benches/vlm_eval.py --dataset ds --tokens     # what one item sends per method (no server)
 """
 
 from __future__ import annotations
@@ -251,6 +252,58 @@ def summarise(name: str, runs: list[dict[str, Any]], concurrency: int, latency: 
     }
 
 
+def token_table(dataset: str) -> None:
+    """Per method, what one item sends, computed from the dataset's own images and prompts: requests,
+    images, image tokens (exact: Qwen2.5-VL at the server's default max_pixels, and GPT-4o high
+    detail), prompt characters, and an estimate of the prompt tokens (image tokens + 2 per image for
+    Qwen's vision start/end + characters / 4; the chat template adds a few tokens more)."""
+    import io
+
+    from PIL import Image
+
+    from vlmplan.dataset import Dataset
+    from vlmplan.evaluate.run import _Sets, _View
+    from vlmplan.vlm.methods import method_steps
+    from vlmplan.vlm.scorer import SERVER_MAX_PIXELS, VLMScorer
+    from vlmplan.vlm.tokens import image_tokens
+
+    ds = Dataset(dataset)
+    sets = _Sets(ds)
+    print(f"\n# what one item sends, per method ({len(ds)} items of {dataset}; no server)\n")
+    print(
+        "| method | requests / item | images / request | image tokens / request, Qwen2.5-VL | "
+        "same, GPT-4o | prompt characters / request | ≈ prompt tokens / item (Qwen) |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for method in METHODS:
+        scorer = VLMScorer(None, method)
+        n_req = n_img = chars = 0
+        qwen = gpt = 0.0
+        for item in ds.items:
+            view = _View(sets, item)
+            images, features = scorer.queries(view, item.instruction)
+            steps = method_steps(scorer.method, item.instruction, item.colours, images, features)
+            requests = next(steps)
+            try:  # context's second step, with a stand-in for the description (not counted below)
+                requests = requests + steps.send(["{}"] * len(requests))
+            except StopIteration:
+                pass
+            for r in requests:
+                n_req += 1
+                chars += len(r.prompt)
+                for png in r.images:
+                    n_img += 1
+                    with Image.open(io.BytesIO(png)) as im:
+                        qwen += image_tokens("qwen2.5-vl", *im.size, max_pixels=SERVER_MAX_PIXELS)
+                        gpt += image_tokens("gpt-4o", *im.size)
+        items = len(ds.items)
+        est = (qwen + 2 * n_img + chars / 4) / items
+        print(
+            f"| {method} | {n_req / items:.2f} | {n_img / n_req:.0f} | {qwen / n_req:.0f} | {gpt / n_req:.0f} | "
+            f"{chars / n_req:.0f} | {est:.0f} |"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--serve", type=float, help=argparse.SUPPRESS)
@@ -262,9 +315,15 @@ def main() -> None:
     ap.add_argument("--limit", type=int, help="items per run (default: all)")
     ap.add_argument("--quick", action="store_true", help="1 repeat of 150 items")
     ap.add_argument("--json", help="write every figure to this file")
+    ap.add_argument("--tokens", action="store_true", help="only print what one item sends per method (no server)")
     a = ap.parse_args()
     if a.serve is not None:
         serve(a.serve)
+        return
+    if a.tokens:
+        if a.dataset is None:
+            ap.error("--tokens needs --dataset")
+        token_table(a.dataset)
         return
     if a.quick:
         a.repeat, a.limit = 1, a.limit or 150

@@ -532,7 +532,7 @@ async def _run_async(
         }
         sets = _Sets(ds)
         fh = _open_records(run.records, run.manifest, keep)
-        bar = _Progress(total, run.resumed, progress, scorer.backend)
+        bar = _Progress(total, run.resumed, progress, scorer.loop_backend())
         stop = asyncio.Event()
         queue = iter(todo)
 

@@ -323,8 +323,9 @@ class VLMScorer:
         return hit[2]
 
     # ------------------------------------------------------------------ clients
-    def _backend(self) -> Any:
-        """What answers queries on the running loop."""
+    def loop_backend(self) -> Any:
+        """What answers this scorer's queries on the running loop (its client, made here if the scorer
+        makes its own)."""
         loop = asyncio.get_running_loop()
         c = self.client
         if isinstance(c, VLMClient):
@@ -362,13 +363,13 @@ class VLMScorer:
         return self._sync_client().health()
 
     async def health_async(self) -> list[str]:
-        backend = self._backend()
+        backend = self.loop_backend()
         if not hasattr(backend, "health"):
             return []
         return await backend.health()
 
     async def _complete(self, query: Query) -> Completion:
-        return await self._backend().complete(query)
+        return await self.loop_backend().complete(query)
 
     # ------------------------------------------------------------------ answering
     async def answer_async(self, shown: Any, instruction: str) -> Scored:
