@@ -693,3 +693,33 @@ def test_unreachable_servers_are_one_line(dataset, tmp_path, capsys):
         assert main([*argv, "--base-url", base, "--model", "m"]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "cannot reach" in err and "SSLContext" not in err
+
+
+def test_bad_options_are_one_line(dataset, tmp_path, capsys):
+    import shutil
+
+    no_gallery = tmp_path / "ng"
+    shutil.copytree(dataset, no_gallery)
+    manifest = no_gallery / "manifest.jsonl"
+    rows = [json.loads(line) for line in manifest.read_text().splitlines()]
+    for r in rows:
+        r["images"]["gallery"] = None  # a dataset built without the gallery layout
+    manifest.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = str(tmp_path / "x.jsonl")
+    with VLMTestServer() as srv:
+        vlm = ["--scorer", "openai", "--base-url", srv.base_url, "--model", srv.model, "--no-progress"]
+        cases = [
+            (["--dataset", str(no_gallery), "--method", "gallery", *vlm], "no 'gallery' images"),
+            (["--dataset", str(dataset), "--concurrency", "0", *vlm], "positive integer"),
+            (["--dataset", str(dataset), "--max-image-tokens", "abc", *vlm], "positive integers"),
+            (["--dataset", str(dataset), "--temperature", "-1", *vlm], "number >= 0"),
+            (["--dataset", str(dataset), "--max-pixels", "100", "--min-pixels", "200", *vlm], "min_pixels"),
+            (["--dataset", str(dataset), "--templates-dir", str(tmp_path), *vlm], "cannot read prompt template"),
+            (["--dataset", str(dataset), "--write-batch", str(tmp_path / "b.jsonl")], "need a VLM scorer"),
+            (["--dataset", str(dataset), "--read-batch", str(tmp_path / "none.jsonl"), *vlm], "cannot read batch"),
+        ]
+        for argv, message in cases:
+            assert main(["eval", "--out", out, *argv]) == 2, argv
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and message in err and "Traceback" not in err, (argv, err)
+        assert srv.chat_count == 0

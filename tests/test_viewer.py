@@ -679,3 +679,39 @@ def test_odd_records_and_manifest_values_do_not_break_pages(dataset_copy, served
         status, body = s.get(path)
         assert status == 200, (path, body[-300:])
     assert first["id"] in _row_ids(s.get("/?source=auto")[1])
+
+
+def test_items_that_ended_in_error_are_shown_as_errors_and_not_graded(dataset_copy, served):
+    """A VLM run whose server failed for some items (records written by `vlmplan eval` against the
+    test server on 127.0.0.1): the viewer counts them as errors, never as wrong answers."""
+    from vlm_server import Ok, Status, VLMTestServer
+
+    items = load_manifest(dataset_copy)
+    failing = {i["instruction"] for i in items[:3]}
+
+    def answers(n, body):
+        text = json.dumps(body)
+        return Status(401) if any(json.dumps(f)[1:-1] in text for f in failing) else Ok("Best: red")
+
+    with VLMTestServer(respond=answers) as srv:
+        evaluate(
+            dataset_copy,
+            dataset_copy / "runs" / "vlm.jsonl",
+            scorer="openai",
+            base_url=srv.base_url,
+            model=srv.model,
+            progress=False,
+        )
+    recs = _records(dataset_copy / "runs" / "vlm.jsonl")
+    errors = {r["id"] for r in recs if r["error"]}
+    assert errors and len(errors) < len(recs)
+    s = served(dataset_copy)
+    run = {r["label"]: r for r in s.json("/api/runs")}["test-vlm/single"]
+    assert run["errors"] == len(errors) and run["answered"] == len(recs) - len(errors)
+    assert run["overall"]["n"] == len(recs) - len(errors)  # errors are not graded
+    assert run["overall"]["correct"] == sum(r["correct"] for r in recs)
+    got = {i["id"] for i in s.json("/api/items?run=test-vlm/single&outcome=error")["items"]}
+    assert got == errors
+    wrong = {i["id"] for i in s.json("/api/items?run=test-vlm/single&outcome=wrong")["items"]}
+    assert not wrong & errors
+    assert "items ended in error" in s.get("/runs")[1]
