@@ -622,10 +622,7 @@ _PROBLEMS: dict[str, Callable[[], Problem]] = {
     "panda_desk/laptop_to_pen_holder": lambda: ArmProblem(
         load("panda_desk"), base=DESK_BASE, start=DESK_ABOVE["laptop"], goal=DESK_ABOVE["pen_holder"]
     ),
-    **{
-        f"{scene}/{a}_to_{b}": functools.partial(_arm_problem, scene, a, b)
-        for scene, a, b in _ARM_PROBLEMS
-    },
+    **{f"{scene}/{a}_to_{b}": functools.partial(_arm_problem, scene, a, b) for scene, a, b in _ARM_PROBLEMS},
 }
 
 #: The main job's default problem.

@@ -16,8 +16,9 @@ and the next step may use the previous step's answers (``context``).
 
 from __future__ import annotations
 
+import functools
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Generator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,17 +55,24 @@ def load_template(name: str, templates_dir: str | Path | None = None) -> str:
 
 
 def trail_features(
-    problem: Any, candidates: Sequence[Any], colours: Sequence[str], instruction: str = ""
+    problem: Any,
+    candidates: Sequence[Any],
+    colours: Sequence[str],
+    instruction: str = "",
+    contexts: Sequence[Any] | None = None,
 ) -> list[tuple[str, dict[str, str]]]:
     """The geometry method's table: per colour, the trail's length and turning and its clearance to
-    the objects the instruction names (or, when it names none, to the three objects nearest it)."""
+    the objects the instruction names (or, when it names none, to the three objects nearest it).
+    ``contexts``: the candidates' :func:`vlmplan.preferences.context` when already computed (they
+    do not depend on the instruction)."""
     try:
         named = [o for p in parse(instruction, problem.scene) for o in p.objects]
     except InstructionError:
         named = []
+    if contexts is None:
+        contexts = [context(problem, c) for c in candidates]
     rows = []
-    for colour, c in zip(colours, candidates):
-        ctx = context(problem, c)
+    for colour, ctx in zip(colours, contexts):
         f = {
             "length": f"{ctx.features['length']:.2f} m",
             "turning": f"{np.degrees(ctx.features['total_turning']):.0f} deg",
@@ -158,7 +166,7 @@ class QueryMethod:
     def combine(self, colours: Sequence[str], requests: Sequence[Request], texts: Sequence[str]) -> Answer:
         """One answer from the final step's texts."""
         if self.name == "multi":
-            scores = {r.colour: single_score(text) for r, text in zip(requests, texts)}
+            scores = {r.colour: trail_score(text, r.colour) for r, text in zip(requests, texts)}
             got = {c: s for c, s in scores.items() if s is not None and c is not None}
             if not got:
                 return Answer({}, None, understood=False, message="no score in any of the per-image answers")
@@ -167,13 +175,61 @@ class QueryMethod:
             if len(best) != 1:
                 return Answer(got, None, understood=False, message=f"a tie between {', '.join(best)}")
             return Answer(got, best[0])
-        return parse_answer(texts[-1], list(colours)).to_answer()
+        return _parsed(texts[-1], tuple(colours)).to_answer()
+
+    def flags(self, colours: Sequence[str], requests: Sequence[Request], texts: Sequence[str]) -> tuple[bool, bool]:
+        """``(hallucination, parse_failure)`` of the final step's answers: ``multi`` looks at every
+        trail's answer (a colour named that is not shown; a score that cannot be read), the others
+        at the one answer that chooses."""
+        if self.name == "multi":
+            hallucination = any(parse_answer(t, list(colours)).hallucination for t in texts)
+            parse_failure = any(trail_score(t, r.colour) is None for r, t in zip(requests, texts))
+            return hallucination, parse_failure
+        parsed = _parsed(texts[-1], tuple(colours))
+        return bool(parsed.hallucination), bool(parsed.parse_failure)
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(text: str, colours: tuple[str, ...]) -> Any:
+    """:func:`parse_answer`, once for :meth:`QueryMethod.combine` and :meth:`QueryMethod.flags`."""
+    return parse_answer(text, list(colours))
+
+
+def trail_score(text: str, colour: str | None = None) -> float | None:
+    """The score of a one-trail (``multi``) answer: "Score: 85/100" in text, or JSON scoring
+    ``colour`` (what ``--json-schema`` asks for); None when absent."""
+    v = single_score(text)
+    if v is None and colour is not None and "{" in text:
+        v = parse_answer(text, [colour]).scores.get(colour)
+    return v
 
 
 def _need(images: dict[str, Any], layout: str) -> Any:
     if images.get(layout) is None:
         raise SettingsError(f"this query method needs the '{layout}' image(s)")
     return images[layout]
+
+
+def method_steps(
+    method: QueryMethod,
+    instruction: str,
+    colours: Sequence[str],
+    images: dict[str, Any],
+    features: Sequence[tuple[str, dict[str, Any]]] | None = None,
+) -> Generator[list[Request], list[str], tuple[Answer, list[Request], list[str]]]:
+    """A method's steps as a generator: it yields each step's requests and is sent their answer
+    texts; it returns ``(answer, every request sent, the final step's texts)``. :func:`run_method`
+    and :func:`run_method_async` drive it."""
+    sent: list[Request] = []
+    requests = method.first_step(instruction, colours, images, features)
+    texts = yield requests
+    sent += requests
+    follow = method.next_step(instruction, colours, images, texts)
+    if follow:
+        requests = follow
+        texts = yield follow
+        sent += follow
+    return method.combine(colours, requests, texts), sent, texts
 
 
 def run_method(
@@ -186,12 +242,30 @@ def run_method(
 ) -> tuple[Answer, list[Request]]:
     """Runs a method's steps with ``send`` (requests → answer texts, e.g. a VLM client's batch
     call) and returns the combined answer and every request sent."""
-    sent: list[Request] = []
-    requests = method.first_step(instruction, colours, images, features)
-    texts = send(requests)
-    sent += requests
-    follow = method.next_step(instruction, colours, images, texts)
-    if follow:
-        requests, texts = follow, send(follow)
-        sent += follow
-    return method.combine(colours, requests, texts), sent
+    steps = method_steps(method, instruction, colours, images, features)
+    requests = next(steps)
+    while True:
+        try:
+            requests = steps.send(send(requests))
+        except StopIteration as done:
+            answer, sent, _ = done.value
+            return answer, sent
+
+
+async def run_method_async(
+    method: QueryMethod,
+    instruction: str,
+    colours: Sequence[str],
+    images: dict[str, Any],
+    send: Callable[[list[Request]], Awaitable[list[str]]],
+    features: Sequence[tuple[str, dict[str, Any]]] | None = None,
+) -> tuple[Answer, list[Request], list[str]]:
+    """:func:`run_method` with an awaitable ``send``; returns the final step's texts too."""
+    steps = method_steps(method, instruction, colours, images, features)
+    requests = next(steps)
+    while True:
+        texts = await send(requests)
+        try:
+            requests = steps.send(texts)
+        except StopIteration as done:
+            return done.value
