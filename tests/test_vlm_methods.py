@@ -87,3 +87,13 @@ def test_single_score_reading():
     assert single_score("I'd say Score: 85/100") == 85.0
     assert single_score("It earns 70 out of 100.") == 70.0
     assert single_score("no number here") is None
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_an_instruction_ending_in_a_full_stop_reads_once_in_every_prompt(name):
+    """Dataset instructions are sentences ("... the lamp."); the templates add their own full stop."""
+    send, sent = _fake_vlm(lambda r: "Score: 50/100\nRed: 90/100\nThe color with the highest score is red.")
+    feats = [(c, {"length": 1.0}) for c in COLOURS]
+    run_method(QueryMethod(name), INSTR + ".", COLOURS, IMAGES, send, features=feats)
+    prompts = [r.prompt for batch in sent for r in batch if "User instruction" in r.prompt]
+    assert prompts and all(f"User instruction: {INSTR}. Give" in p and ".." not in p for p in prompts)

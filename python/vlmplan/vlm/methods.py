@@ -108,6 +108,13 @@ def single_score(text: str) -> float | None:
     return v if 0.0 <= v <= 100.0 else None
 
 
+def as_clause(instruction: str) -> str:
+    """The instruction as the templates quote it: ``User instruction: {instruction}. Give ...`` —
+    its own final full stop dropped, so the prompt never reads "..". (A '?' or '!' is kept.)"""
+    text = instruction.strip()
+    return text[:-1].rstrip() if text.endswith(".") and not text.endswith("...") else text
+
+
 @dataclass
 class QueryMethod:
     """Builds the requests of one method and combines the answers."""
@@ -127,6 +134,7 @@ class QueryMethod:
         features: Sequence[tuple[str, dict[str, Any]]] | None = None,
     ) -> list[Request]:
         """``images``: layout → PNG bytes ("single", "gallery") or list of PNG bytes ("multi")."""
+        instruction = as_clause(instruction)
         t = lambda n: load_template(n, self.templates_dir)  # noqa: E731
         cs = ", ".join(colours)
         if self.name == "single":
@@ -159,7 +167,7 @@ class QueryMethod:
         if self.name != "context":
             return []
         prompt = load_template("context_rate", self.templates_dir).format(
-            instruction=instruction, colours=", ".join(colours), context=previous[0].strip()
+            instruction=as_clause(instruction), colours=", ".join(colours), context=previous[0].strip()
         )
         return [Request(prompt, (_need(images, "single"),))]
 
