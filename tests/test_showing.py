@@ -3,13 +3,17 @@ trail that is scored; a trail covered by others is measured as hidden and its it
 the preference rules apply only where they make sense (an object alongside the route, an arc
 that is an arc)."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import vlmplan
-from vlmplan.dataset.showing import MIN_TRUTH_VISIBLE, Showing, hidden_reason, plan_showing
+from vlmplan.dataset.showing import MIN_TRUTH_VISIBLE, Showing, hidden_reason, plan_showing, runners_up
 from vlmplan.planning import Candidate
 from vlmplan.preferences import Judgement, Preference, context, judge
+from vlmplan.problems import problem_from_dict
 from vlmplan.render import Renderer
 
 SCENE = vlmplan.Scene(
@@ -74,6 +78,36 @@ def test_the_drawn_trail_is_the_scored_and_the_stored_trail(tmp_path):
                 np.testing.assert_array_equal(p.trail(path), trail)
                 np.testing.assert_array_equal(c.trail, trail)
                 np.testing.assert_array_equal(r.trail(c).points[:, : trail.shape[1]], trail)
+
+
+def test_the_gate_measures_what_the_images_show():
+    """The plan step decides an item's visibility before any image exists; the shares it gates on
+    must be the shares of the rendered images, dots behind walls and furniture being the hollow
+    rings drawn, or an item can pass the gate and show its runner-up under the limit. The fixture
+    is the default build's problem where that happened (runner-up 0.504 gated, 0.499 drawn)."""
+    data = json.loads((Path(__file__).parent / "data" / "gate_nav_0121.json").read_text())
+    problem = problem_from_dict(data["problem"])
+    cands = [Candidate.from_path(problem, np.asarray(p), index=i) for i, p in enumerate(data["paths"])]
+    judged = [(Preference("away_from", ("plant",)), Judgement(1, 1.0, (0.0, 3.0, 1.0, 0.0, 0.0, 1.0)))]
+    s = plan_showing(
+        problem, cands, judged, layouts=["single", "single_top"], size=(640, 480), tag_mode="named", seed=0
+    )
+    with Renderer(problem) as r:
+        for lay in ("single", "single_top"):
+            cam = s.cameras[lay]
+            _, drawn = r.render_and_measure(cands, lay, camera=cam, order=s.order, tags=s.tags)
+            assert drawn is not None and tuple(drawn[0]) == s.visibility[lay]
+        flat = r.visibility(cands, "single", camera=s.cameras["single"], order=s.order, tags=s.tags)[0]
+    assert flat != list(s.visibility["single"])  # without the scene's depth the shares differ
+
+
+def test_tied_runners_up_must_all_show():
+    """With several rivals tied behind the truth, each is the runner-up: which one the gate looks at
+    must not depend on the order the candidates are listed in."""
+    showing = Showing((0, 1, 2, 3), (), {}, {"single": (0.9, 0.3, 0.9, 0.9)})
+    tied = Judgement(0, 2.0, (3.0, 1.0, 1.0, 0.0))  # 1 and 2 tie for second; 1 hardly shows
+    assert hidden_reason(tied, showing).startswith("hidden: the runner-up")
+    assert runners_up((3.0, 1.0, 1.0, 0.0), 0) == [1, 2]
 
 
 def test_a_covered_trail_is_measured_hidden_and_its_item_dropped():

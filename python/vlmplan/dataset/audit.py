@@ -35,6 +35,7 @@ from ..errors import DatasetError
 from ..preferences import GOAL_MARKER, GOAL_NEAR, Preference, context, goal_landmark, judge, parse
 from ..records import Item
 from .reader import Dataset
+from .showing import runners_up
 
 AUDIT_DIR = "audit"
 #: Items on the contact sheet.
@@ -91,18 +92,17 @@ def audit_item(ds: Dataset, item: Item, min_visible: dict[str, float]) -> ItemAu
             "values": [None if v is None else round(v, 4) for v in j.values],
         }
         # the visible shares of the truth and of its runner-up
-        rivals = sorted((v, i) for i, v in enumerate(j.values) if v is not None and i != item.truth_position)
-        runner = rivals[-1][1] if rivals else None
+        rivals = runners_up(j.values, item.truth_position)
         vis_ok, shares = True, {}
         for lay, vis in item.visibility.items():
             if len(vis) != item.k:
                 continue
             shares[lay] = {
                 "truth": round(vis[item.truth_position], 3),
-                "runner_up": None if runner is None else round(vis[runner], 3),
+                "runner_up": round(min(vis[i] for i in rivals), 3) if rivals else None,
             }
             vis_ok &= vis[item.truth_position] >= min_visible["truth"]
-            vis_ok &= runner is None or vis[runner] >= min_visible["rival"]
+            vis_ok &= all(vis[i] >= min_visible["rival"] for i in rivals)
         out.checks["visible"] = {"ok": bool(vis_ok) and bool(shares), **shares}
         try:
             named = {o for p in parse(text, problem.scene) for o in p.objects}

@@ -10,7 +10,8 @@ get a label tag, in which z-order the trails are drawn, and how much of each tra
   order), so no colour or palette position is always on top; of :data:`ORDER_TRIES` seeded
   orders the one whose least visible trail shows most is kept.
 - **Visibility**: for each single-image layout the share of each trail's dots that stays on top
-  (:meth:`vlmplan.render.Renderer.visibility`). An item whose true trail shows less than
+  (:meth:`vlmplan.render.Renderer.visibility` over the scene's depth: exactly what the rendered
+  image shows, which the image set stores again and the audit re-checks). An item whose true trail shows less than
   :data:`MIN_TRUTH_VISIBLE`, or whose runner-up (the rival it is judged against) less than
   :data:`MIN_RIVAL_VISIBLE`, in any of them is dropped: nobody can be asked to pick a trail they
   cannot see.
@@ -66,8 +67,10 @@ def plan_showing(
     tag_mode: str,
     seed: int,
 ) -> Showing:
-    """Chooses the tags and the draw order and measures every trail's visibility (no scene
-    render: the overlay's own geometry)."""
+    """Chooses the tags and the draw order and measures every trail's visibility as the images
+    will show it (the overlay's own geometry over the scene's depth, so dots behind objects are
+    the hollow rings drawn). The scene is rendered only when some preference has a truth: with
+    none, no item can come of the problem and the overlay's geometry alone is measured."""
     from ..render import Renderer
 
     measured = [lay for lay in MEASURED if lay in layouts] or ["single"]
@@ -78,10 +81,12 @@ def plan_showing(
         cams = r.cameras(size[0], size[1], shown)
         cameras = {lay: cams["perspective" if lay == "single" else "top"] for lay in measured}
         best: tuple[float, tuple[int, ...], dict[str, tuple[float, ...]]] | None = None
+        depth = any(j.truth is not None for _, j in judged)
         for _ in range(ORDER_TRIES):
             order = tuple(int(i) for i in rng.permutation(k))
             vis = {
-                lay: tuple(r.visibility(shown, lay, camera=cameras[lay], order=order, tags=tags)[0]) for lay in measured
+                lay: tuple(r.visibility(shown, lay, camera=cameras[lay], order=order, tags=tags, scene_depth=depth)[0])
+                for lay in measured
             }
             worst = min(min(v) for v in vis.values())
             if best is None or worst > best[0]:
@@ -102,15 +107,24 @@ def hidden_reason(
     truth = judgement.truth
     if truth is None:
         return None
-    values = judgement.values
-    rivals = sorted((v, i) for i, v in enumerate(values) if v is not None and i != truth)
-    runner_up = rivals[-1][1] if rivals else None
+    rivals = runners_up(judgement.values, truth)
     for lay, vis in showing.visibility.items():
         if vis[truth] < min_truth:
             return f"hidden: the true trail shows {vis[truth]:.0%} in {lay} (needs {min_truth:.0%})"
-        if runner_up is not None and vis[runner_up] < min_rival:
-            return f"hidden: the runner-up shows {vis[runner_up]:.0%} in {lay} (needs {min_rival:.0%})"
+        for i in rivals:
+            if vis[i] < min_rival:
+                return f"hidden: the runner-up shows {vis[i]:.0%} in {lay} (needs {min_rival:.0%})"
     return None
+
+
+def runners_up(values: Sequence[float | None], truth: int) -> list[int]:
+    """The rivals a truth is judged against: every other candidate with the best value after the
+    truth's (several when they tie, so the answer does not depend on the candidates' order)."""
+    rivals = [v for i, v in enumerate(values) if v is not None and i != truth]
+    if not rivals:
+        return []
+    best = max(rivals)
+    return [i for i, v in enumerate(values) if v is not None and i != truth and v == best]
 
 
 def camera_to_dict(cam: Camera) -> dict[str, Any]:

@@ -356,17 +356,21 @@ class Renderer:
         tags: Sequence[str] = (),
         colors: Sequence[Any] | None = None,
         legend: bool = True,
+        scene_depth: bool = False,
     ) -> list[list[float]]:
         """How much of each trail shows in each image of a layout (``single``, ``single_top``,
-        ``multi``), without rendering the scene: per image, per candidate drawn in it, the share
+        ``multi``), without drawing the images: per image, per candidate drawn in it, the share
         of its dots' pixels that are on top once everything is drawn (trails drawn later, the
         markers, object tags and legend cover them; dots off the image or dropped where trails
-        overlap count as hidden). Dots behind scene objects are not told apart here (they need the
-        render's depth); :meth:`render_and_measure` measures on the real images."""
+        overlap count as hidden). With ``scene_depth`` the scene's depth is rendered (once per
+        camera, cached) so dots behind scene objects are the hollow rings the images draw: the
+        shares are then exactly those :meth:`render_and_measure` measures on the real images;
+        without it no scene is rendered and such dots count as drawn in full."""
         trails = self._trails(candidates)
         entries = self.trail_colors(len(trails), colors)
         cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
-        frame = Frame(None, None, cam)  # type: ignore[arg-type]
+        depth = self.background(cam).occluder_depth if scene_depth else None
+        frame = Frame(None, depth, cam)  # type: ignore[arg-type]
         if kind == "single":
             return [
                 _measured(self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True))
