@@ -18,27 +18,7 @@ from ..errors import SettingsError
 from ..evaluate import run_eval, summarize, sweep
 from ..scoring import scorer_names
 from ..vlm.methods import METHODS
-from ._common import int_list, positive_float, positive_int, writable_file
-
-
-def non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
-
-
-def non_negative_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not (0 <= v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
-    return v
+from ._common import int_list, non_negative_float, non_negative_int, positive_float, positive_int, writable_file
 
 
 def _print_summary(records: Any) -> None:

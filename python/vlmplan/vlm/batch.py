@@ -161,16 +161,7 @@ class BatchBackend:
             hit = self.cache.get(key)
             if hit is not None:
                 self.cache_hits += 1
-                return Completion(
-                    text=hit.text,
-                    prompt_tokens=hit.prompt_tokens,
-                    completion_tokens=hit.completion_tokens,
-                    latency_s=0.0,
-                    attempts=0,
-                    cached=True,
-                    model=hit.model,
-                    finish_reason=hit.finish_reason,
-                )
+                return Completion.from_cache(hit)
         if self._fh is None:
             self.missing += 1
             raise BatchPending(cid, written=False)

@@ -225,6 +225,20 @@ class Completion:
     started_at: float = 0.0
     ended_at: float = 0.0
 
+    @classmethod
+    def from_cache(cls, hit: Any) -> Completion:
+        """The answer a cache entry holds (no attempt made, nothing billed)."""
+        return cls(
+            text=hit.text,
+            prompt_tokens=hit.prompt_tokens,
+            completion_tokens=hit.completion_tokens,
+            latency_s=0.0,
+            attempts=0,
+            cached=True,
+            model=hit.model,
+            finish_reason=hit.finish_reason,
+        )
+
     @property
     def billed(self) -> bool:
         """Whether this answer was paid for by this request (not a cache hit, not shared)."""
@@ -558,16 +572,7 @@ class AsyncVLMClient:
             if hit is not None:
                 self.usage.cache_hits += 1
                 self.usage.completed += 1
-                return Completion(
-                    text=hit.text,
-                    prompt_tokens=hit.prompt_tokens,
-                    completion_tokens=hit.completion_tokens,
-                    latency_s=0.0,
-                    attempts=0,
-                    cached=True,
-                    model=hit.model,
-                    finish_reason=hit.finish_reason,
-                )
+                return Completion.from_cache(hit)
         while (pending := self._pending.get(key)) is not None:
             try:
                 done = await asyncio.shield(pending)  # a failure of the first is this one's too
