@@ -46,13 +46,15 @@ def test_ties_are_not_ground_truth():
     problem = vlmplan.NavigationProblem(scene, start=(1.0, 4.0), goal=(9.0, 4.0), robot_radius=0.2)
     short = _line((1, 4), (5, 4.5), (9, 4))  # 8.06 m
     almost = _line((1, 4), (5, 4.9), (9, 4))  # 8.20 m: 0.14 m longer, not clearly
-    longer = _line((1, 4), (5, 6.0), (9, 4))  # 8.94 m
+    longer = _line((1, 4), (5, 6.8), (9, 4))  # 9.76 m: the shortest is 17 % shorter (lengths compared by eye)
     far = _line((1, 4), (5, 7.5), (9, 4))  # 10.6 m
     ctxs = lambda cs: [context(problem, c) for c in cs]  # noqa: E731
     tie = judge(Preference("shortest"), ctxs([short, almost, far]))
     assert tie.truth is None and tie.reason.startswith("tie")
     clear = judge(Preference("shortest"), ctxs([short, longer, far]))
-    assert clear.truth == 0 and clear.margin == pytest.approx(0.88, abs=0.01)
+    assert clear.truth == 0 and clear.margin == pytest.approx(1.70, abs=0.01)
+    eleven = judge(Preference("shortest"), ctxs([short, _line((1, 4), (5, 6.0), (9, 4)), far]))  # 8.94 m
+    assert eleven.truth is None and "15% of the runner-up" in eleven.reason
 
 
 def test_colour_order_puts_the_truth_where_asked_and_balances():

@@ -3,6 +3,7 @@ trail that is scored; a trail covered by others is measured as hidden and its it
 the preference rules apply only where they make sense (an object alongside the route, an arc
 that is an arc)."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,7 +13,16 @@ import pytest
 import vlmplan
 from vlmplan.dataset.showing import MIN_TRUTH_VISIBLE, Showing, hidden_reason, plan_showing, runners_up
 from vlmplan.planning import Candidate
-from vlmplan.preferences import Judgement, Preference, context, judge
+from vlmplan.preferences import (
+    GOAL_CLEAR,
+    GOAL_MARKER,
+    Judgement,
+    Preference,
+    context,
+    goal_landmark,
+    judge,
+    resample_by_step,
+)
 from vlmplan.problems import problem_from_dict
 from vlmplan.render import Renderer
 
@@ -190,3 +200,95 @@ def test_close_to_needs_a_trail_that_is_close(limit):
     ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate([lamp_side, far])]
     j = judge(Preference("close_to", ("lamp",)), ctxs)
     assert (j.truth == 0) == (limit < 0.5), j
+
+
+# ---- what a person reading the images would dispute (the independent review of the default build)
+
+
+def _arm_trail(problem, *via):
+    """A hand-made tool-point trail from the problem's start through ``via`` to its goal."""
+    start, goal = problem.endpoints
+    pts = np.vstack([start, *[np.asarray(v, dtype=float) for v in via], goal])
+    return vlmplan.Candidate(0, np.zeros((2, 7)), "test", "test", 0, 0.0, 0.0, 0, 0.0, resample_by_step(pts, 0.01))
+
+
+def test_away_from_must_also_hold_in_the_top_view():
+    """Flying high over the box is farthest from it in 3-D, but from above it passes right over
+    it: a person sees the trail beside the box as the one keeping clear (arm_0557_0)."""
+    problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")  # the box stands halfway
+    over = _arm_trail(problem, (0.45, 0.3, 1.40), (0.55, 0.0, 1.45), (0.45, -0.3, 1.40))
+    beside = _arm_trail(problem, (0.30, 0.1, 0.95), (0.30, 0.0, 0.95), (0.30, -0.1, 0.95))
+    close = _arm_trail(problem, (0.40, 0.1, 0.95), (0.40, 0.0, 0.95), (0.40, -0.1, 0.95))
+    around = _arm_trail(problem, (0.85, 0.2, 0.95), (0.90, 0.0, 0.95), (0.85, -0.2, 0.95))
+    pref = Preference("away_from", ("box",))
+    ctxs = [context(problem, c) for c in (over, beside, close)]
+    assert ctxs[0].clearance("box") > ctxs[1].clearance("box") + 0.04  # the 3-D rule alone picks "over"
+    assert ctxs[0].planar_clearance("box") == 0.0 and ctxs[1].planar_clearance("box") > 0.1
+    j = judge(pref, ctxs)
+    assert j.truth is None and "top view" in j.reason
+    j = judge(pref, [context(problem, c) for c in (around, beside, close)])
+    assert j.truth == 0 and j.reason == ""
+
+
+def test_between_needs_exactly_one_trail_through_the_gap():
+    problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")  # box (0.55, 0), vase (0.80, -0.05)
+    middle = _arm_trail(problem, (0.60, 0.2, 0.95), (0.675, -0.025, 0.95), (0.60, -0.2, 0.95))
+    off_centre = _arm_trail(problem, (0.60, 0.2, 0.95), (0.645, -0.02, 0.95), (0.60, -0.2, 0.95))
+    near_side = _arm_trail(problem, (0.30, 0.1, 0.95), (0.30, 0.0, 0.95), (0.30, -0.1, 0.95))
+    pref = Preference("between", ("box", "vase"))
+    two = judge(pref, [context(problem, c) for c in (middle, off_centre, near_side)])
+    assert two.truth is None and "2 trails cross" in two.reason
+    one = judge(pref, [context(problem, c) for c in (middle, near_side)])
+    assert one.truth == 0
+
+
+def test_proximity_to_what_the_route_starts_at_is_moot():
+    """The hand starts right above the ball: every trail is next to it there (arm_0642_0)."""
+    problem = vlmplan.scenes.problem("panda_tabletop/ball_to_mug")
+    a = _arm_trail(problem, (0.30, 0.0, 1.05))
+    b = _arm_trail(problem, (0.85, 0.0, 1.05))
+    for pref in (Preference("away_from", ("ball",)), Preference("between", ("ball", "bottle"))):
+        j = judge(pref, [context(problem, c) for c in (a, b)])
+        assert j.truth is None and "starts or ends" in j.reason
+
+
+def test_a_trail_over_the_object_is_on_neither_side():
+    over = _cand(0, _bulge(0.25))  # passes 0.25 m from the lamp's centre: over its 0.2 m radius
+    south = _cand(1, _bulge(-1.0))
+    j = judge(Preference("left_of", ("lamp",)), [context(PROBLEM, c) for c in (over, south)])
+    assert j.truth is None and "clearly on that side" in j.reason
+    clear = _cand(0, _bulge(1.0))
+    assert judge(Preference("left_of", ("lamp",)), [context(PROBLEM, c) for c in (clear, south)]).truth == 0
+
+
+def test_a_boxy_detour_is_not_an_arc():
+    boxy = _cand(0, [(1, 4), (2, 4), (2, 6.5), (10, 6.5), (10, 4), (11, 4)])  # wide, with right angles
+    arc = _cand(1, _bulge(2.0))
+    flat = _cand(2, _bulge(0.3))
+    ctxs = [context(PROBLEM, c) for c in (boxy, arc, flat)]
+    assert Preference("curved").value(ctxs[0]) is None
+    assert judge(Preference("curved"), ctxs).truth == 1
+    wide_hook = _cand(0, [(1, 4), (2, 4), (2, 7.5), (10, 7.5), (10, 4), (11, 4)])  # far wider than the arc
+    j = judge(Preference("curved"), [context(PROBLEM, c) for c in (wide_hook, arc, flat)])
+    assert j.truth is None and "wider without being an arc" in j.reason
+
+
+def test_the_arm_goal_is_named_by_the_object_under_the_hand():
+    """On the desk the hand ends 12 cm above the books, with the lamp's shade about as near: the
+    books are what a person names; with nothing under the hand and the two as near, neither."""
+    problem = vlmplan.scenes.problem("panda_desk/laptop_to_book")
+    d = dict(problem.goal_distances())
+    assert abs(d["lamp"] - d["book"]) < GOAL_CLEAR  # nearest-object naming could pick either
+    assert goal_landmark(problem) == "book"
+    scene = problem.scene
+    moved = vlmplan.Scene(
+        scene.name,
+        scene.bounds,
+        [
+            dataclasses.replace(o, center=(o.center[0], o.center[1] - 0.12, o.center[2])) if o.id == "book" else o
+            for o in scene.objects
+        ],
+    )
+    off = dataclasses.replace(problem, scene=moved)  # the books 12 cm aside: no longer under the hand
+    assert min(off.goal_distances(), key=lambda x: x[1])[0] == "book"
+    assert goal_landmark(off) == GOAL_MARKER

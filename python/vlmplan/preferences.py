@@ -10,7 +10,10 @@ disagree about what "stay away from the lamp" means.
 
 A rule also says when it is **moot** — when no careful reader could pick one trail — and an item
 is only written when its rule applies and its best trail beats the runner-up by the rule's
-absolute margin *and* by a quarter of the best-to-worst spread (:data:`RELATIVE_MARGIN`).
+absolute margin *and* by a quarter of the best-to-worst spread (:data:`RELATIVE_MARGIN`). For the
+arm the proximity and length rules must also pick the same trail seen from above
+(:meth:`TrailContext.planar_clearance`, :attr:`TrailContext.planar_length`), and every proximity
+rule about X is moot when the start or goal is within :data:`ENDPOINT_NEAR` of X.
 Distances are metres; the arm's limits are the navigation ones scaled to a tabletop.
 
 ================  ===========================================================================
@@ -26,23 +29,26 @@ preference        rule (value of a trail; when it is moot)
                   0.35 m) of the chord. Each trail is judged where it passes X (where it crosses
                   the line through X across the chord, once, away from its ends); value = how far
                   X is on the side the instruction asks for. Exactly one trail may pass on that
-                  side, by at least :data:`SIDE_MIN_OFFSET`; the others on the other side.
+                  side, by at least :data:`SIDE_MIN_OFFSET` beyond X's half width; the others
+                  on the other side.
 ``between`` X, Y  value 1 + how centred the crossing of the X–Y gap is (1 in the middle). A trail
                   counts only when it crosses the gap once — and for the arm, no higher than
-                  :data:`BETWEEN_ABOVE` over the lower object's top. The truth is the only
-                  trail that crosses, or the clearly most centred one.
+                  :data:`BETWEEN_ABOVE` over the lower object's top. The truth must be the only
+                  trail that crosses.
 ``not_over`` X    value −share of the hand's trail over X (arm). Moot unless some trail passes
                   over X; the truth stays off it (share ≤ 2 %).
 ``straight``      value chord / length (3-D for the arm). Moot if the straightest is below 0.85.
 ``curved``        value largest distance from the chord / chord length (3-D for the arm), for
                   arc-like trails only: steady progress along the chord (no loops, no doubling
-                  back), no self-crossings, one bulge to one side. Moot below 0.15.
+                  back), no self-crossings, one bulge to one side, no turn sharper than
+                  :data:`ARC_MAX_TURN`. Moot below 0.15, or when a trail that is no arc bulges
+                  :data:`ARC_WIDER` more.
 ``zigzag``        value number of side-to-side swings of at least :data:`SWING_AMPLITUDE`
                   (0.25 m / 0.025 m) across the chord. Moot below 3 swings.
 ``smooth``        value −sharpest turn, measured over :data:`TURN_SCALE` (0.25 m / 0.03 m)
                   steps. Moot if even the smoothest turns more than 60° at once.
-``shortest``      value −length; the runner-up must also be 8 % longer.
-``longest``       value length; 8 % longer than the runner-up.
+``shortest``      value −length; the runner-up must also be :data:`LENGTH_SHARE` (15 %) longer.
+``longest``       value length; 15 % longer than the runner-up.
 ================  ===========================================================================
 """
 
@@ -86,6 +92,18 @@ SWING_AMPLITUDE = {NAV: 0.25, ARM: 0.025}
 TURN_SCALE = {NAV: 0.25, ARM: 0.03}
 #: Resolution (m) of the clearance measurement along a trail.
 CLEARANCE_RESOLUTION = {NAV: 0.05, ARM: 0.01}
+#: A proximity preference about X is moot when the start or the goal is this close to X: every
+#: trail begins or ends next to it ("stay away from the ball" from above the ball).
+ENDPOINT_NEAR = {NAV: 1.0, ARM: 0.15}
+#: curved: an arc turns at most this much at once (over TURN_SCALE steps): a boxy detour with
+#: corners is no arc.
+ARC_MAX_TURN = math.radians(60)
+#: curved: a trail that is no arc but swings out this much wider (bulge / chord) than the truth
+#: makes the item ambiguous.
+ARC_WIDER = 0.08
+#: shortest/longest: the runner-up's length must differ by this share (a person compares lengths
+#: by eye).
+LENGTH_SHARE = 0.15
 
 
 # ------------------------------------------------------------------------------------ geometry
@@ -147,6 +165,8 @@ class TrailContext:
     scene: Scene
     clearances: dict[str, dict[str, float]]
     features: dict[str, float]
+    #: The problem's collision world (measures what the top view shows, and the endpoints).
+    world: Any = None
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
 
     # -- objects
@@ -168,6 +188,41 @@ class TrailContext:
 
     def top(self, label: str) -> float:
         return max(o.z_range()[1] for o in self.objects(label))
+
+    def planar_clearance(self, label: str) -> float:
+        """The clearance to X the top view shows: for the arm, from the trail's points moved to
+        X's mid-height (how far the hand passes beside X, however high); for navigation the
+        clearance itself."""
+        if self.task != ARM or self.world is None:
+            return self.clearance(label)
+        key = f"planar:{label}"
+        if key not in self._cache:
+            best = math.inf
+            for o in self.objects(label):
+                lo, hi = o.z_range()
+                pts = np.column_stack([self.xy, np.full(len(self.xy), 0.5 * (lo + hi))])
+                got = self.world.trail_clearances(np.ascontiguousarray(pts), CLEARANCE_RESOLUTION[ARM])
+                best = min(best, got[str(o.id)]["min"])
+            self._cache[key] = best
+        return float(self._cache[key])
+
+    def endpoint_clearance(self, label: str) -> float:
+        """How close the start or the goal point is to X (the disc's edge, or the tool point)."""
+        if self.world is None:
+            return math.inf
+        key = f"ends:{label}"
+        if key not in self._cache:
+            best = math.inf
+            for p in (self.start, self.goal):
+                got = self.world.trail_clearances(np.ascontiguousarray([p, p], dtype=float), 1.0)
+                best = min(best, min(got[i]["min"] for i in self.ids(label)))
+            self._cache[key] = best
+        return float(self._cache[key])
+
+    @property
+    def planar_length(self) -> float:
+        """The trail's length as the top view shows it."""
+        return float(_arc_length(self.xy)[-1])
 
     # -- shape
     @property
@@ -217,6 +272,7 @@ def context(problem: Problem, candidate: Candidate) -> TrailContext:
         problem.scene,
         problem.world.trail_clearances(trail, res),
         _core.trail_features(trail),
+        problem.world,
     )
 
 
@@ -264,6 +320,14 @@ def _pass_offset(ctx: TrailContext, label: str) -> float | None:
     return -cross  # cross > 0: X on the left of the motion
 
 
+def _side_min_offset(ctx: TrailContext, label: str) -> float:
+    """How far from X's centre a trail must pass to be clearly on one side of it: X's own half
+    width across the route plus :data:`SIDE_MIN_OFFSET` (a trail over X is on neither side)."""
+    c = ctx.chord[:2] / max(float(np.linalg.norm(ctx.chord[:2])), 1e-12)
+    normal = (-float(c[1]), float(c[0]))
+    return SIDE_MIN_OFFSET[ctx.task] + max(o.half_width(normal) for o in ctx.objects(label))
+
+
 def _side(sign: float) -> Callable[[TrailContext, Sequence[str]], float | None]:
     # left_of X: the trail passes to X's left, X on the robot's right: _pass_offset > 0
     def value(ctx: TrailContext, objs: Sequence[str]) -> float | None:
@@ -304,11 +368,21 @@ def _straight(ctx: TrailContext, objs: Sequence[str]) -> float | None:
     return float(np.linalg.norm(ctx.chord)) / length if length > 0 else 1.0
 
 
+def bulge(ctx: TrailContext) -> float:
+    """The trail's largest distance from the start-goal chord, over the chord's length (what a
+    person sees as how wide it swings out, arc or not)."""
+    _, off = ctx.along()
+    chord = float(np.linalg.norm(ctx.chord))
+    return float(np.max(np.linalg.norm(off, axis=1)) / chord) if chord > 0 and len(off) else 0.0
+
+
 def _curved(ctx: TrailContext, objs: Sequence[str]) -> float | None:
     t, off = ctx.along()
     chord = float(np.linalg.norm(ctx.chord))
     if chord <= 0:
         return None
+    if sharpest_turn(ctx.trail, TURN_SCALE[ctx.task]) > ARC_MAX_TURN:
+        return None  # corners: a detour, not an arc
     # steady progress along the chord: never back by more than 3 % of it
     if np.any(np.maximum.accumulate(t) - t > 0.03):
         return None
@@ -400,15 +474,35 @@ class PreferenceKind:
     #: ... and by this share of the runner-up's own value (lengths).
     value_margin: float = 0.0
     applies: Callable[[Sequence[TrailContext], Sequence[str], list[float | None]], str | None] | None = None
+    #: A second reading the truth must also win (the top view, or the trails the rule cannot
+    #: credit): None when it agrees, else why not.
+    agrees: Callable[[Sequence[TrailContext], Sequence[str], int], str | None] | None = None
+
+
+def _at_an_end(ctxs: Sequence[TrailContext], objs: Sequence[str]) -> str | None:
+    """Why a proximity preference about these objects is moot because the route starts or ends
+    next to one of them, or None."""
+    limit = ENDPOINT_NEAR[ctxs[0].task]
+    for o in objs:
+        d = ctxs[0].endpoint_clearance(o)
+        if d <= limit:
+            return f"the route starts or ends {d:.2f} m from the {o} (within {limit} m)"
+    return None
 
 
 def _close_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    end = _at_an_end(ctxs, objs)
+    if end is not None:
+        return end
     limit = CLOSE_LIMIT[ctxs[0].task]
     best = min(c.clearance(objs[0]) for c in ctxs)
     return None if best <= limit else f"no trail comes within {limit} m of the {objs[0]} (closest {best:.2f} m)"
 
 
 def _away_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
+    end = _at_an_end(ctxs, objs)
+    if end is not None:
+        return end
     limit = NEAR_LIMIT[ctxs[0].task]
     closest = min(c.clearance(objs[0]) for c in ctxs)
     return None if closest <= limit else f"every trail stays {closest:.2f} m or more from the {objs[0]}"
@@ -428,18 +522,22 @@ def _side_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: lis
     eligible = [v for v in values if v is not None]
     if len(eligible) < len(values):
         return f"a trail does not pass the {objs[0]} cleanly (it crosses its line more than once, or near an end)"
-    min_off = SIDE_MIN_OFFSET[ctxs[0].task]
+    min_off = _side_min_offset(ctxs[0], objs[0])
     on_side = [v for v in eligible if v >= min_off]
     if len(on_side) != 1:
-        return f"{len(on_side)} trails pass on that side of the {objs[0]} (exactly one must)"
+        return f"{len(on_side)} trails pass clearly on that side of the {objs[0]} (exactly one must)"
     if any(-min_off < v < min_off for v in eligible):
-        return f"a trail passes within {min_off} m of the {objs[0]}'s line: its side is not clear"
+        return f"a trail passes over or within {min_off:.2f} m of the {objs[0]}'s centre: its side is not clear"
     return None
 
 
 def _between_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
-    if all(v is None for v in values):
-        return f"no trail crosses the gap between the {objs[0]} and the {objs[1]} once"
+    end = _at_an_end(ctxs, objs)
+    if end is not None:
+        return end
+    crossing = sum(v is not None for v in values)
+    if crossing != 1:
+        return f"{crossing} trails cross the gap between the {objs[0]} and the {objs[1]} (exactly one must)"
     return None
 
 
@@ -450,6 +548,32 @@ def _not_over_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values:
     if min(shares) > 0.02:
         return f"every trail passes over the {objs[0]} (least {min(shares):.0%})"
     return None
+
+
+def _top_view(
+    measure: Callable[[TrailContext, Sequence[str]], float], what: str
+) -> Callable[[Sequence[TrailContext], Sequence[str], int], str | None]:
+    """The truth must also be the best by ``measure`` (higher is better) as the top view shows it
+    (the arm: heights foreshortened away; navigation is planar already)."""
+
+    def agrees(ctxs: Sequence[TrailContext], objs: Sequence[str], truth: int) -> str | None:
+        if ctxs[0].task != ARM:
+            return None
+        seen = [measure(c, objs) for c in ctxs]
+        best = int(np.argmax(seen))
+        if best != truth:
+            return f"the top view disagrees: another trail is {what} from above"
+        return None
+
+    return agrees
+
+
+def _widest_bulge(ctxs: Sequence[TrailContext], objs: Sequence[str], truth: int) -> str | None:
+    """curved: no trail that is not an arc (a hook, a boxy detour) swings out clearly wider than
+    the truth (by the rule's margin, :data:`ARC_WIDER`): a person would call that one curved."""
+    widths = [bulge(c) for c in ctxs]
+    wider = [i for i, w in enumerate(widths) if i != truth and w > widths[truth] + ARC_WIDER]
+    return f"trail {wider[0]} swings out wider without being an arc" if wider else None
 
 
 def _at_least(limit: float, what: str) -> Callable[..., str | None]:
@@ -490,6 +614,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             ),
             margin={NAV: 0.25, ARM: 0.04},
             applies=_away_applies,
+            agrees=_top_view(lambda c, o: c.planar_clearance(o[0]), "farther from it"),
         ),
         PreferenceKind(
             "close_to",
@@ -504,6 +629,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             ),
             margin={NAV: 0.25, ARM: 0.04},
             applies=_close_applies,
+            agrees=_top_view(lambda c, o: -c.planar_clearance(o[0]), "closer to it"),
         ),
         PreferenceKind(
             "between",
@@ -565,6 +691,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             (r"\bcurv", r"\barc\b"),
             margin={NAV: 0.08, ARM: 0.08},
             applies=_at_least(0.15, "an arc"),
+            agrees=_widest_bulge,
         ),
         PreferenceKind(
             "zigzag",
@@ -584,7 +711,8 @@ VOCABULARY: dict[str, PreferenceKind] = {
             ("{go} by the shortest path", "{go} as directly as possible"),
             (r"shortest", r"as directly as"),
             margin={NAV: 0.8, ARM: 0.08},
-            value_margin=0.08,
+            value_margin=LENGTH_SHARE,
+            agrees=_top_view(lambda c, o: -c.planar_length, "shorter"),
         ),
         PreferenceKind(
             "longest",
@@ -594,7 +722,8 @@ VOCABULARY: dict[str, PreferenceKind] = {
             ("{go} by the longest route", "{go}, taking the long way round"),
             (r"longest", r"long way"),
             margin={NAV: 0.8, ARM: 0.08},
-            value_margin=0.08,
+            value_margin=LENGTH_SHARE,
+            agrees=_top_view(lambda c, o: c.planar_length, "longer"),
         ),
         PreferenceKind(
             "smooth",
@@ -653,6 +782,9 @@ def judge(pref: Preference, ctxs: Sequence[TrailContext]) -> Judgement:
     if not others:  # the only trail the rule can credit: it wins by its whole value
         if not ineligible:
             return Judgement(None, 0.0, tuple(values), "one trail", figures)
+        why = entry.agrees(ctxs, pref.objects, truth) if entry.agrees is not None else None
+        if why is not None:
+            return Judgement(None, abs(best), tuple(values), f"tie: {why}", figures)
         return Judgement(truth, abs(best), tuple(values), "", dict(figures, best=best, runner_up=None))
     second = others[-1]
     margin = best - second
@@ -676,6 +808,10 @@ def judge(pref: Preference, ctxs: Sequence[TrailContext]) -> Judgement:
             f"tie: margin {margin:.3g} < {entry.value_margin:.0%} of the runner-up",
             figures,
         )
+    if entry.agrees is not None:
+        why = entry.agrees(ctxs, pref.objects, truth)
+        if why is not None:
+            return Judgement(None, margin, tuple(values), f"tie: {why}", figures)
     return Judgement(truth, margin, tuple(values), "", figures)
 
 
@@ -749,6 +885,9 @@ GO_PHRASES = {
 #: The goal is named by an object only when the robot ends this close to it (m): the disc's edge
 #: (navigation) or the tool point (arm) to the object.
 GOAL_NEAR = {NAV: 1.0, ARM: 0.15}
+#: The arm's goal is named by its nearest object only when the next is this much farther (on a
+#: tabletop a tall neighbour is often about as near as the object below the hand).
+GOAL_CLEAR = 0.05
 #: What the goal is called when no object is that near: the marker every image shows.
 GOAL_MARKER = "marked goal"
 #: Labels never used to name a goal.
@@ -756,8 +895,10 @@ _NOT_LANDMARKS = {"wall", "rug", "floor", "door", "window", "painting"}
 
 
 def goal_landmark(problem: Problem) -> str:
-    """What a person calls the goal: the label of the object nearest the goal when the robot
-    ends within :data:`GOAL_NEAR` of it and that label names one thing, else
+    """What a person calls the goal: for the arm, the object the hand ends right above (its
+    footprint under the tool point, its top within :data:`GOAL_NEAR` below); else the object
+    nearest the goal when the robot ends within :data:`GOAL_NEAR` of it and its label names one
+    thing (for the arm, only when the next object is :data:`GOAL_CLEAR` farther); else
     :data:`GOAL_MARKER` (the star drawn at the goal)."""
     dists = problem.goal_distances()
     by_id = {o.id: o for o in problem.scene.objects}
@@ -765,15 +906,32 @@ def goal_landmark(problem: Problem) -> str:
     for o in problem.scene.objects:
         counts[o.label] = counts.get(o.label, 0) + 1
     support = set(getattr(problem.world, "support_ids", ()) or ())
-    usable = [
-        (d, i)
-        for i, d in dists
-        if by_id[i].label not in _NOT_LANDMARKS and counts[by_id[i].label] == 1 and i not in support
-    ]
-    if not usable:
+    landmarks = {
+        i for i, _ in dists if by_id[i].label not in _NOT_LANDMARKS and counts[by_id[i].label] == 1 and i not in support
+    }
+    near = GOAL_NEAR[problem.task]
+    if problem.task == ARM:
+        g = np.asarray(problem.endpoints[1], dtype=float)
+        under = []
+        for i in sorted(landmarks):
+            lo, hi = by_id[i].z_range()
+            if not 0.0 <= g[2] - hi <= near:
+                continue
+            p = np.array([[g[0], g[1], 0.5 * (lo + hi)]] * 2)
+            if problem.world.trail_clearances(p, 1.0)[i]["min"] <= 1e-6:
+                under.append(i)
+        if len(under) == 1:
+            return by_id[under[0]].label
+    # rivals: anything a person might name instead (not walls, rugs, ...; twins of a label count)
+    ranked = sorted((d, i) for i, d in dists if by_id[i].label not in _NOT_LANDMARKS and i not in support)
+    usable = [(d, i) for d, i in ranked if i in landmarks]
+    if not usable or usable[0][0] > near:
         return GOAL_MARKER
-    d, i = min(usable)
-    return by_id[i].label if d <= GOAL_NEAR[problem.task] else GOAL_MARKER
+    d, i = usable[0]
+    rivals = [e for e, j in ranked if j != i]
+    if problem.task == ARM and rivals and rivals[0] - d < GOAL_CLEAR:
+        return GOAL_MARKER  # another object is about as near: naming one would mislead
+    return by_id[i].label
 
 
 #: Labels never tagged in the images.

@@ -97,6 +97,11 @@ class SceneObject:
         """How far the shape reaches below and above its centre (metres)."""
         raise NotImplementedError
 
+    def half_width(self, direction: tuple[float, float]) -> float:  # pragma: no cover - overridden
+        """How far the object reaches from its centre along a unit planar ``direction`` (the
+        larger of the two sides; what the top view shows of it across a line)."""
+        raise NotImplementedError
+
     def z_range(self) -> tuple[float, float]:
         """The lowest and highest z the object occupies (metres)."""
         below, above = self.half_height()
@@ -133,6 +138,11 @@ class Box(SceneObject):
     def half_height(self) -> tuple[float, float]:
         return self.size[2] / 2, self.size[2] / 2
 
+    def half_width(self, direction: tuple[float, float]) -> float:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        u, v = direction
+        return abs(u * c + v * s) * self.size[0] / 2 + abs(-u * s + v * c) * self.size[1] / 2
+
 
 @dataclass
 class Cylinder(SceneObject):
@@ -153,6 +163,9 @@ class Cylinder(SceneObject):
     def half_height(self) -> tuple[float, float]:
         return self.height / 2, self.height / 2
 
+    def half_width(self, direction: tuple[float, float]) -> float:
+        return self.radius
+
 
 @dataclass
 class Sphere(SceneObject):
@@ -170,6 +183,9 @@ class Sphere(SceneObject):
 
     def half_height(self) -> tuple[float, float]:
         return self.radius, self.radius
+
+    def half_width(self, direction: tuple[float, float]) -> float:
+        return self.radius
 
 
 @dataclass
@@ -195,6 +211,11 @@ class Mesh(SceneObject):
     def half_height(self) -> tuple[float, float]:
         zs = [v[2] for v in self.vertices]
         return -min(zs), max(zs)
+
+    def half_width(self, direction: tuple[float, float]) -> float:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        u, v = direction
+        return max(abs((x * c - y * s) * u + (x * s + y * c) * v) for x, y, _ in self.vertices)
 
 
 ObjectType = Box | Cylinder | Sphere | Mesh
