@@ -292,3 +292,32 @@ def test_the_arm_goal_is_named_by_the_object_under_the_hand():
     off = dataclasses.replace(problem, scene=moved)  # the books 12 cm aside: no longer under the hand
     assert min(off.goal_distances(), key=lambda x: x[1])[0] == "book"
     assert goal_landmark(off) == GOAL_MARKER
+
+
+def test_an_object_no_one_can_see_is_never_named():
+    """An item naming an object the images do not show (behind another object, under the robot or
+    the legend) cannot be answered by looking (arm_0360_2: the mug hidden behind the lamp, its tag
+    drawn on the lamp)."""
+    scene = vlmplan.Scene(
+        "room",
+        ((0.0, 0.0), (12.0, 8.0)),
+        [
+            vlmplan.Cylinder("lamp", center=(6.0, 4.0, 0.8), radius=0.3, height=1.6),
+            vlmplan.Box("coin", center=(6.0, 4.0, 0.5), size=(0.1, 0.1, 0.05)),  # inside the lamp
+            vlmplan.Box("crate", center=(3.0, 6.0, 0.4), size=(0.6, 0.6, 0.8)),
+        ],
+    )
+    problem = vlmplan.NavigationProblem(scene, start=(1.0, 4.0), goal=(11.0, 4.0), robot_radius=0.2)
+    cands = [_cand(0, _bulge(1.5)), _cand(1, _bulge(-1.5))]
+    judged = [(Preference("away_from", ("lamp",)), Judgement(0, 1.0, (1.0, 0.0)))]
+    s = plan_showing(problem, cands, judged, layouts=["single", "single_top"], size=(320, 240), tag_mode="all", seed=0)
+    for lay in ("single", "single_top"):
+        assert s.objects[lay]["coin"] == 0.0 and s.objects[lay]["lamp"] > 0.001 and s.objects[lay]["crate"] > 0.0005
+    ok = Judgement(0, 1.0, (1.0, 0.0))
+    assert hidden_reason(ok, s, 0.0, 0.0, named=["lamp"]) is None
+    assert hidden_reason(ok, s, 0.0, 0.0, named=["coin"]).startswith("hidden: the coin shows")
+    with Renderer(problem) as r:  # the coin gets no tag: it would sit on the lamp
+        flat = r.render(cands, "single_top", camera=s.cameras["single_top"], order=s.order, tags=("coin",))[0]
+        bare = r.render(cands, "single_top", camera=s.cameras["single_top"], order=s.order, tags=())[0]
+        lamp = r.render(cands, "single_top", camera=s.cameras["single_top"], order=s.order, tags=("lamp",))[0]
+    assert np.array_equal(np.asarray(flat), np.asarray(bare)) and not np.array_equal(np.asarray(lamp), np.asarray(bare))

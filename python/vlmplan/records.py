@@ -309,7 +309,8 @@ class PlanRecord:
     shown candidates in plan order with their joint paths; ``truths`` the ground truths in
     annotate's seeded order. How they are shown (:mod:`vlmplan.dataset.showing`): ``draw_order``
     (plan indices, bottom first), ``tags`` (object ids labelled), ``cameras`` (layout → camera
-    fields) and ``visibility`` (layout → each candidate's visible share, plan order).
+    fields), ``visibility`` (layout → each candidate's visible share, plan order) and
+    ``objects_visible`` (layout → object id → share of the image it shows in).
     ``rejected``: every preference its rules did not accept, with the reason."""
 
     key: str
@@ -331,6 +332,7 @@ class PlanRecord:
     cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
     visibility: dict[str, tuple[float, ...]] = field(default_factory=dict)
     rejected: tuple[tuple[str, str], ...] = ()
+    objects_visible: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def to_record(self) -> dict[str, Any]:
         d: dict[str, Any] = {
@@ -354,6 +356,9 @@ class PlanRecord:
             d["cameras"] = self.cameras
             d["visibility"] = {k: [round(float(v), 4) for v in vs] for k, vs in self.visibility.items()}
             d["rejected"] = [list(r) for r in self.rejected]
+            d["objects_visible"] = {
+                lay: {o: round(float(v), 6) for o, v in seen.items()} for lay, seen in self.objects_visible.items()
+            }
         return d
 
     @classmethod
@@ -381,6 +386,10 @@ class PlanRecord:
             dict(d.get("cameras") or {}),
             {str(k): tuple(float(v) for v in vs) for k, vs in (d.get("visibility") or {}).items()},
             tuple((str(a), str(b)) for a, b in d.get("rejected") or ()),
+            {
+                str(lay): {str(o): float(v) for o, v in seen.items()}
+                for lay, seen in (d.get("objects_visible") or {}).items()
+            },
         )
 
     @property

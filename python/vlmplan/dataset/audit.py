@@ -7,8 +7,9 @@ Per item (from the manifest, the image set's ``geometry.npz`` and the plan recor
   picks the item's true colour by its margins (figures: margin, runner-up, reason);
 - ``visible``: the true trail keeps the dataset's ``min_visible`` share of its dots on top in every
   single image, and its runner-up the rival share (figures: the shares);
-- ``named``: every object the instruction names has its label drawn (its tag), and the goal is
-  called by an object only when it is near it;
+- ``named``: every object the instruction names has its label drawn (its tag) and shows in every
+  measured image (:data:`~vlmplan.dataset.showing.MIN_OBJECT_VISIBLE` of it, as the plan step
+  measured on the render), and the goal is called by an object only when it is near it;
 - ``text``: the instruction has no doubled punctuation or spaces and ends with one full stop;
 - ``balance`` (dataset level): the true colour positions per task, max − min ≤ 1.
 
@@ -35,7 +36,7 @@ from ..errors import DatasetError
 from ..preferences import GOAL_MARKER, GOAL_NEAR, Preference, context, goal_landmark, judge, parse
 from ..records import Item
 from .reader import Dataset
-from .showing import runners_up
+from .showing import MIN_OBJECT_VISIBLE, runners_up
 
 AUDIT_DIR = "audit"
 #: Items on the contact sheet.
@@ -113,10 +114,16 @@ def audit_item(ds: Dataset, item: Item, min_visible: dict[str, float]) -> ItemAu
         near = dict(problem.goal_distances())
         goal_d = min((d for i, d in near.items() if problem.scene.object(i).label == goal), default=None)
         goal_ok = goal == GOAL_MARKER or (goal_d is not None and goal_d <= GOAL_NEAR[problem.task])
+        seen_by = ds.plan(item.problem_key).objects_visible
+        ids = {str(problem.scene.object(o).id) for o in named}
+        unseen = sorted(
+            f"{o} in {lay}" for lay, seen in seen_by.items() for o in ids if seen.get(o, 0.0) < MIN_OBJECT_VISIBLE
+        )
         out.checks["named"] = {
-            "ok": named <= tagged and goal_ok,
+            "ok": named <= tagged and goal_ok and (bool(seen_by) or not ids) and not unseen,
             "named": sorted(named),
             "untagged": sorted(named - tagged),
+            "unseen": unseen if seen_by or not ids else ["not measured"],
             "goal": goal,
             "goal_distance": None if goal_d is None else round(goal_d, 3),
         }

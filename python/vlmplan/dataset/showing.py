@@ -20,7 +20,7 @@ get a label tag, in which z-order the trails are drawn, and how much of each tra
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -35,6 +35,10 @@ ORDER_TRIES = 4
 MIN_TRUTH_VISIBLE = 0.7
 #: ... and its runner-up at least this share (a dataset config's ``min_visible`` may set others).
 MIN_RIVAL_VISIBLE = 0.5
+#: Every object an item's instruction names must show in at least this share of each measured
+#: image (~90 pixels of 640 x 480): not hidden behind other objects or the robot, not under the
+#: legend.
+MIN_OBJECT_VISIBLE = 0.0003
 #: The single-image layouts whose visibility is measured.
 MEASURED = ("single", "single_top")
 
@@ -49,6 +53,9 @@ class Showing:
     tags: tuple[str, ...]
     cameras: dict[str, Camera]
     visibility: dict[str, tuple[float, ...]]
+    #: layout -> object id -> the share of the image the object shows in (measured only when
+    #: some preference has a truth).
+    objects: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 def tagged_objects(problem: Problem, judged: Sequence[tuple[Preference, Judgement]], mode: str) -> tuple[str, ...]:
@@ -93,8 +100,13 @@ def plan_showing(
                 best = (worst, order, vis)
             if worst >= MIN_TRUTH_VISIBLE:
                 break
-    assert best is not None
-    return Showing(best[1], tags, cameras, best[2])
+        assert best is not None
+        objects = (
+            {lay: r.object_visibility(shown, lay, camera=cameras[lay], order=best[1], tags=tags) for lay in measured}
+            if depth
+            else {}
+        )
+    return Showing(best[1], tags, cameras, best[2], objects)
 
 
 def hidden_reason(
@@ -102,11 +114,17 @@ def hidden_reason(
     showing: Showing,
     min_truth: float = MIN_TRUTH_VISIBLE,
     min_rival: float = MIN_RIVAL_VISIBLE,
+    named: Sequence[str] = (),
 ) -> str | None:
-    """Why an accepted item cannot be shown (its truth or runner-up too hidden), or None."""
+    """Why an accepted item cannot be shown (its truth or runner-up too hidden, or an object
+    it names — ids in ``named`` — not to be seen), or None."""
     truth = judgement.truth
     if truth is None:
         return None
+    for lay, seen in showing.objects.items():
+        for oid in named:
+            if seen.get(oid, 0.0) < MIN_OBJECT_VISIBLE:
+                return f"hidden: the {oid} shows in {seen.get(oid, 0.0):.3%} of {lay} (needs {MIN_OBJECT_VISIBLE:.2%})"
     rivals = runners_up(judgement.values, truth)
     for lay, vis in showing.visibility.items():
         if vis[truth] < min_truth:

@@ -150,7 +150,8 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
             rejected = [(pref.describe(), jd.reason) for pref, jd in judged if jd.truth is None]
             kept = []
             for pref, jd in judged:
-                why = hidden_reason(jd, showing, cfg.min_visible["truth"], cfg.min_visible["rival"])
+                named = [str(problem.scene.object(o).id) for o in pref.objects]
+                why = hidden_reason(jd, showing, cfg.min_visible["truth"], cfg.min_visible["rival"], named)
                 if why is None:
                     kept.append((pref, jd))
                 else:
@@ -179,6 +180,7 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
                 tags=showing.tags,
                 cameras={lay: camera_to_dict(cam) for lay, cam in showing.cameras.items()},
                 visibility=showing.visibility,
+                objects_visible=showing.objects,
                 rejected=tuple(rejected),
             )
     t3 = time.perf_counter()

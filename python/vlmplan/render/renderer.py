@@ -48,6 +48,7 @@ class Frame:
     occluder_depth: np.ndarray
     camera: Camera
     robot_mask: np.ndarray | None = None  # True where the robot is
+    seg: np.ndarray | None = None  # PyBullet body id per pixel (-1: sky)
 
 
 def _marker_box(p: np.ndarray, style: Any, labelled: bool) -> tuple[float, float, float, float]:
@@ -99,6 +100,7 @@ class Renderer:
             )
             self.view.floor_bodies.append(pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid))
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
+        self._seen: dict[str, float] | None = None  # what the last overlay left of each object
         self._cams: OrderedDict[tuple, dict[str, Camera]] = OrderedDict()
         self._cache_size = int(cache_size)
         self.pose_robot(None)
@@ -202,7 +204,7 @@ class Renderer:
             free |= seg == b
         robot = seg == self.robot_body
         depth[free] = np.inf
-        return Frame(rgb, depth, camera, robot)
+        return Frame(rgb, depth, camera, robot, seg)
 
     def background(self, camera: Camera) -> Frame:
         """The scene with the robot at its start pose, seen by ``camera`` (rendered once, cached)."""
@@ -290,14 +292,17 @@ class Renderer:
             _ov.draw_start(draw, sp, style, cam.width, label=labels, radius=self.view.footprint_px(cam, start))
             avoid.append(sp[None])
             taken.append(_marker_box(sp, style, labels))
+        legend_box: tuple[float, float, float, float] | None = None
         if legend and entries:
             names = [n for n, _ in entries]
             measure_draw = draw if draw is not None else ImageDraw.Draw(Image.new("RGB", (1, 1)))
             bw, bh, _ = _ov.legend_size(measure_draw, names, style, cam.width - 8)
             corner = _ov.best_corner((cam.width, cam.height), (bw, bh), np.vstack(avoid), 4)
             _ov.draw_legend(draw, entries, style, corner, cam.width - 8)
-            taken.append((corner[0], corner[1], corner[0] + bw, corner[1] + bh))
-        for text, anchor in self._tag_anchors(cam, tags):
+            legend_box = (corner[0], corner[1], corner[0] + bw, corner[1] + bh)
+            taken.append(legend_box)
+        self._seen = self._objects_seen(frame, legend_box)
+        for text, anchor in self._tag_anchors(cam, tags, frame, legend_box):
             tag_size = _ov.tag_box(draw, text, style)
             box = _ov.place_tag(anchor, tag_size, (cam.width, cam.height), np.vstack(avoid), taken)
             if box is not None:
@@ -334,14 +339,61 @@ class Renderer:
             fractions.append(min(1.0, owned / alone) * float(inside.mean()) if alone else 0.0)
         return img, fractions
 
-    def _tag_anchors(self, cam: Camera, tags: Sequence[str]) -> list[tuple[str, np.ndarray]]:
-        """(text, image point) of each object to tag: its label at the top of its shape."""
+    def _object_mask(self, frame: Frame, oid: str, legend_box: tuple[float, float, float, float] | None) -> Any:
+        """Where object ``oid`` shows in a rendered frame (not behind other objects, the robot or
+        the legend); None when the frame has no segmentation (a measure-only frame)."""
+        if frame.seg is None:
+            return None
+        body = self.world.object_to_body.get(oid)
+        mask = frame.seg == body if body is not None else np.zeros(frame.seg.shape, dtype=bool)
+        if legend_box is not None:
+            x0, y0, x1, y1 = (int(round(v)) for v in legend_box)
+            mask = mask.copy()
+            mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = False
+        return mask
+
+    def _objects_seen(
+        self, frame: Frame, legend_box: tuple[float, float, float, float] | None
+    ) -> dict[str, float] | None:
+        if frame.seg is None:
+            return None
+        area = float(frame.seg.size)
+        out = {}
+        for oid in self.world.object_to_body:
+            mask = self._object_mask(frame, oid, legend_box)
+            out[oid] = float(np.count_nonzero(mask)) / area
+        return out
+
+    def _tag_anchors(
+        self,
+        cam: Camera,
+        tags: Sequence[str],
+        frame: Frame | None = None,
+        legend_box: tuple[float, float, float, float] | None = None,
+    ) -> list[tuple[str, np.ndarray]]:
+        """(text, image point) of each object to tag: its label at the top of its shape — or,
+        when the render shows that point covered (by another object, the robot or the legend),
+        at the object's visible pixel nearest it; an object the render does not show at all gets
+        no tag in that image."""
         out = []
         for oid in tags:
             obj = self.problem.scene.object(oid)
             top = obj.z_range()[1]
             p = cam.pixels(np.array([[obj.center[0], obj.center[1], top]]))[0]
-            if np.all(np.isfinite(p)) and 0 <= p[0] < cam.width and 0 <= p[1] < cam.height:
+            mask = self._object_mask(frame, str(obj.id), legend_box) if frame is not None else None
+            if mask is not None:
+                ys, xs = np.nonzero(mask)
+                if not len(xs):
+                    continue
+                px = p if np.all(np.isfinite(p)) else np.array([cam.width / 2, cam.height / 2])
+                i = int(np.argmin((xs - px[0]) ** 2 + (ys - px[1]) ** 2))
+                if (
+                    not (0 <= int(round(px[1])) < cam.height and 0 <= int(round(px[0])) < cam.width)
+                    or not mask[int(round(px[1])), int(round(px[0]))]
+                ):
+                    p = np.array([float(xs[i]), float(ys[i])])
+                out.append((obj.label.replace("_", " "), p))
+            elif np.all(np.isfinite(p)) and 0 <= p[0] < cam.width and 0 <= p[1] < cam.height:
                 out.append((obj.label.replace("_", " "), p))
         return out
 
@@ -369,8 +421,8 @@ class Renderer:
         trails = self._trails(candidates)
         entries = self.trail_colors(len(trails), colors)
         cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
-        depth = self.background(cam).occluder_depth if scene_depth else None
-        frame = Frame(None, depth, cam)  # type: ignore[arg-type]
+        bg = self.background(cam) if scene_depth else None
+        frame = Frame(None, bg.occluder_depth if bg else None, cam, None, bg.seg if bg else None)  # type: ignore[arg-type]
         if kind == "single":
             return [
                 _measured(self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True))
@@ -379,6 +431,33 @@ class Renderer:
             _measured(self._overlay(frame, [t], [e], legend=legend, tags=tags, measure=True))
             for t, e in zip(trails, entries)
         ]
+
+    def object_visibility(
+        self,
+        candidates: Iterable[Any],
+        layout: str = "single",
+        camera: str | Camera | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        order: Sequence[int] | None = None,
+        tags: Sequence[str] = (),
+        colors: Sequence[Any] | None = None,
+        legend: bool = True,
+    ) -> dict[str, float]:
+        """How much of a single-image layout's picture (``single``, ``single_top``) each scene
+        object shows in: the share of the image's pixels where the render sees it, not behind
+        other objects or the robot, and not under the legend. An object the instruction names
+        that shows in none cannot be found by anyone looking."""
+        trails = self._trails(candidates)
+        entries = self.trail_colors(len(trails), colors)
+        cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
+        if kind != "single":
+            raise RenderError(f"object visibility is measured in single-image layouts, not '{layout}'")
+        bg = self.background(cam)
+        frame = Frame(None, bg.occluder_depth, cam, None, bg.seg)  # type: ignore[arg-type]
+        self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True)
+        assert self._seen is not None
+        return dict(self._seen)
 
     def _layout_camera(
         self,
