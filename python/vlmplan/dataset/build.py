@@ -23,7 +23,7 @@ ANNOTATIONS = "annotations.jsonl"
 CONFIG = "config.json"
 BUILD_STATS = "build_stats.json"
 #: Version of the records' layout: a directory written with another one is not resumed.
-RECORDS_FORMAT = 4
+RECORDS_FORMAT = 5
 
 
 def _fingerprint(cfg: DatasetConfig) -> dict:
