@@ -112,7 +112,6 @@ def test_multi_and_hallucination(dataset, tmp_path):
 
 
 def test_geometry_method_sends_the_named_objects_clearances(dataset, tmp_path):
-    from vlmplan.dataset import load_manifest
     from vlmplan.preferences import parse
     from vlmplan.scenes import load
 
@@ -316,7 +315,6 @@ def test_one_pool_keeps_the_concurrency_in_flight_across_items(dataset, tmp_path
 
 
 def test_context_describes_each_image_set_once_and_bills_it_once(dataset, tmp_path):
-    from vlmplan.dataset import load_manifest
 
     sets = {i["problem_key"] for i in load_manifest(dataset)}
     with VLMTestServer(latency=0.05, default=Ok("Best: red", prompt_tokens=300, completion_tokens=30)) as srv:
@@ -341,7 +339,6 @@ def test_context_describes_each_image_set_once_and_bills_it_once(dataset, tmp_pa
 
 def test_multi_flags_look_at_every_trail_and_a_failed_trail_fails_the_item(dataset, tmp_path):
     from vlm_server import Status
-    from vlmplan.dataset import load_manifest
 
     first = load_manifest(dataset)[0]["colours"][0]
 
@@ -543,7 +540,9 @@ def test_batch_files_round_trip(dataset, tmp_path):
     assert [r["error"]["message"] for r in rows if r["error"]] == [
         "the batch reported an error (server_error): the batch lost it"
     ]
-    assert all(r["best"] == "red" for r in rows if not r["error"])
+    shown = {i["id"]: i["colours"] for i in load_manifest(dataset)}
+    assert all(r["best"] == ("red" if "red" in shown[r["id"]] else None) for r in rows if not r["error"])
+    assert all(r["hallucination"] == ("red" not in shown[r["id"]]) for r in rows if not r["error"])
     with VLMTestServer() as srv:  # the failed one over HTTP; the rest come from the cache the batch filled
         run_eval(dataset, out, base_url=srv.base_url, **opts)
         assert srv.chat_count == 1
@@ -556,7 +555,6 @@ def test_batch_files_round_trip(dataset, tmp_path):
         second = run_eval(dataset, out2, read_batch=[out1], write_batch=req2, **opts)
         out_2 = run_batch(req2, srv)
         last = run_eval(dataset, out2, read_batch=[out1, out_2], **opts)
-    from vlmplan.dataset import load_manifest
 
     n_sets = len({i["problem_key"] for i in load_manifest(dataset)})
     assert first.batch_written == n_sets and second.batch_written == 8 and last.recorded == 8
