@@ -12,11 +12,13 @@ prints it as one line (``vlmplan: error: ...``) and exits with status 2.
     ├── InvalidProblemError       a problem that cannot be planned (dimension, NaN, bounds)
     │   └── CollisionError        a start or goal in collision (names the object)
     ├── SettingsError             planner/scorer/method settings, names, sizes, options
-    │   └── RenderError           image sizes, layouts, cameras, colours
+    │   ├── RenderError           image sizes, layouts, cameras, colours
+    │   └── ClusterError          a Ray cluster that cannot be reached or used
     ├── InstructionError          an instruction that names no known preference or object
     ├── DatasetError              a dataset directory: missing manifest, torn records, quotas
     │   ├── DatasetConfigError    a dataset config (names the field)
-    │   └── AnnotationError       a human-annotations file (names the file, line and field)
+    │   ├── AnnotationError       a human-annotations file (names the file, line and field)
+    │   └── StorageError          an output location: unknown URL protocol, unwritable, exists
     ├── RecordsError              an eval-records file: unreadable, not records, another run's
     ├── ViewerError               bad viewer input (a form, a runs file)
     └── VLMError                  a VLM request that failed (after its retries)
@@ -66,6 +68,11 @@ class RenderError(SettingsError):
     """An image that cannot be rendered as asked: size, layout, camera, colours, frames."""
 
 
+class ClusterError(SettingsError):
+    """A Ray cluster that cannot be used: Ray missing, an address that cannot be reached, a
+    cluster that refuses the connection."""
+
+
 class InstructionError(VlmplanError, ValueError):
     """An instruction that names no preference the vocabulary knows, or an unknown object."""
 
@@ -82,6 +89,11 @@ class DatasetConfigError(DatasetError, ValueError):
 class AnnotationError(DatasetError, ValueError):
     """A human-annotations file that cannot be read (the message names the file, line and field),
     or an annotation that does not fit the dataset (an unknown problem, a colour not shown)."""
+
+
+class StorageError(DatasetError, ValueError):
+    """An output location that cannot be used: an unknown fsspec protocol or its package missing,
+    a location that cannot be written, an export destination that already exists."""
 
 
 class RecordsError(VlmplanError):
@@ -151,6 +163,8 @@ __all__ = [
     "DatasetError",
     "DatasetConfigError",
     "AnnotationError",
+    "StorageError",
+    "ClusterError",
     "RecordsError",
     "ViewerError",
     "VLMError",

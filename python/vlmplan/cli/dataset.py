@@ -6,17 +6,41 @@ import argparse
 import json
 from typing import Any
 
-from ..dataset import EXECUTORS, build, read_manifest, stored_config
+from ..dataset import EXECUTORS, build, stored_config
+from ..dataset.build import BUILD_STATS, WRITE_FROM
+from ..dataset.storage import Storage
 from ._common import positive_int
 
 
 def cmd_build(args: argparse.Namespace) -> int:
+    storage = Storage(args.out)  # an unknown URL protocol is one error line before anything runs
     config = args.config
     if config is None:  # re-running a built directory (e.g. to import annotations): its own config
         config = stored_config(args.out)
-    manifest = build(config, args.out, executor=args.executor, workers=args.workers, progress=not args.no_progress)
-    stats = json.loads((manifest.parent / "build_stats.json").read_text())
-    print(f"wrote {manifest} ({len(read_manifest(manifest))} items) in {stats['wall_seconds']:.1f} s")
+    executor = args.executor or ("ray" if args.ray_address else "process")
+    manifest = build(
+        config,
+        storage,
+        executor=executor,
+        workers=args.workers,
+        progress=not args.no_progress,
+        ray_address=args.ray_address,
+        write_from=args.write_from,
+    )
+    stats = storage.read_json(BUILD_STATS) or {}
+    where = ""
+    if stats.get("ray_nodes"):
+        where = f" on {len(stats['ray_nodes'])} Ray node(s)"
+    print(f"wrote {manifest} ({stats.get('items', '?')} items) in {stats.get('wall_seconds', 0.0):.1f} s{where}")
+    return 0
+
+
+def cmd_export_hub(args: argparse.Namespace) -> int:
+    from ..hub import export_hub
+
+    summary = export_hub(args.dataset, args.out, shard_items=args.shard_items, task=args.task, seed=args.seed)
+    splits = ", ".join(f"{name} {n}" for name, n in summary["splits"].items())
+    print(f"wrote {summary['shards']} parquet shard(s) ({splits} items) and README.md to {args.out}")
     return 0
 
 
@@ -44,11 +68,44 @@ def add_commands(sub: Any) -> None:
         default=None,
         help="dataset config JSON (default: the config --out was built from, else the built-in 558-item config)",
     )
-    b.add_argument("--out", required=True, help="output directory (re-run to resume)")
-    b.add_argument("--executor", choices=EXECUTORS, default="process")
-    b.add_argument("--workers", type=positive_int, default=None, help="parallel workers (default: all cores)")
+    b.add_argument(
+        "--out",
+        required=True,
+        help="output directory or fsspec URL (s3://bucket/ds, gs://..., file:///mnt/shared/ds); re-run to resume",
+    )
+    b.add_argument(
+        "--executor", choices=EXECUTORS, default=None, help="where tasks run (default: process; ray with --ray-address)"
+    )
+    b.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="parallel workers (default: all cores; on a Ray cluster: its CPUs)",
+    )
+    b.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="an existing Ray cluster (host:port, auto, ray://host:port; default: $RAY_ADDRESS, else a local instance)",
+    )
+    b.add_argument(
+        "--write-from",
+        choices=WRITE_FROM,
+        default=None,
+        help="who writes images and records: the workers (to --out) or the driver (from what the workers return); "
+        "default: the driver for Ray on a local --out, else the workers",
+    )
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_build)
+    h = dsub.add_parser(
+        "export-hub", help="a built dataset as Hugging Face parquet shards (images embedded) with a dataset card"
+    )
+    h.add_argument("dataset", metavar="DIR", help="a directory written by `vlmplan dataset build`")
+    h.add_argument("out", metavar="OUT", help="a new directory for the shards and README.md (must not exist)")
+    h.add_argument("--shard-items", type=positive_int, default=200, help="items per parquet shard (default 200)")
+    h.add_argument("--task", choices=("navigation", "manipulation"), default=None, help="one task only (default both)")
+    h.add_argument("--seed", type=int, default=0, help="seed of the train/test split (as export-sft)")
+    h.set_defaults(func=cmd_export_hub)
     a = dsub.add_parser("audit", help="re-check every item of a built dataset; write a contact sheet to review")
     a.add_argument("dataset", metavar="DIR", help="a directory written by `vlmplan dataset build`")
     a.add_argument("--out", default=None, help="where to write (default DIR/audit)")

@@ -12,8 +12,8 @@ the same instruction the later counts.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
-import os
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -21,7 +21,8 @@ from typing import Any
 
 from ..errors import AnnotationError, DatasetError
 from ..records import Item
-from .tasks import items_path, read_json
+from .storage import Storage, open_storage
+from .tasks import items_rel
 
 MANIFEST = "manifest.jsonl"
 MANIFEST_PARQUET = "manifest.parquet"
@@ -73,16 +74,18 @@ def merge_human(items: list[Item], annotations: Iterable[Any], key: str) -> list
     return items
 
 
-def assemble(out: Path, keys: Sequence[str], human: Sequence[Any]) -> tuple[Path, int]:
-    """Writes the manifest of the problems ``keys`` (in order) with ``human`` annotations merged;
-    returns its path and the number of items."""
+def assemble(out: Path | Storage, keys: Sequence[str], human: Sequence[Any]) -> tuple[Path | str, int]:
+    """Writes the manifest of the problems ``keys`` (in order) with ``human`` annotations merged
+    into ``out`` (a directory or a :class:`~vlmplan.dataset.storage.Storage`); returns its path
+    (local) or URL and the number of items."""
+    storage = open_storage(out if isinstance(out, Storage) else str(out))
     rows: list[Item] = []
     by_pid: dict[str, list] = defaultdict(list)
     for h in human:
         by_pid[h.problem_id].append(h)
     seen_pids = set()
     for key in keys:
-        rec = read_json(items_path(out, key))
+        rec = storage.read_json(items_rel(key))
         if rec is None:
             raise DatasetError(f"item record {key} is missing or unreadable; run the build again")
         items = [Item.from_record(i) for i in rec["items"]]
@@ -94,18 +97,16 @@ def assemble(out: Path, keys: Sequence[str], human: Sequence[Any]) -> tuple[Path
     if unknown:
         raise AnnotationError(f"annotations name problem id(s) not in the dataset: {unknown[:5]}")
     records = [r.to_record() for r in rows]
-    tmp = out / f".{MANIFEST}.tmp"
-    with open(tmp, "w") as f:
-        for r in records:
-            f.write(json.dumps(r, ensure_ascii=False, separators=(",", ":")) + "\n")
-    os.replace(tmp, out / MANIFEST)
+    lines = "".join(json.dumps(r, ensure_ascii=False, separators=(",", ":")) + "\n" for r in records)
+    storage.write_bytes(MANIFEST, lines.encode())
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tmp = out / f".{MANIFEST_PARQUET}.tmp"
-    pq.write_table(pa.Table.from_pylist(records), tmp)
-    os.replace(tmp, out / MANIFEST_PARQUET)
-    return out / MANIFEST, len(rows)
+    buf = io.BytesIO()
+    pq.write_table(pa.Table.from_pylist(records), buf)
+    storage.write_bytes(MANIFEST_PARQUET, buf.getvalue())
+    where = storage.path(MANIFEST) if storage.local is not None else f"{storage.spec().rstrip('/')}/{MANIFEST}"
+    return where, len(rows)
 
 
 def read_manifest(path: str | Path) -> list[Item]:

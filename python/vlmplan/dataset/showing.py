@@ -68,13 +68,13 @@ def plan_showing(
 ) -> Showing:
     """Chooses the tags and the draw order and measures every trail's visibility (no scene
     render: the overlay's own geometry)."""
-    from ..render import Renderer
+    from ..render import shared_renderer
 
     measured = [lay for lay in MEASURED if lay in layouts] or ["single"]
     tags = tagged_objects(problem, judged, tag_mode)
     k = len(shown)
     rng = np.random.default_rng(seed)
-    with Renderer(problem) as r:
+    with shared_renderer(problem) as r:
         cams = r.cameras(size[0], size[1], shown)
         cameras = {lay: cams["perspective" if lay == "single" else "top"] for lay in measured}
         best: tuple[float, tuple[int, ...], dict[str, tuple[float, ...]]] | None = None

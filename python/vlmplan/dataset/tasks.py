@@ -1,14 +1,21 @@
 """The unit of work of a build — one problem, in two steps, each a task of the executor:
 
 1. :func:`plan_task`: ``sample`` ``n_candidates`` paths (``threads=1``), ``cluster`` them into
-   ``k`` shown candidates, ``annotate`` them → ``records/plan/<key>.json`` (:class:`PlanRecord`);
-2. :func:`render_task`: with the colour order chosen for the problem, render every layout, write
-   the PNGs under ``images/<key>/``, then ``records/items/<key>.json`` (the problem's items).
+   ``k`` shown candidates, judge every preference, choose how they are shown (only when some
+   preference was accepted: a problem no rule can ask about is never rendered), ``annotate`` them
+   → ``records/plan/<key>.json`` (:class:`PlanRecord`);
+2. :func:`render_task`: with the colour order chosen for the problem, render every layout, encode
+   the PNGs under ``images/<key>/`` and the geometry, then ``records/items/<key>.json`` (the
+   problem's items).
 
-Records are written atomically (temporary file, then ``os.replace``), PNGs before the record that
-names them, so a killed build leaves either a whole record or none. Tasks run in worker processes
-(or Ray workers): they take and return small picklable values, and a worker exits when the build
-that started it dies.
+A task's files are written by :class:`~vlmplan.dataset.storage.Storage`, each atomically, PNGs
+before the record that names them, so a killed build leaves either a whole record or none. Who
+writes them is the ``sink`` argument: a storage spec (a local path or a URL the worker can reach)
+and the worker writes them itself; None and the task returns them (``result["files"]``, a list of
+``(relative path, bytes)`` in writing order) for the driver to write — how Ray workers on other
+machines deliver their output through the object store. Tasks run in worker processes (or Ray
+workers): they take and return picklable values, and a worker exits when the build that started
+it dies.
 """
 
 from __future__ import annotations
@@ -76,6 +83,40 @@ def init_worker(parent: int | None = None) -> None:
     _WORKER_READY = True
 
 
+def plan_rel(key: str) -> str:
+    """Where a problem's plan record goes, relative to the dataset root."""
+    return f"records/plan/{key}.json"
+
+
+def items_rel(key: str) -> str:
+    """Where a problem's item record goes, relative to the dataset root."""
+    return f"records/items/{key}.json"
+
+
+def json_bytes(data: Any) -> bytes:
+    """``data`` as the compact JSON every record is written as."""
+    return json.dumps(data, separators=(",", ":")).encode()
+
+
+_STORAGES: dict[str, Any] = {}
+
+
+def _deliver(result: dict, files: list[tuple[str, bytes]], sink: str | None) -> dict:
+    """Writes a task's ``files`` to the storage ``sink`` names, or returns them in ``result``."""
+    if sink is None:
+        result["files"] = files
+        return result
+    from .storage import open_storage
+
+    storage = _STORAGES.get(sink)
+    if storage is None:
+        storage = _STORAGES[sink] = open_storage(sink)
+    t0 = time.perf_counter()
+    storage.write_all(files)
+    result["times"]["write"] += time.perf_counter() - t0
+    return result
+
+
 def atomic_write(path: Path, data: Any) -> None:
     """``data`` as compact JSON at ``path``: a temporary file, fsync, then ``os.replace``."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -97,16 +138,17 @@ def read_json(path: Path) -> Any | None:
 
 
 def plan_path(out: Path, key: str) -> Path:
-    return out / "records" / "plan" / f"{key}.json"
+    return out / plan_rel(key)
 
 
 def items_path(out: Path, key: str) -> Path:
-    return out / "records" / "items" / f"{key}.json"
+    return out / items_rel(key)
 
 
-def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict:
+def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> dict:
     """Step 1 of a problem: plan, cluster, judge every preference, choose how the candidates are
-    shown (:mod:`.showing`), annotate; writes ``records/plan/<key>.json``."""
+    shown (:mod:`.showing`), annotate; ``records/plan/<key>.json`` (see the module docs for
+    ``sink``)."""
     init_worker()
     from ..annotate import annotate, judge_all
     from ..cluster import cluster
@@ -138,24 +180,32 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
             t2 = time.perf_counter()
             times["cluster"] = t2 - t1
             judged = judge_all(problem, shown.candidates)
-            showing = plan_showing(
-                problem,
-                shown.candidates,
-                judged,
-                layouts=cfg.layouts,
-                size=(cfg.width, cfg.height),
-                tag_mode=cfg.tags,
-                seed=stream_seed(cfg, task, j, 3),
-            )
             rejected = [(pref.describe(), jd.reason) for pref, jd in judged if jd.truth is None]
+            # how the candidates would be shown: only worth deciding (a renderer, cameras, the
+            # trails' visibility) when some preference was accepted and an item may come of it
+            showing = None
+            if any(jd.truth is not None for _, jd in judged):
+                showing = plan_showing(
+                    problem,
+                    shown.candidates,
+                    judged,
+                    layouts=cfg.layouts,
+                    size=(cfg.width, cfg.height),
+                    tag_mode=cfg.tags,
+                    seed=stream_seed(cfg, task, j, 3),
+                )
             kept = []
             for pref, jd in judged:
+                if jd.truth is None:
+                    continue
+                assert showing is not None
                 why = hidden_reason(jd, showing, cfg.min_visible["truth"], cfg.min_visible["rival"])
                 if why is None:
                     kept.append((pref, jd))
                 else:
                     rejected.append((pref.describe(), why))
-            truths = annotate(problem, shown.candidates, seed=seed, judged=kept)
+            # kept in judged order: annotate sees the accepted, visible preferences as before
+            truths = annotate(problem, shown.candidates, seed=seed, judged=kept) if kept else []
             times["annotate"] = time.perf_counter() - t2
             rec = PlanRecord(
                 key,
@@ -175,31 +225,31 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, out_dir: str) -> dict
                     GroundTruth(g.type, g.preference.describe(), g.instruction, g.truth, g.scores, g.margin)
                     for g in truths
                 ),
-                draw_order=showing.order,
-                tags=showing.tags,
-                cameras={lay: camera_to_dict(cam) for lay, cam in showing.cameras.items()},
-                visibility=showing.visibility,
+                draw_order=showing.order if showing else (),
+                tags=showing.tags if showing else (),
+                cameras={lay: camera_to_dict(cam) for lay, cam in showing.cameras.items()} if showing else {},
+                visibility=showing.visibility if showing else {},
                 rejected=tuple(rejected),
             )
     t3 = time.perf_counter()
-    atomic_write(plan_path(Path(out_dir), key), rec.to_record())
+    files = [(plan_rel(key), json_bytes(rec.to_record()))]
     times["write"] += time.perf_counter() - t3
-    return {"kind": "plan", "task": task, "index": j, "record": rec, "times": times}
+    return _deliver({"kind": "plan", "task": task, "index": j, "record": rec, "times": times}, files, sink)
 
 
-def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[int], out_dir: str) -> dict:
+def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[int], sink: str | None) -> dict:
     """Step 2 of a problem: render its layouts in colour ``order`` (the plan record's draw order,
-    tags and cameras), write the PNGs, the image set's geometry (``geometry.npz``) and
-    ``records/items/<key>.json`` (the items ``chosen``: indices into the plan record's truths)."""
+    tags and cameras), encode the PNGs, the image set's geometry (``geometry.npz``) and
+    ``records/items/<key>.json`` (the items ``chosen``: indices into the plan record's truths);
+    see the module docs for ``sink``."""
     init_worker()
     from ..planning import Candidate
-    from ..render import Renderer, save_images
+    from ..render import encode_images, shared_renderer
     from .showing import camera_from_dict
 
     cfg = DatasetConfig.from_dict(cfg_dict)
     times = dict.fromkeys(STAGES, 0.0)
-    out = Path(out_dir)
-    img_dir = out / "images" / rec.key
+    img_dir = f"images/{rec.key}"
     problem = problem_from_dict(rec.problem)
     cands = [Candidate.from_path(problem, rec.paths[i], index=rec.shown[i].run) for i in order]
     # the z-order in colour positions: the plan's draw order (plan indices, bottom first)
@@ -207,32 +257,38 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
     cams = {lay: camera_from_dict(d) for lay, d in rec.cameras.items()}
     settings = cfg.image_settings()
     t0 = time.perf_counter()
-    files: dict[str, Any] = {}
+    files: list[tuple[str, bytes]] = []
+    names: dict[str, Any] = {}
     visibility: dict[str, tuple[float, ...]] = {}
-    with Renderer(problem) as r:
+    encode = 0.0
+    with shared_renderer(problem) as r:
         colours = tuple(name for name, _ in r.trail_colors(len(cands)))
         for lay in cfg.layouts:
             size: dict[str, Any] = {} if lay in cams or lay == "multi" and "single" in cams else settings.size_of(lay)
             cam = cams.get("single" if lay == "multi" else lay)
-            imgs, vis = r.render_and_measure(
-                cands, lay, camera=cam, order=z if lay != "multi" else None, tags=rec.tags, **size
-            )
-            if vis is not None and lay != "multi":
+            if lay == "multi":  # the multi images' visibility is never used: drawn, not measured
+                imgs, vis = r.render(cands, lay, camera=cam, tags=rec.tags, **size), None
+            else:
+                imgs, vis = r.render_and_measure(cands, lay, camera=cam, order=z, tags=rec.tags, **size)
+            if vis is not None:
                 visibility[lay] = tuple(vis[0])
             t1 = time.perf_counter()
-            written = [p.relative_to(out).as_posix() for p in save_images(imgs, img_dir, prefix=lay)]
-            times["write"] += time.perf_counter() - t1
-            files[lay] = tuple(written) if lay == "multi" else written[0]
+            encoded = encode_images(imgs, prefix=lay)
+            encode += time.perf_counter() - t1
+            written = [f"{img_dir}/{name}" for name, _ in encoded]
+            files += [(f"{img_dir}/{name}", data) for name, data in encoded]
+            names[lay] = tuple(written) if lay == "multi" else written[0]
             del imgs
-    images = ImageSet(**files)
+    images = ImageSet(**names)
     t2 = time.perf_counter()
-    times["render"] = t2 - t0 - times["write"]  # renderer set-up (PyBullet world) included
-    geometry = img_dir / "geometry.npz"
+    times["render"] = t2 - t0 - encode  # renderer set-up (PyBullet world) included
+    times["write"] += encode
+    geometry = f"{img_dir}/geometry.npz"
     arrays: dict[str, np.ndarray] = {}
     for pos, c in enumerate(cands):
         arrays[f"path_{pos}"] = c.path
         arrays[f"trail_{pos}"] = np.asarray(c.trail)
-    _save_npz(geometry, arrays)
+    files.append((geometry, npz_bytes(arrays)))
     shown = tuple(rec.shown[i] for i in order)
     pos_of = {shown_i: pos for pos, shown_i in enumerate(order)}
     items = []
@@ -259,30 +315,28 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
                 scores=tuple(g.scores[i] for i in order),
                 margin=g.margin,
                 source="auto",
-                geometry=geometry.relative_to(out).as_posix(),
+                geometry=geometry,
                 visibility=visibility,
                 tags=rec.tags,
             )
         )
-    atomic_write(
-        items_path(out, rec.key),
-        {"key": rec.key, "order": order, "chosen": chosen, "items": [i.to_record() for i in items]},
-    )
+    record = {"key": rec.key, "order": order, "chosen": chosen, "items": [i.to_record() for i in items]}
+    files.append((items_rel(rec.key), json_bytes(record)))  # last: it names the files before it
     times["write"] += time.perf_counter() - t2
-    return {"kind": "render", "task": rec.task, "index": rec.index, "n_items": len(items), "times": times}
+    result = {"kind": "render", "task": rec.task, "index": rec.index, "n_items": len(items), "times": times}
+    return _deliver(result, files, sink)
 
 
-def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """``arrays`` as an uncompressed .npz, written atomically; the same arrays give the same bytes."""
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """``arrays`` as an uncompressed .npz; the same arrays give the same bytes (no time stamps)."""
     import io
     import zipfile
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as zf:
         for name, arr in arrays.items():
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             zf.writestr(info, buf.getvalue())
-    os.replace(tmp, path)
+    return out.getvalue()

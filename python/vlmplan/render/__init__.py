@@ -77,6 +77,8 @@ from .layouts import (
     ImageSettings,
     Layout,
     RenderedImages,
+    encode_images,
+    image_names,
     image_size,
     layout,
     png_bytes,
@@ -84,7 +86,16 @@ from .layouts import (
     save_images,
 )
 from .palette import MIN_SCENE_DELTA_E, PALETTE, delta_e, palette_for, resolve_colors, scene_colors, srgb_to_lab
-from .renderer import Frame, Renderer, camera_presets, clear_cache, render, renderer_for, trail_colors
+from .renderer import (
+    Frame,
+    Renderer,
+    camera_presets,
+    clear_cache,
+    render,
+    renderer_for,
+    shared_renderer,
+    trail_colors,
+)
 from .robots import TRAIL_HEIGHT, Trail
 
 __all__ = [
@@ -94,6 +105,9 @@ __all__ = [
     "trail_colors",
     "save_images",
     "png_bytes",
+    "encode_images",
+    "image_names",
+    "shared_renderer",
     "renderer_for",
     "clear_cache",
     "render_layouts",

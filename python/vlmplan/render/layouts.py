@@ -125,11 +125,27 @@ def _clean(img: Image.Image) -> Image.Image:
     return Image.frombytes(img.mode, img.size, img.tobytes())  # drop any info/metadata
 
 
+#: zlib level of every PNG written (Pillow's default, 6).
+PNG_COMPRESS_LEVEL = 6
+
+
 def png_bytes(img: Image.Image) -> bytes:
     """An image as PNG bytes, written as :func:`save_images` writes files (no metadata)."""
     buf = io.BytesIO()
-    _clean(img).save(buf, format="PNG", optimize=False, compress_level=6)
+    _clean(img).save(buf, format="PNG", optimize=False, compress_level=PNG_COMPRESS_LEVEL)
     return buf.getvalue()
+
+
+def image_names(n: int, prefix: str = "render") -> list[str]:
+    """The file names of ``n`` images: ``<prefix>.png`` for one, else ``<prefix>_<i>.png`` with the
+    index zero-padded to a common width."""
+    digits = max(1, len(str(n - 1)))
+    return [f"{prefix}.png"] if n == 1 else [f"{prefix}_{i:0{digits}d}.png" for i in range(n)]
+
+
+def encode_images(images: Sequence[Image.Image], prefix: str = "render") -> list[tuple[str, bytes]]:
+    """``(file name, PNG bytes)`` of each image, named as :func:`save_images` names them."""
+    return list(zip(image_names(len(images), prefix), (png_bytes(img) for img in images)))
 
 
 def save_images(images: Sequence[Image.Image], out_dir: str | Path, prefix: str = "render") -> list[Path]:
@@ -139,12 +155,9 @@ def save_images(images: Sequence[Image.Image], out_dir: str | Path, prefix: str 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    n = len(images)
-    digits = max(1, len(str(n - 1)))
-    for i, img in enumerate(images):
-        name = f"{prefix}.png" if n == 1 else f"{prefix}_{i:0{digits}d}.png"
+    for name, data in encode_images(images, prefix):
         p = out / name
-        _clean(img).save(p, format="PNG", optimize=False, compress_level=6)
+        p.write_bytes(data)
         paths.append(p)
     return paths
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 import hashlib
 import weakref
 from collections import OrderedDict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -84,20 +85,30 @@ class Renderer:
             images = r.render(candidates, layout="single")
     """
 
-    def __init__(self, problem: Any, *, cache_size: int = 8) -> None:
+    def __init__(self, problem: Any, *, cache_size: int = 8, view: RobotView | None = None) -> None:
+        """``view``: the :class:`RobotView` (PyBullet world, robot, floors) of an earlier renderer
+        of a problem with the same scene and robot, to reuse instead of building one (see
+        :func:`shared_renderer`); the renderer then does not close it."""
         self.problem = problem
         self.task = problem.task
-        self.view: RobotView = view_for(problem)
+        self._owns_view = view is None
+        if view is None:
+            view = view_for(problem)
+        else:
+            view.retarget(problem)
+        self.view: RobotView = view
         self.world = self.view.world
         self.robot_body = self.view.robot_body
         cid = self.world.client
-        tops = [pybullet.getAABB(b, -1, physicsClientId=cid)[1][2] for b in self.world.body_to_object]
-        self._scene_top = float(max(tops)) if tops else 0.0
-        for half, centre, rgba in self.view.floors():
-            vis = pybullet.createVisualShape(
-                pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=cid
-            )
-            self.view.floor_bodies.append(pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid))
+        if self._owns_view or not self.view.floor_bodies:
+            tops = [pybullet.getAABB(b, -1, physicsClientId=cid)[1][2] for b in self.world.body_to_object]
+            self.view.scene_top = float(max(tops)) if tops else 0.0
+            for half, centre, rgba in self.view.floors():
+                vis = pybullet.createVisualShape(
+                    pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=cid
+                )
+                self.view.floor_bodies.append(pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid))
+        self._scene_top = self.view.scene_top
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
         self._cams: OrderedDict[tuple, dict[str, Camera]] = OrderedDict()
         self._cache_size = int(cache_size)
@@ -109,9 +120,12 @@ class Renderer:
         return self.world.client < 0
 
     def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
-        self.world.close()
+        """Disconnect the PyBullet client (idempotent); a borrowed view (``view=``) stays open
+        for its owner."""
+        if self._owns_view:
+            self.world.close()
         self._bg.clear()
+        self._cams.clear()
 
     def __enter__(self) -> Renderer:
         return self
@@ -572,10 +586,62 @@ def renderer_for(problem: Any) -> Renderer:
 
 
 def clear_cache() -> None:
-    """Close the renderers kept by :func:`renderer_for`."""
+    """Close the renderers kept by :func:`renderer_for` and the worlds kept by
+    :func:`shared_renderer`."""
     while _SHARED:
         _, (_, r) = _SHARED.popitem()
         r.close()
+    while _WORLDS:
+        _, view = _WORLDS.popitem()
+        view.world.close()
+
+
+#: Robot views (PyBullet world, robot, floors) kept by :func:`shared_renderer`, by world key.
+_WORLDS: OrderedDict[str, RobotView] = OrderedDict()
+#: How many worlds :func:`shared_renderer` keeps (the default dataset has 8 scene/robot pairs).
+WORLD_POOL_SIZE = 12
+
+
+def world_key(problem: Any) -> str:
+    """What a problem's rendered world depends on: its scene and robot (everything of
+    :func:`vlmplan.problems.problem_to_dict` but the start and goal)."""
+    import json
+
+    from ..problems import problem_to_dict
+
+    d = problem_to_dict(problem)
+    d.pop("start", None)
+    d.pop("goal", None)
+    return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
+
+
+@contextmanager
+def shared_renderer(problem: Any) -> Iterator[Renderer]:
+    """A :class:`Renderer` for ``problem`` on a PyBullet world this process keeps for its scene
+    and robot (the last :data:`WORLD_POOL_SIZE` of them): a dataset worker renders many problems
+    of few scenes (the jitters of a base problem differ only in start and goal), and building the
+    world (the scene's bodies, the Panda's meshes) is then done once per scene, not per problem.
+    The renderer's own caches (cameras, backgrounds) are per problem and dropped on exit; what it
+    draws is what a fresh :class:`Renderer` draws (the same world, bodies and poses)."""
+    key = world_key(problem)
+    view = _WORLDS.pop(key, None)
+    if view is None or view.world.client < 0:
+        view = view_for(problem)  # owned by the pool, not by the renderer
+    r = Renderer(problem, view=view)
+    ok = False
+    try:
+        yield r
+        ok = True
+    finally:
+        r.close()
+        if ok:  # a renderer that failed midway may leave its world posed oddly: not kept
+            r.view.pose_robot(None)
+            _WORLDS[key] = r.view
+            while len(_WORLDS) > WORLD_POOL_SIZE:
+                _, old = _WORLDS.popitem(last=False)
+                old.world.close()
+        else:
+            r.view.world.close()
 
 
 def _renderer(problem_or_renderer: Any) -> Renderer:

@@ -98,7 +98,14 @@ class RobotView:
         self.world = self.make_world()
         self.robot_body = self.load_robot()
         self.floor_bodies: list[int] = []
+        self.scene_top = 0.0  # the highest object top (set with the floors)
         self.pose: tuple[float, ...] | None = None
+
+    def retarget(self, problem: Any) -> None:
+        """Shows ``problem`` in this view's world: a problem with the same scene and robot (see
+        :func:`vlmplan.render.shared_renderer`) and another start and goal."""
+        self.problem = problem
+        self.pose = None
 
     # -- set-up
     def make_world(self) -> PyBulletScene:  # pragma: no cover - overridden
