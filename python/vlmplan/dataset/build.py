@@ -259,7 +259,7 @@ def build(
         "executor": executor,
         "workers": workers,
         "write_from": mode,
-        "stage_seconds": times,
+        "stage_cpu_seconds": times,
         "driver_write_seconds": driver_write,
         "problems_with_items": {s.task: len(s.selected) for s in streams},
         "items": n_items,

@@ -34,8 +34,14 @@ from ..records import GroundTruth, ImageSet, Item, PlanRecord, ShownCandidate
 from .config import DatasetConfig
 from .variants import make_problem, stream_seed
 
-#: The stages whose time ``build_stats.json`` reports.
-STAGES = ("plan", "cluster", "annotate", "render", "write")
+#: The stages whose CPU time ``build_stats.json`` reports (summed over workers): ``plan`` =
+#: sample, ``cluster``, ``judge`` = every preference rule on the drawn trails, ``showing`` = tags,
+#: draw order, cameras and visibility (:mod:`.showing`), ``annotate`` = instructions, ``render``
+#: = renderer set-up and every layout, ``write`` = PNG/geometry encoding and records.
+STAGES = ("plan", "cluster", "judge", "showing", "annotate", "render", "write")
+#: What the stage timers read: the worker's CPU time (a task runs on one thread), so the figures
+#: mean the same on a busy machine.
+clock = time.process_time
 #: Seconds between a worker's checks that the build that started it is still alive.
 PARENT_CHECK_S = 1.0
 
@@ -111,9 +117,9 @@ def _deliver(result: dict, files: list[tuple[str, bytes]], sink: str | None) -> 
     storage = _STORAGES.get(sink)
     if storage is None:
         storage = _STORAGES[sink] = open_storage(sink)
-    t0 = time.perf_counter()
+    t0 = clock()
     storage.write_all(files)
-    result["times"]["write"] += time.perf_counter() - t0
+    result["times"]["write"] += clock() - t0
     return result
 
 
@@ -157,7 +163,7 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
 
     cfg = DatasetConfig.from_dict(cfg_dict)
     times = dict.fromkeys(STAGES, 0.0)
-    t0 = time.perf_counter()
+    t0 = clock()
     pid, problem = make_problem(cfg, task, j)
     base = pid.split("@")[0]
     if problem is None:
@@ -165,7 +171,7 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
     else:
         seed = stream_seed(cfg, task, j, 0)
         cands = sample(problem, n=cfg.n_candidates, seed=seed, threads=1)
-        t1 = time.perf_counter()
+        t1 = clock()
         times["plan"] = t1 - t0
         where: dict[str, Any] = dict(
             scene=problem.scene.name,
@@ -177,9 +183,11 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
             rec = PlanRecord(key, task, j, pid, base, f"only {len(cands)} candidates", **where)
         else:
             shown = cluster(cands, k=cfg.k, seed=seed)
-            t2 = time.perf_counter()
+            t2 = clock()
             times["cluster"] = t2 - t1
             judged = judge_all(problem, shown.candidates)
+            t3 = clock()
+            times["judge"] = t3 - t2
             rejected = [(pref.describe(), jd.reason) for pref, jd in judged if jd.truth is None]
             # how the candidates would be shown: only worth deciding (a renderer, cameras, the
             # trails' visibility) when some preference was accepted and an item may come of it
@@ -194,6 +202,8 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
                     tag_mode=cfg.tags,
                     seed=stream_seed(cfg, task, j, 3),
                 )
+            t4 = clock()
+            times["showing"] = t4 - t3
             kept = []
             for pref, jd in judged:
                 if jd.truth is None:
@@ -206,7 +216,7 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
                     rejected.append((pref.describe(), why))
             # kept in judged order: annotate sees the accepted, visible preferences as before
             truths = annotate(problem, shown.candidates, seed=seed, judged=kept) if kept else []
-            times["annotate"] = time.perf_counter() - t2
+            times["annotate"] = clock() - t4
             rec = PlanRecord(
                 key,
                 task,
@@ -231,9 +241,9 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
                 visibility=showing.visibility if showing else {},
                 rejected=tuple(rejected),
             )
-    t3 = time.perf_counter()
+    t5 = clock()
     files = [(plan_rel(key), json_bytes(rec.to_record()))]
-    times["write"] += time.perf_counter() - t3
+    times["write"] += clock() - t5
     return _deliver({"kind": "plan", "task": task, "index": j, "record": rec, "times": times}, files, sink)
 
 
@@ -256,7 +266,7 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
     z = [order.index(i) for i in rec.draw_order] if rec.draw_order else None
     cams = {lay: camera_from_dict(d) for lay, d in rec.cameras.items()}
     settings = cfg.image_settings()
-    t0 = time.perf_counter()
+    t0 = clock()
     files: list[tuple[str, bytes]] = []
     names: dict[str, Any] = {}
     visibility: dict[str, tuple[float, ...]] = {}
@@ -272,15 +282,15 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
                 imgs, vis = r.render_and_measure(cands, lay, camera=cam, order=z, tags=rec.tags, **size)
             if vis is not None:
                 visibility[lay] = tuple(vis[0])
-            t1 = time.perf_counter()
+            t1 = clock()
             encoded = encode_images(imgs, prefix=lay)
-            encode += time.perf_counter() - t1
+            encode += clock() - t1
             written = [f"{img_dir}/{name}" for name, _ in encoded]
             files += [(f"{img_dir}/{name}", data) for name, data in encoded]
             names[lay] = tuple(written) if lay == "multi" else written[0]
             del imgs
     images = ImageSet(**names)
-    t2 = time.perf_counter()
+    t2 = clock()
     times["render"] = t2 - t0 - encode  # renderer set-up (PyBullet world) included
     times["write"] += encode
     geometry = f"{img_dir}/geometry.npz"
@@ -322,7 +332,7 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
         )
     record = {"key": rec.key, "order": order, "chosen": chosen, "items": [i.to_record() for i in items]}
     files.append((items_rel(rec.key), json_bytes(record)))  # last: it names the files before it
-    times["write"] += time.perf_counter() - t2
+    times["write"] += clock() - t2
     result = {"kind": "render", "task": rec.task, "index": rec.index, "n_items": len(items), "times": times}
     return _deliver(result, files, sink)
 

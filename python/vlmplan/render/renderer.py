@@ -23,7 +23,7 @@ from .._pybullet import pybullet
 from ..errors import RenderError
 from . import overlay as _ov
 from . import screen as _sc
-from .camera import Camera, top_camera
+from .camera import PIXEL_OFFSET, Camera, top_camera
 from .layouts import DEFAULT_GALLERY_WIDTH, DEFAULT_SIZE, LAYOUTS, image_size
 from .palette import resolve_colors
 from .robots import RobotView, Trail, view_for
@@ -49,6 +49,78 @@ class Frame:
     occluder_depth: np.ndarray
     camera: Camera
     robot_mask: np.ndarray | None = None  # True where the robot is
+
+
+def floor_map(camera: Camera, floors: Sequence[tuple[Sequence[float], Sequence[float]]]) -> np.ndarray:
+    """Per pixel, the index of the first of ``floors`` (axis-aligned boxes ``(half extents,
+    centre)``; the one with the highest top wins) whose top face the pixel's ray meets within the
+    camera's clip range, or -1. Pixel ``(col, row)`` samples the image point ``(col, row)`` minus
+    :data:`~vlmplan.render.camera.PIXEL_OFFSET`, where TinyRenderer samples it: the map agrees
+    with TinyRenderer's own coverage of such a face but for a few pixels along its edges."""
+    W, H = camera.width, camera.height
+    pv = camera._pv
+    u = np.arange(W, dtype=float) - PIXEL_OFFSET[0]
+    v = np.arange(H, dtype=float) - PIXEL_OFFSET[1]
+    x = (2.0 * u / W - 1.0)[None, :]
+    y = (1.0 - 2.0 * v / H)[:, None]
+    out = np.full((H, W), -1, dtype=np.int8)
+    order = sorted(range(len(floors)), key=lambda i: -(floors[i][1][2] + floors[i][0][2]))
+    for i in order:
+        half, centre = floors[i]
+        top = float(centre[2]) + float(half[2])
+        # clip = M @ (X, Y, 1) on the plane z = top; the pixel's (x, y) fixes X, Y (Cramer's rule)
+        m = pv[:, [0, 1, 3]].copy()
+        m[:, 2] += top * pv[:, 2]
+        a0, a1, ar = m[0, 0] - x * m[3, 0], m[0, 1] - x * m[3, 1], x * m[3, 2] - m[0, 2]
+        b0, b1, br = m[1, 0] - y * m[3, 0], m[1, 1] - y * m[3, 1], y * m[3, 2] - m[1, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            det = a0 * b1 - a1 * b0
+            X = (ar * b1 - a1 * br) / det
+            Y = (a0 * br - ar * b0) / det
+            cw = m[3, 0] * X + m[3, 1] * Y + m[3, 2]
+            cz = m[2, 0] * X + m[2, 1] * Y + m[2, 2]
+            hit = (
+                (cw > 0)
+                & (np.abs(cz) <= cw)
+                & (np.abs(X - float(centre[0])) <= float(half[0]))
+                & (np.abs(Y - float(centre[1])) <= float(half[1]))
+                & (out < 0)
+            )
+        out[hit] = i
+    return out
+
+
+_FLOOR_COLOURS: dict[tuple, tuple[int, int, int]] = {}
+
+
+def floor_colour(rgba: Sequence[float]) -> tuple[int, int, int]:
+    """The colour TinyRenderer gives an upward face of colour ``rgba`` under :data:`LIGHT` (the
+    same over the whole face and from any view: a directional light and no visible highlight),
+    read once per process from a probe render of such a face."""
+    key = tuple(float(c) for c in rgba)
+    hit = _FLOOR_COLOURS.get(key)
+    if hit is None:
+        cid = pybullet.connect(pybullet.DIRECT)
+        try:
+            vis = pybullet.createVisualShape(
+                pybullet.GEOM_BOX, halfExtents=[5.0, 5.0, 0.002], rgbaColor=list(key), physicsClientId=cid
+            )
+            pybullet.createMultiBody(0.0, -1, vis, [0.0, 0.0, -0.002], physicsClientId=cid)
+            cam = Camera((0.0, 0.0, 3.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 40.0, 0.05, 50.0, 8, 8)
+            _, _, px, _, _ = pybullet.getCameraImage(
+                8,
+                8,
+                list(cam.view),
+                list(cam.projection),
+                renderer=pybullet.ER_TINY_RENDERER,
+                physicsClientId=cid,
+                **LIGHT,
+            )
+            c = np.asarray(px, dtype=np.uint8).reshape(8, 8, 4)[4, 4, :3]
+            hit = _FLOOR_COLOURS[key] = (int(c[0]), int(c[1]), int(c[2]))
+        finally:
+            pybullet.disconnect(physicsClientId=cid)
+    return hit
 
 
 def _marker_box(p: np.ndarray, style: Any, labelled: bool) -> tuple[float, float, float, float]:
@@ -100,15 +172,15 @@ class Renderer:
         self.world = self.view.world
         self.robot_body = self.view.robot_body
         cid = self.world.client
-        if self._owns_view or not self.view.floor_bodies:
-            tops = [pybullet.getAABB(b, -1, physicsClientId=cid)[1][2] for b in self.world.body_to_object]
-            self.view.scene_top = float(max(tops)) if tops else 0.0
-            for half, centre, rgba in self.view.floors():
-                vis = pybullet.createVisualShape(
-                    pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=cid
-                )
-                self.view.floor_bodies.append(pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid))
-        self._scene_top = self.view.scene_top
+        tops = [pybullet.getAABB(b, -1, physicsClientId=cid)[1][2] for b in self.world.body_to_object]
+        self._scene_top = float(max(tops)) if tops else 0.0
+        # the floors are not bodies of the world: flat, uniformly lit faces, filled in per pixel
+        # (:func:`floor_map`) where TinyRenderer drew nothing — what it would draw there itself
+        self._floors = [
+            (tuple(float(v) for v in half), tuple(float(v) for v in centre), floor_colour(rgba))
+            for half, centre, rgba in self.view.floors()
+        ]
+        self._floor_maps: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
         self._cams: OrderedDict[tuple, dict[str, Camera]] = OrderedDict()
         self._cache_size = int(cache_size)
@@ -211,12 +283,27 @@ class Renderer:
         depth = camera.linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w)).astype(np.float32)
         sky = seg < 0
         rgb[sky] = SKY
+        if self._floors:
+            fmap = self._floor_map(camera)
+            for i, (_, _, colour) in enumerate(self._floors):
+                rgb[sky & (fmap == i)] = colour
         free = sky | (seg == self.robot_body)
-        for b in self.view.floor_bodies:
-            free |= seg == b
         robot = seg == self.robot_body
         depth[free] = np.inf
         return Frame(rgb, depth, camera, robot)
+
+    def _floor_map(self, camera: Camera) -> np.ndarray:
+        """Per pixel, which floor's top face the camera sees there (index into the view's floors,
+        -1 none); cached per camera."""
+        key = camera.key
+        hit = self._floor_maps.get(key)
+        if hit is None:
+            hit = self._floor_maps[key] = floor_map(camera, [(half, centre) for half, centre, _ in self._floors])
+            while len(self._floor_maps) > self._cache_size:
+                self._floor_maps.popitem(last=False)
+        else:
+            self._floor_maps.move_to_end(key)
+        return hit
 
     def background(self, camera: Camera) -> Frame:
         """The scene with the robot at its start pose, seen by ``camera`` (rendered once, cached)."""

@@ -97,8 +97,6 @@ class RobotView:
         self.problem = problem
         self.world = self.make_world()
         self.robot_body = self.load_robot()
-        self.floor_bodies: list[int] = []
-        self.scene_top = 0.0  # the highest object top (set with the floors)
         self.pose: tuple[float, ...] | None = None
 
     def retarget(self, problem: Any) -> None:
@@ -115,7 +113,8 @@ class RobotView:
         raise NotImplementedError
 
     def floors(self) -> list[tuple[list[float], list[float], tuple[float, float, float, float]]]:
-        """``(half extents, centre, rgba)`` of the floor boxes under the scene."""
+        """``(half extents, centre, rgba)`` of the floor boxes under the scene (drawn by the
+        renderer where TinyRenderer drew nothing: :func:`vlmplan.render.renderer.floor_map`)."""
         (x0, y0), (x1, y1) = self.problem.scene.bounds
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         half = max(x1 - x0, y1 - y0) * 3 + 20.0
@@ -233,7 +232,7 @@ class NavigationView(RobotView):
             width,
             height,
             client=self.world.client,
-            ignore_bodies=[self.robot_body, *self.floor_bodies],
+            ignore_bodies=[self.robot_body],
         )
 
     def interest(self, trails: Sequence[Trail]) -> dict[str, Any]:
@@ -267,7 +266,7 @@ class NavigationView(RobotView):
             width,
             height,
             client=self.world.client,
-            ignore_bodies=[self.robot_body, *self.floor_bodies],
+            ignore_bodies=[self.robot_body],
         )
 
     def footprint_px(self, cam: Camera, centre: np.ndarray) -> float | None:
@@ -352,7 +351,7 @@ class ArmView(RobotView):
             width,
             height,
             client=self.world.client,
-            ignore_bodies=self.floor_bodies,
+            ignore_bodies=[],
         )
 
 
