@@ -439,3 +439,122 @@ def test_audit_rechecks_every_item_and_flags_a_wrong_truth(tiny, tmp_path, capsy
     assert main(["dataset", "audit", str(out)]) == 1
     assert "1 flagged" in capsys.readouterr().out
     assert {i: f for i, f in read_flags(out).items() if f} == {bad["id"]: ["rule"]}
+
+
+# ------------------------------------------------------------------ storage URLs, Hub export
+def _storage_files(url: str) -> dict[str, bytes]:
+    from vlmplan.dataset.storage import Storage
+
+    st = Storage(url)
+    return {
+        rel: st.read_bytes(rel)
+        for rel in st.files()
+        if not rel.startswith("records/plan/") and rel != "build_stats.json"
+    }
+
+
+def _local_files(root: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and "records/plan" not in p.as_posix() and p.name != "build_stats.json"
+    }
+
+
+def test_a_build_to_an_fsspec_url_equals_the_local_one_and_resumes(tiny):
+    """memory:// is reachable from this process only: the pool's workers return their files and
+    the driver writes them; a build that lost records redoes exactly those."""
+    fsspec = pytest.importorskip("fsspec")
+    from vlmplan.dataset.storage import Storage
+
+    url = "memory://vlmplan-test/tiny"
+    manifest = build(TINY, url, executor="process", workers=2, progress=False)
+    assert manifest == f"{url}/manifest.jsonl"
+    st = Storage(url)
+    stats = st.read_json("build_stats.json")
+    assert stats["write_from"] == "driver"
+    assert _storage_files(url) == _local_files(tiny[0])
+    # lose two problems' item records and one of their images: resume redoes those two only
+    fs = fsspec.filesystem("memory")
+    items = sorted(r for r in st.files("records/items"))
+    for rel in items[:2]:
+        fs.rm(f"/vlmplan-test/tiny/{rel}")
+    fs.rm(f"/vlmplan-test/tiny/images/{Path(items[0]).stem}/single.png")
+    build(TINY, url, executor="serial", progress=False)
+    stats = st.read_json("build_stats.json")
+    assert stats["rendered"] == 2 and stats["planned"] == 0
+    assert _storage_files(url) == _local_files(tiny[0])
+    fs.rm("/vlmplan-test", recursive=True)
+
+
+def test_bad_outputs_are_one_line(tmp_path, capsys):
+    from vlmplan.cli import main
+
+    cases = [
+        (["dataset", "build", "--out", "nosuchproto://x/ds"], "unknown storage protocol 'nosuchproto'"),
+        (["dataset", "build", "--out", "memory://x/ds", "--write-from", "workers"], "only this process can reach"),
+        (
+            ["dataset", "build", "--out", str(tmp_path), "--ray-address", "127.0.0.1:6379", "--executor", "serial"],
+            "a Ray address is for executor 'ray'",
+        ),
+    ]
+    for argv, text in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and text in err[0], (argv, err)
+
+
+def test_export_hub_shards_load_back_with_datasets(tiny, tmp_path, monkeypatch, capsys):
+    datasets = pytest.importorskip("datasets")
+    import yaml
+    from PIL import Image as PILImage
+
+    from vlmplan.cli import main
+    from vlmplan.dataset import Dataset
+    from vlmplan.export import base_problem
+
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
+    out = tmp_path / "hub"
+    assert main(["dataset", "export-hub", str(tiny[0]), str(out), "--shard-items", "4"]) == 0
+    assert "parquet shard(s)" in capsys.readouterr().out
+    card = (out / "README.md").read_text()
+    meta = yaml.safe_load(card.split("---")[1])
+    assert meta["license"] == "apache-2.0"
+    assert [c["config_name"] for c in meta["configs"]] == ["navigation", "manipulation"]
+    feats = {f["name"]: f for f in meta["dataset_info"][0]["features"]}
+    assert feats["image_single"]["dtype"] == "image" and feats["image_multi"]["list"] == "image"
+    assert "Differences from the study" in card and "How it was generated" in card
+    ds = Dataset(tiny[0])
+    by_id = {i.id: i for i in ds}
+    seen_bases: dict[str, str] = {}
+    for task in ("navigation", "manipulation"):
+        loaded = datasets.load_dataset(str(out), task)
+        assert set(loaded) == {"train", "test"}
+        sizes = {
+            s["name"]: s["num_examples"]
+            for s in next(i for i in meta["dataset_info"] if i["config_name"] == task)["splits"]
+        }
+        for split in ("train", "test"):
+            rows = loaded[split]
+            assert rows.num_rows == sizes[split]
+            for row in rows:
+                item = by_id[row["id"]]
+                # the embedded images are the dataset's own PNG files, decoded to PIL
+                assert row["image_single"].size == (TINY["width"], TINY["height"])
+                assert row["image_single"].format == "PNG"
+                assert row["image_single"].tobytes() == PILImage.open(ds.root / item.images.single).tobytes()
+                assert len(row["image_multi"]) == 6
+                assert row["truth_colour"] == item.truth_colour and row["instruction"] == item.instruction
+                assert len(row["trails"]) == 6 and len(row["trails"][0][0]) == (2 if task == "navigation" else 3)
+                b = base_problem(item)
+                assert seen_bases.setdefault(b, split) == split, f"{b} in both splits"
+        test_types = Counter(r["preference_type"] for r in loaded["test"])
+        assert test_types["proximity"] == test_types["style"]
+    # the shards load without the card too
+    pq = datasets.load_dataset("parquet", data_files=str(out / "navigation" / "train-*.parquet"))["train"]
+    assert type(pq[0]["image_gallery"]).__name__.endswith("ImageFile")
+    # an existing OUT is refused in one line, nothing touched
+    capsys.readouterr()  # (datasets' own progress bars)
+    assert main(["dataset", "export-hub", str(tiny[0]), str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists" in err[0]
