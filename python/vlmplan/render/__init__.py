@@ -14,12 +14,18 @@
     save_images(single + multi + gallery, "out", prefix="sofa_to_bed")
 
 A :class:`Renderer` owns one headless PyBullet world (:class:`vlmplan.sim.PyBulletWorld`, a
-``DIRECT`` client) built from the problem's scene, plus a floor, and the robot: the Franka Panda
+``DIRECT`` client) built from the problem's scene and the robot: the Franka Panda
 with its real meshes for arm problems, pybullet_data's Husky (scaled so its length is the robot's
 diameter ``2 · robot_radius``, repainted grey so it clashes with no trail colour) for navigation.
 Images come from PyBullet's CPU ``ER_TINY_RENDERER``; the trails are drawn afterwards in 2D with
 Pillow, at the pixels the same view/projection matrices give (:mod:`vlmplan.render.camera`, which
-also describes the camera presets ``"perspective"`` and ``"top"``).
+also describes the camera presets ``"perspective"`` and ``"top"``). The floor (and the ground
+around a home) is not a body of the world: TinyRenderer shades every pixel of every face it
+draws, and the floor boxes were most of a navigation image's pixels (and most of its render
+time); they are flat and uniformly lit, so the renderer fills the pixels where TinyRenderer drew
+nothing with the colour TinyRenderer gives such a face (read from a probe render) wherever the
+pixel's ray meets a floor's top face (:func:`~vlmplan.render.renderer.floor_map`) — the same image
+but for a few pixels along the floor's edges, at a third of the cost for a home's 640×480 view.
 
 Layouts (:data:`vlmplan.render.layouts.LAYOUTS`, the one table every stage names them from):
 
@@ -54,7 +60,9 @@ the overlay (a few ms). Camera presets are fitted to the trails given (cached pe
 so all images of one candidate set share one camera and background. Gallery frames are full
 renders (the robot moves); identical poses within a gallery (every arm row starts and ends at the
 same configuration) are rendered once. :func:`render` given a problem keeps a renderer for it
-(:func:`renderer_for`), so repeated calls reuse all of this too.
+(:func:`renderer_for`), so repeated calls reuse all of this too. :func:`shared_renderer` keeps the
+last PyBullet world itself (per scene and robot), so problems of one scene rendered one after
+another build the world (the Panda's meshes) once.
 
 Determinism: TinyRenderer, numpy and Pillow are deterministic and :func:`save_images` writes PNGs
 without metadata, so the same inputs give the same bytes (checked across processes).

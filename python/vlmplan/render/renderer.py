@@ -685,8 +685,10 @@ def clear_cache() -> None:
 
 #: Robot views (PyBullet world, robot, floors) kept by :func:`shared_renderer`, by world key.
 _WORLDS: OrderedDict[str, RobotView] = OrderedDict()
-#: How many worlds :func:`shared_renderer` keeps (the default dataset has 8 scene/robot pairs).
-WORLD_POOL_SIZE = 12
+#: How many worlds :func:`shared_renderer` keeps. One: a world is 35 MB (a home and the Husky) to
+#: 130 MB (a table and the Panda's meshes), and a dataset worker that kept all 8 of the default
+#: config's pairs doubled the build's peak memory (1.5 GiB) for ~5% of its CPU time.
+WORLD_POOL_SIZE = 1
 
 
 def world_key(problem: Any) -> str:
@@ -705,9 +707,9 @@ def world_key(problem: Any) -> str:
 @contextmanager
 def shared_renderer(problem: Any) -> Iterator[Renderer]:
     """A :class:`Renderer` for ``problem`` on a PyBullet world this process keeps for its scene
-    and robot (the last :data:`WORLD_POOL_SIZE` of them): a dataset worker renders many problems
-    of few scenes (the jitters of a base problem differ only in start and goal), and building the
-    world (the scene's bodies, the Panda's meshes) is then done once per scene, not per problem.
+    and robot (the last :data:`WORLD_POOL_SIZE` of them): rendering many problems of one scene
+    (the jitters of a base problem differ only in start and goal) then builds the world (the
+    scene's bodies, the Panda's meshes) once, not per problem.
     The renderer's own caches (cameras, backgrounds) are per problem and dropped on exit; what it
     draws is what a fresh :class:`Renderer` draws (the same world, bodies and poses)."""
     key = world_key(problem)
