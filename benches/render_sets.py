@@ -9,9 +9,8 @@ worker spends, whatever else the machine runs):
 * ``image set``: the build's render step itself (``vlmplan.dataset.tasks.render_task``: renderer
   set-up, every layout, PNG encoding, geometry and item record), output to a temporary directory;
 * per layout (``single``, ``single_top``, ``multi``, ``gallery``): the renderer call the build
-  makes for it plus the PNG encoding of its images; ``set-up``: getting a renderer for the
-  problem (a fresh PyBullet world, or the worker's pooled one when the package has
-  ``vlmplan.render.shared_renderer``).
+  makes for it plus the PNG encoding of its images, on a fresh :class:`~vlmplan.render.Renderer`;
+  ``set-up``: building that renderer (its PyBullet world: the scene and the robot).
 
 Figures are means per image set (navigation and manipulation separately) and the median per
 set. Every image is also hashed: the digest of all PNGs is printed, so two versions (or two
@@ -70,7 +69,6 @@ def main() -> int:
     from vlmplan.records import PlanRecord
     from vlmplan.render import Renderer, png_bytes
 
-    shared = getattr(vlmplan.render, "shared_renderer", None)
     tmp = tempfile.TemporaryDirectory(prefix="vlmplan-render-sets-")
     root = args.dataset
     if root is None:
@@ -90,7 +88,7 @@ def main() -> int:
     cfg_dict["annotations"] = None
     settings = cfg.image_settings()
     sets = _sets(root)
-    print(f"{len(sets)} image sets ({vlmplan.__file__}); shared renderer: {'yes' if shared else 'no'}")
+    print(f"{len(sets)} image sets ({vlmplan.__file__})")
 
     per_set: dict[str, list[float]] = {"navigation": [], "manipulation": []}
     per_layout: dict[str, dict[str, list[float]]] = {t: {k: [] for k in ("set-up", *LAYOUTS)} for t in per_set}
@@ -112,8 +110,7 @@ def main() -> int:
             z = [order.index(i) for i in rec.draw_order] if rec.draw_order else None
             cams = {lay: camera_from_dict(d) for lay, d in rec.cameras.items()}
             c0 = time.process_time()
-            ctx = shared(problem) if shared else Renderer(problem)
-            with ctx as r:
+            with Renderer(problem) as r:
                 per_layout[rec.task]["set-up"].append(time.process_time() - c0)
                 for lay in cfg.layouts:
                     cam = cams.get("single" if lay == "multi" else lay)

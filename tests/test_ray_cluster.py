@@ -225,3 +225,17 @@ def test_unreachable_cluster_is_one_line(tmp_path):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot reach the Ray cluster at 127.0.0.1" in lines[0], run.stderr
     assert "Traceback" not in run.stderr
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_a_local_ray_instance_on_loopback_builds_the_same_dataset(reference, tmp_path, monkeypatch):
+    """No address: the build starts its own Ray instance (2 CPUs, 127.0.0.1) and stops it."""
+    import ray
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    out = tmp_path / "ds"
+    build(TINY, out, executor="ray", workers=2, progress=False)
+    assert not ray.is_initialized()  # stopped at the end
+    stats = json.loads((out / "build_stats.json").read_text())
+    assert stats["write_from"] == "driver" and len(stats["ray_nodes"]) == 1
+    assert _same(out, reference)
