@@ -352,3 +352,37 @@ def test_navigation_robot_is_a_husky_of_the_robot_size(nav_renderer):
     length = max(hi[0] - lo[0], hi[1] - lo[1])
     assert length == pytest.approx(2 * r.problem.robot_radius, rel=0.1)
     assert math.isfinite(length)
+
+
+@pytest.mark.parametrize("which", ["nav", "arm"])
+def test_floors_drawn_per_pixel_match_tinyrenderers_own(which, nav_problem, arm_problem, nav_shown, arm_shown):
+    """The floors are not bodies of the renderer's world: the pixels where TinyRenderer drew
+    nothing get the floor colour wherever the pixel's ray meets a floor's top face. The same
+    scene with real floor boxes, rendered by TinyRenderer, differs on floor-edge pixels only."""
+    from vlmplan._pybullet import pybullet
+    from vlmplan.render.renderer import LIGHT, SKY, floor_colour
+
+    problem, shown = (nav_problem, nav_shown) if which == "nav" else (arm_problem, arm_shown)
+    with Renderer(problem) as r:
+        cid = r.world.client
+        views = [r.cameras(640, 480, shown)["perspective"], r.cameras(640, 480, shown)["top"]]
+        if which == "nav":
+            views.append(r.view.follow((*problem.start, 0.4), 226, 170))
+        ours = [r.background(cam).rgb.copy() for cam in views]
+        floors = r.view.floors()
+        assert floors, "every scene stands on a floor"
+        for half, centre, rgba in floors:  # what the renderer drew before: real boxes
+            box = dict(halfExtents=half, rgbaColor=list(rgba), physicsClientId=cid)
+            vis = pybullet.createVisualShape(pybullet.GEOM_BOX, **box)
+            pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid)
+        for cam, mine in zip(views, ours):
+            _, _, rgba, _, seg = pybullet.getCameraImage(
+                cam.width, cam.height, list(cam.view), list(cam.projection),
+                renderer=pybullet.ER_TINY_RENDERER, physicsClientId=cid, **LIGHT,
+            )  # fmt: skip
+            ref = np.asarray(rgba, dtype=np.uint8).reshape(cam.height, cam.width, 4)[:, :, :3].copy()
+            ref[np.asarray(seg).reshape(cam.height, cam.width) < 0] = SKY
+            differ = int(np.any(ref != mine, axis=-1).sum())
+            floor_px = sum(int(np.all(mine == floor_colour(c), axis=-1).sum()) for _, _, c in floors)
+            assert floor_px > 0.02 * cam.width * cam.height  # the floor is in view at all
+            assert differ <= 0.001 * cam.width * cam.height, (cam.name, differ)
