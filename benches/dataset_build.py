@@ -2,13 +2,14 @@
 by stage, linear scaling to 10x the items, and problems per second against the number of workers.
 
 1. ``full``: ``vlmplan.dataset.build(config)`` into a fresh temporary directory with the process
-   executor on ``--workers`` (default: all cores); ``--config`` is ``default`` (the 558 items) or
-   ``quarter`` (a quarter of each quota, ~140 items). Reported: wall time, CPU time of the whole
-   process tree (main process + workers, from psutil: what the build cost whatever else ran),
-   peak RSS (the tree's summed RSS, sampled every 50 ms), problems planned/rendered, and the CPU
-   seconds by stage (``build_stats.json``: plan = sample, cluster, judge = the preference rules,
-   showing = tags/draw order/cameras/visibility, annotate, render = renderer set-up + every
-   layout, write = PNG/geometry encoding + records), summed over workers, with shares.
+   executor on ``--workers`` (default: all cores); ``--config`` is ``default`` (the 558 items),
+   ``quarter`` or ``eighth`` (a quarter or an eighth of each quota: 138 or 68 items). Reported:
+   wall time, CPU time of the whole process tree (main process + workers, from psutil: what the
+   build cost whatever else ran), peak RSS (the tree's summed RSS, sampled every 50 ms),
+   problems planned/rendered, and the CPU seconds by stage (``build_stats.json``: plan =
+   sample, cluster, judge = the preference rules, showing = tags/draw order/cameras/visibility,
+   annotate, render = renderer set-up + every layout, write = PNG/geometry encoding + records),
+   summed over workers, with shares.
 2. ``--scale N``: the same config with every quota (and ``max_problems``) times N, built once;
    its wall and CPU time against N times the 1x build's (target: within 10%), peak RSS (target:
    <= 1 GiB, flat).
@@ -21,7 +22,8 @@ Targets (issue 14): the default dataset in <= 60 s on 2 cores, 10x the default i
 Usage::
 
     python benches/dataset_build.py                          # the default config, ~5-10 min on 2 cores
-    python benches/dataset_build.py --config quarter --scale 10
+    python benches/dataset_build.py --config quarter --scale 10   # 138 then 1,380 items
+    python benches/dataset_build.py --config eighth --scale 10    # 68 then 680 items
     python benches/dataset_build.py --skip-full --scaling 1 2
     python benches/dataset_build.py --json out.json
 """
@@ -152,7 +154,7 @@ def main() -> int:
     cores = os.cpu_count() or 1
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--workers", type=int, default=cores)
-    ap.add_argument("--config", choices=("default", "quarter"), default="default")
+    ap.add_argument("--config", choices=("default", "quarter", "eighth"), default="default")
     ap.add_argument("--scale", type=int, default=0, help="also build N times the config and compare")
     ap.add_argument("--scaling", type=int, nargs="*", default=[])
     ap.add_argument("--skip-full", action="store_true")
@@ -163,7 +165,9 @@ def main() -> int:
         f"machine: {platform.processor() or platform.machine()}, {cores} cores, Python {platform.python_version()}, "
         f"load average {load:.1f}"
     )
-    base = DEFAULT_CONFIG if args.config == "default" else quarter_config()
+    base = {"default": DEFAULT_CONFIG, "quarter": quarter_config(), "eighth": scaled_config(DEFAULT_CONFIG, 1 / 8)}[
+        args.config
+    ]
     result: dict = {"cores": cores, "config": args.config}
     if not args.skip_full:
         r = timed_build(base, args.workers)

@@ -6,10 +6,13 @@
     item = ds.items[0]; ds.problem(item); ds.candidates(item); ds.images(item).png("single")
     # or: datasets.load_dataset("json", data_files=str(manifest))["train"]
 
-CLI: ``vlmplan dataset build [--config FILE] --out DIR [--executor process|serial|ray] [--workers N]``.
+CLI: ``vlmplan dataset build [--config FILE] --out DIR|URL [--executor process|serial|ray] [--workers N]
+[--ray-address ADDR] [--write-from workers|driver]``; ``vlmplan dataset export-hub DIR OUT``
+(:mod:`vlmplan.hub`).
 
 Modules: :mod:`.config` (what to build), :mod:`.variants` (the problem streams), :mod:`.tasks`
 (the worker tasks and record files), :mod:`.executors` (process pool, serial, Ray; progress),
+:mod:`.storage` (where the files go: a local directory or an fsspec URL),
 :mod:`.stream` (choosing items and colour orders), :mod:`.manifest` (assembling the manifest,
 merging human annotations), :mod:`.build` (the build loop), :mod:`.reader` (:class:`Dataset`).
 The record schemas are :mod:`vlmplan.records`.
@@ -39,10 +42,12 @@ a seeded order — so true colour positions stay balanced over the dataset (max 
 Both depend only on earlier problems of the stream, so the build is deterministic whatever the
 executor, number of workers or completion order.
 
-Records are written atomically (temporary file, then ``os.replace``), PNGs before the record that
-names them; a restarted build reads the records that exist and only does the rest (the output
-directory remembers its config in ``config.json``; another config is refused). Workers return only
-small records, so memory stays bounded. ``manifest.jsonl`` and ``manifest.parquet`` are assembled
+Records are written atomically (:class:`.storage.Storage`: a temporary file, then ``os.replace``
+locally; one PUT on an object store), PNGs before the record that names them; a restarted build
+reads the records that exist and only does the rest, on every storage (the output remembers its
+config in ``config.json``; another config is refused). Workers write their files to the storage
+themselves or return them to the main process (``write_from``; Ray workers on other machines), one
+problem's worth at a time, so memory stays bounded. ``manifest.jsonl`` and ``manifest.parquet`` are assembled
 at the end from the item records in stream order (navigation first), with
 human annotations (config ``annotations``) merged in, and ``build_stats.json`` holds timings.
 
