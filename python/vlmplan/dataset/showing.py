@@ -78,13 +78,13 @@ def plan_showing(
     will show it (the overlay's own geometry over the scene's depth, so dots behind objects are
     the hollow rings drawn). The scene is rendered only when some preference has a truth: with
     none, no item can come of the problem and the overlay's geometry alone is measured."""
-    from ..render import Renderer
+    from ..render import shared_renderer
 
     measured = [lay for lay in MEASURED if lay in layouts] or ["single"]
     tags = tagged_objects(problem, judged, tag_mode)
     k = len(shown)
     rng = np.random.default_rng(seed)
-    with Renderer(problem) as r:
+    with shared_renderer(problem) as r:
         cams = r.cameras(size[0], size[1], shown)
         cameras = {lay: cams["perspective" if lay == "single" else "top"] for lay in measured}
         best: tuple[float, tuple[int, ...], dict[str, tuple[float, ...]]] | None = None

@@ -11,7 +11,8 @@ from __future__ import annotations
 import hashlib
 import weakref
 from collections import OrderedDict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,7 +23,7 @@ from .._pybullet import pybullet
 from ..errors import RenderError
 from . import overlay as _ov
 from . import screen as _sc
-from .camera import Camera, top_camera
+from .camera import PIXEL_OFFSET, Camera, top_camera
 from .layouts import DEFAULT_GALLERY_WIDTH, DEFAULT_SIZE, LAYOUTS, image_size
 from .palette import resolve_colors
 from .robots import RobotView, Trail, view_for
@@ -49,6 +50,78 @@ class Frame:
     camera: Camera
     robot_mask: np.ndarray | None = None  # True where the robot is
     seg: np.ndarray | None = None  # PyBullet body id per pixel (-1: sky)
+
+
+def floor_map(camera: Camera, floors: Sequence[tuple[Sequence[float], Sequence[float]]]) -> np.ndarray:
+    """Per pixel, the index of the first of ``floors`` (axis-aligned boxes ``(half extents,
+    centre)``; the one with the highest top wins) whose top face the pixel's ray meets within the
+    camera's clip range, or -1. Pixel ``(col, row)`` samples the image point ``(col, row)`` minus
+    :data:`~vlmplan.render.camera.PIXEL_OFFSET`, where TinyRenderer samples it: the map agrees
+    with TinyRenderer's own coverage of such a face but for a few pixels along its edges."""
+    W, H = camera.width, camera.height
+    pv = camera._pv
+    u = np.arange(W, dtype=float) - PIXEL_OFFSET[0]
+    v = np.arange(H, dtype=float) - PIXEL_OFFSET[1]
+    x = (2.0 * u / W - 1.0)[None, :]
+    y = (1.0 - 2.0 * v / H)[:, None]
+    out = np.full((H, W), -1, dtype=np.int8)
+    order = sorted(range(len(floors)), key=lambda i: -(floors[i][1][2] + floors[i][0][2]))
+    for i in order:
+        half, centre = floors[i]
+        top = float(centre[2]) + float(half[2])
+        # clip = M @ (X, Y, 1) on the plane z = top; the pixel's (x, y) fixes X, Y (Cramer's rule)
+        m = pv[:, [0, 1, 3]].copy()
+        m[:, 2] += top * pv[:, 2]
+        a0, a1, ar = m[0, 0] - x * m[3, 0], m[0, 1] - x * m[3, 1], x * m[3, 2] - m[0, 2]
+        b0, b1, br = m[1, 0] - y * m[3, 0], m[1, 1] - y * m[3, 1], y * m[3, 2] - m[1, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            det = a0 * b1 - a1 * b0
+            X = (ar * b1 - a1 * br) / det
+            Y = (a0 * br - ar * b0) / det
+            cw = m[3, 0] * X + m[3, 1] * Y + m[3, 2]
+            cz = m[2, 0] * X + m[2, 1] * Y + m[2, 2]
+            hit = (
+                (cw > 0)
+                & (np.abs(cz) <= cw)
+                & (np.abs(X - float(centre[0])) <= float(half[0]))
+                & (np.abs(Y - float(centre[1])) <= float(half[1]))
+                & (out < 0)
+            )
+        out[hit] = i
+    return out
+
+
+_FLOOR_COLOURS: dict[tuple, tuple[int, int, int]] = {}
+
+
+def floor_colour(rgba: Sequence[float]) -> tuple[int, int, int]:
+    """The colour TinyRenderer gives an upward face of colour ``rgba`` under :data:`LIGHT` (the
+    same over the whole face and from any view: a directional light and no visible highlight),
+    read once per process from a probe render of such a face."""
+    key = tuple(float(c) for c in rgba)
+    hit = _FLOOR_COLOURS.get(key)
+    if hit is None:
+        cid = pybullet.connect(pybullet.DIRECT)
+        try:
+            vis = pybullet.createVisualShape(
+                pybullet.GEOM_BOX, halfExtents=[5.0, 5.0, 0.002], rgbaColor=list(key), physicsClientId=cid
+            )
+            pybullet.createMultiBody(0.0, -1, vis, [0.0, 0.0, -0.002], physicsClientId=cid)
+            cam = Camera((0.0, 0.0, 3.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 40.0, 0.05, 50.0, 8, 8)
+            _, _, px, _, _ = pybullet.getCameraImage(
+                8,
+                8,
+                list(cam.view),
+                list(cam.projection),
+                renderer=pybullet.ER_TINY_RENDERER,
+                physicsClientId=cid,
+                **LIGHT,
+            )
+            c = np.asarray(px, dtype=np.uint8).reshape(8, 8, 4)[4, 4, :3]
+            hit = _FLOOR_COLOURS[key] = (int(c[0]), int(c[1]), int(c[2]))
+        finally:
+            pybullet.disconnect(physicsClientId=cid)
+    return hit
 
 
 def _marker_box(p: np.ndarray, style: Any, labelled: bool) -> tuple[float, float, float, float]:
@@ -85,20 +158,30 @@ class Renderer:
             images = r.render(candidates, layout="single")
     """
 
-    def __init__(self, problem: Any, *, cache_size: int = 8) -> None:
+    def __init__(self, problem: Any, *, cache_size: int = 8, view: RobotView | None = None) -> None:
+        """``view``: the :class:`RobotView` (PyBullet world, robot, floors) of an earlier renderer
+        of a problem with the same scene and robot, to reuse instead of building one (see
+        :func:`shared_renderer`); the renderer then does not close it."""
         self.problem = problem
         self.task = problem.task
-        self.view: RobotView = view_for(problem)
+        self._owns_view = view is None
+        if view is None:
+            view = view_for(problem)
+        else:
+            view.retarget(problem)
+        self.view: RobotView = view
         self.world = self.view.world
         self.robot_body = self.view.robot_body
         cid = self.world.client
         tops = [pybullet.getAABB(b, -1, physicsClientId=cid)[1][2] for b in self.world.body_to_object]
         self._scene_top = float(max(tops)) if tops else 0.0
-        for half, centre, rgba in self.view.floors():
-            vis = pybullet.createVisualShape(
-                pybullet.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba), physicsClientId=cid
-            )
-            self.view.floor_bodies.append(pybullet.createMultiBody(0.0, -1, vis, centre, physicsClientId=cid))
+        # the floors are not bodies of the world: flat, uniformly lit faces, filled in per pixel
+        # (:func:`floor_map`) where TinyRenderer drew nothing — what it would draw there itself
+        self._floors = [
+            (tuple(float(v) for v in half), tuple(float(v) for v in centre), floor_colour(rgba))
+            for half, centre, rgba in self.view.floors()
+        ]
+        self._floor_maps: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
         self._seen: dict[str, float] | None = None  # what the last overlay left of each object
         self._cams: OrderedDict[tuple, dict[str, Camera]] = OrderedDict()
@@ -111,9 +194,12 @@ class Renderer:
         return self.world.client < 0
 
     def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
-        self.world.close()
+        """Disconnect the PyBullet client (idempotent); a borrowed view (``view=``) stays open
+        for its owner."""
+        if self._owns_view:
+            self.world.close()
         self._bg.clear()
+        self._cams.clear()
 
     def __enter__(self) -> Renderer:
         return self
@@ -199,12 +285,27 @@ class Renderer:
         depth = camera.linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w)).astype(np.float32)
         sky = seg < 0
         rgb[sky] = SKY
+        if self._floors:
+            fmap = self._floor_map(camera)
+            for i, (_, _, colour) in enumerate(self._floors):
+                rgb[sky & (fmap == i)] = colour
         free = sky | (seg == self.robot_body)
-        for b in self.view.floor_bodies:
-            free |= seg == b
         robot = seg == self.robot_body
         depth[free] = np.inf
         return Frame(rgb, depth, camera, robot, seg)
+
+    def _floor_map(self, camera: Camera) -> np.ndarray:
+        """Per pixel, which floor's top face the camera sees there (index into the view's floors,
+        -1 none); cached per camera."""
+        key = camera.key
+        hit = self._floor_maps.get(key)
+        if hit is None:
+            hit = self._floor_maps[key] = floor_map(camera, [(half, centre) for half, centre, _ in self._floors])
+            while len(self._floor_maps) > self._cache_size:
+                self._floor_maps.popitem(last=False)
+        else:
+            self._floor_maps.move_to_end(key)
+        return hit
 
     def background(self, camera: Camera) -> Frame:
         """The scene with the robot at its start pose, seen by ``camera`` (rendered once, cached)."""
@@ -655,10 +756,64 @@ def renderer_for(problem: Any) -> Renderer:
 
 
 def clear_cache() -> None:
-    """Close the renderers kept by :func:`renderer_for`."""
+    """Close the renderers kept by :func:`renderer_for` and the worlds kept by
+    :func:`shared_renderer`."""
     while _SHARED:
         _, (_, r) = _SHARED.popitem()
         r.close()
+    while _WORLDS:
+        _, view = _WORLDS.popitem()
+        view.world.close()
+
+
+#: Robot views (PyBullet world, robot, floors) kept by :func:`shared_renderer`, by world key.
+_WORLDS: OrderedDict[str, RobotView] = OrderedDict()
+#: How many worlds :func:`shared_renderer` keeps. One: a world is 35 MB (a home and the Husky) to
+#: 130 MB (a table and the Panda's meshes), and a dataset worker that kept all 8 of the default
+#: config's pairs doubled the build's peak memory (1.5 GiB) for ~5% of its CPU time.
+WORLD_POOL_SIZE = 1
+
+
+def world_key(problem: Any) -> str:
+    """What a problem's rendered world depends on: its scene and robot (everything of
+    :func:`vlmplan.problems.problem_to_dict` but the start and goal)."""
+    import json
+
+    from ..problems import problem_to_dict
+
+    d = problem_to_dict(problem)
+    d.pop("start", None)
+    d.pop("goal", None)
+    return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
+
+
+@contextmanager
+def shared_renderer(problem: Any) -> Iterator[Renderer]:
+    """A :class:`Renderer` for ``problem`` on a PyBullet world this process keeps for its scene
+    and robot (the last :data:`WORLD_POOL_SIZE` of them): rendering many problems of one scene
+    (the jitters of a base problem differ only in start and goal) then builds the world (the
+    scene's bodies, the Panda's meshes) once, not per problem.
+    The renderer's own caches (cameras, backgrounds) are per problem and dropped on exit; what it
+    draws is what a fresh :class:`Renderer` draws (the same world, bodies and poses)."""
+    key = world_key(problem)
+    view = _WORLDS.pop(key, None)
+    if view is None or view.world.client < 0:
+        view = view_for(problem)  # owned by the pool, not by the renderer
+    r = Renderer(problem, view=view)
+    ok = False
+    try:
+        yield r
+        ok = True
+    finally:
+        r.close()
+        if ok:  # a renderer that failed midway may leave its world posed oddly: not kept
+            r.view.pose_robot(None)
+            _WORLDS[key] = r.view
+            while len(_WORLDS) > WORLD_POOL_SIZE:
+                _, old = _WORLDS.popitem(last=False)
+                old.world.close()
+        else:
+            r.view.world.close()
 
 
 def _renderer(problem_or_renderer: Any) -> Renderer:
