@@ -71,7 +71,7 @@ class ArmWorld:
         base_yaw: float = 0.0,
         finger_opening: float = 0.0,
         resolution: float = 0.02,
-        margin: float = 0.005,
+        margin: float = 0.0,
     ) -> ArmWorld: ...
     @property
     def dof(self) -> int: ...

@@ -174,8 +174,15 @@ def panda_urdf_path() -> str:
 @dataclass(frozen=True)
 class ArmProblem(_Problem):
     """A 7-DoF Franka Panda whose base stands at ``base`` (x, y, z; ``base_yaw`` about z) moving
-    its joints from ``start`` to ``goal``. Motions are checked every ``resolution`` radians, and
-    between the checked configurations the links keep ``margin`` metres from obstacles."""
+    its joints from ``start`` to ``goal``.
+
+    Every motion the planners use is *certified* collision-free along its whole length (adaptive
+    clearance bisection, see the README), so no margin is needed and start or goal configurations
+    any distance from an obstacle can be planned. ``margin`` (metres, default 0) is an optional
+    clearance every motion then keeps from obstacles (twice that between links); a start or goal
+    closer than it is a :class:`~vlmplan.errors.CollisionError` naming the object. ``resolution``
+    (radians) sets the step at which paths are re-checked (:attr:`check_resolution`); it does not
+    affect planning."""
 
     scene: Scene
     robot: str = "panda"
@@ -185,7 +192,7 @@ class ArmProblem(_Problem):
     base_yaw: float = 0.0
     finger_opening: float = 0.0
     resolution: float = 0.02
-    margin: float = 0.005
+    margin: float = 0.0
 
     task: ClassVar[str] = "manipulation"
     key_prefix: ClassVar[str] = "arm"
@@ -208,7 +215,8 @@ class ArmProblem(_Problem):
 
     @cached_property
     def world(self) -> _core.ArmWorld:
-        """The Rust collision world (URDF and convex hulls read once per problem)."""
+        """The Rust collision world (the robot's URDF and hulls are read once per process; a world
+        adds the scene's obstacles)."""
         return _core.ArmWorld(
             self.scene.core_objects(),
             panda_urdf_path(),

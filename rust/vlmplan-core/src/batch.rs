@@ -1,6 +1,8 @@
 //! Many seeded planner runs in parallel on rayon. Run `i` of a batch seeded with `seed` uses
 //! [`crate::rng::derive_seed`]`(seed, i)` and results come back in run order, so the same seed
 //! gives the same candidates whatever the thread count (unless a time limit cuts runs short).
+//! The PRM runs with equal settings share one [`prm::Roadmap`] seeded from the batch seed; its
+//! first level is built (in parallel) before the runs start.
 
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -9,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::error::{PlanError, Result};
 use crate::planner::birrt::{self, BiRrtSettings};
-use crate::planner::prm::{self, PrmCost, PrmSettings};
+use crate::planner::prm::{self, PrmCost, PrmSettings, Roadmap, ROADMAP_STREAM};
 use crate::planner::{PlanOutcome, PlanStatus, Stop};
 use crate::rng::derive_seed;
 use crate::validity::Validator;
@@ -113,6 +115,17 @@ pub fn run_batch<V: Validator>(
 ) -> Result<Vec<RunResult>> {
     let threads = resolve_threads(threads)?;
     let stop = Stop { deadline: time_limit.map(|l| Instant::now() + l), cancel };
+    // One roadmap per distinct PRM settings, in order of first use.
+    let mut roadmaps: Vec<(PrmSettings, Roadmap)> = Vec::new();
+    for spec in specs {
+        if let RunSpec::Prm(s, _) = spec {
+            if !roadmaps.iter().any(|(t, _)| t == s) {
+                let map_seed = derive_seed(seed, ROADMAP_STREAM - roadmaps.len() as u64);
+                roadmaps.push((s.clone(), Roadmap::new(start, goal, s, map_seed)));
+            }
+        }
+    }
+    let roadmap_of = |s: &PrmSettings| roadmaps.iter().find(|(t, _)| t == s).map(|(_, m)| m);
     let run = |(index, spec): (usize, &RunSpec)| {
         let run_seed = derive_seed(seed, index as u64);
         let outcome = if let Some(status) = stop.check() {
@@ -120,16 +133,29 @@ pub fn run_batch<V: Validator>(
         } else {
             match spec {
                 RunSpec::BiRrt(s) => birrt::plan(v, start, goal, s, run_seed, stop),
-                RunSpec::Prm(s, c) => prm::plan(v, start, goal, *c, s, run_seed, stop),
+                RunSpec::Prm(s, c) => match roadmap_of(s) {
+                    Some(map) => prm::plan_on(v, map, *c, s, run_seed, stop),
+                    None => prm::plan(v, start, goal, *c, s, run_seed, stop),
+                },
             }
         };
         RunResult { index, seed: run_seed, outcome }
     };
+    // The first level of each roadmap, before the runs (its outcome is the runs' to report).
+    let prebuild = |parallel: bool| {
+        for (s, map) in &roadmaps {
+            let _ = map.level(v, 0, &stop.with_limit(s.time_limit), parallel);
+        }
+    };
     if threads == 1 {
+        prebuild(false);
         return Ok(specs.iter().enumerate().map(run).collect());
     }
     let p = pool(threads)?;
-    Ok(p.install(|| specs.par_iter().enumerate().map(run).collect()))
+    Ok(p.install(|| {
+        prebuild(true);
+        specs.par_iter().enumerate().map(run).collect()
+    }))
 }
 
 /// `true` when every run of the batch was cancelled or stopped by the batch's deadline.

@@ -21,6 +21,16 @@ pub enum PlanError {
     #[error("{what} is in collision with {object}; move it clear of that object")]
     InCollision { what: String, object: String },
 
+    /// A start or goal configuration is free but closer to an object than the margin motions
+    /// keep (no motion could leave or reach it).
+    #[error(
+        "{what} is {:.2} mm from {object}, closer than the {:.1} mm margin motions keep; move it clear of that \
+         object or lower the margin",
+        distance * 1e3,
+        margin * 1e3
+    )]
+    WithinMargin { what: String, object: String, distance: f64, margin: f64 },
+
     /// A scene or robot description that cannot be used.
     #[error("invalid scene: {0}")]
     InvalidScene(String),

@@ -73,7 +73,7 @@ impl From<PyPlanError> for PyErr {
             PlanError::WrongDimension { .. } | PlanError::NonFinite { .. } | PlanError::OutOfBounds { .. } => {
                 ErrorClass::InvalidProblem
             }
-            PlanError::InCollision { .. } => ErrorClass::Collision,
+            PlanError::InCollision { .. } | PlanError::WithinMargin { .. } => ErrorClass::Collision,
             PlanError::InvalidScene(_) => ErrorClass::Scene,
             PlanError::InvalidRobot(_) => ErrorClass::RobotModel,
             PlanError::InvalidSettings(_) => ErrorClass::Settings,

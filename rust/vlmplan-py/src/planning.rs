@@ -284,7 +284,8 @@ impl Batch {
 }
 
 /// Start and goal: dimension, finiteness, bounds, and free (else a `CollisionError` naming
-/// what they touch).
+/// what they touch), and clear of the margin motions keep (else a `CollisionError` naming what
+/// is too close and how far it is).
 fn validate_endpoints<W: World>(w: &W, start: &[f64], goal: &[f64]) -> PyResult<()> {
     let hint = w.bounds_hint();
     for (what, q) in [("start", start), ("goal", goal)] {
@@ -293,6 +294,14 @@ fn validate_endpoints<W: World>(w: &W, start: &[f64], goal: &[f64]) -> PyResult<
             let names = w.collisions(q);
             let object = if names.is_empty() { "an obstacle".to_string() } else { names.join(", ") };
             return Err(plan_error(PlanError::InCollision { what: what.into(), object }));
+        }
+        if let Some((object, distance, margin)) = w.margin_violation(q) {
+            // Touching within the distance tolerance is contact; closer than a margin is its own error.
+            return Err(plan_error(if margin > 0.0 {
+                PlanError::WithinMargin { what: what.into(), object, distance, margin }
+            } else {
+                PlanError::InCollision { what: what.into(), object }
+            }));
         }
     }
     Ok(())

@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use vlmplan_core::path;
-use vlmplan_core::robot::ArmModel;
+use vlmplan_core::robot::ArmRobot;
 use vlmplan_core::validity::Validator;
 use vlmplan_core::world::{ArmWorld, NavWorld};
 use vlmplan_core::PlanError;
@@ -24,6 +24,11 @@ use crate::errors::{invalid_problem, plan_error, settings_error, PyPlanError};
 pub(crate) trait World: Validator + Send + Sync + 'static {
     fn collisions(&self, q: &[f64]) -> Vec<String>;
     fn bounds_hint(&self) -> String;
+    /// For a free `q` that motions cannot leave (closer to something than the clearance they
+    /// keep): what is too close, how far it is, and that clearance (m).
+    fn margin_violation(&self, _q: &[f64]) -> Option<(String, f64, f64)> {
+        None
+    }
 }
 
 impl World for NavWorld {
@@ -41,6 +46,9 @@ impl World for ArmWorld {
     }
     fn bounds_hint(&self) -> String {
         " (joint limits from the URDF)".into()
+    }
+    fn margin_violation(&self, q: &[f64]) -> Option<(String, f64, f64)> {
+        ArmWorld::margin_violation(self, q).map(|(name, d)| (name, d, self.margin()))
     }
 }
 
@@ -156,7 +164,7 @@ pub(crate) struct PyArmWorld {
 #[pymethods]
 impl PyArmWorld {
     #[new]
-    #[pyo3(signature = (objects, urdf_path, base, base_yaw=0.0, finger_opening=0.0, resolution=0.02, margin=0.005))]
+    #[pyo3(signature = (objects, urdf_path, base, base_yaw=0.0, finger_opening=0.0, resolution=0.02, margin=0.0))]
     fn new(
         objects: Vec<ObjectTuple>,
         urdf_path: PathBuf,
@@ -167,8 +175,8 @@ impl PyArmWorld {
         margin: f64,
     ) -> PyResult<Self> {
         let specs = object_specs(objects)?;
-        let model = ArmModel::panda(&urdf_path, finger_opening).map_err(PyPlanError::from)?;
-        let world = ArmWorld::new(model, &specs, base, base_yaw, resolution, margin).map_err(PyPlanError::from)?;
+        let robot = ArmRobot::panda_shared(&urdf_path, finger_opening).map_err(PyPlanError::from)?;
+        let world = ArmWorld::new(robot, &specs, base, base_yaw, resolution, margin).map_err(PyPlanError::from)?;
         Ok(PyArmWorld { inner: Arc::new(world) })
     }
     #[getter]

@@ -1,12 +1,28 @@
-//! PRM with a fresh roadmap per run (Kavraki, Švestka, Latombe & Overmars, "Probabilistic
-//! roadmaps for path planning in high-dimensional configuration spaces", 1996), checked lazily
-//! (Bohlin & Kavraki, "Path planning using lazy PRM", ICRA 2000): seeded free samples, k-nearest
-//! connections whose motions are only checked when the cheapest path (A*) uses them; a blocked
-//! edge is removed and the search repeated. Where motion checks are cheap (see
+//! PRM on a roadmap shared by the PRM runs of a batch (Kavraki, Švestka, Latombe & Overmars,
+//! "Probabilistic roadmaps for path planning in high-dimensional configuration spaces", 1996),
+//! checked lazily (Bohlin & Kavraki, "Path planning using lazy PRM", ICRA 2000).
+//!
+//! ## The roadmap
+//! A [`Roadmap`] is built once per batch (and PRM settings) from the batch seed, in levels:
+//! level 0 holds the start, the goal and `samples` free uniform samples, each connected to its
+//! `k_neighbors` nearest nodes; each further level adds `samples` more — half uniform, half
+//! Gaussian samples near obstacle boundaries (Boor, Overmars & van der Stappen, "The Gaussian
+//! sampling strategy for probabilistic roadmap planners", ICRA 1999) — and the first further
+//! level also the waypoints of one seeded RRT-Connect path from start to goal with its edges
+//! known free, so a problem RRT-Connect solves is connected. Edges are checked only when a
+//! search needs them, always in the same direction, and each result is kept (atomically) for
+//! every run: an edge's state is a function of the edge alone, so the order in which runs check
+//! edges cannot change what any run returns, and the roadmap's content is a function of the
+//! batch seed alone — the same seed gives the same candidates whatever the thread count.
+//!
+//! ## A run
+//! Each run searches the roadmap with its own seeded edge cost (below) by A*, checks the edges
+//! of the path found, and searches again without the blocked ones until a path is free (the
+//! cheapest free path of the roadmap under its cost); where motion checks are cheap (see
 //! [`Validator::cheap_motion_checks`]) the one search checks edges as it reaches them instead
-//! (Lazy Weighted A*), which ends with the same path. When the roadmap holds no path, it grows by
-//! another batch of samples, up to `max_samples`. Edge costs are computed when a search first
-//! reaches an edge.
+//! (Lazy Weighted A*), which ends with the same path. When the level holds no free path the run
+//! moves to the next level, up to `max_samples`. Edge costs are computed per run when its search
+//! first reaches an edge; the found path is shortcut-smoothed under the same cost.
 //!
 //! ## Edge costs
 //! Let S be the start, G the goal, L = |G − S|, u = (G − S)/L, and n a unit vector orthogonal to
@@ -25,16 +41,21 @@
 //! - `circular`: the circular arc through S and G with sagitta h = β·L, β ~ U[0.2, 0.45], bulging
 //!   to a seeded side σ = ±1: t(s) = σ·(√(R² − ((s − ½)·L)²) − (R − h)), R = (L²/4 + h²) / (2h).
 //!
-//! λ = [`SHAPE_WEIGHT`], WIDTH = [`SHAPE_WIDTH`]. Dijkstra then prefers edges near the curve, so
-//! on an open floor the three costs give a straight, a wavy and an arched path.
+//! λ = [`SHAPE_WEIGHT`], WIDTH = [`SHAPE_WIDTH`]. A* then prefers edges near the curve, so on an
+//! open floor the three costs give a straight, a wavy and an arched path.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
+use std::sync::atomic::{AtomicU8, Ordering as AtomicOrdering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use rayon::prelude::*;
+
+use super::birrt::{self, BiRrtSettings};
 use super::nn::{self, Grid2, KdTree};
 use super::{dist2, smooth, PlanOutcome, PlanStatus, Stop};
-use crate::rng::Rng;
+use crate::rng::{derive_seed, Rng};
 use crate::validity::Validator;
 
 /// λ in the shaped edge cost.
@@ -75,11 +96,11 @@ impl PrmCost {
 /// Settings of one PRM run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PrmSettings {
-    /// Free samples in the first roadmap (start and goal come on top).
+    /// Free samples in the first roadmap level (start and goal come on top).
     pub samples: usize,
     /// Neighbours each node is connected to.
     pub k_neighbors: usize,
-    /// The roadmap grows by `samples` at a time up to this many.
+    /// The roadmap grows by `samples` (and an RRT-Connect path) at a time up to this many.
     pub max_samples: usize,
     pub time_limit: Option<Duration>,
     /// Cost-aware shortcut attempts on the found path (0 = the raw roadmap path).
@@ -250,29 +271,18 @@ impl EdgeCost {
     }
 }
 
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum EdgeState {
-    Unknown,
-    Free,
-    Blocked,
-}
+/// Edge states (shared by the runs: see the module docs).
+const UNKNOWN: u8 = 0;
+const FREE: u8 = 1;
+const BLOCKED: u8 = 2;
 
-/// An undirected roadmap edge.
-struct Edge {
-    /// The node that was being connected, and its neighbour (the cost is evaluated from `a`
-    /// to `b`).
-    a: u32,
-    b: u32,
-    state: EdgeState,
-    /// The edge cost, computed when a search first reaches the edge (NaN until then): a
-    /// search reaches only part of the roadmap.
-    cost: f64,
-}
-
-struct Roadmap {
+/// One level of a [`Roadmap`]: its nodes (0 the start, 1 the goal), edges and their states.
+pub struct Level {
     dim: usize,
     nodes: Vec<f64>,
-    edges: Vec<Edge>,
+    /// Each edge's end nodes, in the direction it is checked.
+    edges: Vec<[u32; 2]>,
+    states: Vec<AtomicU8>,
     /// Each node's k nearest neighbours as found when it was connected: node i's are
     /// `near[near_start[i]..near_start[i + 1]]` (to avoid adding an edge twice).
     near: Vec<u32>,
@@ -281,9 +291,11 @@ struct Roadmap {
     /// `adjacency[adjacency_start[i]..adjacency_start[i + 1]]`, in the order the edges were made.
     adjacency: Vec<(u32, u32)>,
     adjacency_start: Vec<u32>,
+    /// Free samples drawn (nodes other than the start and goal).
+    samples: usize,
 }
 
-impl Roadmap {
+impl Level {
     fn node(&self, i: usize) -> &[f64] {
         &self.nodes[i * self.dim..(i + 1) * self.dim]
     }
@@ -293,26 +305,42 @@ impl Roadmap {
     fn near_of(&self, i: usize) -> &[u32] {
         &self.near[self.near_start[i] as usize..self.near_start[i + 1] as usize]
     }
-    /// Connects nodes `from..len` to their k nearest neighbours among all nodes.
-    fn connect(&mut self, from: usize, k: usize) {
+    /// Nodes in the roadmap (start and goal included).
+    pub fn nodes(&self) -> usize {
+        self.len()
+    }
+    /// Edges, and how many of them are known free and known blocked.
+    pub fn edge_counts(&self) -> (usize, usize, usize) {
+        let count = |s| self.states.iter().filter(|x| x.load(AtomicOrdering::Relaxed) == s).count();
+        (self.edges.len(), count(FREE), count(BLOCKED))
+    }
+
+    /// Connects nodes `from..len` to their k nearest neighbours among all nodes (older nodes
+    /// keep their edges), then rebuilds the adjacency.
+    fn connect(&mut self, from: usize, k: usize, parallel: bool) {
         let n = self.len();
         let k = k.min(n.saturating_sub(1));
         if self.near_start.is_empty() {
             self.near_start.push(0);
         }
-        // In the plane a uniform grid, in 3-D a k-d tree; in 7-D with a few
-        // hundred nodes a linear scan is fastest.
+        // In the plane a uniform grid, in 3-D a k-d tree; in 7-D with a few hundred nodes a
+        // linear scan is fastest.
         let grid = (self.dim == 2).then(|| Grid2::new(&self.nodes));
         let tree = (self.dim > 2 && self.dim <= KD_TREE_MAX_DIM).then(|| KdTree::new(&self.nodes, self.dim));
-        let mut near = Vec::with_capacity(k);
-        self.edges.reserve((n - from) * k);
-        self.near.reserve((n - from) * k);
-        for i in from..n {
+        let nearest = |i: usize| {
+            let mut near = Vec::with_capacity(k);
             match (&grid, &tree) {
                 (Some(s), _) => s.k_nearest_of(i, k, &mut near),
                 (None, Some(t)) => t.k_nearest(self.node(i), k, Some(i), &mut near),
                 (None, None) => brute_force_k_nearest(&self.nodes, self.dim, i, k, &mut near),
             }
+            near
+        };
+        let found: Vec<Vec<(f64, u32)>> =
+            if parallel { (from..n).into_par_iter().map(nearest).collect() } else { (from..n).map(nearest).collect() };
+        self.edges.reserve((n - from) * k);
+        self.near.reserve((n - from) * k);
+        for (i, near) in (from..n).zip(found) {
             for &(_, j) in &near {
                 // Node j connected earlier in this batch already made the edge if i is among
                 // its nearest (older nodes never got edges to the new ones).
@@ -320,16 +348,22 @@ impl Roadmap {
                 if ju >= from && ju < i && self.near_of(ju).contains(&(i as u32)) {
                     continue;
                 }
-                self.edges.push(Edge { a: i as u32, b: j, state: EdgeState::Unknown, cost: f64::NAN });
+                self.edges.push([i as u32, j]);
+                self.states.push(AtomicU8::new(UNKNOWN));
             }
             self.near.extend(near.iter().map(|&(_, j)| j));
             self.near_start.push(self.near.len() as u32);
         }
-        // Rebuild the adjacency over all edges (counting sort by node).
+        self.rebuild_adjacency();
+    }
+
+    /// The adjacency over all edges (counting sort by node).
+    fn rebuild_adjacency(&mut self) {
+        let n = self.len();
         let mut start = vec![0u32; n + 1];
         for e in &self.edges {
-            start[e.a as usize + 1] += 1;
-            start[e.b as usize + 1] += 1;
+            start[e[0] as usize + 1] += 1;
+            start[e[1] as usize + 1] += 1;
         }
         for i in 0..n {
             start[i + 1] += start[i];
@@ -338,28 +372,219 @@ impl Roadmap {
         self.adjacency.clear();
         self.adjacency.resize(2 * self.edges.len(), (0, 0));
         for (ei, e) in self.edges.iter().enumerate() {
-            for (u, w) in [(e.a, e.b), (e.b, e.a)] {
+            for (u, w) in [(e[0], e[1]), (e[1], e[0])] {
                 self.adjacency[fill[u as usize] as usize] = (w, ei as u32);
                 fill[u as usize] += 1;
             }
         }
         self.adjacency_start = start;
     }
-    /// The cost of edge `e`, computed on first use.
-    fn edge_cost(&mut self, e: usize, costs: &EdgeCost) -> f64 {
-        let c = self.edges[e].cost;
-        if !c.is_nan() {
-            return c;
+
+    /// Is edge `e` free? Checked on first use, always from its first node to its second, and
+    /// remembered for every run.
+    fn edge_free<V: Validator>(&self, v: &V, e: usize) -> bool {
+        match self.states[e].load(AtomicOrdering::Relaxed) {
+            FREE => true,
+            BLOCKED => false,
+            _ => {
+                let [a, b] = self.edges[e];
+                let ok = v.is_free_motion(self.node(a as usize), self.node(b as usize));
+                self.states[e].store(if ok { FREE } else { BLOCKED }, AtomicOrdering::Relaxed);
+                ok
+            }
         }
-        let (a, b) = (self.edges[e].a as usize, self.edges[e].b as usize);
-        let c = costs.cost(self.node(a), self.node(b));
-        self.edges[e].cost = c;
-        c
     }
 }
 
-/// Roadmap nodes allocated up front (more grow the vector as they come).
-const PREALLOCATED_SAMPLES: usize = 4096;
+/// The roadmap shared by the PRM runs of a batch: its levels, built on first use (module docs).
+pub struct Roadmap {
+    start: Vec<f64>,
+    goal: Vec<f64>,
+    samples: usize,
+    k_neighbors: usize,
+    time_limit: Option<Duration>,
+    seed: u64,
+    levels: Mutex<Vec<Arc<Level>>>,
+}
+
+/// Candidate configurations drawn (and checked) together when sampling a level: the first free
+/// ones in draw order are kept, so checking a chunk in parallel changes nothing.
+const SAMPLE_CHUNK: usize = 64;
+/// Standard deviation of the Gaussian samples, as a fraction of the space's diagonal.
+const GAUSSIAN_SIGMA: f64 = 0.05;
+
+impl Roadmap {
+    /// A roadmap from `start` to `goal` (both assumed valid) for PRM `settings`, seeded with
+    /// `seed`; nothing is built until a level is asked for.
+    pub fn new(start: &[f64], goal: &[f64], settings: &PrmSettings, seed: u64) -> Roadmap {
+        Roadmap {
+            start: start.to_vec(),
+            goal: goal.to_vec(),
+            samples: settings.samples.max(1),
+            k_neighbors: settings.k_neighbors,
+            time_limit: settings.time_limit,
+            seed,
+            levels: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Level `index`, built (with the levels before it) if it does not exist yet; `parallel`
+    /// checks samples and finds neighbours on the current rayon pool (never from inside a
+    /// batch's runs: a worker could then wait on this roadmap's lock from a nested task).
+    /// `Err(status)` when `stop` says so first (nothing half-built is kept).
+    pub fn level<V: Validator>(
+        &self,
+        v: &V,
+        index: usize,
+        stop: &Stop,
+        parallel: bool,
+    ) -> Result<Arc<Level>, PlanStatus> {
+        let mut levels = self.levels.lock().map_err(|_| PlanStatus::Cancelled)?;
+        while levels.len() <= index {
+            let next = self.build(v, levels.last().map(|l| &**l), levels.len(), stop, parallel)?;
+            levels.push(Arc::new(next));
+        }
+        Ok(levels[index].clone())
+    }
+
+    /// Free samples for level `index`: `count` of them, uniform, or (`gaussian`) the free one of
+    /// a uniform sample and a Gaussian neighbour when exactly one of them is free.
+    fn sample<V: Validator>(
+        &self,
+        v: &V,
+        rng: &mut Rng,
+        count: usize,
+        gaussian: bool,
+        stop: &Stop,
+        parallel: bool,
+    ) -> Result<Vec<f64>, PlanStatus> {
+        let dim = v.dim();
+        let (lower, upper) = (v.lower(), v.upper());
+        let sigma = GAUSSIAN_SIGMA * dist2(lower, upper).sqrt();
+        let mut out = Vec::with_capacity(count * dim);
+        let mut drawn = 0;
+        // Bounded draws: a space that is almost all obstacle cannot loop forever.
+        while out.len() < count * dim && drawn < count * 50 {
+            if let Some(s) = stop.check() {
+                return Err(s);
+            }
+            let per = if gaussian { 2 } else { 1 };
+            let mut cand = Vec::with_capacity(SAMPLE_CHUNK * per * dim);
+            for _ in 0..SAMPLE_CHUNK {
+                let base = cand.len();
+                for k in 0..dim {
+                    cand.push(rng.range(lower[k], upper[k]));
+                }
+                if gaussian {
+                    for k in 0..dim {
+                        let x = cand[base + k] + sigma * rng.normal();
+                        cand.push(x.clamp(lower[k], upper[k]));
+                    }
+                }
+            }
+            drawn += SAMPLE_CHUNK;
+            let check = |q: &[f64]| v.is_free_sample(q);
+            let free: Vec<bool> = if parallel {
+                cand.par_chunks_exact(dim).map(check).collect()
+            } else {
+                cand.chunks_exact(dim).map(check).collect()
+            };
+            for (i, q) in cand.chunks_exact(dim * per).enumerate() {
+                if out.len() >= count * dim {
+                    break;
+                }
+                if !gaussian {
+                    if free[i] {
+                        out.extend_from_slice(q);
+                    }
+                } else if free[2 * i] != free[2 * i + 1] {
+                    out.extend_from_slice(if free[2 * i] { &q[..dim] } else { &q[dim..] });
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn build<V: Validator>(
+        &self,
+        v: &V,
+        prev: Option<&Level>,
+        index: usize,
+        stop: &Stop,
+        parallel: bool,
+    ) -> Result<Level, PlanStatus> {
+        let dim = v.dim();
+        let mut level = match prev {
+            Some(p) => Level {
+                dim,
+                nodes: p.nodes.clone(),
+                edges: p.edges.clone(),
+                states: p.states.iter().map(|s| AtomicU8::new(s.load(AtomicOrdering::Relaxed))).collect(),
+                near: p.near.clone(),
+                near_start: p.near_start.clone(),
+                adjacency: Vec::new(),
+                adjacency_start: Vec::new(),
+                samples: p.samples,
+            },
+            None => {
+                let mut nodes = Vec::with_capacity((self.samples + 2) * dim);
+                nodes.extend_from_slice(&self.start);
+                nodes.extend_from_slice(&self.goal);
+                Level {
+                    dim,
+                    nodes,
+                    edges: Vec::new(),
+                    states: Vec::new(),
+                    near: Vec::new(),
+                    near_start: Vec::new(),
+                    adjacency: Vec::new(),
+                    adjacency_start: Vec::new(),
+                    samples: 0,
+                }
+            }
+        };
+        // The start and goal are connected with the first level's samples.
+        let first_new = if prev.is_some() { level.len() } else { 0 };
+        let mut rng = Rng::new(derive_seed(self.seed, index as u64));
+        let mut path_edges = Vec::new();
+        if index == 0 {
+            let s = self.sample(v, &mut rng, self.samples, false, stop, parallel)?;
+            level.nodes.extend_from_slice(&s);
+        } else {
+            let uniform = self.sample(v, &mut rng, self.samples.div_ceil(2), false, stop, parallel)?;
+            let gaussian = self.sample(v, &mut rng, self.samples / 2, true, stop, parallel)?;
+            level.nodes.extend_from_slice(&uniform);
+            level.nodes.extend_from_slice(&gaussian);
+            if index == 1 {
+                // One RRT-Connect path, its waypoints as nodes and its edges known free.
+                let settings = BiRrtSettings { smooth: false, time_limit: self.time_limit, ..Default::default() };
+                let seed = derive_seed(self.seed, u64::MAX);
+                let r = birrt::plan(v, &self.start, &self.goal, &settings, seed, *stop);
+                if let Some(s) = stop.check() {
+                    return Err(s);
+                }
+                if r.status == PlanStatus::Solved {
+                    let n = r.path.len() / dim;
+                    let mut ids = vec![0u32];
+                    for q in r.path.chunks_exact(dim).take(n - 1).skip(1) {
+                        ids.push(level.len() as u32);
+                        level.nodes.extend_from_slice(q);
+                    }
+                    ids.push(1);
+                    path_edges = ids.windows(2).map(|w| [w[0], w[1]]).collect();
+                }
+            }
+        }
+        level.samples = level.len() - 2;
+        level.connect(first_new, self.k_neighbors, parallel);
+        for e in path_edges {
+            level.edges.push(e);
+            level.states.push(AtomicU8::new(FREE));
+        }
+        level.rebuild_adjacency();
+        Ok(level)
+    }
+}
 
 /// Largest dimension for which PRM uses a k-d tree for its neighbour queries.
 const KD_TREE_MAX_DIM: usize = 3;
@@ -425,27 +650,30 @@ const SEARCH_STOP_CHECK_EVERY: usize = 256;
 /// The cheapest path from node 0 (start) to node 1 (goal) over edges not known to be blocked,
 /// by A*: every edge costs at least its length, so the straight-line distance to the goal is a
 /// consistent lower bound and the search returns the same path as Dijkstra's algorithm while
-/// settling fewer nodes. Returns the nodes, the edges used and the cost, `Ok(None)` when the
-/// roadmap holds no path, `Err` when the run must stop.
+/// settling fewer nodes. `cost_of` caches the run's edge costs. Returns the nodes, the edges used
+/// and the cost, `Ok(None)` when the roadmap holds no path, `Err` when the run must stop.
 ///
 /// With `check_on_reach` the search is Lazy Weighted A* (Cohen, Phillips & Likhachev, 2014, with
-/// weight 1): an unchecked edge is checked when
-/// the node it leads to comes off the queue, and dropped if blocked, so one search returns the
-/// cheapest path over free edges. It checks every edge leading to a settled node, not only the
-/// path's; worth it when motion checks are cheap (a disc in the plane), as one search replaces
-/// the many of the classic lazy loop. Without it, unchecked edges count as free and the caller
-/// checks the returned path (Bohlin & Kavraki) — both end with the cheapest free path.
+/// weight 1): an unchecked edge is checked when the node it leads to comes off the queue, and
+/// dropped if blocked, so one search returns the cheapest path over free edges. It checks every
+/// edge leading to a settled node, not only the path's; worth it when motion checks are cheap (a
+/// disc in the plane), as one search replaces the many of the classic lazy loop. Without it,
+/// unchecked edges count as free and the caller checks the returned path (Bohlin & Kavraki) —
+/// both end with the cheapest free path.
+#[allow(clippy::too_many_arguments)]
 fn search<V: Validator>(
     v: &V,
-    map: &mut Roadmap,
+    map: &Level,
     costs: &EdgeCost,
+    cost_of: &mut [f64],
     buf: &mut Search,
     check_on_reach: bool,
     stop: &Stop,
 ) -> Result<Option<FoundPath>, PlanStatus> {
     let n = map.len();
+    let dim = map.dim;
     let goal = map.node(1).to_vec();
-    let heuristic = |map: &Roadmap, v: usize| dist2(map.node(v), &goal).sqrt();
+    let heuristic = |v: usize| dist2(&map.nodes[v * dim..(v + 1) * dim], &goal).sqrt();
     buf.best.clear();
     buf.best.resize(n, f64::INFINITY);
     buf.closed.clear();
@@ -454,7 +682,7 @@ fn search<V: Validator>(
     buf.prev.resize(n, (u32::MAX, u32::MAX));
     buf.heap.clear();
     buf.best[0] = 0.0;
-    buf.heap.push(QueueItem { f: heuristic(map, 0), g: 0.0, node: 0, parent: u32::MAX, edge: u32::MAX });
+    buf.heap.push(QueueItem { f: heuristic(0), g: 0.0, node: 0, parent: u32::MAX, edge: u32::MAX });
     let mut pops = 0usize;
     let mut found = None;
     while let Some(QueueItem { g, node, parent, edge, .. }) = buf.heap.pop() {
@@ -468,20 +696,8 @@ fn search<V: Validator>(
         if buf.closed[u] {
             continue;
         }
-        if edge != u32::MAX {
-            let e = &mut map.edges[edge as usize];
-            if e.state == EdgeState::Unknown && check_on_reach {
-                // Checked from the parent towards the node, the direction the path goes.
-                let ok = v.is_free_motion(
-                    &map.nodes[parent as usize * map.dim..][..map.dim],
-                    &map.nodes[u * map.dim..][..map.dim],
-                );
-                let e = &mut map.edges[edge as usize];
-                e.state = if ok { EdgeState::Free } else { EdgeState::Blocked };
-                if !ok {
-                    continue;
-                }
-            }
+        if edge != u32::MAX && check_on_reach && !map.edge_free(v, edge as usize) {
+            continue;
         }
         buf.closed[u] = true;
         buf.prev[u] = (parent, edge);
@@ -493,26 +709,28 @@ fn search<V: Validator>(
         for a in range {
             let (w, e) = map.adjacency[a];
             let (w, e) = (w as usize, e as usize);
-            let state = map.edges[e].state;
-            if buf.closed[w] || state == EdgeState::Blocked {
+            let state = map.states[e].load(AtomicOrdering::Relaxed);
+            if buf.closed[w] || state == BLOCKED {
                 continue;
             }
             // Every edge costs at least its length: skip computing the cost of an edge that
             // cannot improve on the best entry queued for its node.
-            if g + dist2(&map.nodes[u * map.dim..][..map.dim], &map.nodes[w * map.dim..][..map.dim]).sqrt()
-                >= buf.best[w]
-            {
+            if g + dist2(&map.nodes[u * dim..][..dim], &map.nodes[w * dim..][..dim]).sqrt() >= buf.best[w] {
                 continue;
             }
-            let nd = g + map.edge_cost(e, costs);
+            if cost_of[e].is_nan() {
+                let [a, b] = map.edges[e];
+                cost_of[e] = costs.cost(map.node(a as usize), map.node(b as usize));
+            }
+            let nd = g + cost_of[e];
             if nd < buf.best[w] {
                 // An entry over an unchecked edge may still turn out blocked when reached, so
                 // with `check_on_reach` it must not hide costlier entries for the same node.
-                if state == EdgeState::Free || !check_on_reach {
+                if state == FREE || !check_on_reach {
                     buf.best[w] = nd;
                 }
                 buf.heap.push(QueueItem {
-                    f: nd + heuristic(map, w),
+                    f: nd + heuristic(w),
                     g: nd,
                     node: w as u32,
                     parent: u as u32,
@@ -536,32 +754,12 @@ fn search<V: Validator>(
     Ok(Some((nodes, edges, total)))
 }
 
-fn add_samples<V: Validator>(v: &V, map: &mut Roadmap, count: usize, rng: &mut Rng, stop: &Stop) -> Option<PlanStatus> {
-    let dim = map.dim;
-    let (lower, upper) = (v.lower(), v.upper());
-    let mut q = vec![0.0; dim];
-    let mut added = 0;
-    let mut attempts = 0;
-    // Bounded attempts: a space that is almost all obstacle cannot loop forever.
-    while added < count && attempts < count * 50 {
-        attempts += 1;
-        if attempts % 32 == 0 {
-            if let Some(s) = stop.check() {
-                return Some(s);
-            }
-        }
-        for k in 0..dim {
-            q[k] = rng.range(lower[k], upper[k]);
-        }
-        if v.is_free_sample(&q) {
-            map.nodes.extend_from_slice(&q);
-            added += 1;
-        }
-    }
-    None
-}
+/// Roadmap seeds are derived from a run's or batch's seed with this stream index (run seeds
+/// use the run indices).
+pub const ROADMAP_STREAM: u64 = u64::MAX - 1;
 
-/// Plans from `start` to `goal` (both assumed valid) on a fresh roadmap.
+/// Plans from `start` to `goal` (both assumed valid) on a roadmap of its own, seeded from `seed`
+/// (see [`plan_on`] for runs sharing one).
 pub fn plan<V: Validator>(
     v: &V,
     start: &[f64],
@@ -571,57 +769,54 @@ pub fn plan<V: Validator>(
     seed: u64,
     stop: Stop,
 ) -> PlanOutcome {
+    let map = Roadmap::new(start, goal, settings, derive_seed(seed, ROADMAP_STREAM));
+    plan_on(v, &map, cost, settings, seed, stop)
+}
+
+/// One PRM run on the shared roadmap `map` (built for `settings`), with the edge cost `cost`
+/// shaped by `seed` (module docs).
+pub fn plan_on<V: Validator>(
+    v: &V,
+    map: &Roadmap,
+    cost: PrmCost,
+    settings: &PrmSettings,
+    seed: u64,
+    stop: Stop,
+) -> PlanOutcome {
     let started = Instant::now();
     let stop = stop.with_limit(settings.time_limit);
     let dim = v.dim();
     let mut rng = Rng::new(seed);
-    let costs = EdgeCost::new(cost, start, goal, &mut rng);
-    let mut map = Roadmap {
-        dim,
-        nodes: Vec::with_capacity((settings.samples.min(PREALLOCATED_SAMPLES) + 2) * dim),
-        edges: Vec::new(),
-        near: Vec::new(),
-        near_start: Vec::new(),
-        adjacency: Vec::new(),
-        adjacency_start: Vec::new(),
-    };
+    let costs = EdgeCost::new(cost, &map.start, &map.goal, &mut rng);
     let check_on_reach = v.cheap_motion_checks();
     let mut buf = Search::default();
-    map.nodes.extend_from_slice(start);
-    map.nodes.extend_from_slice(goal);
-    let batch = settings.samples.max(1);
-    let mut connected_from = 0;
+    let mut index = 0;
     loop {
-        if let Some(status) = add_samples(v, &mut map, batch, &mut rng, &stop) {
-            return PlanOutcome::failed(status, map.len() - 2, started);
-        }
-        // The new nodes get their k nearest among all nodes (older nodes keep their edges).
-        map.connect(connected_from, settings.k_neighbors);
-        connected_from = map.len();
+        let level = match map.level(v, index, &stop, false) {
+            Ok(l) => l,
+            Err(status) => return PlanOutcome::failed(status, 0, started),
+        };
+        let mut cost_of = vec![f64::NAN; level.edges.len()];
         loop {
             if let Some(status) = stop.check() {
-                return PlanOutcome::failed(status, map.len() - 2, started);
+                return PlanOutcome::failed(status, level.samples, started);
             }
-            let (nodes, edges, total) = match search(v, &mut map, &costs, &mut buf, check_on_reach, &stop) {
-                Err(status) => return PlanOutcome::failed(status, map.len() - 2, started),
+            let (nodes, edges, total) = match search(v, &level, &costs, &mut cost_of, &mut buf, check_on_reach, &stop) {
+                Err(status) => return PlanOutcome::failed(status, level.samples, started),
                 Ok(None) => break,
                 Ok(Some(found)) => found,
             };
-            // Check every unchecked edge of the path (not only up to the first blocked one): one
-            // search then learns about the whole path, and fewer searches are needed. (After a
-            // search with `check_on_reach` there are none.)
+            // Check every edge of the path (not only up to the first blocked one): one search
+            // then learns about the whole path, and fewer searches are needed. (After a search
+            // with `check_on_reach` all are known free.)
             let mut all_free = true;
-            for (w, &e) in edges.iter().enumerate() {
-                if map.edges[e as usize].state == EdgeState::Unknown {
-                    let ok = v.is_free_motion(map.node(nodes[w]), map.node(nodes[w + 1]));
-                    map.edges[e as usize].state = if ok { EdgeState::Free } else { EdgeState::Blocked };
-                    all_free &= ok;
-                }
+            for &e in &edges {
+                all_free &= level.edge_free(v, e as usize);
             }
             if all_free {
                 let mut p = Vec::with_capacity(nodes.len() * dim);
                 for &i in &nodes {
-                    p.extend_from_slice(map.node(i));
+                    p.extend_from_slice(level.node(i));
                 }
                 let mut total = total;
                 if settings.shortcut_iterations > 0 {
@@ -637,15 +832,16 @@ pub fn plan<V: Validator>(
                 return PlanOutcome {
                     status: PlanStatus::Solved,
                     path: p,
-                    iterations: map.len() - 2,
+                    iterations: level.samples,
                     cost: total,
                     seconds: started.elapsed().as_secs_f64(),
                 };
             }
         }
-        if map.len() - 2 >= settings.max_samples {
-            return PlanOutcome::failed(PlanStatus::LimitReached, map.len() - 2, started);
+        if level.samples >= settings.max_samples {
+            return PlanOutcome::failed(PlanStatus::LimitReached, level.samples, started);
         }
+        index += 1;
     }
 }
 

@@ -634,6 +634,17 @@ impl ArmModel {
             out.push(pose);
         }
     }
+    /// [`ArmModel::collision_poses`] into a slice of exactly one entry per collision link.
+    pub fn collision_poses_into(&self, base: &Pose, q: &[f64], out: &mut [Pose]) {
+        assert_eq!(q.len(), self.dof(), "collision_poses: q has {} values for a {}-dof arm", q.len(), self.dof());
+        for (k, seg) in self.collision_segments.iter().enumerate() {
+            let start = match seg.from {
+                Some(p) => out[p],
+                None => *base,
+            };
+            out[k] = self.eval_segment(start, &seg.steps, q);
+        }
+    }
     /// World frame of every URDF link (name, pose), in URDF order.
     pub fn link_frames(&self, base: &Pose, q: &[f64]) -> Vec<(String, Pose)> {
         assert_eq!(q.len(), self.dof(), "link_frames: q has {} values for a {}-dof arm", q.len(), self.dof());
@@ -664,14 +675,28 @@ impl ArmModel {
     /// the chain changes: from joint `k + 1`'s origin to joint `k`'s axis, between consecutive
     /// joint origins further down, and from the last joint's origin to the farthest vertex.
     pub fn pair_reach(&self, i: usize, j: usize, dilation: f64) -> Option<Vec<(usize, f64)>> {
-        // The segments from i down to j.
+        self.chain_reach(Some(i), j, dilation).filter(|r| !r.is_empty())
+    }
+    /// [`ArmModel::pair_reach`] relative to the base frame: how far the points of collision
+    /// link `j` can move in the world (the base is fixed). Empty for links rigidly fixed to the
+    /// base; `None` when a planned prismatic joint moves `j` (the bound covers rotations only).
+    pub fn base_reach(&self, j: usize, dilation: f64) -> Option<Vec<(usize, f64)>> {
+        self.collision_links.get(j)?;
+        self.chain_reach(None, j, dilation)
+    }
+    /// The reach bound of link `j` relative to collision link `from` (the base when `None`).
+    fn chain_reach(&self, from: Option<usize>, j: usize, dilation: f64) -> Option<Vec<(usize, f64)>> {
+        if from == Some(j) {
+            return None;
+        }
+        // The segments from `from` down to j.
         let mut segments = Vec::new();
         let mut k = j;
         loop {
             let seg = self.collision_segments.get(k)?;
             segments.push(seg.steps.clone());
             match seg.from {
-                Some(p) if p == i => break,
+                p if p == from => break,
                 Some(p) => k = p,
                 None => return None,
             }
@@ -701,7 +726,9 @@ impl ArmModel {
                 frame = step.motion.apply(at, &q);
             }
         }
-        let (&(_, _, last_origin, last_axis), earlier) = joints.split_last()?;
+        let Some((&(_, _, last_origin, last_axis), earlier)) = joints.split_last() else {
+            return Some(Vec::new());
+        };
         let vertices: Vec<Vector> = hull.points().iter().map(|p| frame.transform_point(*p)).collect();
         let off_axis = |p: Vector, origin: Vector, axis: Vector| {
             let d = p - origin;

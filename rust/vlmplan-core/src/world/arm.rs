@@ -1,217 +1,72 @@
 //! Collision world of a serial arm (the Franka Panda) mounted on a support among scene objects.
 //!
-//! A configuration is free when every joint is within its limits, no collision link overlaps
-//! an obstacle (parry intersection tests on the links' convex hulls, broad phase through a BVH of
-//! the obstacles' AABBs), and no checked pair of links overlaps (self-collision). The base link
-//! is not checked against the support it stands on: every obstacle whose top face is within
-//! [`SUPPORT_TOLERANCE`] of the base height and under the base point. Motions are checked at
-//! `resolution` (radians, Euclidean in joint space) in bisection order.
+//! A configuration is free when every joint is within its limits, no collision link's convex
+//! hull overlaps an obstacle, and no checked pair of links overlaps (self-collision). The base
+//! link is not checked against the support it stands on: every obstacle whose top face is within
+//! [`SUPPORT_TOLERANCE`] of the base height and under the base point.
+//!
+//! ## Certified motions
+//!
+//! A motion (the straight joint-space segment a→b) is accepted only when it is *certified*
+//! collision-free everywhere, not only at samples (Schwarzer, Saha & Latombe, "Adaptive dynamic
+//! collision checking for single and multiple articulated robots in complex environments",
+//! IEEE T-RO 2005). Each link `l` has a reach bound `R_l` (metres per radian of each joint,
+//! [`crate::robot::ArmModel::base_reach`]): along a piece q0→q1 of the segment no point of the
+//! link moves more than `λ_l = Σ_k R_l[k] · |q1[k] − q0[k]|`. If the link's distances to the
+//! obstacles at both ends satisfy `d(q0) + d(q1) > λ_l`, no point of the link can reach an
+//! obstacle anywhere on the piece (a point within `d(q0)` travel of q0 and `d(q1)` travel of
+//! q1 has room on both sides). Self-collision pairs use the relative reach of one link in the
+//! other's frame. Pieces that are not certified are split at their midpoint (breadth first, so
+//! a collision shows up early), the midpoint is checked, and each half is certified on its own;
+//! pairs certified on a piece are not looked at again inside it. The clearance only has to be
+//! positive: an end point 0.1 mm from an obstacle needs a few more splits near it, not a margin.
+//!
+//! Distances are lower bounds, computed only as tightly as a test needs: a link's enclosing
+//! sphere against an obstacle's box or exact point distance, then separating planes along the
+//! obstacle's face normals (exact when the nearest features meet face-on), then an exact GJK
+//! distance between the hull and the obstacle. A motion needing more than
+//! [`MAX_MOTION_CONFIGURATIONS`] configurations (one that grazes an obstacle along its length)
+//! is refused, as a blocked one is.
+//!
+//! With `margin > 0` every distance must exceed `margin` (obstacles) and `2 · margin` (link
+//! pairs) instead of 0: paths then keep that clearance, and start or goal configurations closer
+//! than it cannot be planned from ([`ArmWorld::margin_violation`] names what is too close).
 
 use std::cell::RefCell;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::collections::VecDeque;
+use std::sync::Arc;
 
-use parry3d_f64::bounding_volume::Aabb;
+use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
 use parry3d_f64::math::{Pose, Rotation, Vector};
-use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
 use parry3d_f64::query;
-use parry3d_f64::query::PointQuery;
-use parry3d_f64::shape::{Ball, ConvexPolyhedron, Cuboid, Cylinder, RoundShape, SharedShape};
+use parry3d_f64::query::details::intersection_test_support_map_support_map;
+use parry3d_f64::shape::{Ball, Cuboid, Cylinder, SharedShape};
 
+use super::obstacle::{certified_distance, ObstacleGeom};
 use crate::error::{PlanError, Result};
+use crate::robot::shared::{ArmRobot, MAX_DOF};
 use crate::robot::ArmModel;
 use crate::scene::{validate_objects, ObjectSpec, ShapeSpec};
-use crate::validity::{discretized_motion_free, Validator};
+use crate::validity::Validator;
 
 /// How far (m) below or above the base an obstacle's top face may be for it to count as the support.
 pub const SUPPORT_TOLERANCE: f64 = 0.01;
 
-/// The hulls used between motion samples keep at most this many vertices (GJK's cost grows
-/// with the vertex count)...
-pub const PADDED_HULL_VERTICES: usize = 40;
-/// ...and the simplification stops once every vertex of the true hull is this close (m).
-pub const PADDED_HULL_TOLERANCE: f64 = 0.001;
-
-/// A conservative simplification of a convex hull: a sub-hull of at most `max_vertices` of its
-/// vertices (chosen greedily, farthest vertex first) and the largest distance `d` from a vertex of
-/// the full hull to it. The sub-hull dilated by `d` contains the full hull.
-pub fn simplified_hull(hull: &ConvexPolyhedron, max_vertices: usize, tolerance: f64) -> (ConvexPolyhedron, f64) {
-    let pts = hull.points();
-    if pts.len() <= max_vertices {
-        return (hull.clone(), 0.0);
-    }
-    // Seed with the extreme vertices along the axes and the cube diagonals.
-    let mut chosen: Vec<usize> = Vec::new();
-    for d in [
-        [1.0, 0.0, 0.0],
-        [-1.0, 0.0, 0.0],
-        [0.0, 1.0, 0.0],
-        [0.0, -1.0, 0.0],
-        [0.0, 0.0, 1.0],
-        [0.0, 0.0, -1.0],
-        [1.0, 1.0, 1.0],
-        [1.0, 1.0, -1.0],
-        [1.0, -1.0, 1.0],
-        [1.0, -1.0, -1.0],
-        [-1.0, 1.0, 1.0],
-        [-1.0, 1.0, -1.0],
-        [-1.0, -1.0, 1.0],
-        [-1.0, -1.0, -1.0],
-    ] {
-        let dir = Vector::new(d[0], d[1], d[2]);
-        let best = (0..pts.len()).max_by(|&a, &b| pts[a].dot(dir).total_cmp(&pts[b].dot(dir))).unwrap_or(0);
-        if !chosen.contains(&best) {
-            chosen.push(best);
-        }
-    }
-    let mut best: Option<(ConvexPolyhedron, f64)> = None;
-    while chosen.len() <= max_vertices {
-        let sub: Vec<Vector> = chosen.iter().map(|&i| pts[i]).collect();
-        let Some(poly) = ConvexPolyhedron::from_convex_hull(&sub) else { break };
-        let (worst, d) = pts
-            .iter()
-            .enumerate()
-            .map(|(i, p)| (i, poly.distance_to_local_point(*p, true)))
-            .fold((0, 0.0f64), |acc, x| if x.1 > acc.1 { x } else { acc });
-        best = Some((poly, d));
-        if d <= tolerance || chosen.contains(&worst) {
-            break;
-        }
-        chosen.push(worst);
-    }
-    best.unwrap_or_else(|| (hull.clone(), 0.0))
-}
-
-/// How far (m) the points of a link may move between the centre of a [`PairTable`] cell and
-/// any configuration in it, per joint of the table: the cells are sized to this.
-pub const PAIR_CELL_SLACK: f64 = 0.0025;
-/// Most cells of one [`PairTable`] (a table that would need more is not built).
-pub const PAIR_TABLE_MAX_CELLS: usize = 1 << 16;
-/// Extra clearance (m) a [`PairTable`] certificate demands, well above the tolerance of the
-/// distance query.
-const PAIR_CERTIFICATE_EPS: f64 = 1e-4;
-
-/// What [`ArmWorld::pair_tables`] reports of one [`PairTable`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct PairTableInfo {
-    /// The collision links (the ancestor first).
-    pub links: (String, String),
-    /// The joints (indices into a configuration) the pair's relative pose depends on.
-    pub joints: Vec<usize>,
-    pub cells: usize,
-    /// Cells certified free so far, and cells found not certifiable so far.
-    pub certified: usize,
-    pub uncertified: usize,
-    /// How far (m) the links may move within a cell (from its centre).
-    pub slack: f64,
-}
-
-/// Cell states of a [`PairTable`].
-const CELL_UNKNOWN: u8 = 0;
-const CELL_FREE: u8 = 1;
-const CELL_CHECK: u8 = 2;
-
-/// A self-collision pair whose relative pose depends on one or two planned joints only (on the
-/// Panda: link5 with link7 and with the hand, which move relative to link5 by joints 6 and 7
-/// alone, and sit ~2 cm apart over most of their range, so their boxes overlap and every state
-/// check ran GJK on them). The joints' box is cut into cells; a cell is *certified free* when
-/// the true hulls, at the cell's centre, are farther apart than the padded hulls' pads plus how
-/// far the links can move within the cell ([`ArmModel::pair_reach`]). Then no configuration in
-/// the cell can bring the pair (exact or padded) into contact, and the pair is skipped there.
-/// Cells are certified on first use and remembered (atomically: a cell's state is a function of
-/// the cell alone, so the order in which threads fill the table cannot change any result).
-struct PairTable {
-    /// Collision-link indices (`i` the ancestor).
-    links: (usize, usize),
-    /// The joints (indices into `q`): the first `dims` entries count.
-    dims: usize,
-    joints: [usize; 2],
-    lower: [f64; 2],
-    width: [f64; 2],
-    counts: [usize; 2],
-    /// Σ over the joints of (cell width / 2) · reach: the most a point moves from the centre.
-    slack: f64,
-    cells: Vec<AtomicU8>,
-}
-
-impl PairTable {
-    /// The table for links `(i, j)` of `model`, if their relative motion allows one.
-    fn new(model: &ArmModel, i: usize, j: usize, pads: &[f64]) -> Option<PairTable> {
-        let (a, b, reach) = match model.pair_reach(i, j, pads[j]) {
-            Some(r) => (i, j, r),
-            None => (j, i, model.pair_reach(j, i, pads[i])?),
-        };
-        if reach.is_empty() || reach.len() > 2 {
-            return None;
-        }
-        let mut t = PairTable {
-            links: (a, b),
-            dims: reach.len(),
-            joints: [0; 2],
-            lower: [0.0; 2],
-            width: [1.0; 2],
-            counts: [1; 2],
-            slack: 0.0,
-            cells: Vec::new(),
-        };
-        for (d, &(joint, r)) in reach.iter().enumerate() {
-            let (lo, hi) = (*model.lower().get(joint)?, *model.upper().get(joint)?);
-            if !(lo.is_finite() && hi.is_finite() && hi > lo && r.is_finite()) {
-                return None;
-            }
-            let count = if r > 0.0 { ((hi - lo) * r / (2.0 * PAIR_CELL_SLACK)).ceil().max(1.0) } else { 1.0 };
-            if count > PAIR_TABLE_MAX_CELLS as f64 {
-                return None;
-            }
-            t.joints[d] = joint;
-            t.lower[d] = lo;
-            t.counts[d] = count as usize;
-            t.width[d] = (hi - lo) / count;
-            t.slack += 0.5 * t.width[d] * r;
-        }
-        let total = t.counts[0] * t.counts[1];
-        if total > PAIR_TABLE_MAX_CELLS {
-            return None;
-        }
-        t.cells = (0..total).map(|_| AtomicU8::new(CELL_UNKNOWN)).collect();
-        Some(t)
-    }
-
-    /// The cell holding `q` (`None` outside the joints' limits, or for NaN).
-    #[inline]
-    fn cell(&self, q: &[f64]) -> Option<usize> {
-        let mut index = 0;
-        let mut stride = 1;
-        for d in 0..self.dims {
-            let x = (q[self.joints[d]] - self.lower[d]) / self.width[d];
-            // `x` may reach `counts` at the upper limit through rounding: that is the last cell.
-            if !(x >= 0.0 && x <= self.counts[d] as f64) {
-                return None;
-            }
-            index += (x as usize).min(self.counts[d] - 1) * stride;
-            stride *= self.counts[d];
-        }
-        Some(index)
-    }
-
-    /// Sets the table's joints in `q` to the centre of cell `index`.
-    fn centre(&self, index: usize, q: &mut [f64]) {
-        let mut rest = index;
-        for d in 0..self.dims {
-            let k = rest % self.counts[d];
-            rest /= self.counts[d];
-            q[self.joints[d]] = self.lower[d] + (k as f64 + 0.5) * self.width[d];
-        }
-    }
-}
-
 /// Most collision links an arm may have.
 pub const MAX_LINKS: usize = 32;
+/// Most checks (links against the obstacles, plus self-collision pairs) a certified motion
+/// tracks: one bit each.
+pub const MAX_CONSTRAINTS: usize = 128;
+/// Most configurations (ends and midpoints) one certified motion check may visit before the
+/// motion is refused.
+pub const MAX_MOTION_CONFIGURATIONS: usize = 384;
+/// Most halvings of a motion before it is refused.
+const MAX_DEPTH: u32 = 40;
 
-struct Obstacle {
+struct Object {
     id: String,
     shape: SharedShape,
     pose: Pose,
-    obstacle: bool,
 }
 
 /// Builds the parry shape and pose of a scene object (3-D).
@@ -240,53 +95,71 @@ pub fn shape_of(o: &ObjectSpec) -> Result<(SharedShape, Pose)> {
 
 /// An arm at a fixed base among obstacles.
 pub struct ArmWorld {
-    model: ArmModel,
+    robot: Arc<ArmRobot>,
     base: Pose,
-    objects: Vec<Obstacle>,
-    obstacle_index: Vec<usize>,
-    bvh: Bvh,
+    /// Every object (obstacles or not), in declaration order.
+    objects: Vec<Object>,
     /// World AABB of each object.
     aabbs: Vec<Aabb>,
-    /// Indices into `objects` of the supports (not checked against the base link).
-    supports: Vec<usize>,
-    /// Each collision link's bounding sphere (centre in the link frame, radius): a cheap
-    /// prefilter before the exact hull tests (a hull's AABB costs a pass over its vertices).
-    link_spheres: Vec<(Vector, f64)>,
-    /// Each collision link's bounding box in its own frame (an oriented box in the world) as a
-    /// cuboid and its offset from the link frame: a second, tighter prefilter (box–box SAT).
-    link_boxes: Vec<(Vector, Pose)>,
-    /// Each object's prefilter box: its world AABB as a cuboid and the pose of that cuboid
-    /// (the box itself for box objects).
-    object_boxes: Vec<(Cuboid, Pose)>,
-    /// The link hulls used for the interior points of motions: each simplified to at most
-    /// [`PADDED_HULL_VERTICES`] vertices and dilated by `margin` plus the simplification's error
-    /// (round hulls), so they contain the true hulls grown by `margin`.
-    padded_links: Vec<SharedShape>,
-    /// How far each padded link reaches beyond its true hull (m).
-    padded_pads: Vec<f64>,
-    /// Zeros: the pads of the true hulls.
-    exact_pads: Vec<f64>,
-    /// The true link hulls (the same shapes as the model's collision links).
-    link_shapes: Vec<SharedShape>,
-    /// A [`PairTable`] for each self-collision pair that allows one (by pair index).
-    pair_tables: Vec<Option<PairTable>>,
+    /// The obstacle objects.
+    obstacles: Vec<ObstacleGeom>,
+    /// Per obstacle: a support of the base (not checked against the base link).
+    support: Vec<bool>,
+    base_link: usize,
+    links: usize,
+    pairs: Vec<(usize, usize)>,
     margin: f64,
     resolution: f64,
 }
 
+/// One piece of a motion being certified: configurations `a` and `b` of the arena and the
+/// checks not yet certified on it.
+#[derive(Clone, Copy)]
+struct Piece {
+    a: u32,
+    b: u32,
+    pending: u128,
+    depth: u32,
+}
+
+/// The configurations a certified motion check visits, with their link poses and distance
+/// bounds (per check: the best lower bound so far, and what [`ArmWorld::refine`] remembers).
+#[derive(Default)]
+struct Arena {
+    len: usize,
+    q: Vec<f64>,
+    poses: Vec<Pose>,
+    bound: Vec<f64>,
+    upper: Vec<f64>,
+    exact_below: Vec<f64>,
+    heuristic_at: Vec<f64>,
+    queue: VecDeque<Piece>,
+}
+
 thread_local! {
+    static ARENA: RefCell<Arena> = RefCell::new(Arena::default());
     static POSES: RefCell<Vec<Pose>> = const { RefCell::new(Vec::new()) };
-    /// Scratch for certifying [`PairTable`] cells (a configuration and its link poses).
-    static CELL_SCRATCH: RefCell<(Vec<f64>, Vec<Pose>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// Iterates the set bits of a mask.
+fn bits(mut mask: u128) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        if mask == 0 {
+            return None;
+        }
+        let i = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        Some(i)
+    })
 }
 
 impl ArmWorld {
-    /// `base` is the arm's base position; `base_yaw` turns it about z. Motions are checked every
-    /// `resolution` radians; between their end points the links must keep `margin` metres from
-    /// obstacles (and `2 · margin` from each other), so that the motion between two checked
-    /// configurations stays free (see [`ArmWorld::is_free_motion`]).
+    /// `base` is the arm's base position; `base_yaw` turns it about z. Motions are certified
+    /// free (see the module docs); `margin` (m) is the clearance they keep from obstacles (and
+    /// `2 · margin` between links), 0 for none. `resolution` (radians) is kept for the callers
+    /// that re-check paths densely (it does not affect the certified check).
     pub fn new(
-        model: ArmModel,
+        robot: Arc<ArmRobot>,
         objects: &[ObjectSpec],
         base: [f64; 3],
         base_yaw: f64,
@@ -303,106 +176,63 @@ impl ArmWorld {
         if !(margin.is_finite() && margin >= 0.0) {
             return Err(PlanError::InvalidSettings(format!("margin must be >= 0 metres, got {margin}")));
         }
-        let mut built = Vec::with_capacity(objects.len());
-        for o in objects {
-            let (shape, pose) = shape_of(o)?;
-            built.push(Obstacle { id: o.id.clone(), shape, pose, obstacle: o.obstacle });
+        let model = robot.model();
+        let links = model.collision_links().len();
+        if links > MAX_LINKS {
+            return Err(PlanError::InvalidRobot(format!(
+                "the arm has {links} collision links; at most {MAX_LINKS} are supported"
+            )));
         }
-        let obstacle_index: Vec<usize> = (0..built.len()).filter(|&i| built[i].obstacle).collect();
-        let all_aabbs: Vec<Aabb> = built.iter().map(|o| o.shape.compute_aabb(&o.pose)).collect();
-        let aabbs: Vec<Aabb> = obstacle_index.iter().map(|&i| all_aabbs[i]).collect();
-        let bvh = Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs);
-        let supports = obstacle_index
+        let pairs = model.self_collision_pairs().to_vec();
+        if links + pairs.len() > MAX_CONSTRAINTS {
+            return Err(PlanError::InvalidRobot(format!(
+                "the arm has {links} collision links and {} self-collision pairs; at most {MAX_CONSTRAINTS} \
+                 together are supported (disable pairs that cannot collide)",
+                pairs.len()
+            )));
+        }
+        let mut built = Vec::with_capacity(objects.len());
+        let mut obstacles = Vec::new();
+        for (i, o) in objects.iter().enumerate() {
+            let (shape, pose) = shape_of(o)?;
+            built.push(Object { id: o.id.clone(), shape, pose });
+            if o.obstacle {
+                obstacles.push(ObstacleGeom::new(i, o)?);
+            }
+        }
+        let aabbs: Vec<Aabb> = built.iter().map(|o| o.shape.compute_aabb(&o.pose)).collect();
+        let support = obstacles
             .iter()
-            .zip(&aabbs)
-            .filter(|(_, a)| {
+            .map(|g| {
+                let a = &aabbs[g.object];
                 (a.maxs.z - base[2]).abs() <= SUPPORT_TOLERANCE
                     && base[0] >= a.mins.x
                     && base[0] <= a.maxs.x
                     && base[1] >= a.mins.y
                     && base[1] <= a.maxs.y
             })
-            .map(|(&i, _)| i)
             .collect();
-        if model.collision_links().len() > MAX_LINKS {
-            return Err(PlanError::InvalidRobot(format!(
-                "the arm has {} collision links; at most {MAX_LINKS} are supported",
-                model.collision_links().len()
-            )));
-        }
         let base_pose = Pose::from_parts(Vector::new(base[0], base[1], base[2]), Rotation::from_rotation_z(base_yaw));
-        let link_spheres = model
-            .collision_links()
-            .iter()
-            .map(|l| {
-                let b = l.shape.compute_local_bounding_sphere();
-                (b.center, b.radius)
-            })
-            .collect();
-        let link_boxes = model
-            .collision_links()
-            .iter()
-            .map(|l| {
-                let b = l.shape.compute_local_aabb();
-                (b.half_extents(), Pose::from_translation(b.center()))
-            })
-            .collect();
-        let object_boxes = objects
-            .iter()
-            .zip(&built)
-            .zip(&all_aabbs)
-            .map(|((spec, o), a)| match spec.shape {
-                ShapeSpec::Box { size } => (Cuboid::new(Vector::new(size[0], size[1], size[2]) / 2.0), o.pose),
-                _ => (Cuboid::new(a.half_extents()), Pose::from_translation(a.center())),
-            })
-            .collect();
-        let link_shapes: Vec<SharedShape> = model.collision_links().iter().map(|l| l.shape.clone()).collect();
-        let mut padded_links = Vec::new();
-        let mut padded_pads = Vec::new();
-        for l in model.collision_links() {
-            match l.shape.as_convex_polyhedron() {
-                Some(hull) => {
-                    let (inner, d) = simplified_hull(hull, PADDED_HULL_VERTICES, PADDED_HULL_TOLERANCE);
-                    let border = margin + d;
-                    if border > 0.0 {
-                        padded_links.push(SharedShape::new(RoundShape { inner_shape: inner, border_radius: border }));
-                    } else {
-                        padded_links.push(SharedShape::new(inner));
-                    }
-                    padded_pads.push(border);
-                }
-                None => {
-                    padded_links.push(l.shape.clone());
-                    padded_pads.push(0.0);
-                }
-            }
-        }
-        let exact_pads = vec![0.0; padded_links.len()];
-        let pair_tables =
-            model.self_collision_pairs().iter().map(|&(i, j)| PairTable::new(&model, i, j, &padded_pads)).collect();
         Ok(ArmWorld {
-            model,
+            base_link: model.base_collision_link(),
+            links,
+            pairs,
+            robot,
             base: base_pose,
             objects: built,
-            obstacle_index,
-            bvh,
-            aabbs: all_aabbs,
-            supports,
-            link_spheres,
-            link_boxes,
-            object_boxes,
-            padded_links,
-            padded_pads,
-            exact_pads,
-            link_shapes,
-            pair_tables,
+            aabbs,
+            obstacles,
+            support,
             margin,
             resolution,
         })
     }
 
     pub fn model(&self) -> &ArmModel {
-        &self.model
+        self.robot.model()
+    }
+    pub fn robot(&self) -> &Arc<ArmRobot> {
+        &self.robot
     }
     pub fn base(&self) -> &Pose {
         &self.base
@@ -413,89 +243,399 @@ impl ArmWorld {
     pub fn margin(&self) -> f64 {
         self.margin
     }
-    /// (link name, vertices of the hull used between motion samples, its extra dilation beyond
-    /// `margin` in metres) for every collision link.
-    pub fn padded_hulls(&self) -> Vec<(String, usize, f64)> {
-        self.model
-            .collision_links()
-            .iter()
-            .zip(&self.padded_links)
-            .zip(&self.padded_pads)
-            .map(|((l, s), pad)| {
-                let n = s
-                    .as_round_convex_polyhedron()
-                    .map(|r| r.inner_shape.points().len())
-                    .or_else(|| s.as_convex_polyhedron().map(|c| c.points().len()))
-                    .unwrap_or(0);
-                (l.name.clone(), n, pad - self.margin)
-            })
-            .collect()
-    }
-    /// The self-collision pairs that have a [`PairTable`], and how far their tables are filled.
-    pub fn pair_tables(&self) -> Vec<PairTableInfo> {
-        let links = self.model.collision_links();
-        self.pair_tables
-            .iter()
-            .flatten()
-            .map(|t| {
-                let count = |state| t.cells.iter().filter(|c| c.load(Ordering::Relaxed) == state).count();
-                PairTableInfo {
-                    links: (links[t.links.0].name.clone(), links[t.links.1].name.clone()),
-                    joints: t.joints[..t.dims].to_vec(),
-                    cells: t.cells.len(),
-                    certified: count(CELL_FREE),
-                    uncertified: count(CELL_CHECK),
-                    slack: t.slack,
-                }
-            })
-            .collect()
-    }
     /// Ids of the objects the base stands on.
     pub fn support_ids(&self) -> Vec<String> {
-        self.supports.iter().map(|&i| self.objects[i].id.clone()).collect()
+        self.obstacles
+            .iter()
+            .zip(&self.support)
+            .filter(|(_, &s)| s)
+            .map(|(g, _)| self.objects[g.object].id.clone())
+            .collect()
     }
 
     fn within_limits(&self, q: &[f64]) -> bool {
-        q.iter().zip(self.model.lower().iter().zip(self.model.upper())).all(|(v, (lo, hi))| v >= lo && v <= hi)
+        let m = self.model();
+        q.iter().zip(m.lower().iter().zip(m.upper())).all(|(v, (lo, hi))| v >= lo && v <= hi)
     }
 
     /// Runs `f` with the world pose of every collision link at `q`.
     fn with_poses<R>(&self, q: &[f64], f: impl FnOnce(&[Pose]) -> R) -> R {
         POSES.with(|cell| {
             let mut poses = cell.borrow_mut();
-            self.model.collision_poses(&self.base, q, &mut poses);
+            self.model().collision_poses(&self.base, q, &mut poses);
             f(&poses)
         })
     }
 
+    /// The number of checks a motion certifies: one per link (against every obstacle) and one
+    /// per self-collision pair.
+    fn constraints(&self) -> usize {
+        self.links + self.pairs.len()
+    }
+
+    /// The clearance check `c` must keep: `margin` for a link against the obstacles, twice that
+    /// for a pair of links.
+    #[inline]
+    fn required(&self, c: usize) -> f64 {
+        if c < self.links {
+            self.margin
+        } else {
+            2.0 * self.margin
+        }
+    }
+
+    #[inline]
+    fn reach(&self, c: usize) -> &[f64; MAX_DOF] {
+        if c < self.links {
+            &self.robot.links()[c].reach
+        } else {
+            &self.robot.pair_reach()[c - self.links]
+        }
+    }
+
+    /// A lower bound on the distance from link `l` at `pose` to the obstacles. Obstacles that a
+    /// cheap bound (enclosing sphere, separating planes) puts at least `t` away contribute that
+    /// bound; the others their exact distance (GJK), unless `exact` is false and a cheap upper
+    /// bound shows the distance is below `t` anyway (then the lower bound). So a result below `t`
+    /// from an `exact` call is the exact distance.
+    fn link_bound(&self, l: usize, pose: &Pose, t: f64, exact: bool) -> f64 {
+        let geom = &self.robot.links()[l];
+        let (sc, sr) = geom.sphere;
+        let centre = pose.transform_point(sc);
+        let mut best = f64::INFINITY;
+        for (o, &support) in self.obstacles.iter().zip(&self.support) {
+            if support && l == self.base_link {
+                continue;
+            }
+            let boxed = o.aabb_distance(centre);
+            if boxed - sr >= t {
+                best = best.min(boxed - sr);
+                continue;
+            }
+            let sphere = o.point_distance(centre).max(boxed) - sr;
+            if sphere >= t {
+                best = best.min(sphere);
+                continue;
+            }
+            let (gap, upper) = o.gap_bounds(&geom.hull, pose, centre);
+            let lower = gap.max(sphere);
+            if lower >= t {
+                best = best.min(lower);
+                continue;
+            }
+            if upper <= 0.0 {
+                return 0.0;
+            }
+            if upper - lower <= 1e-9 || (!exact && upper < t) {
+                best = best.min(lower);
+                continue;
+            }
+            best = best.min(o.distance(&geom.hull, pose).max(lower));
+            if best <= 0.0 {
+                return 0.0;
+            }
+        }
+        best
+    }
+
+    /// Cheap bounds `(lower, upper)` on the distance of check `c` at link poses `poses`: from
+    /// the links' enclosing spheres and core points.
+    fn cheap_bounds(&self, poses: &[Pose], c: usize) -> (f64, f64) {
+        let links = self.robot.links();
+        if c >= self.links {
+            let (i, j) = self.pairs[c - self.links];
+            let (gi, gj) = (&links[i], &links[j]);
+            let centres = (poses[i].transform_point(gi.sphere.0) - poses[j].transform_point(gj.sphere.0)).length();
+            let cores = (poses[i].transform_point(gi.core) - poses[j].transform_point(gj.core)).length();
+            return (centres - gi.sphere.1 - gj.sphere.1, cores);
+        }
+        let g = &links[c];
+        let (centre, r) = (poses[c].transform_point(g.sphere.0), g.sphere.1);
+        let core = if g.core == g.sphere.0 { None } else { Some(poses[c].transform_point(g.core)) };
+        let (mut lower, mut upper) = (f64::INFINITY, f64::INFINITY);
+        for (o, &support) in self.obstacles.iter().zip(&self.support) {
+            if support && c == self.base_link {
+                continue;
+            }
+            let boxed = o.aabb_distance(centre);
+            if boxed - r >= lower && !o.point_distance_exact() {
+                continue;
+            }
+            let d = o.point_distance(centre).max(boxed);
+            lower = lower.min(d - r);
+            if o.point_distance_exact() {
+                upper = upper.min(match core {
+                    None => d,
+                    Some(p) => o.point_distance(p),
+                });
+            }
+        }
+        (lower, upper)
+    }
+
+    /// [`Self::link_bound`] for self-collision pair `p` (links at `pi` and `pj`).
+    fn pair_bound(&self, p: usize, pi: &Pose, pj: &Pose, t: f64, exact: bool) -> f64 {
+        let (i, j) = self.pairs[p];
+        let (gi, gj) = (&self.robot.links()[i], &self.robot.links()[j]);
+        let (ci, cj) = (pi.transform_point(gi.sphere.0), pj.transform_point(gj.sphere.0));
+        let sphere = (ci - cj).length() - gi.sphere.1 - gj.sphere.1;
+        if sphere >= t {
+            return sphere;
+        }
+        let (lower, upper) = match (cj - ci).try_normalize() {
+            Some(u) => {
+                let (a, b) = (gi.hull.world_support(pi, u), gj.hull.world_support(pj, -u));
+                ((b - a).dot(u).max(sphere), (b - a).length())
+            }
+            None => (sphere, f64::INFINITY),
+        };
+        if lower >= t || upper - lower <= 1e-9 || (!exact && upper < t) {
+            return lower;
+        }
+        certified_distance(&(pi.inverse() * *pj), &gi.hull, &gj.hull).max(lower)
+    }
+
+    /// [`Self::link_bound`] or [`Self::pair_bound`] of check `c` with the link poses `poses`.
+    fn bound(&self, poses: &[Pose], c: usize, t: f64, exact: bool) -> f64 {
+        if c < self.links {
+            self.link_bound(c, &poses[c], t, exact)
+        } else {
+            let (i, j) = self.pairs[c - self.links];
+            self.pair_bound(c - self.links, &poses[i], &poses[j], t, exact)
+        }
+    }
+
+    /// Exact state check of the true hulls (no margin), with the cheap bounds settling the pairs
+    /// that are clearly apart or clearly overlapping.
+    fn state_free(&self, poses: &[Pose]) -> bool {
+        for (l, (geom, pose)) in self.robot.links().iter().zip(poses).enumerate() {
+            let (sc, sr) = geom.sphere;
+            let centre = pose.transform_point(sc);
+            for (o, &support) in self.obstacles.iter().zip(&self.support) {
+                if (support && l == self.base_link) || o.aabb_distance(centre) > sr || o.point_distance(centre) > sr {
+                    continue;
+                }
+                let (gap, upper) = o.gap_bounds(&geom.hull, pose, centre);
+                if gap > 0.0 {
+                    continue;
+                }
+                if upper <= 0.0 || o.intersects(&geom.hull, pose) {
+                    return false;
+                }
+            }
+        }
+        for (p, &(i, j)) in self.pairs.iter().enumerate() {
+            if self.pair_bound(p, &poses[i], &poses[j], f64::MIN_POSITIVE, false) > 0.0 {
+                continue;
+            }
+            let (gi, gj) = (&self.robot.links()[i], &self.robot.links()[j]);
+            if intersection_test_support_map_support_map(&(poses[i].inverse() * poses[j]), &gi.hull, &gj.hull) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Are all checks at the link poses `poses` clear of their required clearance (exact)?
+    fn state_clear(&self, poses: &[Pose]) -> bool {
+        (0..self.constraints()).all(|c| {
+            let m = self.required(c);
+            self.bound(poses, c, m + 1e-9, true) > m
+        })
+    }
+
+    /// The first check at `q` that is not clear of its required clearance (the margin, or 0
+    /// when there is none, touching within the GJK tolerance): the object or `self:<link>|<link>`
+    /// it concerns and the exact distance. `None` when the motion check can leave `q`.
+    pub fn margin_violation(&self, q: &[f64]) -> Option<(String, f64)> {
+        let links = self.model().collision_links();
+        self.with_poses(q, |poses| {
+            for c in 0..self.constraints() {
+                let m = self.required(c);
+                if self.bound(poses, c, m + 1e-9, true) > m {
+                    continue;
+                }
+                if c < self.links {
+                    let (name, d) = self
+                        .obstacles
+                        .iter()
+                        .zip(&self.support)
+                        .filter(|(_, &s)| !(s && c == self.base_link))
+                        .map(|(g, _)| {
+                            let o = &self.objects[g.object];
+                            let d = query::distance(&poses[c], &*links[c].shape, &o.pose, &*o.shape)
+                                .map_or(0.0, |d| d.distance);
+                            (o.id.clone(), d)
+                        })
+                        .min_by(|a, b| a.1.total_cmp(&b.1))?;
+                    return Some((name, d));
+                }
+                let (i, j) = self.pairs[c - self.links];
+                let d = query::distance(&poses[i], &*links[i].shape, &poses[j], &*links[j].shape)
+                    .map_or(0.0, |d| d.distance);
+                return Some((format!("self:{}|{}", links[i].name, links[j].name), d));
+            }
+            None
+        })
+    }
+
+    /// Raises the bound of check `c` at arena configuration `k` towards threshold `t` (see
+    /// [`Self::link_bound`]). What is known is remembered so no work is repeated: a bound below
+    /// the largest threshold of an exact refinement is exact (nothing can raise it), and a
+    /// heuristic refinement cannot do better at a threshold at least as large as one it was
+    /// already run at (it skips more exact queries the larger the threshold).
+    fn refine(&self, ar: &mut Arena, k: usize, c: usize, t: f64, exact: bool) -> f64 {
+        let idx = k * self.constraints() + c;
+        let b = ar.bound[idx];
+        if b >= t || b < ar.exact_below[idx] || (!exact && t >= ar.heuristic_at[idx]) {
+            return b;
+        }
+        let poses = &ar.poses[k * self.links..(k + 1) * self.links];
+        let b = self.bound(poses, c, t, exact).max(b);
+        ar.bound[idx] = b;
+        if exact {
+            ar.exact_below[idx] = ar.exact_below[idx].max(t);
+        } else {
+            ar.heuristic_at[idx] = ar.heuristic_at[idx].min(t);
+        }
+        b
+    }
+
+    /// Is check `c` clear at arena configuration `k` (exact)?
+    fn clear_at(&self, ar: &mut Arena, k: usize, c: usize) -> bool {
+        let m = self.required(c);
+        self.refine(ar, k, c, m + 1e-9, true) > m
+    }
+
+    /// Adds configuration `q` to the arena (its link poses; no bounds yet).
+    fn push(&self, ar: &mut Arena, q: &[f64]) -> usize {
+        let (dof, nl, nc) = (q.len(), self.links, self.constraints());
+        let k = ar.len;
+        ar.len += 1;
+        if ar.q.len() < ar.len * dof {
+            ar.q.resize(ar.len * dof, 0.0);
+            ar.poses.resize(ar.len * nl, Pose::IDENTITY);
+            ar.bound.resize(ar.len * nc, 0.0);
+            ar.upper.resize(ar.len * nc, 0.0);
+            ar.exact_below.resize(ar.len * nc, 0.0);
+            ar.heuristic_at.resize(ar.len * nc, 0.0);
+        }
+        ar.q[k * dof..(k + 1) * dof].copy_from_slice(q);
+        self.model().collision_poses_into(&self.base, q, &mut ar.poses[k * nl..(k + 1) * nl]);
+        ar.bound[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
+        ar.upper[k * nc..(k + 1) * nc].fill(f64::NAN);
+        ar.exact_below[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
+        ar.heuristic_at[k * nc..(k + 1) * nc].fill(f64::INFINITY);
+        k
+    }
+
+    /// Is check `c` certified on the piece between arena configurations `i` and `j` whose
+    /// reach bound is `lambda`? Bounds are refined only as far as the test needs.
+    fn piece_certified(&self, ar: &mut Arena, i: usize, j: usize, c: usize, lambda: f64) -> bool {
+        let nc = self.constraints();
+        let need = lambda + 2.0 * self.required(c);
+        let ok = |ar: &Arena| ar.bound[i * nc + c] + ar.bound[j * nc + c] > need;
+        if ok(ar) {
+            return true;
+        }
+        // Cheap bounds first: they may settle it, or show that nothing can.
+        for k in [i, j] {
+            let idx = k * nc + c;
+            if ar.upper[idx].is_nan() {
+                let (lo, up) = self.cheap_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c);
+                ar.bound[idx] = ar.bound[idx].max(lo);
+                ar.upper[idx] = up;
+            }
+        }
+        if ok(ar) {
+            return true;
+        }
+        if ar.upper[i * nc + c] + ar.upper[j * nc + c] <= need {
+            return false;
+        }
+        // Both ends to half the need first (cheap when both are clear), then the other end to
+        // what the first leaves.
+        let half = 0.5 * need + 1e-12;
+        let di = self.refine(ar, i, c, half, false);
+        let dj = self.refine(ar, j, c, half, false);
+        if di + dj > need {
+            return true;
+        }
+        if di >= half {
+            self.refine(ar, j, c, need - di + 1e-12, false);
+        } else if dj >= half {
+            self.refine(ar, i, c, need - dj + 1e-12, false);
+        }
+        ok(ar)
+    }
+
+    /// The certified motion check of the module docs. `a` is assumed free.
+    fn certified_motion(&self, ar: &mut Arena, a: &[f64], b: &[f64]) -> bool {
+        let (dof, nc) = (a.len(), self.constraints());
+        ar.len = 0;
+        ar.queue.clear();
+        let ia = self.push(ar, a);
+        let ib = self.push(ar, b);
+        if !(0..nc).all(|c| self.clear_at(ar, ib, c)) {
+            return false;
+        }
+        let all: u128 = if nc == 128 { u128::MAX } else { (1u128 << nc) - 1 };
+        ar.queue.push_back(Piece { a: ia as u32, b: ib as u32, pending: all, depth: 0 });
+        let mut dq = [0.0; MAX_DOF];
+        let mut mid = [0.0; MAX_DOF];
+        while let Some(Piece { a: i, b: j, mut pending, depth }) = ar.queue.pop_front() {
+            let (i, j) = (i as usize, j as usize);
+            let (qi, qj) = (&ar.q[i * dof..(i + 1) * dof], &ar.q[j * dof..(j + 1) * dof]);
+            for ((d, x), y) in dq.iter_mut().zip(qi).zip(qj) {
+                *d = (y - x).abs();
+            }
+            for c in bits(pending) {
+                let reach = self.reach(c);
+                let lambda: f64 = (0..dof).map(|k| reach[k] * dq[k]).sum();
+                if self.piece_certified(ar, i, j, c, lambda) {
+                    pending &= !(1u128 << c);
+                }
+            }
+            if pending == 0 {
+                continue;
+            }
+            if depth >= MAX_DEPTH || ar.len >= MAX_MOTION_CONFIGURATIONS {
+                return false;
+            }
+            let (qi, qj) = (&ar.q[i * dof..(i + 1) * dof], &ar.q[j * dof..(j + 1) * dof]);
+            for ((m, x), y) in mid.iter_mut().zip(qi).zip(qj) {
+                *m = 0.5 * (x + y);
+            }
+            let m = self.push(ar, &mid[..dof]);
+            if !bits(pending).all(|c| self.clear_at(ar, m, c)) {
+                return false;
+            }
+            ar.queue.push_back(Piece { a: i as u32, b: m as u32, pending, depth: depth + 1 });
+            ar.queue.push_back(Piece { a: m as u32, b: j as u32, pending, depth: depth + 1 });
+        }
+        true
+    }
+
     /// Everything in collision at `q`: obstacle ids, and `self:<link>|<link>` for link pairs.
     pub fn collisions(&self, q: &[f64]) -> Vec<String> {
-        let links = self.model.collision_links();
-        let base_link = self.model.base_collision_link();
+        let links = self.model().collision_links();
         self.with_poses(q, |poses| {
-            let mut out = Vec::new();
+            let mut out: Vec<String> = Vec::new();
             for (li, (link, pose)) in links.iter().zip(poses).enumerate() {
                 let aabb = link.shape.compute_aabb(pose);
-                let mut hits: Vec<usize> = self
-                    .bvh
-                    .intersect_aabb(&aabb)
-                    .map(|leaf| self.obstacle_index[leaf as usize])
-                    .filter(|&oi| !(li == base_link && self.supports.contains(&oi)))
-                    .filter(|&oi| {
-                        let o = &self.objects[oi];
-                        query::intersection_test(pose, &*link.shape, &o.pose, &*o.shape)
-                            .map_or(true, |r| r.intersecting)
-                    })
-                    .collect();
-                hits.sort_unstable();
-                for oi in hits {
-                    let id = &self.objects[oi].id;
-                    if !out.contains(id) {
-                        out.push(id.clone());
+                for (g, &support) in self.obstacles.iter().zip(&self.support) {
+                    if (support && li == self.base_link) || !aabb.intersects(&g.aabb) {
+                        continue;
+                    }
+                    let o = &self.objects[g.object];
+                    let hit = query::intersection_test(pose, &*link.shape, &o.pose, &*o.shape)
+                        .map_or(true, |r| r.intersecting);
+                    if hit && !out.contains(&o.id) {
+                        out.push(o.id.clone());
                     }
                 }
             }
-            for &(i, j) in self.model.self_collision_pairs() {
+            for &(i, j) in &self.pairs {
                 let hit = query::intersection_test(&poses[i], &*links[i].shape, &poses[j], &*links[j].shape)
                     .map_or(true, |r| r.intersecting);
                 if hit {
@@ -506,111 +646,12 @@ impl ArmWorld {
         })
     }
 
-    fn link_box(&self, li: usize, pose: &Pose, pad: f64) -> (Cuboid, Pose) {
-        let (half, offset) = &self.link_boxes[li];
-        (Cuboid::new(*half + Vector::splat(pad)), *pose * *offset)
-    }
-
-    /// Does link `li`'s oriented box (grown by `pad`) overlap object `oi`'s prefilter box?
-    fn boxes_overlap(&self, li: usize, pose: &Pose, pad: f64, oi: usize) -> bool {
-        let (lb, lp) = self.link_box(li, pose, pad);
-        let (ob, op) = &self.object_boxes[oi];
-        query::intersection_test(&lp, &lb, op, ob).map_or(true, |r| r.intersecting)
-    }
-
-    fn link_boxes_overlap(&self, i: usize, pi: &Pose, pad_i: f64, j: usize, pj: &Pose, pad_j: f64) -> bool {
-        let (bi, qi) = self.link_box(i, pi, pad_i);
-        let (bj, qj) = self.link_box(j, pj, pad_j);
-        query::intersection_test(&qi, &bi, &qj, &bj).map_or(true, |r| r.intersecting)
-    }
-
-    /// Is the pair of table `t` certified free at `q` (for the true and the padded hulls)? With
-    /// `fill`, the cell holding `q` is certified on first use; without, an uncertified cell
-    /// answers `false` (a certificate costs a distance query: worth it where many nearby
-    /// configurations follow, as along a motion, not for one random sample).
-    fn pair_certified_free(&self, t: &PairTable, q: &[f64], fill: bool) -> bool {
-        let Some(cell) = t.cell(q) else { return false };
-        match t.cells[cell].load(Ordering::Relaxed) {
-            CELL_FREE => return true,
-            CELL_CHECK => return false,
-            _ if !fill => return false,
-            _ => {}
-        }
-        let (i, j) = t.links;
-        let free = CELL_SCRATCH.with(|cell_scratch| {
-            let (centre, poses) = &mut *cell_scratch.borrow_mut();
-            centre.clear();
-            centre.extend_from_slice(q);
-            t.centre(cell, centre);
-            self.model.collision_poses(&self.base, centre, poses);
-            let d = query::distance(&poses[i], &*self.padded_links[i], &poses[j], &*self.padded_links[j])
-                .map_or(0.0, |d| d.distance);
-            d - t.slack > PAIR_CERTIFICATE_EPS
-        });
-        t.cells[cell].store(if free { CELL_FREE } else { CELL_CHECK }, Ordering::Relaxed);
-        free
-    }
-
-    /// Collision check with the links dilated by `pad` (`shapes` are the matching link shapes).
-    /// `fill_tables`: certify the [`PairTable`] cells met (see [`Self::pair_certified_free`]).
-    fn collision_free_with(&self, q: &[f64], shapes: &[SharedShape], pads: &[f64], fill_tables: bool) -> bool {
-        let base_link = self.model.base_collision_link();
-        self.with_poses(q, |poses| {
-            let centers: [Vector; MAX_LINKS] = std::array::from_fn(|i| {
-                if i < poses.len() {
-                    poses[i].transform_point(self.link_spheres[i].0)
-                } else {
-                    Vector::ZERO
-                }
-            });
-            for (li, (shape, pose)) in shapes.iter().zip(poses).enumerate() {
-                let pad = pads[li];
-                let (c, r) = (centers[li], self.link_spheres[li].1 + pad);
-                let sphere_box = Aabb::new(c - Vector::splat(r), c + Vector::splat(r));
-                for leaf in self.bvh.intersect_aabb(&sphere_box) {
-                    let oi = self.obstacle_index[leaf as usize];
-                    if li == base_link && self.supports.contains(&oi) {
-                        continue;
-                    }
-                    let b = &self.aabbs[oi];
-                    if (c.clamp(b.mins, b.maxs) - c).length_squared() > r * r {
-                        continue;
-                    }
-                    if !self.boxes_overlap(li, pose, pad, oi) {
-                        continue;
-                    }
-                    let o = &self.objects[oi];
-                    if query::intersection_test(pose, &**shape, &o.pose, &*o.shape).map_or(true, |r| r.intersecting) {
-                        return false;
-                    }
-                }
-            }
-            for (&(i, j), table) in self.model.self_collision_pairs().iter().zip(&self.pair_tables) {
-                let reach = self.link_spheres[i].1 + self.link_spheres[j].1 + pads[i] + pads[j];
-                if (centers[i] - centers[j]).length_squared() > reach * reach {
-                    continue;
-                }
-                if table.as_ref().is_some_and(|t| self.pair_certified_free(t, q, fill_tables)) {
-                    continue;
-                }
-                if !self.link_boxes_overlap(i, &poses[i], pads[i], j, &poses[j], pads[j]) {
-                    continue;
-                }
-                if query::intersection_test(&poses[i], &*shapes[i], &poses[j], &*shapes[j])
-                    .map_or(true, |r| r.intersecting)
-                {
-                    return false;
-                }
-            }
-            true
-        })
-    }
-
     /// For every object, in declaration order: (id, smallest distance from any arm link to it);
     /// 0 when touching or overlapping.
     pub fn distances(&self, q: &[f64]) -> Vec<(String, f64)> {
-        let links = self.model.collision_links();
-        let base_link = self.model.base_collision_link();
+        let links = self.model().collision_links();
+        let supports: Vec<usize> =
+            self.obstacles.iter().zip(&self.support).filter(|(_, &s)| s).map(|(g, _)| g.object).collect();
         self.with_poses(q, |poses| {
             self.objects
                 .iter()
@@ -620,7 +661,7 @@ impl ArmWorld {
                         .iter()
                         .zip(poses)
                         .enumerate()
-                        .filter(|(li, _)| !(*li == base_link && self.supports.contains(&oi)))
+                        .filter(|(li, _)| !(*li == self.base_link && supports.contains(&oi)))
                         .map(|(_, (link, pose))| {
                             query::distance(pose, &*link.shape, &o.pose, &*o.shape).map_or(0.0, |d| d.distance)
                         })
@@ -662,40 +703,36 @@ impl ArmWorld {
     }
 
     pub fn end_effector(&self, q: &[f64]) -> [f64; 3] {
-        self.model.end_effector(&self.base, q)
+        self.model().end_effector(&self.base, q)
     }
 }
 
 impl Validator for ArmWorld {
     fn dim(&self) -> usize {
-        self.model.dof()
+        self.model().dof()
     }
     fn lower(&self) -> &[f64] {
-        self.model.lower()
+        self.model().lower()
     }
     fn upper(&self) -> &[f64] {
-        self.model.upper()
+        self.model().upper()
     }
-    /// Exact check of the true link hulls.
+    /// Exact check of the true link hulls (no margin).
     fn is_free(&self, q: &[f64]) -> bool {
-        self.within_limits(q) && self.collision_free_with(q, &self.link_shapes, &self.exact_pads, false)
+        self.within_limits(q) && self.with_poses(q, |poses| self.state_free(poses))
     }
-    /// Samples are checked with the padded hulls (a superset of the true hulls, and cheaper):
-    /// a roadmap node is then free with room to spare.
+    /// Roadmap nodes must be clear of the margin (else no motion could reach them).
     fn is_free_sample(&self, q: &[f64]) -> bool {
-        self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads, false)
+        self.within_limits(q)
+            && self
+                .with_poses(q, |poses| if self.margin > 0.0 { self.state_clear(poses) } else { self.state_free(poses) })
     }
-    /// `b` is checked exactly, the points every `resolution` between `a` and `b` with the links
-    /// dilated by `margin`: an arm point moves at most a few centimetres between two checked
-    /// configurations, and the margin keeps what it sweeps clear of obstacles.
+    /// Certified: the whole segment a→b is free (module docs); `b` is checked, `a` assumed free.
     fn is_free_motion(&self, a: &[f64], b: &[f64]) -> bool {
-        discretized_motion_free(
-            a,
-            b,
-            self.resolution,
-            |q| self.is_free(q),
-            |q| self.within_limits(q) && self.collision_free_with(q, &self.padded_links, &self.padded_pads, true),
-        )
+        if !self.within_limits(b) {
+            return false;
+        }
+        ARENA.with(|cell| self.certified_motion(&mut cell.borrow_mut(), a, b))
     }
 }
 
@@ -704,7 +741,7 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
-    fn panda_world(objects: &[ObjectSpec]) -> ArmWorld {
+    fn panda() -> Arc<ArmRobot> {
         let data = match std::env::var_os("PYBULLET_DATA") {
             Some(dir) => std::path::PathBuf::from(dir),
             None => {
@@ -713,88 +750,196 @@ mod tests {
                 std::path::PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
             }
         };
-        let model = ArmModel::panda(&data.join("franka_panda").join("panda.urdf"), 0.0).expect("set PYBULLET_DATA");
-        ArmWorld::new(model, objects, [0.0, 0.0, 0.75], 0.0, 0.02, 0.005).expect("world")
+        ArmRobot::panda_shared(&data.join("franka_panda").join("panda.urdf"), 0.0).expect("set PYBULLET_DATA")
+    }
+
+    fn object(id: &str, shape: ShapeSpec, center: [f64; 3], yaw: f64) -> ObjectSpec {
+        ObjectSpec { id: id.into(), label: id.into(), shape, center, yaw, obstacle: true }
+    }
+
+    /// A table under the arm, a shelf board and a can in front of it, a ball and a wedge (mesh).
+    fn clutter() -> Vec<ObjectSpec> {
+        vec![
+            object("table", ShapeSpec::Box { size: [1.6, 1.0, 0.75] }, [0.45, 0.0, 0.375], 0.0),
+            object("board", ShapeSpec::Box { size: [0.4, 0.6, 0.02] }, [0.55, 0.0, 1.15], 0.3),
+            object("can", ShapeSpec::Cylinder { radius: 0.04, height: 0.15 }, [0.45, 0.25, 0.825], 0.0),
+            object("ball", ShapeSpec::Sphere { radius: 0.06 }, [0.3, -0.35, 1.0], 0.0),
+            object(
+                "wedge",
+                ShapeSpec::ConvexMesh {
+                    vertices: vec![
+                        [-0.1, -0.1, -0.05],
+                        [0.1, -0.1, -0.05],
+                        [-0.1, 0.1, -0.05],
+                        [0.1, 0.1, -0.05],
+                        [0.0, 0.0, 0.12],
+                    ],
+                },
+                [-0.3, 0.4, 0.85],
+                0.4,
+            ),
+        ]
+    }
+
+    fn world(objects: &[ObjectSpec], margin: f64) -> ArmWorld {
+        ArmWorld::new(panda(), objects, [0.0, 0.0, 0.75], 0.0, 0.02, margin).expect("world")
+    }
+
+    fn random_q(w: &ArmWorld, rng: &mut Rng) -> Vec<f64> {
+        (0..7).map(|k| rng.range(w.lower()[k], w.upper()[k])).collect()
     }
 
     #[test]
-    fn pair_tables_only_certify_separated_pairs_and_change_no_answer() {
-        let table = ObjectSpec {
-            id: "table".into(),
-            label: "table".into(),
-            shape: ShapeSpec::Box { size: [1.6, 1.0, 0.75] },
-            center: [0.45, 0.0, 0.375],
-            yaw: 0.0,
-            obstacle: true,
-        };
-        let world = panda_world(std::slice::from_ref(&table));
-        let tables = world.pair_tables();
-        let names: Vec<(&str, &str)> = tables.iter().map(|t| (t.links.0.as_str(), t.links.1.as_str())).collect();
-        assert!(
-            names.contains(&("panda_link5", "panda_link7")) && names.contains(&("panda_link5", "panda_hand")),
-            "{names:?}"
-        );
-        let mut plain = panda_world(&[table]);
-        plain.pair_tables.iter_mut().for_each(|t| *t = None);
-
-        let (lower, upper) = (world.lower().to_vec(), world.upper().to_vec());
+    fn state_checks_agree_with_parry() {
+        let w = world(&clutter(), 0.0);
         let mut rng = Rng::new(7);
-        let mut poses = Vec::new();
-        let (mut certified, mut touching) = (0, 0);
-        for _ in 0..3000 {
-            // Joints 6 and 7 over their whole range; near the limit of joint 6 link5 and the hand touch.
-            let q: Vec<f64> = (0..7).map(|k| rng.range(lower[k], upper[k])).collect();
-            world.model.collision_poses(&world.base, &q, &mut poses);
-            for (t, &(i, j)) in world.pair_tables.iter().zip(world.model.self_collision_pairs()) {
-                let Some(t) = t else { continue };
-                if !world.pair_certified_free(t, &q, true) {
-                    continue;
-                }
-                certified += 1;
-                let padded =
-                    query::intersection_test(&poses[i], &*world.padded_links[i], &poses[j], &*world.padded_links[j])
-                        .map_or(true, |r| r.intersecting);
-                assert!(!padded, "certified pair {i}-{j} overlaps at {q:?}");
-                let d = query::distance(&poses[i], &*world.link_shapes[i], &poses[j], &*world.link_shapes[j])
-                    .map_or(0.0, |d| d.distance);
-                assert!(d > world.padded_pads[i] + world.padded_pads[j], "certified pair {i}-{j} at {d} m at {q:?}");
+        let (mut free, mut hit) = (0, 0);
+        for _ in 0..4000 {
+            let q = random_q(&w, &mut rng);
+            let parry = w.collisions(&q).is_empty();
+            assert_eq!(w.is_free(&q), parry, "{q:?}: {:?}", w.collisions(&q));
+            assert_eq!(w.is_free_sample(&q), parry);
+            if parry {
+                free += 1;
+            } else {
+                hit += 1;
             }
-            touching += usize::from(!plain.is_free(&q));
-            assert_eq!(world.is_free(&q), plain.is_free(&q), "{q:?}");
-            assert_eq!(world.is_free_sample(&q), plain.is_free_sample(&q), "{q:?}");
-            let q2: Vec<f64> = (0..7).map(|k| (q[k] + rng.range(-0.5, 0.5)).clamp(lower[k], upper[k])).collect();
-            assert_eq!(world.is_free_motion(&q, &q2), plain.is_free_motion(&q, &q2), "{q:?} -> {q2:?}");
         }
-        assert!(certified > 1000, "{certified} certified pair checks");
-        assert!(touching > 100, "{touching} colliding samples");
+        assert!(free > 300 && hit > 300, "{free} free, {hit} in collision");
     }
 
     #[test]
-    fn simplified_hull_is_conservative_and_small() {
-        let mut rng = Rng::new(5);
-        // An ellipsoid-ish cloud: its hull has many vertices.
-        let pts: Vec<Vector> = (0..2000)
-            .map(|_| {
-                let v = Vector::new(rng.normal(), rng.normal(), rng.normal()).normalize();
-                Vector::new(0.05 * v.x, 0.04 * v.y, 0.12 * v.z)
-            })
-            .collect();
-        let hull = ConvexPolyhedron::from_convex_hull(&pts).expect("hull");
-        assert!(hull.points().len() > 100);
-        let (sub, d) = simplified_hull(&hull, 40, 0.001);
-        assert!(sub.points().len() <= 40, "{} vertices", sub.points().len());
-        assert!(d < 0.01, "error {d}");
-        for p in hull.points() {
-            // every vertex of the full hull lies within d of the simplified one
-            assert!(sub.distance_to_local_point(*p, true) <= d + 1e-12);
+    fn distance_bounds_are_lower_bounds_and_exact_below_the_threshold() {
+        let w = world(&clutter(), 0.0);
+        let links = w.model().collision_links();
+        let mut rng = Rng::new(8);
+        let mut poses = Vec::new();
+        let mut exact_seen = 0;
+        for _ in 0..1500 {
+            let q = random_q(&w, &mut rng);
+            w.model().collision_poses(&w.base, &q, &mut poses);
+            for c in 0..w.constraints() {
+                let truth = if c < w.links {
+                    w.obstacles
+                        .iter()
+                        .zip(&w.support)
+                        .filter(|(_, &s)| !(s && c == w.base_link))
+                        .map(|(g, _)| {
+                            let o = &w.objects[g.object];
+                            query::distance(&poses[c], &*links[c].shape, &o.pose, &*o.shape).expect("d").distance
+                        })
+                        .fold(f64::INFINITY, f64::min)
+                } else {
+                    let (i, j) = w.pairs[c - w.links];
+                    query::distance(&poses[i], &*links[i].shape, &poses[j], &*links[j].shape).expect("d").distance
+                };
+                for t in [1e-9, 0.01, 0.05, 0.3] {
+                    for exact in [false, true] {
+                        let b = w.bound(&poses, c, t, exact);
+                        assert!(b <= truth + 1e-9, "check {c}: bound {b} above the distance {truth}");
+                        if exact && b < t {
+                            exact_seen += 1;
+                            // (parry's own distance to a cylinder may be ~1e-5 m high)
+                            assert!(b >= truth - 3e-5, "check {c}: exact bound {b} vs distance {truth} (t {t})");
+                        }
+                    }
+                }
+            }
         }
-        for p in sub.points() {
-            // and the simplified hull is made of the full hull's vertices (so it lies inside it)
-            assert!(hull.points().iter().any(|q| (*q - *p).length() < 1e-12));
+        assert!(exact_seen > 1000, "{exact_seen}");
+    }
+
+    /// Dense re-check of a segment by the exact state check.
+    fn dense_free(w: &ArmWorld, a: &[f64], b: &[f64], step: f64) -> bool {
+        let n = ((crate::planner::dist2(a, b).sqrt() / step).ceil() as usize).max(1);
+        (0..=n).all(|i| {
+            let t = i as f64 / n as f64;
+            let q: Vec<f64> = a.iter().zip(b).map(|(x, y)| x + t * (y - x)).collect();
+            w.is_free(&q)
+        })
+    }
+
+    #[test]
+    fn certified_motions_are_free_when_rechecked_densely() {
+        let w = world(&clutter(), 0.0);
+        let mut rng = Rng::new(11);
+        let (mut accepted, mut refused_free) = (0, 0);
+        let mut tries = 0;
+        while accepted < 300 && tries < 20000 {
+            tries += 1;
+            let a = random_q(&w, &mut rng);
+            if !w.is_free(&a) {
+                continue;
+            }
+            let scale = [0.1, 0.4, 1.5][tries % 3];
+            let b: Vec<f64> =
+                (0..7).map(|k| (a[k] + rng.range(-scale, scale)).clamp(w.lower()[k], w.upper()[k])).collect();
+            let dense = dense_free(&w, &a, &b, 0.002);
+            if w.is_free_motion(&a, &b) {
+                accepted += 1;
+                assert!(dense, "certified motion {a:?} -> {b:?} has a colliding point");
+            } else if dense {
+                refused_free += 1;
+            }
         }
-        let small = ConvexPolyhedron::from_convex_hull(&pts[..8]).expect("hull");
-        let (same, zero) = simplified_hull(&small, 40, 0.001);
-        assert_eq!(same.points().len(), small.points().len());
-        assert_eq!(zero, 0.0);
+        assert!(accepted >= 300, "{accepted} accepted in {tries}");
+        eprintln!("{accepted} certified, {refused_free} free at 2 mrad but refused");
+    }
+
+    #[test]
+    fn near_contact_endpoints_can_be_left_and_a_margin_is_reported() {
+        // A box whose face is 0.3 mm from the hand at q0.
+        let q0 = [0.0, 0.3, 0.0, -1.8, 0.0, 2.1, 0.785];
+        let probe = world(&[], 0.0);
+        let links = probe.model().collision_links();
+        let hand = probe.model().collision_link_index("panda_hand").expect("hand");
+        let mut poses = Vec::new();
+        probe.model().collision_poses(&probe.base, &q0, &mut poses);
+        // The lowest point of the arm (the fingers or the hand), and a thin board 0.3 mm below it.
+        let boxes: Vec<Aabb> = links.iter().zip(&poses).skip(hand).map(|(l, p)| l.shape.compute_aabb(p)).collect();
+        let lowest = boxes.iter().map(|b| b.mins.z).fold(f64::INFINITY, f64::min);
+        let c = boxes[0].center();
+        let board =
+            object("board", ShapeSpec::Box { size: [0.25, 0.25, 0.01] }, [c.x, c.y, lowest - 0.0003 - 0.005], 0.0);
+        let w = world(std::slice::from_ref(&board), 0.0);
+        assert!(w.is_free(&q0), "{:?} {lowest}", w.collisions(&q0));
+        let d = w.distances(&q0)[0].1;
+        assert!((d - 0.0003).abs() < 2e-5, "clearance {d}");
+        assert!(w.margin_violation(&q0).is_none());
+        // Lifting the arm (joint 2 back, joint 4 folding) is certified; pushing down is not.
+        let up = [0.0, 0.1, 0.0, -2.0, 0.0, 2.1, 0.785];
+        let mut up_poses = Vec::new();
+        probe.model().collision_poses(&probe.base, &up, &mut up_poses);
+        let up_low = links
+            .iter()
+            .zip(&up_poses)
+            .skip(hand)
+            .map(|(l, p)| l.shape.compute_aabb(p).mins.z)
+            .fold(f64::INFINITY, f64::min);
+        eprintln!(
+            "lowest {lowest} -> {up_low}; free {} dense {} d_up {:?}",
+            w.is_free(&up),
+            dense_free(&w, &q0, &up, 0.001),
+            w.distances(&up)
+        );
+        assert!(w.is_free_motion(&q0, &up), "out");
+        assert!(w.is_free_motion(&up, &q0), "in");
+        let down = [0.0, 0.45, 0.0, -1.7, 0.0, 2.1, 0.785];
+        assert!(!w.is_free_motion(&q0, &down));
+        // With a 5 mm margin the same start is reported, naming the board.
+        let strict = world(&[board], 0.005);
+        let (name, dist) = strict.margin_violation(&q0).expect("within the margin");
+        assert_eq!(name, "board");
+        assert!((dist - 0.0003).abs() < 2e-5);
+        assert!(!strict.is_free_motion(&up, &q0));
+    }
+
+    #[test]
+    fn robots_are_shared() {
+        let a = panda();
+        let b = panda();
+        assert!(Arc::ptr_eq(&a, &b), "one robot per URDF and finger opening");
+        let w = world(&clutter(), 0.0);
+        assert!(Arc::ptr_eq(w.robot(), &a));
     }
 }

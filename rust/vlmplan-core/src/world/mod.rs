@@ -2,6 +2,7 @@
 
 pub mod arm;
 pub mod nav;
+pub mod obstacle;
 
 pub use arm::ArmWorld;
 pub use nav::NavWorld;
