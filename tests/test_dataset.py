@@ -254,7 +254,8 @@ def test_human_annotations_override_and_extend(tmp_path):
     assert len(items) == len(plain) + 1
     assert items[0]["truth_colour"] == other and items[0]["source"] == "human"
     assert items[0]["truth_position"] == first["colours"].index(other)
-    extra = items[-1]
+    # the new instruction is appended to its problem's items (other variants may follow)
+    extra = [i for i in items if i["problem_id"] == first["problem_id"]][-1]
     assert extra["instruction"] == "Take the blue one." and extra["preference_type"] == "human"
     assert extra["truth_position"] == 1 and extra["preference"] is None
     ann.write_text(json.dumps({"problem_id": "nowhere@0", "instruction": "x", "colour": "red"}) + "\n")
