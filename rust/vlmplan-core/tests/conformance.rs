@@ -1,6 +1,8 @@
-//! Conformance harness: every planner × every fixture map; every returned path starts and ends
-//! exactly at the query and is re-checked densely (one tenth of a centimetre) by the world's
-//! state checker, independently of the motion checks the planner used.
+//! Conformance harness: every planner × every cost × every fixture, for the disc robot and for
+//! the Panda; every returned path starts and ends exactly at the query and is re-checked densely
+//! (a millimetre for the disc, 2 mrad for the arm) by the world's exact state checker,
+//! independently of the motion checks the planner used; batches are deterministic across thread
+//! counts; an unreachable goal (the disc) ends by the limits.
 
 use std::time::Duration;
 
@@ -175,4 +177,216 @@ fn unreachable_goal_fails_within_the_time_limit() {
     )
     .expect("batch");
     assert!(d.iter().all(|x| x.outcome.status == PlanStatus::LimitReached));
+}
+
+// ------------------------------------------------------------------------------------ the arm
+
+mod arm {
+    use std::path::PathBuf;
+    use std::sync::Arc;
+
+    use vlmplan_core::batch::{run_batch, RunSpec};
+    use vlmplan_core::path;
+    use vlmplan_core::planner::birrt::{self, BiRrtSettings};
+    use vlmplan_core::planner::prm::{self, PrmCost, PrmSettings};
+    use vlmplan_core::planner::{PlanStatus, Stop};
+    use vlmplan_core::rng::Rng;
+    use vlmplan_core::robot::ArmRobot;
+    use vlmplan_core::scene::{ObjectSpec, ShapeSpec};
+    use vlmplan_core::validity::Validator;
+    use vlmplan_core::world::ArmWorld;
+
+    /// Dense re-check step (radians, Euclidean in joint space): a tenth of the old 0.02 rad
+    /// planning resolution, far finer than any piece the certified check leaves unchecked.
+    const RECHECK: f64 = 0.002;
+
+    fn urdf() -> PathBuf {
+        let data = match std::env::var_os("PYBULLET_DATA") {
+            Some(dir) => PathBuf::from(dir),
+            None => {
+                let script = "import pybullet_data; print(pybullet_data.getDataPath())";
+                let out = std::process::Command::new("python3").args(["-c", script]).output().expect("python3");
+                PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+            }
+        };
+        data.join("franka_panda").join("panda.urdf")
+    }
+
+    fn robot() -> Arc<ArmRobot> {
+        ArmRobot::panda_shared(&urdf(), 0.0).expect("set PYBULLET_DATA to pybullet_data's directory")
+    }
+
+    fn cuboid(id: &str, size: [f64; 3], center: [f64; 3], yaw: f64) -> ObjectSpec {
+        ObjectSpec { id: id.into(), label: id.into(), shape: ShapeSpec::Box { size }, center, yaw, obstacle: true }
+    }
+
+    const LEFT: [f64; 7] = [-0.8, 0.6, 0.0, -1.8, 0.0, 2.4, 0.785];
+    const RIGHT: [f64; 7] = [0.8, 0.6, 0.0, -1.8, 0.0, 2.4, 0.785];
+
+    /// name, world, start, goal: a block between two reaches over a table; a shelf of two boards
+    /// and a can with the reaches on either side; the block world with a start 0.3 mm above a
+    /// thin plate (near contact).
+    fn fixtures() -> Vec<(&'static str, ArmWorld, Vec<f64>, Vec<f64>)> {
+        let table = cuboid("table", [1.2, 1.0, 0.7], [0.4, 0.0, 0.35], 0.0);
+        let block = cuboid("block", [0.1, 0.2, 0.3], [0.55, 0.0, 0.85], 0.0);
+        let base = [0.0, 0.0, 0.7];
+        let blocked =
+            ArmWorld::new(robot(), &[table.clone(), block.clone()], base, 0.0, 0.02, 0.0).expect("block world");
+        // A shelf: two boards and a back wall in front of the arm, a can on the lower board; the
+        // goal reaches into it (found by a seeded search: the tool point inside, free).
+        let shelf = vec![
+            table.clone(),
+            cuboid("board_low", [0.3, 0.5, 0.02], [0.65, 0.0, 0.9], 0.0),
+            cuboid("board_high", [0.3, 0.5, 0.02], [0.65, 0.0, 1.3], 0.0),
+            cuboid("back", [0.02, 0.5, 0.42], [0.81, 0.0, 1.1], 0.0),
+            ObjectSpec {
+                id: "can".into(),
+                label: "can".into(),
+                shape: ShapeSpec::Cylinder { radius: 0.04, height: 0.15 },
+                center: [0.7, 0.15, 0.985],
+                yaw: 0.0,
+                obstacle: true,
+            },
+        ];
+        let shelf = ArmWorld::new(robot(), &shelf, base, 0.0, 0.02, 0.0).expect("shelf world");
+        let mut rng = Rng::new(12);
+        let (lower, upper) = (shelf.lower().to_vec(), shelf.upper().to_vec());
+        let into_shelf = (0..1_000_000)
+            .map(|_| (0..7).map(|k| rng.range(lower[k], upper[k])).collect::<Vec<f64>>())
+            .find(|q| {
+                let ee = shelf.end_effector(q);
+                (0.6..0.72).contains(&ee[0])
+                    && ee[1].abs() < 0.1
+                    && (1.05..1.2).contains(&ee[2])
+                    && shelf.distances(q).iter().all(|(_, d)| *d > 0.01)
+            })
+            .expect("a configuration reaching into the shelf");
+        // A plate 0.3 mm under the arm's lowest point at LEFT.
+        let probe = ArmWorld::new(robot(), std::slice::from_ref(&table), base, 0.0, 0.02, 0.0).expect("probe");
+        let hand = probe.model().collision_link_index("panda_hand").expect("hand");
+        let mut poses = Vec::new();
+        probe.model().collision_poses(probe.base(), &LEFT, &mut poses);
+        let low = probe
+            .model()
+            .collision_links()
+            .iter()
+            .zip(poses)
+            .skip(hand)
+            .map(|(l, p)| l.shape.compute_aabb(&p))
+            .min_by(|a, b| a.mins.z.total_cmp(&b.mins.z))
+            .expect("links");
+        let c = low.center();
+        let plate = cuboid("plate", [0.12, 0.12, 0.004], [c.x, c.y, low.mins.z - 0.0003 - 0.002], 0.0);
+        let near = ArmWorld::new(robot(), &[table, block, plate], base, 0.0, 0.02, 0.0).expect("near world");
+        vec![
+            ("block", blocked, LEFT.to_vec(), RIGHT.to_vec()),
+            ("shelf", shelf, LEFT.to_vec(), into_shelf),
+            ("near_contact", near, LEFT.to_vec(), RIGHT.to_vec()),
+        ]
+    }
+
+    /// Every point of the path densified to [`RECHECK`] is free by the exact state check.
+    fn recheck(name: &str, world: &ArmWorld, p: &[f64], start: &[f64], goal: &[f64]) {
+        assert_eq!(&p[..7], start, "{name}: path does not start at the start");
+        assert_eq!(&p[p.len() - 7..], goal, "{name}: path does not end at the goal");
+        for q in path::densify(p, 7, RECHECK).chunks_exact(7) {
+            assert!(world.is_free(q), "{name}: path point {q:?} is in collision: {:?}", world.collisions(q));
+        }
+    }
+
+    fn birrt_settings() -> BiRrtSettings {
+        BiRrtSettings { step_size: 0.4, shortcut_iterations: 20, ..Default::default() }
+    }
+
+    fn prm_settings() -> PrmSettings {
+        PrmSettings { samples: 100, max_samples: 1600, shortcut_iterations: 20, ..Default::default() }
+    }
+
+    #[test]
+    fn the_fixtures_are_what_they_claim() {
+        for (name, world, start, goal) in fixtures() {
+            assert!(world.is_free(&start) && world.is_free(&goal), "{name}");
+            assert!(!world.is_free_motion(&start, &goal), "{name}: the straight line must be blocked");
+            let line: Vec<f64> = [start.clone(), goal.clone()].concat();
+            assert!(path::densify(&line, 7, RECHECK).chunks_exact(7).any(|q| !world.is_free(q)), "{name}");
+        }
+        let (_, near, start, _) = fixtures().remove(2);
+        let d = near.distances(&start).into_iter().find(|(id, _)| id == "plate").expect("plate").1;
+        assert!(d > 0.0 && d < 0.0005, "the near-contact start is {d} m from the plate");
+    }
+
+    #[test]
+    fn every_planner_and_cost_gives_continuously_free_paths() {
+        for (name, world, start, goal) in fixtures() {
+            for seed in 0..3 {
+                let b = birrt::plan(&world, &start, &goal, &birrt_settings(), seed, Stop::never());
+                assert_eq!(b.status, PlanStatus::Solved, "birrt on {name}");
+                recheck(name, &world, &b.path, &start, &goal);
+                let raw = birrt::plan(
+                    &world,
+                    &start,
+                    &goal,
+                    &BiRrtSettings { smooth: false, ..birrt_settings() },
+                    seed,
+                    Stop::never(),
+                );
+                assert_eq!(raw.status, PlanStatus::Solved, "raw birrt on {name}");
+                assert!(path::length(&raw.path, 7) >= b.cost - 1e-9, "smoothing never lengthens");
+                recheck(name, &world, &raw.path, &start, &goal);
+                for cost in PrmCost::ALL {
+                    let r = prm::plan(&world, &start, &goal, cost, &prm_settings(), seed, Stop::never());
+                    assert_eq!(r.status, PlanStatus::Solved, "prm {cost:?} on {name}");
+                    recheck(name, &world, &r.path, &start, &goal);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_batch_delivers_every_candidate_deterministically() {
+        for (name, world, start, goal) in fixtures() {
+            let mut specs = vec![RunSpec::BiRrt(birrt_settings()); 8];
+            for i in 0..9 {
+                specs.push(RunSpec::Prm(prm_settings(), PrmCost::ALL[i % 3]));
+            }
+            let one = run_batch(&world, &start, &goal, &specs, 7, Some(1), None, None).expect("batch");
+            let two = run_batch(&world, &start, &goal, &specs, 7, Some(2), None, None).expect("batch");
+            assert!(one.iter().all(|r| r.outcome.status == PlanStatus::Solved), "{name}: not every run solved");
+            for (a, b) in one.iter().zip(&two) {
+                assert_eq!(a.outcome.path, b.outcome.path, "{name}: run {} differs across thread counts", a.index);
+                assert_eq!(a.seed, b.seed);
+                recheck(name, &world, &a.outcome.path, &start, &goal);
+            }
+            // The PRM runs share a roadmap but not their paths: the costs shape them apart.
+            let prm_paths: Vec<&Vec<f64>> = one[8..].iter().map(|r| &r.outcome.path).collect();
+            for (i, p) in prm_paths.iter().enumerate() {
+                assert!(prm_paths[i + 1..].iter().all(|q| q != p), "{name}: PRM run {i} repeats another");
+            }
+        }
+    }
+
+    #[test]
+    fn certified_motions_hold_under_dense_rechecks_at_random() {
+        let (_, world, _, _) = fixtures().remove(1);
+        let mut rng = Rng::new(5);
+        let (lower, upper) = (world.lower().to_vec(), world.upper().to_vec());
+        let (mut certified, mut refused) = (0, 0);
+        while certified < 200 {
+            let a: Vec<f64> = (0..7).map(|k| rng.range(lower[k], upper[k])).collect();
+            if !world.is_free(&a) {
+                continue;
+            }
+            let b: Vec<f64> = (0..7).map(|k| (a[k] + rng.range(-0.8, 0.8)).clamp(lower[k], upper[k])).collect();
+            if world.is_free_motion(&a, &b) {
+                certified += 1;
+                let line: Vec<f64> = [a.clone(), b.clone()].concat();
+                for q in path::densify(&line, 7, RECHECK / 2.0).chunks_exact(7) {
+                    assert!(world.is_free(q), "certified {a:?} -> {b:?} collides at {q:?}");
+                }
+            } else {
+                refused += 1;
+            }
+        }
+        assert!(refused > 20, "the shelf should block some motions ({refused})");
+    }
 }
