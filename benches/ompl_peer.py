@@ -213,6 +213,18 @@ def real_vector_space(lower: Sequence[float], upper: Sequence[float]) -> Any:
     return space
 
 
+class _WorldMotionValidator(ob.MotionValidator):
+    """An OMPL motion validator asking a vlmplan world (``is_free_motion``: exact swept-disc
+    checks for navigation, certified motions for the arm) once per motion."""
+
+    def __init__(self, si: Any, world: Any, dim: int) -> None:
+        super().__init__(si)
+        self.world, self.dim = world, dim
+
+    def checkMotion(self, s1: Any, s2: Any, *_: Any) -> bool:  # noqa: N802 - OMPL's name
+        return bool(self.world.is_free_motion(s1[0 : self.dim], s2[0 : self.dim]))
+
+
 def _run_rrtconnect(
     lower: Sequence[float],
     upper: Sequence[float],
@@ -226,12 +238,17 @@ def _run_rrtconnect(
     resolution: float,
     seed: int,
     simplify: bool,
+    motion_world: Any = None,
 ) -> list[dict[str, Any]]:
     dim = len(lower)
     space = real_vector_space(lower, upper)
     si = ob.SpaceInformation(space)
     si.setStateValidityChecker(is_valid)
     si.setStateValidityCheckingResolution(float(resolution))
+    validator = None
+    if motion_world is not None:
+        validator = _WorldMotionValidator(si, motion_world, dim)
+        si.setMotionValidator(validator)
     si.setup()
 
     s0, s1 = si.allocState(), si.allocState()
@@ -411,6 +428,54 @@ def ompl_rrtconnect_panda(
             seed=seed,
             simplify=simplify,
         )
+
+
+def ompl_rrtconnect_world(
+    world: Any,
+    start: Sequence[float],
+    goal: Sequence[float],
+    n: int = 50,
+    time_limit: float = 5.0,
+    range_: float | None = None,
+    *,
+    seed: int = 1,
+    simplify: bool = False,
+) -> list[dict[str, Any]]:
+    """``n`` RRTConnect solves in a vlmplan world (``NavWorld`` or ``ArmWorld``) with vlmplan's own
+    checks as OMPL's: ``world.is_free`` as the state validity checker and ``world.is_free_motion``
+    as the motion validator (one call per motion: exact swept-disc checks for the disc,
+    certified motions for the arm) — the fastest checking OMPL can be given here, so the ratio
+    against vlmplan measures the planners, not the checkers. Returns what
+    :func:`ompl_rrtconnect_disc` returns."""
+    _check_common(n, time_limit, 0.5, range_, seed)
+    lower, upper = world.limits
+    ends = {}
+    for what, q in (("start", start), ("goal", goal)):
+        v = np.asarray(q, dtype=float).reshape(-1)
+        if v.shape != (world.dof,) or not np.all(np.isfinite(v)):
+            raise InvalidProblemError(f"{what} must be {world.dof} finite coordinates, got {q!r}")
+        if not world.is_free(list(v)):
+            raise CollisionError(f"{what} {v.tolist()} collides with {world.collisions(list(v))}")
+        ends[what] = v
+    dim = world.dof
+
+    def is_valid(state: Any) -> bool:
+        return bool(world.is_free(state[0:dim]))
+
+    return _run_rrtconnect(
+        lower,
+        upper,
+        is_valid,
+        ends["start"],
+        ends["goal"],
+        n=n,
+        time_limit=time_limit,
+        range_=range_,
+        resolution=0.5,
+        seed=seed,
+        simplify=simplify,
+        motion_world=world,
+    )
 
 
 # --------------------------------------------------------------------------- demo

@@ -78,18 +78,18 @@ fn main() {
     let text = std::fs::read_to_string(&args[1]).expect("read");
     let mode = args.get(2).map_or("both", |s| s.as_str());
     let threads: usize = args.get(3).map_or(2, |s| s.parse().expect("threads"));
-    let margin: f64 = std::env::var("MARGIN").ok().map_or(0.005, |s| s.parse().expect("margin"));
+    let margin: f64 = std::env::var("MARGIN").ok().map_or(0.0, |s| s.parse().expect("margin"));
     let seeds: u64 = std::env::var("SEEDS").ok().map_or(3, |s| s.parse().expect("seeds"));
     let problems = parse(&text);
     let data = std::env::var("PYBULLET_DATA").expect("PYBULLET_DATA");
     let urdf = std::path::Path::new(&data).join("franka_panda").join("panda.urdf");
     let birrt_settings = BiRrtSettings {
-        step_size: 0.4,
         goal_bias: 0.05,
         max_iterations: 20_000,
         time_limit: Some(Duration::from_secs(10)),
-        smooth: true,
+        smooth: std::env::var("SMOOTH").map_or(true, |s| s != "0"),
         shortcut_iterations: 20,
+        step_size: std::env::var("STEP").ok().map_or(0.4, |s| s.parse().expect("step")),
     };
     let prm_settings = PrmSettings {
         samples: 100,
@@ -98,8 +98,13 @@ fn main() {
         time_limit: Some(Duration::from_secs(10)),
         shortcut_iterations: 20,
     };
-    let mut specs = vec![RunSpec::BiRrt(birrt_settings.clone()); 25];
-    for i in 0..25 {
+    let (nb, np) = match std::env::var("MIX").as_deref() {
+        Ok("birrt") => (50, 0),
+        Ok("prm") => (0, 50),
+        _ => (25, 25),
+    };
+    let mut specs = vec![RunSpec::BiRrt(birrt_settings.clone()); nb];
+    for i in 0..np {
         specs.push(RunSpec::Prm(prm_settings.clone(), PrmCost::ALL[i % 3]));
     }
     let mut fam = String::new();

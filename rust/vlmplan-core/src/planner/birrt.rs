@@ -65,10 +65,18 @@ impl Tree {
     fn node(&self, i: usize) -> &[f64] {
         &self.nodes[i * self.dim..(i + 1) * self.dim]
     }
+    /// The nearest node (first of equals) and its distance. The squared distance is summed over
+    /// the first half of the coordinates first: a node already farther than the best so far is
+    /// left there (the answer is the full scan's).
     fn nearest(&self, q: &[f64]) -> (usize, f64) {
         let mut best = (0, f64::INFINITY);
+        let half = self.dim / 2;
         for (i, n) in self.nodes.chunks_exact(self.dim).enumerate() {
-            let d = dist2(n, q);
+            let head = dist2(&n[..half], &q[..half]);
+            if head >= best.1 {
+                continue;
+            }
+            let d = head + dist2(&n[half..], &q[half..]);
             if d < best.1 {
                 best = (i, d);
             }

@@ -35,7 +35,9 @@
 //! cost(a, b) = |b − a| · (1 + λ · (|m − c(s(m))| / w)²),    w = WIDTH · L
 //! ```
 //!
-//! - `shortest`: cost(a, b) = |b − a| (no reference curve).
+//! - `shortest`: cost(a, b) = |b − a| (no reference curve); in the roadmap search each edge's
+//!   length is multiplied by 1 + 0.3·h, h ∈ [0, 1) a hash of the edge and the run's seed
+//!   ([`SHORTEST_NOISE`]), so runs sharing a roadmap take different near-shortest routes.
 //! - `sinusoidal`: t(s) = A·sin(2π·P·s + φ), amplitude A = α·L with α ~ U[0.10, 0.25],
 //!   period count P ∈ {1, 1.5, 2} and phase φ ∈ {0, π} (which side the first lobe bulges), all seeded.
 //! - `circular`: the circular arc through S and G with sagitta h = β·L, β ~ U[0.2, 0.45], bulging
@@ -62,6 +64,9 @@ use crate::validity::Validator;
 pub const SHAPE_WEIGHT: f64 = 8.0;
 /// w / L in the shaped edge cost.
 pub const SHAPE_WIDTH: f64 = 0.05;
+
+/// Relative edge-length noise of the `shortest` cost (see `EdgeCost::edge_cost`).
+pub const SHORTEST_NOISE: f64 = 0.3;
 
 /// Configuration dimensions up to this compute edge costs without allocating.
 pub const MAX_DIM: usize = 16;
@@ -132,6 +137,8 @@ struct EdgeCost {
     normal: Vec<f64>,
     length: f64,
     profile: Profile,
+    /// The run's seed for the `shortest` cost's edge noise.
+    noise_seed: u64,
 }
 
 impl EdgeCost {
@@ -175,7 +182,8 @@ impl EdgeCost {
                 Profile::Arc { radius, sagitta, side: 1.0 }
             }
         };
-        EdgeCost { start: start.to_vec(), unit, normal, length, profile }
+        let noise_seed = rng.next_u64();
+        EdgeCost { start: start.to_vec(), unit, normal, length, profile, noise_seed }
     }
 
     fn offset(&self, s: f64) -> f64 {
@@ -233,6 +241,20 @@ impl EdgeCost {
     /// The edge cost of the module docs, evaluated at the edge's midpoint.
     fn cost(&self, a: &[f64], b: &[f64]) -> f64 {
         self.cost_in_pieces(a, b, 1)
+    }
+
+    /// The cost of roadmap edge `e` (from `a` to `b`) in a search: [`Self::cost`], and for the
+    /// `shortest` cost its length times `1 + SHORTEST_NOISE · h`, `h` in [0, 1) a hash of the
+    /// edge and the run's seed, so that the runs sharing a roadmap take different near-shortest
+    /// routes (their paths are then shortcut by length alone).
+    fn edge_cost(&self, e: usize, a: &[f64], b: &[f64]) -> f64 {
+        let c = self.cost(a, b);
+        if !matches!(self.profile, Profile::None) {
+            return c;
+        }
+        let mut h = self.noise_seed ^ (e as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let u = (crate::rng::splitmix64(&mut h) >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+        c * (1.0 + SHORTEST_NOISE * u)
     }
 
     /// Σ over `pieces` equal pieces of a→b of |piece| · (1 + λ · (deviation of its midpoint / w)²).
@@ -720,7 +742,7 @@ fn search<V: Validator>(
             }
             if cost_of[e].is_nan() {
                 let [a, b] = map.edges[e];
-                cost_of[e] = costs.cost(map.node(a as usize), map.node(b as usize));
+                cost_of[e] = costs.edge_cost(e, map.node(a as usize), map.node(b as usize));
             }
             let nd = g + cost_of[e];
             if nd < buf.best[w] {

@@ -46,12 +46,19 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
     cost: C,
 ) -> Vec<f64> {
     let dim = v.dim();
+    // Per segment: its length and its cost (kept in step with the path: a shortcut computes
+    // the costs of its three new segments only), and their running sums.
+    let n0 = path.len() / dim;
+    let mut seg_len_of: Vec<f64> = (0..n0.saturating_sub(1)).map(|i| seg_len(&path, dim, i)).collect();
+    let mut seg_cost: Vec<f64> = (0..n0.saturating_sub(1))
+        .map(|i| cost(&path[i * dim..(i + 1) * dim], &path[(i + 1) * dim..(i + 2) * dim]))
+        .collect();
     let mut cumulative = Vec::new();
-    // Cost of the path up to each waypoint (recomputed only when the path changes).
     let mut cost_to = Vec::new();
     let mut dirty = true;
     // Scratch buffers, reused across iterations.
     let (mut p1, mut p2, mut out) = (Vec::with_capacity(dim), Vec::with_capacity(dim), Vec::with_capacity(path.len()));
+    let (mut new_len, mut new_cost) = (Vec::new(), Vec::new());
     for _ in 0..iterations {
         let n = path.len() / dim;
         if n < 3 || stop.check().is_some() {
@@ -63,8 +70,8 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
             cost_to.clear();
             cost_to.push(0.0);
             for i in 0..n - 1 {
-                cumulative.push(cumulative[i] + seg_len(&path, dim, i));
-                cost_to.push(cost_to[i] + cost(&path[i * dim..(i + 1) * dim], &path[(i + 1) * dim..(i + 2) * dim]));
+                cumulative.push(cumulative[i] + seg_len_of[i]);
+                cost_to.push(cost_to[i] + seg_cost[i]);
             }
             dirty = false;
         }
@@ -79,8 +86,11 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
             continue;
         }
         let waypoint = |k: usize| &path[k * dim..(k + 1) * dim];
-        let old = cost(&p1, waypoint(i + 1)) + (cost_to[j] - cost_to[i + 1]) + cost(waypoint(j), &p2);
-        if cost(&p1, &p2) >= old {
+        let head = cost(&p1, waypoint(i + 1));
+        let tail = cost(waypoint(j), &p2);
+        let old = head + (cost_to[j] - cost_to[i + 1]) + tail;
+        let direct = cost(&p1, &p2);
+        if direct >= old {
             continue;
         }
         if !v.is_free_motion(&p1, &p2) {
@@ -88,16 +98,33 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
         }
         // path[0..=i], p1, p2, path[j+1..]
         out.clear();
+        new_len.clear();
+        new_cost.clear();
         out.extend_from_slice(&path[..(i + 1) * dim]);
-        if super::dist2(&p1, &path[i * dim..(i + 1) * dim]) > 0.0 {
+        new_len.extend_from_slice(&seg_len_of[..i]);
+        new_cost.extend_from_slice(&seg_cost[..i]);
+        let mut last: &[f64] = waypoint(i);
+        if super::dist2(&p1, last) > 0.0 {
             out.extend_from_slice(&p1);
+            new_len.push(super::dist2(last, &p1).sqrt());
+            new_cost.push(cost(last, &p1));
+            last = &p1;
         }
-        let next = &path[(j + 1) * dim..(j + 2) * dim];
+        let next = waypoint(j + 1);
         if super::dist2(&p2, next) > 0.0 {
             out.extend_from_slice(&p2);
+            new_len.push(super::dist2(last, &p2).sqrt());
+            new_cost.push(if last == p1.as_slice() { direct } else { cost(last, &p2) });
+            last = &p2;
         }
+        new_len.push(super::dist2(last, next).sqrt());
+        new_cost.push(cost(last, next));
+        new_len.extend_from_slice(&seg_len_of[j + 1..]);
+        new_cost.extend_from_slice(&seg_cost[j + 1..]);
         out.extend_from_slice(&path[(j + 1) * dim..]);
         std::mem::swap(&mut path, &mut out);
+        std::mem::swap(&mut seg_len_of, &mut new_len);
+        std::mem::swap(&mut seg_cost, &mut new_cost);
         dirty = true;
     }
     path

@@ -645,6 +645,57 @@ impl ArmModel {
             out[k] = self.eval_segment(start, &seg.steps, q);
         }
     }
+    /// [`ArmModel::collision_poses_into`], also writing the world axis (a point on it, unit
+    /// direction) of every planned joint whose rotation moves a collision link into `axes`
+    /// (indexed by joint; entries of other joints are left as they were).
+    pub fn collision_poses_and_axes_into(
+        &self,
+        base: &Pose,
+        q: &[f64],
+        out: &mut [Pose],
+        axes: &mut [(Vector, Vector)],
+    ) {
+        assert_eq!(q.len(), self.dof(), "collision_poses: q has {} values for a {}-dof arm", q.len(), self.dof());
+        for (k, seg) in self.collision_segments.iter().enumerate() {
+            let mut frame = match seg.from {
+                Some(p) => out[p],
+                None => *base,
+            };
+            for step in &self.steps[seg.steps.clone()] {
+                frame *= step.pre;
+                if let Motion::Rotate { axis, value: JointValue { index: Some(j), .. } } = step.motion {
+                    if let Some(a) = axes.get_mut(j) {
+                        *a = (frame.translation, frame.rotation * axis);
+                    }
+                }
+                frame = step.motion.apply(frame, q);
+            }
+            out[k] = frame;
+        }
+    }
+    /// `true` when every planned joint that moves a collision link does so by one rotation of
+    /// unit scale (no prismatic planned joint, no joint mimicking a planned one): then a link's
+    /// points move by at most the sum over those joints of |Δq| times their distance from the
+    /// joint's axis.
+    pub fn simple_revolute_chain(&self) -> bool {
+        let mut seen = vec![false; self.dof()];
+        for seg in &self.collision_segments {
+            for step in &self.steps[seg.steps.clone()] {
+                match step.motion {
+                    Motion::Fixed => {}
+                    Motion::Rotate { value, .. } | Motion::Translate { value, .. } => {
+                        let Some(j) = value.index else { continue };
+                        let prismatic = matches!(step.motion, Motion::Translate { .. });
+                        if prismatic || value.scale.abs() != 1.0 || seen[j] {
+                            return false;
+                        }
+                        seen[j] = true;
+                    }
+                }
+            }
+        }
+        true
+    }
     /// World frame of every URDF link (name, pose), in URDF order.
     pub fn link_frames(&self, base: &Pose, q: &[f64]) -> Vec<(String, Pose)> {
         assert_eq!(q.len(), self.dof(), "link_frames: q has {} values for a {}-dof arm", q.len(), self.dof());

@@ -39,6 +39,11 @@ pub struct ArmRobot {
     /// radian the second link moves relative to the first ([`ArmModel::pair_reach`]), or the
     /// sum of both links' world reach when no relative bound exists.
     pair_reach: Vec<[f64; MAX_DOF]>,
+    /// For each self-collision pair with a relative bound: the link that moves relative to the
+    /// other (the descendant).
+    pair_moving: Vec<Option<usize>>,
+    /// Whether the distance-from-axis reach bound applies ([`ArmModel::simple_revolute_chain`]).
+    axis_bounds: bool,
 }
 
 fn reach_array(reach: &[(usize, f64)]) -> [f64; MAX_DOF] {
@@ -78,15 +83,17 @@ impl ArmRobot {
             };
             links.push(LinkGeometry { hull: FastHull::new(hull), sphere, core, reach: reach_array(&reach) });
         }
-        let pair_reach = model
+        let (pair_reach, pair_moving) = model
             .self_collision_pairs()
             .iter()
-            .map(|&(i, j)| match model.pair_reach(i, j, 0.0).or_else(|| model.pair_reach(j, i, 0.0)) {
-                Some(r) => reach_array(&r),
-                None => std::array::from_fn(|k| links[i].reach[k] + links[j].reach[k]),
+            .map(|&(i, j)| match (model.pair_reach(i, j, 0.0), model.pair_reach(j, i, 0.0)) {
+                (Some(r), _) => (reach_array(&r), Some(j)),
+                (None, Some(r)) => (reach_array(&r), Some(i)),
+                (None, None) => (std::array::from_fn(|k| links[i].reach[k] + links[j].reach[k]), None),
             })
-            .collect();
-        Ok(ArmRobot { model, links, pair_reach })
+            .unzip();
+        let axis_bounds = model.simple_revolute_chain();
+        Ok(ArmRobot { model, links, pair_reach, pair_moving, axis_bounds })
     }
 
     /// The Panda of [`ArmModel::panda`], prepared once per process for each URDF file (path,
@@ -130,6 +137,16 @@ impl ArmRobot {
     pub fn pair_reach(&self) -> &[[f64; MAX_DOF]] {
         &self.pair_reach
     }
+    /// The link of each self-collision pair that moves relative to the other, when the pair
+    /// has a relative reach bound.
+    pub fn pair_moving(&self) -> &[Option<usize>] {
+        &self.pair_moving
+    }
+    /// Whether reach bounds may use the links' distances from the joint axes at a
+    /// configuration ([`ArmModel::simple_revolute_chain`]).
+    pub fn axis_bounds(&self) -> bool {
+        self.axis_bounds
+    }
 }
 
 #[cfg(test)]
@@ -166,34 +183,6 @@ mod tests {
                 g.sphere.1 * 1e3,
                 &g.reach[..7]
             );
-        }
-    }
-}
-#[cfg(test)]
-mod bench_support {
-    #[test]
-    #[ignore]
-    fn support_speed() {
-        use crate::rng::Rng;
-        use parry3d_f64::math::Vector;
-        let data = std::env::var_os("PYBULLET_DATA").expect("PYBULLET_DATA");
-        let urdf = std::path::PathBuf::from(data).join("franka_panda").join("panda.urdf");
-        let r = super::ArmRobot::panda_shared(&urdf, 0.04).expect("panda");
-        let mut rng = Rng::new(1);
-        let dirs: Vec<Vector> = (0..100000).map(|_| Vector::new(rng.normal(), rng.normal(), rng.normal())).collect();
-        for (l, g) in r.model().collision_links().iter().zip(r.links()) {
-            let t = std::time::Instant::now();
-            let mut acc = 0usize;
-            for d in &dirs {
-                acc += g.hull.support_index(*d);
-            }
-            let climb = t.elapsed().as_secs_f64() / dirs.len() as f64 * 1e9;
-            let t = std::time::Instant::now();
-            for d in &dirs {
-                acc += g.hull.scan_support(*d);
-            }
-            let scan = t.elapsed().as_secs_f64() / dirs.len() as f64 * 1e9;
-            eprintln!("{:18} {} verts: climb {climb:.0} ns scan {scan:.0} ns ({acc})", l.name, g.hull.points().len());
         }
     }
 }

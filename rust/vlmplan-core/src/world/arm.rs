@@ -129,8 +129,15 @@ struct Arena {
     len: usize,
     q: Vec<f64>,
     poses: Vec<Pose>,
+    /// Each planned joint's world axis (a point, the direction) per configuration.
+    axes: Vec<(Vector, Vector)>,
+    /// Per configuration and link: its enclosing sphere's distance from each joint axis plus
+    /// the sphere's radius (computed on first use; NaN until then).
+    rho: Vec<f64>,
     bound: Vec<f64>,
     upper: Vec<f64>,
+    cheap_cap: Vec<f64>,
+    plane_cap: Vec<f64>,
     exact_below: Vec<f64>,
     heuristic_at: Vec<f64>,
     queue: VecDeque<Piece>,
@@ -338,9 +345,10 @@ impl ArmWorld {
         best
     }
 
-    /// Cheap bounds `(lower, upper)` on the distance of check `c` at link poses `poses`: from
-    /// the links' enclosing spheres and core points.
-    fn cheap_bounds(&self, poses: &[Pose], c: usize) -> (f64, f64) {
+    /// Cheap bounds `(lower, upper)` on the distance of check `c` at link poses `poses`, from
+    /// the links' enclosing spheres and core points, for parts nearer than `cap` (farther ones
+    /// contribute a lower bound of at least `cap`, from their boxes).
+    fn cheap_bounds(&self, poses: &[Pose], c: usize, cap: f64) -> (f64, f64) {
         let links = self.robot.links();
         if c >= self.links {
             let (i, j) = self.pairs[c - self.links];
@@ -358,7 +366,8 @@ impl ArmWorld {
                 continue;
             }
             let boxed = o.aabb_distance(centre);
-            if boxed - r >= lower && !o.point_distance_exact() {
+            if boxed - r >= cap.min(lower) && boxed >= upper {
+                lower = lower.min(boxed - r);
                 continue;
             }
             let d = o.point_distance(centre).max(boxed);
@@ -369,6 +378,51 @@ impl ArmWorld {
                     Some(p) => o.point_distance(p),
                 });
             }
+        }
+        (lower, upper)
+    }
+
+    /// Bounds `(lower, upper)` on the distance of check `c` at link poses `poses` from
+    /// separating planes and support points (no GJK), for parts nearer than `cap` by the cheap
+    /// bounds (farther parts contribute their cheap lower bound only).
+    fn plane_bounds(&self, poses: &[Pose], c: usize, cap: f64) -> (f64, f64) {
+        let links = self.robot.links();
+        if c >= self.links {
+            let (i, j) = self.pairs[c - self.links];
+            let (gi, gj) = (&links[i], &links[j]);
+            let (ci, cj) = (poses[i].transform_point(gi.sphere.0), poses[j].transform_point(gj.sphere.0));
+            let sphere = (ci - cj).length() - gi.sphere.1 - gj.sphere.1;
+            if sphere >= cap {
+                return (sphere, f64::INFINITY);
+            }
+            return match (cj - ci).try_normalize() {
+                Some(u) => {
+                    let (a, b) = (gi.hull.world_support(&poses[i], u), gj.hull.world_support(&poses[j], -u));
+                    ((b - a).dot(u).max(sphere), (b - a).length())
+                }
+                None => (sphere, f64::INFINITY),
+            };
+        }
+        let g = &links[c];
+        let (centre, r) = (poses[c].transform_point(g.sphere.0), g.sphere.1);
+        let (mut lower, mut upper) = (f64::INFINITY, f64::INFINITY);
+        for (o, &support) in self.obstacles.iter().zip(&self.support) {
+            if support && c == self.base_link {
+                continue;
+            }
+            let boxed = o.aabb_distance(centre);
+            if boxed - r >= cap {
+                lower = lower.min(boxed - r);
+                continue;
+            }
+            let sphere = o.point_distance(centre).max(boxed) - r;
+            if sphere >= cap {
+                lower = lower.min(sphere);
+                continue;
+            }
+            let (gap, up) = o.gap_bounds_to(&g.hull, &poses[c], centre, cap);
+            lower = lower.min(gap.max(sphere));
+            upper = upper.min(up.max(0.0));
         }
         (lower, upper)
     }
@@ -507,6 +561,33 @@ impl ArmWorld {
         self.refine(ar, k, c, m + 1e-9, true) > m
     }
 
+    /// Are the checks `mask` all clear at arena configuration `k` (exact)? Two passes: cheap
+    /// bounds and separating planes first (a hull point inside an obstacle settles a collision
+    /// at once; most checks are shown clear), then exact distances for the rest. Links are
+    /// looked at from the tool back (the ones that usually hit something).
+    fn clear_all(&self, ar: &mut Arena, k: usize, mask: u128) -> bool {
+        let nc = self.constraints();
+        let mut unsure = 0u128;
+        let order = (0..self.links).rev().chain(self.links..nc);
+        for c in order.filter(|&c| mask & (1u128 << c) != 0) {
+            let (m, idx) = (self.required(c), k * nc + c);
+            if ar.bound[idx] > m {
+                continue;
+            }
+            let cap = m + 1e-9;
+            let (lo, up) = self.plane_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, cap);
+            ar.bound[idx] = ar.bound[idx].max(lo);
+            ar.plane_cap[idx] = ar.plane_cap[idx].max(cap);
+            if c < self.links && up <= m {
+                return false;
+            }
+            if ar.bound[idx] <= m {
+                unsure |= 1u128 << c;
+            }
+        }
+        bits(unsure).all(|c| self.clear_at(ar, k, c))
+    }
+
     /// Adds configuration `q` to the arena (its link poses; no bounds yet).
     fn push(&self, ar: &mut Arena, q: &[f64]) -> usize {
         let (dof, nl, nc) = (q.len(), self.links, self.constraints());
@@ -517,16 +598,63 @@ impl ArmWorld {
             ar.poses.resize(ar.len * nl, Pose::IDENTITY);
             ar.bound.resize(ar.len * nc, 0.0);
             ar.upper.resize(ar.len * nc, 0.0);
+            ar.plane_cap.resize(ar.len * nc, 0.0);
+            ar.cheap_cap.resize(ar.len * nc, 0.0);
             ar.exact_below.resize(ar.len * nc, 0.0);
             ar.heuristic_at.resize(ar.len * nc, 0.0);
         }
+        if ar.axes.len() < ar.len * dof {
+            ar.axes.resize(ar.len * dof, (Vector::ZERO, Vector::Z));
+            ar.rho.resize(ar.len * nl * dof, 0.0);
+        }
         ar.q[k * dof..(k + 1) * dof].copy_from_slice(q);
-        self.model().collision_poses_into(&self.base, q, &mut ar.poses[k * nl..(k + 1) * nl]);
+        self.model().collision_poses_and_axes_into(
+            &self.base,
+            q,
+            &mut ar.poses[k * nl..(k + 1) * nl],
+            &mut ar.axes[k * dof..(k + 1) * dof],
+        );
+        ar.rho[k * nl * dof..(k + 1) * nl * dof].fill(f64::NAN);
         ar.bound[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
-        ar.upper[k * nc..(k + 1) * nc].fill(f64::NAN);
+        ar.upper[k * nc..(k + 1) * nc].fill(f64::INFINITY);
+        ar.cheap_cap[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
+        ar.plane_cap[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
         ar.exact_below[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
         ar.heuristic_at[k * nc..(k + 1) * nc].fill(f64::INFINITY);
         k
+    }
+
+    /// The reach bound λ of check `c` over the piece from arena configuration `i` with joint
+    /// changes `dq`: no point of the link (of the moving link of a pair, relative to the other)
+    /// moves farther. The global bound is `Σ_k R[k]·|Δq_k|`; with the joints' axes at `i`, a
+    /// rotation about axis k moves a point at most `|Δq_k|` times its distance from the axis,
+    /// which is at most the link sphere's distance from it plus its radius, plus how far the
+    /// joints after k (the only ones that change that distance) move the point:
+    /// `Σ_k |Δq_k| · min(R[k], ρ_k + Σ_{m>k} R[m]·|Δq_m|)`.
+    fn lambda(&self, ar: &mut Arena, i: usize, c: usize, dq: &[f64]) -> f64 {
+        let dof = dq.len();
+        let reach = self.reach(c);
+        let global: f64 = (0..dof).map(|k| reach[k] * dq[k]).sum();
+        let moving = if c < self.links { Some(c) } else { self.robot.pair_moving()[c - self.links] };
+        let Some(l) = moving.filter(|_| self.robot.axis_bounds()) else { return global };
+        let nl = self.links;
+        let rho = &mut ar.rho[(i * nl + l) * dof..(i * nl + l + 1) * dof];
+        if rho[0].is_nan() {
+            let (sc, r) = self.robot.links()[l].sphere;
+            let centre = ar.poses[i * nl + l].transform_point(sc);
+            for (k, (o, u)) in ar.axes[i * dof..(i + 1) * dof].iter().enumerate() {
+                let d = centre - *o;
+                rho[k] = (d - u * d.dot(*u)).length() + r;
+            }
+        }
+        let (mut tail, mut total) = (0.0, 0.0);
+        for k in (0..dof).rev() {
+            if reach[k] > 0.0 {
+                total += dq[k] * reach[k].min(rho[k] + tail);
+                tail += reach[k] * dq[k];
+            }
+        }
+        total.min(global)
     }
 
     /// Is check `c` certified on the piece between arena configurations `i` and `j` whose
@@ -541,10 +669,11 @@ impl ArmWorld {
         // Cheap bounds first: they may settle it, or show that nothing can.
         for k in [i, j] {
             let idx = k * nc + c;
-            if ar.upper[idx].is_nan() {
-                let (lo, up) = self.cheap_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c);
+            if ar.cheap_cap[idx] < need {
+                let (lo, up) = self.cheap_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, need);
                 ar.bound[idx] = ar.bound[idx].max(lo);
-                ar.upper[idx] = up;
+                ar.upper[idx] = ar.upper[idx].min(up);
+                ar.cheap_cap[idx] = need;
             }
         }
         if ok(ar) {
@@ -553,18 +682,30 @@ impl ArmWorld {
         if ar.upper[i * nc + c] + ar.upper[j * nc + c] <= need {
             return false;
         }
-        // Both ends to half the need first (cheap when both are clear), then the other end to
-        // what the first leaves.
-        let half = 0.5 * need + 1e-12;
-        let di = self.refine(ar, i, c, half, false);
-        let dj = self.refine(ar, j, c, half, false);
-        if di + dj > need {
+        // Then separating planes and support points (tight upper bounds): no GJK yet.
+        for k in [i, j] {
+            let idx = k * nc + c;
+            if ar.plane_cap[idx] < need {
+                let (lo, up) = self.plane_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, need);
+                ar.bound[idx] = ar.bound[idx].max(lo);
+                ar.upper[idx] = ar.upper[idx].min(up);
+                ar.plane_cap[idx] = need;
+            }
+        }
+        if ok(ar) {
             return true;
         }
-        if di >= half {
-            self.refine(ar, j, c, need - di + 1e-12, false);
-        } else if dj >= half {
-            self.refine(ar, i, c, need - dj + 1e-12, false);
+        if ar.upper[i * nc + c] + ar.upper[j * nc + c] <= need {
+            return false;
+        }
+        // Exact distances (GJK) only where the planes gave nothing (an end in near contact):
+        // elsewhere splitting the piece is cheaper than refining it (measured: refinements at
+        // that point certify a few per cent of pieces).
+        for (k, other) in [(i, j), (j, i)] {
+            if ar.bound[k * nc + c] <= 0.0 {
+                let t = need - ar.bound[other * nc + c].max(0.0) + 1e-12;
+                self.refine(ar, k, c, t, false);
+            }
         }
         ok(ar)
     }
@@ -576,13 +717,14 @@ impl ArmWorld {
         ar.queue.clear();
         let ia = self.push(ar, a);
         let ib = self.push(ar, b);
-        if !(0..nc).all(|c| self.clear_at(ar, ib, c)) {
+        let all: u128 = if nc == 128 { u128::MAX } else { (1u128 << nc) - 1 };
+        if !self.clear_all(ar, ib, all) {
             return false;
         }
-        let all: u128 = if nc == 128 { u128::MAX } else { (1u128 << nc) - 1 };
         ar.queue.push_back(Piece { a: ia as u32, b: ib as u32, pending: all, depth: 0 });
         let mut dq = [0.0; MAX_DOF];
         let mut mid = [0.0; MAX_DOF];
+        let mut lambdas = [0.0; MAX_CONSTRAINTS];
         while let Some(Piece { a: i, b: j, mut pending, depth }) = ar.queue.pop_front() {
             let (i, j) = (i as usize, j as usize);
             let (qi, qj) = (&ar.q[i * dof..(i + 1) * dof], &ar.q[j * dof..(j + 1) * dof]);
@@ -590,8 +732,8 @@ impl ArmWorld {
                 *d = (y - x).abs();
             }
             for c in bits(pending) {
-                let reach = self.reach(c);
-                let lambda: f64 = (0..dof).map(|k| reach[k] * dq[k]).sum();
+                let lambda = self.lambda(ar, i, c, &dq[..dof]);
+                lambdas[c] = lambda;
                 if self.piece_certified(ar, i, j, c, lambda) {
                     pending &= !(1u128 << c);
                 }
@@ -607,7 +749,13 @@ impl ArmWorld {
                 *m = 0.5 * (x + y);
             }
             let m = self.push(ar, &mid[..dof]);
-            if !bits(pending).all(|c| self.clear_at(ar, m, c)) {
+            // No point of the piece is nearer than max(d_i, d_j) − λ/2 (the reach argument of the
+            // module docs): a bound at the midpoint for free, often enough to show it is clear.
+            for c in bits(pending) {
+                let inherited = ar.bound[i * nc + c].max(ar.bound[j * nc + c]) - 0.5 * lambdas[c];
+                ar.bound[m * nc + c] = inherited;
+            }
+            if !self.clear_all(ar, m, pending) {
                 return false;
             }
             ar.queue.push_back(Piece { a: i as u32, b: m as u32, pending, depth: depth + 1 });

@@ -163,6 +163,13 @@ impl ObstacleGeom {
     /// an upper bound on the distance.
     #[inline]
     pub fn gap_bounds(&self, g: &FastHull, pose: &Pose, centre: Vector) -> (f64, f64) {
+        self.gap_bounds_to(g, pose, centre, f64::INFINITY)
+    }
+
+    /// [`Self::gap_bounds`], stopping as soon as `lower` reaches `cap` (a box's face normals are
+    /// tried in order of how far the hull's centre lies beyond each face).
+    #[inline]
+    pub fn gap_bounds_to(&self, g: &FastHull, pose: &Pose, centre: Vector, cap: f64) -> (f64, f64) {
         let d = centre - self.center;
         let mut lower = f64::NEG_INFINITY;
         let mut upper = f64::INFINITY;
@@ -175,9 +182,18 @@ impl ObstacleGeom {
             Kind::Box { cuboid, cos, sin } => {
                 let h = cuboid.half_extents;
                 let axes = [Vector::new(*cos, *sin, 0.0), Vector::new(-sin, *cos, 0.0), Vector::Z];
-                for (a, reach) in axes.into_iter().zip([h.x, h.y, h.z]) {
+                let mut order = [(0usize, 0.0f64); 3];
+                for (k, (a, reach)) in axes.iter().zip([h.x, h.y, h.z]).enumerate() {
+                    order[k] = (k, d.dot(*a).abs() - reach);
+                }
+                order.sort_unstable_by(|x, y| y.1.total_cmp(&x.1));
+                for (k, _) in order {
+                    let (a, reach) = (axes[k], [h.x, h.y, h.z][k]);
                     let u = if d.dot(a) >= 0.0 { a } else { -a };
                     along(u, reach, &mut lower, &mut upper);
+                    if lower >= cap {
+                        break;
+                    }
                 }
             }
             Kind::Cylinder { cylinder } => {
