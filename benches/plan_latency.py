@@ -47,12 +47,15 @@ Usage::
 
 MotionBenchMaker part (``--mbm``, or ``mbm`` in ``--tasks``): the Panda problems 21-100 of the seven
 MBM families vendored in ``benches/data/mbm`` (``vlmplan.mbm``; fingers at 0.04 m). Per family it
-counts the problems whose endpoints are free, and those whose endpoints are free but closer to an
-obstacle than the 5 mm motion margin (no motion can leave them: not planned at that margin); on
-the others it times one BiRRT plan (1 thread, several seeds), the default 50-candidate job on
-1 and on all threads, and ``ArmProblem.world`` (the world build); every problem with free endpoints
-is also planned with a 2 mm margin. OMPL RRTConnect (PyBullet validity) solves the first few planned
-problems of each family as the peer.
+counts the problems whose endpoints are free (and those with an endpoint closer than 5 mm to an
+obstacle, which the old 5 mm motion margin could not plan); on every problem with free endpoints it
+times one BiRRT plan (1 thread, several seeds), the default 50-candidate job on 1 and on all
+threads, and ``ArmProblem.world`` (the world build). OMPL RRTConnect solves the first few problems
+of each family twice: with PyBullet validity, and with vlmplan's own checks as its state checker and
+motion validator (``ompl_peer.ompl_rrtconnect_world``, the fastest checking it can be given here).
+
+The navigation and Panda jobs run OMPL both ways too: with a plain-Python (disc) or PyBullet (arm)
+checker, and with vlmplan's checks; the ratio targets use the faster peer.
 
 The OMPL wheel prints nanobind "leaked" warnings at interpreter exit; the script ends with
 ``os._exit`` after flushing to skip them (``--keep-exit-noise`` to let the interpreter exit normally).
@@ -90,10 +93,11 @@ from vlmplan.planning import DEFAULT_SETTINGS
 NAV_PROBLEM = "two_room_flat/sofa_to_bed"
 PANDA_PROBLEM = "panda_tabletop/left_to_right"
 
-#: Targets of the issue (2-core machine).
-NAV_TARGET_MS = 5.0
+#: Targets (2-core machine): issue 13 for navigation and the OMPL ratio, the earlier one for the
+#: Panda tabletop job.
+NAV_TARGET_MS = 2.0
 PANDA_TARGET_MS = 50.0
-OMPL_RATIO_TARGET = 20.0
+OMPL_RATIO_TARGET = 25.0
 SCALING_TARGET = 1.8
 
 #: OMPL's state validity checking resolution, in metres (disc) / radians (Panda).
@@ -304,8 +308,14 @@ def measure_vlmplan(problem: Any, n: int, repeats: int, cores: int) -> dict[str,
     return rows
 
 
-def measure_ompl(job: Callable[..., list[dict[str, Any]]], n: int, repeats: int, settings: dict[str, Any]) -> Row:
-    row = Row("ompl", "OMPL RRTConnect (unsimplified)", 1, settings=settings)
+def measure_ompl(
+    job: Callable[..., list[dict[str, Any]]],
+    n: int,
+    repeats: int,
+    settings: dict[str, Any],
+    label: str = "OMPL RRTConnect, Python checker (unsimplified)",
+) -> Row:
+    row = Row("ompl", label, 1, settings=settings)
     job(n=min(n, 3), seed=10**6)  # warm-up (imports, first allocations); untimed
     for rep in range(repeats):
         seed = 1 + rep * n  # solve k of repetition rep uses seed 1 + rep * n + k: no solve repeats
@@ -377,6 +387,7 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
 
         checker = "plain-Python disc-vs-footprint check (ompl_peer.footprint_checker)"
         ours_check = "exact swept-disc motion checks"
+        world = problem.world
     else:
         problem = vlmplan.scenes.problem(PANDA_PROBLEM)
         name, repeats, target_ms = PANDA_PROBLEM, args.panda_repeats, PANDA_TARGET_MS
@@ -412,7 +423,18 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
             )
 
         checker = f"PyBullet arm_collisions (support_ids={list(support)}, self-collision among non-adjacent links)"
-        ours_check = f"motion checked every {problem.resolution} rad with a {problem.margin} m link margin in between"
+        ours_check = "certified motions (adaptive clearance bisection)"
+
+    def fast_job(n: int, seed: int) -> list[dict[str, Any]]:
+        return ompl_peer.ompl_rrtconnect_world(
+            world,
+            problem.start,
+            problem.goal,
+            n=n,
+            time_limit=DEFAULT_SETTINGS[problem.task].birrt.time_limit,
+            range_=range_,
+            seed=seed,
+        )
 
     ompl_settings = {
         "range": range_ if range_ is not None else 0.2 * extent,
@@ -448,6 +470,13 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
     base_rss_ompl = rss_mib()
     cpu = CpuMeter().start()
     rows["ompl"] = measure_ompl(job, n, args.ompl_repeats, ompl_settings)
+    rows["ompl_fast"] = measure_ompl(
+        fast_job,
+        n,
+        args.ompl_repeats,
+        {**ompl_settings, "checker": "vlmplan is_free + is_free_motion (MotionValidator)"},
+        label="OMPL RRTConnect, vlmplan checks (unsimplified)",
+    )
     cpu_ompl = cpu.stop()
     peak_ompl = peak_rss_mib()
 
@@ -476,8 +505,9 @@ def run_task(task: str, args: argparse.Namespace, cores: int) -> dict[str, Any]:
 MBM_SINGLE_TARGET_MS = 1.5
 MBM_JOB_TARGET_MS = 30.0
 MBM_OMPL_RATIO_TARGET = 25.0
-#: The second margin the MBM part plans with (issue 13: near-contact endpoints).
-MBM_SMALL_MARGIN = 0.002
+#: Endpoints closer than this to an obstacle are counted apart (the old 5 mm motion margin, under
+#: which they could not be planned: issue 13 item 2).
+MBM_NEAR_CONTACT = 0.005
 #: A batch time limit (s) so that no MBM job can hang the benchmark (runs still going are reported).
 MBM_JOB_TIME_LIMIT = 60.0
 
@@ -497,11 +527,11 @@ def _clearance(world: Any, q: Sequence[float]) -> float:
 
 
 def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
-    """Per MBM family: endpoint validity, then on every problem whose endpoints are free and clear
-    of the motion margin: a single BiRRT plan (``--mbm-seeds`` seeds, 1 thread), the default
-    50-candidate job on 1 and on ``cores`` threads, and the same job with a 2 mm margin (for every
-    problem with free endpoints); OMPL RRTConnect single plans on the first ``--mbm-ompl``
-    planned problems. World build: a fresh ``ArmProblem.world`` per problem."""
+    """Per MBM family: endpoint validity, then on every problem whose endpoints are free: a single
+    BiRRT plan (``--mbm-seeds`` seeds, 1 thread) and the default 50-candidate job on 1 and on
+    ``cores`` threads; OMPL RRTConnect single plans on the first ``--mbm-ompl`` problems, once with
+    PyBullet validity and once with vlmplan's own state and motion checks. World build: a fresh
+    ``ArmProblem.world`` per problem."""
     import dataclasses
 
     import ompl_peer
@@ -509,7 +539,7 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
 
     families = [f.strip() for f in args.families.split(",")] if args.families else list(mbm.FAMILIES)
     out: dict[str, Any] = {"families": {}, "n": args.n, "seeds": args.mbm_seeds, "ompl_problems": args.mbm_ompl}
-    # warm-up: the URDF in the page cache, the thread pool, first allocations
+    # warm-up: the URDF and hulls (read once per process), the thread pool, first allocations
     warm = mbm.load(args.mbm_data, families=[families[0]])[0].problem
     vlmplan.sample(warm, 4, seed=0, threads=cores)
     cpu = CpuMeter().start()
@@ -519,6 +549,7 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
             "problems": len(problems),
             "contact": [],
             "near": [],
+            "near_solved": 0,
             "planned": [],
             "build_ms": [],
             "single_ms": [],
@@ -528,15 +559,16 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
             "job_ms_n": [],
             "paths": [],
             "solved": 0,
-            "solved_small": 0,
+            "full": 0,
             "free": 0,
-            "job_small_paths": [],
-            "ompl_ms": [],
-            "ompl_over_single": [],
+            "ompl_pb_ms": [],
+            "ompl_vc_ms": [],
+            "ratio_pb": [],
+            "ratio_vc": [],
             "failures": [],
         }
         print(f"- {fam}: {len(problems)} problems ...", flush=True)
-        for k, p in enumerate(problems):
+        for p in problems:
             pr = dataclasses.replace(p.problem)  # a fresh problem: its world is not built yet
             gc.collect()
             t0 = time.perf_counter()
@@ -548,54 +580,70 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
                 continue
             f["free"] += 1
             clear = min(_clearance(world, pr.start), _clearance(world, pr.goal))
-            if clear < pr.margin:
+            near = clear < MBM_NEAR_CONTACT
+            if near:
                 f["near"].append(f"{p.index} ({clear * 1e3:.1f} mm)")
-            else:
-                f["planned"].append(p.index)
-                for s in range(args.mbm_seeds):
-                    gc.collect()
-                    t0 = time.perf_counter()
-                    c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1)
-                    dt = time.perf_counter() - t0
-                    f["single_runs"] += 1
-                    if len(c):
-                        f["single_solved"] += 1
-                        f["single_ms"].append(dt * 1e3)
-                order = (1, cores) if k % 2 == 0 else (cores, 1)
-                for threads in order:
-                    gc.collect()
-                    t0 = time.perf_counter()
-                    c = vlmplan.sample(pr, args.n, seed=0, threads=threads, time_limit=MBM_JOB_TIME_LIMIT)
-                    dt = time.perf_counter() - t0
-                    f["job_ms_1" if threads == 1 else "job_ms_n"].append(dt * 1e3)
-                    if threads == cores:
-                        f["paths"].append(len(c))
-                        f["solved"] += bool(len(c))
-                        if len(c) < args.n:
-                            why = Counter(f"{x.planner}:{x.status}" for x in c.failed)
-                            f["failures"].append(f"{p.index}: {len(c)}/{args.n} ({dict(why)})")
-                if len(f["planned"]) <= args.mbm_ompl:
-                    lower, upper = world.limits
-                    fraction = float(pr.resolution) / ompl_extent(lower, upper)
-                    res = ompl_peer.ompl_rrtconnect_panda(
-                        pr.scene,
-                        pr.base,
-                        pr.base_yaw,
-                        pr.start,
-                        pr.goal,
-                        n=args.mbm_seeds,
-                        time_limit=DEFAULT_SETTINGS[pr.task].birrt.time_limit,
-                        resolution=fraction,
-                        range_=DEFAULT_SETTINGS[pr.task].birrt.step_size,
-                        seed=1 + 1000 * p.index,
-                        support_ids=tuple(world.support_ids),
-                        finger_opening=pr.finger_opening,
-                    )
-                    f["ompl_ms"] += [r["time"] * 1e3 for r in res if r["solved"]]
-            small = dataclasses.replace(pr, margin=MBM_SMALL_MARGIN)
-            c = vlmplan.sample(small, args.n, seed=0, threads=cores, time_limit=MBM_JOB_TIME_LIMIT)
-            f["solved_small"] += bool(len(c))
-            f["job_small_paths"].append(len(c))
+            f["planned"].append(p.index)
+            mine = []
+            for s in range(args.mbm_seeds):
+                gc.collect()
+                t0 = time.perf_counter()
+                c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1)
+                dt = time.perf_counter() - t0
+                f["single_runs"] += 1
+                if len(c):
+                    f["single_solved"] += 1
+                    f["single_ms"].append(dt * 1e3)
+                    mine.append(dt * 1e3)
+            order = (1, cores) if len(f["planned"]) % 2 == 1 else (cores, 1)
+            for threads in order:
+                gc.collect()
+                t0 = time.perf_counter()
+                c = vlmplan.sample(pr, args.n, seed=0, threads=threads, time_limit=MBM_JOB_TIME_LIMIT)
+                dt = time.perf_counter() - t0
+                f["job_ms_1" if threads == 1 else "job_ms_n"].append(dt * 1e3)
+                if threads == cores:
+                    f["paths"].append(len(c))
+                    f["solved"] += bool(len(c))
+                    f["full"] += len(c) == args.n
+                    f["near_solved"] += near and bool(len(c))
+                    if len(c) < args.n:
+                        why = Counter(f"{x.planner}:{x.status}" for x in c.failed)
+                        f["failures"].append(f"{p.index}: {len(c)}/{args.n} ({dict(why)})")
+            if len(f["planned"]) <= args.mbm_ompl:
+                birrt = DEFAULT_SETTINGS[pr.task].birrt
+                lower, upper = world.limits
+                res = ompl_peer.ompl_rrtconnect_panda(
+                    pr.scene,
+                    pr.base,
+                    pr.base_yaw,
+                    pr.start,
+                    pr.goal,
+                    n=args.mbm_seeds,
+                    time_limit=birrt.time_limit,
+                    resolution=float(pr.resolution) / ompl_extent(lower, upper),
+                    range_=birrt.step_size,
+                    seed=1 + 1000 * p.index,
+                    support_ids=tuple(world.support_ids),
+                    finger_opening=pr.finger_opening,
+                )
+                pb = [r["time"] * 1e3 for r in res if r["solved"]]
+                res = ompl_peer.ompl_rrtconnect_world(
+                    world,
+                    pr.start,
+                    pr.goal,
+                    n=args.mbm_seeds,
+                    time_limit=birrt.time_limit,
+                    range_=birrt.step_size,
+                    seed=1 + 1000 * p.index,
+                )
+                vc = [r["time"] * 1e3 for r in res if r["solved"]]
+                f["ompl_pb_ms"] += pb
+                f["ompl_vc_ms"] += vc
+                if mine and pb:
+                    f["ratio_pb"].append(_median(pb) / _median(mine))
+                if mine and vc:
+                    f["ratio_vc"].append(_median(vc) / _median(mine))
         out["families"][fam] = f
     out["cpu"] = cpu.stop()
     return out
@@ -604,45 +652,58 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
 def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
     n = res["n"]
     fams = res["families"]
-    print("\n## MotionBenchMaker (Panda, problems 21-100 of each family; fingers 0.04 m; default margin 0.005 m)\n")
+    near_mm = f"{MBM_NEAR_CONTACT * 1e3:g}"
     print(
-        f"| family | problems | endpoints free | free but < margin (not planned) | planned | solved | "
-        f"solved, {MBM_SMALL_MARGIN * 1e3:g} mm margin | paths per {n}-job median (min) | 1 BiRRT plan ms | "
-        f"{n}-job ms 1 thr | {n}-job ms {cores} thr | world build ms | OMPL RRTConnect 1 plan ms |"
+        "\n## MotionBenchMaker (Panda, problems 21-100 of each family; fingers 0.04 m; no margin: certified motions)\n"
+    )
+    print(
+        f"| family | problems | endpoints free | of them < {near_mm} mm from an obstacle (solved) | solved | "
+        f"{n}/{n} jobs | paths per {n}-job median (min) | 1 BiRRT plan ms | {n}-job ms 1 thr | "
+        f"{n}-job ms {cores} thr | world build ms | OMPL RRTC ms, PyBullet | OMPL RRTC ms, vlmplan checks |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    total: dict[str, list] = {k: [] for k in ("single_ms", "job_ms_1", "job_ms_n", "build_ms", "paths", "ompl_ms")}
+    keys = (
+        "single_ms",
+        "job_ms_1",
+        "job_ms_n",
+        "build_ms",
+        "paths",
+        "ompl_pb_ms",
+        "ompl_vc_ms",
+        "ratio_pb",
+        "ratio_vc",
+    )
+    total: dict[str, list] = {k: [] for k in keys}
     sums = Counter()
+
+    def row(name: str, f: dict[str, Any], near: int, planned: int) -> str:
+        paths = f"{_median(f['paths']):.0f} ({min(f['paths'])})" if f["paths"] else "-"
+        return (
+            f"| {name} | {f['problems']} | {f['free']} | {near} ({f['near_solved']}) | {f['solved']} | "
+            f"{f['full']}/{planned} | {paths} | {_ms(f['single_ms'], 1)} | {_ms(f['job_ms_1'], 0)} | "
+            f"{_ms(f['job_ms_n'], 0)} | {_ms(f['build_ms'], 2)} | {_ms(f['ompl_pb_ms'], 0)} | "
+            f"{_ms(f['ompl_vc_ms'], 1)} |"
+        )
+
     for fam, f in fams.items():
         for k in total:
             total[k] += f[k]
-        for k in ("problems", "free", "solved", "solved_small"):
+        for k in ("problems", "free", "solved", "full", "near_solved"):
             sums[k] += f[k]
         sums["near"] += len(f["near"])
         sums["planned"] += len(f["planned"])
-        paths = f"{_median(f['paths']):.0f} ({min(f['paths'])})" if f["paths"] else "-"
-        ompl = f"{_median(f['ompl_ms']):.0f}" if f["ompl_ms"] else "-"
-        print(
-            f"| {fam} | {f['problems']} | {f['free']} | {len(f['near'])} | {len(f['planned'])} | {f['solved']} | "
-            f"{f['solved_small']}/{f['free']} | {paths} | {_ms(f['single_ms'], 1)} | "
-            f"{_ms(f['job_ms_1'], 0)} | {_ms(f['job_ms_n'], 0)} | {_ms(f['build_ms'], 1)} | {ompl} |"
-        )
-    paths = f"{_median(total['paths']):.0f} ({min(total['paths'])})" if total["paths"] else "-"
-    ompl = f"{_median(total['ompl_ms']):.0f}" if total["ompl_ms"] else "-"
+        print(row(fam, f, len(f["near"]), len(f["planned"])))
+    print(row("**all**", {**total, **sums}, sums["near"], sums["planned"]))
     print(
-        f"| **all** | {sums['problems']} | {sums['free']} | {sums['near']} | {sums['planned']} | {sums['solved']} | "
-        f"{sums['solved_small']}/{sums['free']} | {paths} | {_ms(total['single_ms'], 1)} | "
-        f"{_ms(total['job_ms_1'], 0)} | {_ms(total['job_ms_n'], 0)} | {_ms(total['build_ms'], 1)} | {ompl} |"
-    )
-    print(
-        f"\nColumns: endpoints free = start and goal within the joint limits and collision-free (exact hulls); "
-        f"'< margin' = free, but an endpoint is closer to an obstacle than the motion margin (no motion can "
-        f"leave it: not planned, issue 13 item 2; the padded link hulls reach up to 1 mm beyond the margin, so an "
-        f"endpoint up to margin + 1 mm away can be stuck too); solved = the default {n}-job ({cores} threads, seed 0) "
-        f"returned >= 1 path; the {MBM_SMALL_MARGIN * 1e3:g} mm column plans every problem with free endpoints; "
-        f"times are medians over the planned problems (1 BiRRT plan: {res['seeds']} seeds each, solved runs, "
-        f"1 thread, wall around sample()); OMPL RRTConnect (PyBullet validity, range 0.4 rad, unsimplified): "
-        f"{res['seeds']} solves on each of the first {res['ompl_problems']} planned problems per family."
+        f"\nColumns: endpoints free = start and goal within the joint limits and collision-free (exact hulls); every "
+        f"problem with free endpoints is planned (certified motions need no margin), those with an endpoint closer "
+        f"than {near_mm} mm to an obstacle (the old margin, under which they could not be planned) are counted "
+        f"apart; solved = the default {n}-job ({cores} threads, seed 0) returned >= 1 path; times are medians over "
+        f"the planned problems (1 BiRRT plan: {res['seeds']} seeds each, solved runs, 1 thread, wall around "
+        f"sample(), shortcut-smoothed); OMPL RRTConnect (range = our BiRRT step, unsimplified): {res['seeds']} solves "
+        f"on each of the first {res['ompl_problems']} planned problems per family, with PyBullet validity at the "
+        f"0.02 rad resolution, and with vlmplan's is_free / certified is_free_motion as its state checker and "
+        f"motion validator (the fastest checking it can be given here)."
     )
     for fam, f in fams.items():
         if f["contact"]:
@@ -653,9 +714,7 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
             )
         if f["near"]:
             print(
-                f"  {fam}: endpoints closer than the margin: "
-                + "; ".join(f["near"][:8])
-                + (" ..." if len(f["near"]) > 8 else "")
+                f"  {fam}: near-contact endpoints: " + "; ".join(f["near"][:8]) + (" ..." if len(f["near"]) > 8 else "")
             )
         if f["single_runs"] != f["single_solved"]:
             print(f"  {fam}: single BiRRT plans solved {f['single_solved']}/{f['single_runs']}")
@@ -672,53 +731,55 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
         if c["other_cores"] > 0.2:
             print("  ! another process was busy during the MBM part: its figures may be noisy")
     single, job = _median(total["single_ms"]), _median(total["job_ms_n"])
+
+    def check(what: str, value: float, target: float, unit: str, higher: bool, primary: bool = True) -> dict[str, Any]:
+        ok = value >= target if higher else value <= target
+        return {
+            "what": what,
+            "value": value,
+            "target": target,
+            "unit": unit,
+            "comparison": ">=" if higher else "<=",
+            "pass": ok,
+            "primary": primary,
+        }
+
     checks = [
-        {
-            "what": "MBM: single BiRRT plan, median",
-            "value": single,
-            "target": MBM_SINGLE_TARGET_MS,
-            "unit": "ms",
-            "comparison": "<=",
-            "pass": single <= MBM_SINGLE_TARGET_MS,
-            "primary": True,
-        },
-        {
-            "what": f"MBM: default {n}-job, {cores} threads, median",
-            "value": job,
-            "target": MBM_JOB_TARGET_MS,
-            "unit": "ms",
-            "comparison": "<=",
-            "pass": job <= MBM_JOB_TARGET_MS,
-            "primary": True,
-        },
-        {
-            "what": "MBM: problems with free endpoints solved",
-            "value": sums["solved"] / max(1, sums["free"]),
-            "target": 1.0,
-            "unit": "x",
-            "comparison": ">=",
-            "pass": sums["solved"] == sums["free"],
-            "primary": True,
-        },
+        check("MBM: single BiRRT plan, median", single, MBM_SINGLE_TARGET_MS, "ms", False),
+        check(f"MBM: default {n}-job, {cores} threads, median", job, MBM_JOB_TARGET_MS, "ms", False),
+        check("MBM: problems with free endpoints solved", sums["solved"] / max(1, sums["free"]), 1.0, "x", True),
+        check(
+            f"MBM: {n}/{n} candidates on every solved problem", sums["full"] / max(1, sums["solved"]), 1.0, "x", True
+        ),
     ]
-    if total["ompl_ms"]:
-        ratio = _median(total["ompl_ms"]) / single
+    if total["ratio_vc"]:
         checks.append(
-            {
-                "what": "MBM: OMPL RRTConnect / vlmplan BiRRT, single plan (medians)",
-                "value": ratio,
-                "target": MBM_OMPL_RATIO_TARGET,
-                "unit": "x",
-                "comparison": ">=",
-                "pass": ratio >= MBM_OMPL_RATIO_TARGET,
-                "primary": True,
-            }
+            check(
+                "MBM: OMPL RRTConnect (vlmplan checks) / vlmplan BiRRT, single plan, median per problem",
+                _median(total["ratio_vc"]),
+                MBM_OMPL_RATIO_TARGET,
+                "x",
+                True,
+            )
+        )
+    if total["ratio_pb"]:
+        checks.append(
+            check(
+                "MBM: OMPL RRTConnect (PyBullet) / vlmplan BiRRT, single plan, median per problem (info)",
+                _median(total["ratio_pb"]),
+                MBM_OMPL_RATIO_TARGET,
+                "x",
+                True,
+                primary=False,
+            )
         )
     res["summary"] = {
         "single_ms": single,
         "job_ms_n": job,
         "job_ms_1": _median(total["job_ms_1"]),
         "build_ms": _median(total["build_ms"]),
+        "ratio_ompl_vlmplan_checks": _median(total["ratio_vc"]),
+        "ratio_ompl_pybullet": _median(total["ratio_pb"]),
         **sums,
     }
     return checks
@@ -739,7 +800,7 @@ def print_task(res: dict[str, Any]) -> dict[str, Any]:
         f"median length | core / wall-incl-setup median ms | busy threads |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for key in ("mix", "mix_1", "birrt", "birrt_1", "birrt_raw", "birrt_raw_1", "ompl"):
+    for key in ("mix", "mix_1", "birrt", "birrt_1", "birrt_raw", "birrt_raw_1", "ompl", "ompl_fast"):
         r = rows[key]
         solved = f"{min(r.counts)}" if min(r.counts) == max(r.counts) else f"{min(r.counts)}-{max(r.counts)}"
         sec = statistics.median(r.core_times) * 1e3
@@ -769,9 +830,9 @@ def print_task(res: dict[str, Any]) -> dict[str, Any]:
                     "re-run on a quiet machine"
                 )
 
-    mix, mix1, bi, bi1, raw, raw1, om = (
-        rows[k] for k in ("mix", "mix_1", "birrt", "birrt_1", "birrt_raw", "birrt_raw_1", "ompl")
-    )
+    mix, mix1, bi, bi1, raw, raw1 = (rows[k] for k in ("mix", "mix_1", "birrt", "birrt_1", "birrt_raw", "birrt_raw_1"))
+    # the faster of the two peers
+    om = min(rows["ompl"], rows["ompl_fast"], key=lambda r: r.median)
     figures = {
         "median_ms_default_mix": mix.median * 1e3,
         "scaling_default_mix": mix1.median / mix.median,
@@ -781,6 +842,8 @@ def print_task(res: dict[str, Any]) -> dict[str, Any]:
         "ompl_over_default_mix": om.median / mix.median,
         "ompl_over_birrt_no_smoothing": om.median / raw.median,
         "ompl_over_birrt_no_smoothing_1_thread": om.median / raw1.median,
+        "ompl_python_checker_over_default_mix": rows["ompl"].median / mix.median,
+        "ompl_peer": om.label,
     }
     for r in rows.values():
         for f in r.failures:
@@ -818,14 +881,22 @@ def print_targets(
             False,
         )
         add(
-            f"{short}: OMPL RRTConnect / vlmplan BiRRT-only ({cores} thr)",
+            f"{short}: OMPL RRTConnect with a Python checker / vlmplan default mix ({cores} thr; info)",
+            f["ompl_python_checker_over_default_mix"],
+            OMPL_RATIO_TARGET,
+            "x",
+            True,
+            primary=False,
+        )
+        add(
+            f"{short}: OMPL RRTConnect (faster peer) / vlmplan BiRRT-only ({cores} thr)",
             f["ompl_over_birrt"],
             OMPL_RATIO_TARGET,
             "x",
             True,
         )
         add(
-            f"{short}: OMPL RRTConnect / vlmplan default mix ({cores} thr)",
+            f"{short}: OMPL RRTConnect (faster peer) / vlmplan default mix ({cores} thr)",
             f["ompl_over_default_mix"],
             OMPL_RATIO_TARGET,
             "x",

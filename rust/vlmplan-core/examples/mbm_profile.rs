@@ -65,6 +65,10 @@ fn parse(text: &str) -> Vec<Problem> {
     out
 }
 
+thread_local! {
+    static LEN: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -163,6 +167,7 @@ fn main() {
                 let r = birrt::plan(&world, &p.start, &p.goal, &birrt_settings, s, Stop::never());
                 if r.status == PlanStatus::Solved {
                     single.push(t.elapsed().as_secs_f64() * 1e3);
+                    LEN.with(|l| l.borrow_mut().push(r.cost));
                 } else {
                     fails += 1;
                     eprintln!("{} {} seed {s}: {:?}", p.family, p.index, r.status);
@@ -177,4 +182,6 @@ fn main() {
         }
     }
     flush(&fam, &mut build, &mut single, &mut job, &mut paths, &mut fails);
+    let lens = LEN.with(|l| l.borrow().clone());
+    println!("total length of solved single plans {:.2} rad over {}", lens.iter().sum::<f64>(), lens.len());
 }
