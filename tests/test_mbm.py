@@ -231,27 +231,32 @@ def test_endpoints_ours_and_pybullet_agree(vendored):
     assert sum(c["start contact"] + c["goal contact"] for c in counts.values()) == 4
 
 
-def _plannable(problems: list[mbm.MbmProblem], margin: float, k: int) -> list[vlmplan.ArmProblem]:
+def _plannable(problems: list[mbm.MbmProblem], k: int) -> list[vlmplan.ArmProblem]:
+    """The first ``k`` problems whose endpoints are free (however near an obstacle)."""
     out = []
     for p in problems:
-        pr = dataclasses.replace(p.problem, margin=margin)
-        w = pr.world
-        if all(w.is_free(list(q)) and min(d for _, d in w.distances(list(q))) > margin for q in (pr.start, pr.goal)):
+        pr, w = p.problem, p.problem.world
+        if all(w.is_free(list(q)) for q in (pr.start, pr.goal)):
             out.append(pr)
     return out[:k]
 
 
+def _clearance(pr: vlmplan.ArmProblem, q) -> float:
+    return min(d for _, d in pr.world.distances(list(q)))
+
+
 @pytest.mark.parametrize("family", mbm.FAMILIES)
 def test_planned_paths_are_valid_under_pybullet(family, vendored):
-    """Two problems per family (the cage's only free goal here is 2.3 mm from the cube: planned
-    with a 2 mm margin), 4 BiRRT paths each, every path re-checked densely by PyBullet with every
-    object against every link (MBM's meaning)."""
-    margin = 0.002 if family == "cage" else 0.005
-    problems = _plannable([p for p in vendored if p.family == family], margin, 1 if family == "cage" else 2)
+    """Two problems per family with free endpoints (the cage's only one here has its goal 2.3 mm
+    from the cube, box 21 its start 4.5 mm from a wall: both closer than the old 5 mm margin, now
+    planned as they are), 4 BiRRT and 4 PRM paths each, every one returned and re-checked densely
+    by PyBullet with every object against every link (MBM's meaning)."""
+    problems = _plannable([p for p in vendored if p.family == family], 1 if family == "cage" else 2)
     assert problems, family
     for pr in problems:
-        c = vlmplan.sample(pr, n=4, planners=["birrt"], seed=0)
-        assert len(c) >= 3, c.summary()
+        c = vlmplan.sample(pr, n=8, seed=0)
+        assert len(c) == 8 and not c.failed, c.summary()
+        assert Counter(x.planner for x in c) == {"birrt": 4, "prm": 4}
         w = pr.world
         with PyBulletWorld(pr.scene, arm_base=pr.base, finger_opening=pr.finger_opening) as pb:
             for cand in c:
@@ -260,3 +265,41 @@ def test_planned_paths_are_valid_under_pybullet(family, vendored):
                     pb, cand.path, pr.check_resolution, self_pairs=w.self_collision_pairs, tolerance=ARM_PB_TOLERANCE
                 )
                 assert bad == [], (pr.scene.name, cand.index, bad[:3])
+
+
+def test_near_contact_endpoints_plan_and_a_margin_names_what_is_too_close(vendored):
+    """Issue 13 item 2: the cage goal 2.3 mm from the cube (free, but closer than the old 5 mm
+    margin, so every run used to end limit_reached) plans the full default job; with an explicit
+    5 mm margin the same goal is one clear CollisionError naming the cube and the distance."""
+    cage = next(p.problem for p in vendored if p.family == "cage" and p.index == 21)
+    assert cage.margin == 0.0
+    assert 0.002 < _clearance(cage, cage.goal) < 0.003
+    c = vlmplan.sample(cage, 50, seed=1)
+    assert len(c) == 50 and not c.failed, c.summary()
+    for cand in c:
+        assert vlmplan.check_path(cage, cand.path) == [], (cand.index, cand.planner)
+    strict = dataclasses.replace(cage, margin=0.005)
+    with pytest.raises(vlmplan.errors.CollisionError, match=r"goal is 2\.\d\d mm from Cube1, closer than the 5\.0 mm"):
+        vlmplan.sample(strict, 4, seed=0)
+    # a margin the endpoints clear is kept along every path
+    loose = dataclasses.replace(cage, margin=0.001)
+    for cand in vlmplan.sample(loose, 6, seed=2):
+        dense = vlmplan.problems.densify(cand.path, 0.01)
+        assert min(_clearance(loose, q) for q in dense) > 0.001 - 1e-6, cand.index
+
+
+def test_the_default_job_delivers_every_candidate_deterministically(vendored):
+    """Issue 13 item 3: the default 50-candidate job returns 50 paths on the first plannable
+    problem of every family (it used to return 3-44 as PRM runs hit their limits), the same on 1
+    and on 2 threads, every path free when re-checked densely."""
+    for fam in mbm.FAMILIES:
+        pr = _plannable([p for p in vendored if p.family == fam], 1)[0]
+        one = vlmplan.sample(pr, 50, seed=3, threads=1)
+        two = vlmplan.sample(pr, 50, seed=3, threads=2)
+        assert len(one) == 50 and not one.failed, (fam, one.summary())
+        assert [c.seed for c in one] == [c.seed for c in two]
+        for a, b in zip(one, two):
+            assert np.array_equal(a.path, b.path), (fam, a.index)
+            assert vlmplan.check_path(pr, a.path) == [], (fam, a.index, a.planner)
+        prm = [c.path for c in one if c.planner == "prm"]
+        assert len({p.tobytes() for p in prm}) == len(prm), f"{fam}: PRM runs repeat a path"

@@ -21,8 +21,9 @@ from vlmplan.sim import PyBulletWorld, path_collisions_arm, path_collisions_disc
 NAV_PB_RESOLUTION = 0.01
 #: PyBullet re-check of arm paths: forgive this much penetration (metres). sim.py adds back the
 #: 1 mm margin Bullet keeps around the URDF link hulls; tests/test_sim.py checks that compensation
-#: to 1e-4 m, so anything up to 1e-4 is indistinguishable from touching. The planner keeps a 5 mm
-#: margin between its motion samples, so a real miss shows up as millimetres, far above this.
+#: to 1e-4 m, so anything up to 1e-4 is indistinguishable from touching. The planner certifies
+#: every motion free of the exact hulls along its whole length, so a real miss would show up as a
+#: penetration of the hulls, not as a reading within this tolerance.
 ARM_PB_TOLERANCE = 1e-4
 
 
