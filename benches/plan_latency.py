@@ -28,7 +28,7 @@ Method:
   one-off state-space / PyBullet world construction is excluded, as vlmplan's world building is;
   OMPL's paths are not simplified (ours are shortcut-smoothed by default, so a "no smoothing" BiRRT
   row is the like-for-like one);
-* OMPL's range is our BiRRT step (0.5 m / 0.4 rad; ``--ompl-range default`` for OMPL's own
+* OMPL's range is our BiRRT step (0.5 m / 0.6 rad; ``--ompl-range default`` for OMPL's own
   0.2 x maximum extent) and its validity-checking resolution, a fraction of the space's maximum
   extent, is chosen to give ~1 cm for the disc (our disc motions are checked exactly) and 0.02 rad
   for the Panda (our ``ArmProblem.resolution``; both Euclidean in joint space);

@@ -2,7 +2,8 @@
 
 :func:`sample` runs many seeded planner runs in parallel in the Rust core (the GIL released,
 Ctrl-C interrupts): by default half BiRRT (RRT-Connect, shortcut-smoothed) and half PRM, each PRM
-run on a fresh roadmap with one of three edge costs (``shortest``, ``sinusoidal``, ``circular``;
+searching one roadmap shared by the batch's PRM runs (built from the batch seed, edges checked
+lazily and shared) with one of three seeded edge costs (``shortest``, ``sinusoidal``, ``circular``;
 the formulas are in the README). The same seed gives the same candidates whatever ``threads`` is.
 """
 
@@ -71,7 +72,7 @@ NAVIGATION_SETTINGS = PlannerSettings(
 )
 ARM_SETTINGS = PlannerSettings(
     birrt=BiRrtSettings(
-        step_size=0.4, goal_bias=0.05, max_iterations=20_000, time_limit=10.0, smooth=True, shortcut_iterations=20
+        step_size=0.6, goal_bias=0.05, max_iterations=20_000, time_limit=10.0, smooth=True, shortcut_iterations=20
     ),
     prm=PrmSettings(samples=100, k_neighbors=10, max_samples=1600, time_limit=10.0, shortcut_iterations=20),
 )

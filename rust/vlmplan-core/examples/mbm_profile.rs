@@ -93,7 +93,7 @@ fn main() {
         time_limit: Some(Duration::from_secs(10)),
         smooth: std::env::var("SMOOTH").map_or(true, |s| s != "0"),
         shortcut_iterations: 20,
-        step_size: std::env::var("STEP").ok().map_or(0.4, |s| s.parse().expect("step")),
+        step_size: std::env::var("STEP").ok().map_or(0.6, |s| s.parse().expect("step")),
     };
     let prm_settings = PrmSettings {
         samples: 100,

@@ -432,6 +432,8 @@ pub struct Roadmap {
 /// Candidate configurations drawn (and checked) together when sampling a level: the first free
 /// ones in draw order are kept, so checking a chunk in parallel changes nothing.
 const SAMPLE_CHUNK: usize = 64;
+/// Step of the RRT-Connect run that seeds a roadmap, as a fraction of the space's diagonal.
+const ROADMAP_RRT_STEP: f64 = 0.05;
 /// Standard deviation of the Gaussian samples, as a fraction of the space's diagonal.
 const GAUSSIAN_SIGMA: f64 = 0.05;
 
@@ -579,7 +581,11 @@ impl Roadmap {
             level.nodes.extend_from_slice(&gaussian);
             if index == 1 {
                 // One RRT-Connect path, its waypoints as nodes and its edges known free.
-                let settings = BiRrtSettings { smooth: false, time_limit: self.time_limit, ..Default::default() };
+                // Its step: a twentieth of the space's diagonal (0.5 rad for the Panda, 0.6 m on
+                // a 10 m x 8 m floor).
+                let step_size = ROADMAP_RRT_STEP * dist2(v.lower(), v.upper()).sqrt();
+                let settings =
+                    BiRrtSettings { step_size, smooth: false, time_limit: self.time_limit, ..Default::default() };
                 let seed = derive_seed(self.seed, u64::MAX);
                 let r = birrt::plan(v, &self.start, &self.goal, &settings, seed, *stop);
                 if let Some(s) = stop.check() {

@@ -176,6 +176,73 @@ pub fn enclosing_sphere(points: &[Vector]) -> (Vector, f64) {
     (best.0, best.1 * (1.0 + 1e-12) + 1e-12)
 }
 
+/// The principal axis of a point cloud (largest spread), by power iteration on the covariance.
+fn principal_axis(points: &[Vector]) -> Vector {
+    let n = points.len().max(1) as f64;
+    let mean = points.iter().fold(Vector::ZERO, |a, p| a + *p) / n;
+    let mut cov = [[0.0f64; 3]; 3];
+    for p in points {
+        let d = (*p - mean).to_array();
+        for (r, row) in cov.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v += d[r] * d[c];
+            }
+        }
+    }
+    let mut v = Vector::new(1.0, 0.7, 0.3).normalize();
+    for _ in 0..100 {
+        let a = v.to_array();
+        let w = Vector::new(
+            cov[0][0] * a[0] + cov[0][1] * a[1] + cov[0][2] * a[2],
+            cov[1][0] * a[0] + cov[1][1] * a[1] + cov[1][2] * a[2],
+            cov[2][0] * a[0] + cov[2][1] * a[1] + cov[2][2] * a[2],
+        );
+        match w.try_normalize() {
+            Some(w) => v = w,
+            None => return Vector::X,
+        }
+    }
+    v
+}
+
+/// Spheres (centre, radius; the hull's frame) whose union contains the convex hull: the hull cut
+/// into `slabs` equal slabs along its principal axis, each slab's part in its enclosing sphere.
+/// The part of a convex polyhedron between two parallel planes is the hull of its vertices
+/// between them and of the points where its edges cross them, so each sphere encloses its part.
+pub fn slab_cover(hull: &ConvexPolyhedron, slabs: usize) -> Vec<(Vector, f64)> {
+    let points = hull.points();
+    let n = points.len() as u32;
+    let edges: Vec<[u32; 2]> =
+        hull.edges().iter().map(|e| e.vertices).filter(|&[a, b]| a != b && a < n && b < n).collect();
+    let axis = principal_axis(points);
+    let s: Vec<f64> = points.iter().map(|p| p.dot(axis)).collect();
+    let (lo, hi) = s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+    let slabs = slabs.max(1);
+    let width = (hi - lo) / slabs as f64;
+    let mut out = Vec::with_capacity(slabs);
+    for k in 0..slabs {
+        let a = lo + k as f64 * width;
+        let b = if k + 1 == slabs { hi } else { a + width };
+        let mut part: Vec<Vector> = points.iter().zip(&s).filter(|(_, &x)| x >= a && x <= b).map(|(p, _)| *p).collect();
+        for &[i, j] in &edges {
+            let (i, j) = (i as usize, j as usize);
+            for plane in [a, b] {
+                let (u, w) = (s[i] - plane, s[j] - plane);
+                if (u < 0.0 && w > 0.0) || (u > 0.0 && w < 0.0) {
+                    part.push(points[i] + (u / (u - w)) * (points[j] - points[i]));
+                }
+            }
+        }
+        if !part.is_empty() {
+            out.push(enclosing_sphere(&part));
+        }
+    }
+    if out.is_empty() {
+        out.push(enclosing_sphere(points));
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -214,6 +281,23 @@ mod tests {
             for d in [Vector::X, -Vector::Y, Vector::Z, Vector::ZERO, Vector::new(1.0, 1.0, 0.0)] {
                 let (i, j) = (fast.support_index(d), fast.scan_support(d));
                 assert!(fast.points()[i].dot(d) >= fast.points()[j].dot(d) - 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn slab_cover_contains_the_hull() {
+        let mut rng = Rng::new(6);
+        let hull = cloud(&mut rng, 400, Vector::new(0.05, 0.04, 0.2));
+        for slabs in [1, 3, 5] {
+            let cover = slab_cover(&hull, slabs);
+            assert!(!cover.is_empty() && cover.len() <= slabs);
+            let pts = hull.points();
+            for _ in 0..20000 {
+                let w: Vec<f64> = (0..4).map(|_| rng.uniform()).collect();
+                let sum: f64 = w.iter().sum();
+                let p = (0..4).fold(Vector::ZERO, |acc, k| acc + pts[rng.below(pts.len())] * (w[k] / sum));
+                assert!(cover.iter().any(|&(c, r)| (p - c).length() <= r), "{p:?} outside the cover");
             }
         }
     }

@@ -8,13 +8,15 @@ use std::sync::{Arc, Mutex, OnceLock};
 use std::time::SystemTime;
 
 use super::arm::ArmModel;
-use super::geometry::{enclosing_sphere, FastHull};
+use super::geometry::{enclosing_sphere, slab_cover, FastHull};
 use crate::error::{PlanError, Result};
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::PointQuery;
 
 /// Most planned joints an [`ArmRobot`] may have.
 pub const MAX_DOF: usize = 16;
+/// Most spheres in a link's cover.
+pub const COVER_SPHERES: usize = 4;
 /// Most robots kept by [`ArmRobot::panda_shared`] (distinct URDFs and finger openings).
 const CACHE_SIZE: usize = 16;
 
@@ -23,6 +25,9 @@ pub struct LinkGeometry {
     pub hull: FastHull,
     /// A sphere enclosing the hull (centre in the link frame, radius).
     pub sphere: (Vector, f64),
+    /// Spheres whose union contains the hull ([`slab_cover`], at most [`COVER_SPHERES`]), a
+    /// tighter prefilter than the enclosing sphere.
+    pub cover: Vec<(Vector, f64)>,
     /// A point inside the hull (the sphere's centre if it is inside, else the vertices' mean):
     /// its distance to anything is an upper bound on the hull's.
     pub core: Vector,
@@ -81,7 +86,11 @@ impl ArmRobot {
             } else {
                 hull.points().iter().fold(Vector::ZERO, |a, p| a + *p) / hull.points().len() as f64
             };
-            links.push(LinkGeometry { hull: FastHull::new(hull), sphere, core, reach: reach_array(&reach) });
+            // Slabs about as long as the hull is thick (a sphere per slab).
+            let ext = hull.local_aabb().extents();
+            let slabs = (ext.max_element() / ext.min_element().max(1e-9)).round() as usize;
+            let cover = slab_cover(hull, slabs.clamp(1, COVER_SPHERES));
+            links.push(LinkGeometry { hull: FastHull::new(hull), sphere, cover, core, reach: reach_array(&reach) });
         }
         let (pair_reach, pair_moving) = model
             .self_collision_pairs()
@@ -175,6 +184,13 @@ mod tests {
             }
             let (c, r) = g.sphere;
             assert!(hull.points().iter().all(|p| (*p - c).length() <= r), "{}", link.name);
+            for _ in 0..3000 {
+                let pts = hull.points();
+                let w: [f64; 3] = [rng.uniform(), rng.uniform(), rng.uniform()];
+                let sum = w.iter().sum::<f64>();
+                let p = (0..3).fold(Vector::ZERO, |acc, k| acc + pts[rng.below(pts.len())] * (w[k] / sum));
+                assert!(g.cover.iter().any(|&(c, r)| (p - c).length() <= r), "{}: {p:?} outside the cover", link.name);
+            }
             assert!(hull.contains_local_point(g.core), "{}", link.name);
             eprintln!(
                 "{}: core is the centre: {}; sphere radius {:.1} mm, reach {:?}",

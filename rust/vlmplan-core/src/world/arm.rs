@@ -44,7 +44,7 @@ use parry3d_f64::shape::{Ball, Cuboid, Cylinder, SharedShape};
 
 use super::obstacle::{certified_distance, ObstacleGeom};
 use crate::error::{PlanError, Result};
-use crate::robot::shared::{ArmRobot, MAX_DOF};
+use crate::robot::shared::{ArmRobot, LinkGeometry, COVER_SPHERES, MAX_DOF};
 use crate::robot::ArmModel;
 use crate::scene::{validate_objects, ObjectSpec, ShapeSpec};
 use crate::validity::Validator;
@@ -146,6 +146,36 @@ struct Arena {
 thread_local! {
     static ARENA: RefCell<Arena> = RefCell::new(Arena::default());
     static POSES: RefCell<Vec<Pose>> = const { RefCell::new(Vec::new()) };
+}
+
+/// A link's cover spheres placed at a pose, transformed on first use.
+struct Cover<'a> {
+    geom: &'a LinkGeometry,
+    pose: &'a Pose,
+    centres: [Vector; COVER_SPHERES],
+    placed: bool,
+}
+
+impl<'a> Cover<'a> {
+    fn new(geom: &'a LinkGeometry, pose: &'a Pose) -> Self {
+        Cover { geom, pose, centres: [Vector::ZERO; COVER_SPHERES], placed: false }
+    }
+    /// A lower bound on the distance from the link to `o`: the nearest cover sphere's.
+    #[inline]
+    fn lower(&mut self, o: &ObstacleGeom) -> f64 {
+        if !self.placed {
+            for (c, (s, _)) in self.centres.iter_mut().zip(&self.geom.cover) {
+                *c = self.pose.transform_point(*s);
+            }
+            self.placed = true;
+        }
+        self.geom
+            .cover
+            .iter()
+            .zip(&self.centres)
+            .map(|((_, r), c)| o.point_distance(*c) - r)
+            .fold(f64::INFINITY, f64::min)
+    }
 }
 
 /// Iterates the set bits of a mask.
@@ -309,6 +339,7 @@ impl ArmWorld {
         let geom = &self.robot.links()[l];
         let (sc, sr) = geom.sphere;
         let centre = pose.transform_point(sc);
+        let mut cover = Cover::new(geom, pose);
         let mut best = f64::INFINITY;
         for (o, &support) in self.obstacles.iter().zip(&self.support) {
             if support && l == self.base_link {
@@ -319,7 +350,7 @@ impl ArmWorld {
                 best = best.min(boxed - sr);
                 continue;
             }
-            let sphere = o.point_distance(centre).max(boxed) - sr;
+            let sphere = (o.point_distance(centre).max(boxed) - sr).max(cover.lower(o));
             if sphere >= t {
                 best = best.min(sphere);
                 continue;
@@ -405,6 +436,7 @@ impl ArmWorld {
         }
         let g = &links[c];
         let (centre, r) = (poses[c].transform_point(g.sphere.0), g.sphere.1);
+        let mut cover = Cover::new(g, &poses[c]);
         let (mut lower, mut upper) = (f64::INFINITY, f64::INFINITY);
         for (o, &support) in self.obstacles.iter().zip(&self.support) {
             if support && c == self.base_link {
@@ -415,7 +447,7 @@ impl ArmWorld {
                 lower = lower.min(boxed - r);
                 continue;
             }
-            let sphere = o.point_distance(centre).max(boxed) - r;
+            let sphere = (o.point_distance(centre).max(boxed) - r).max(cover.lower(o));
             if sphere >= cap {
                 lower = lower.min(sphere);
                 continue;
@@ -465,8 +497,12 @@ impl ArmWorld {
         for (l, (geom, pose)) in self.robot.links().iter().zip(poses).enumerate() {
             let (sc, sr) = geom.sphere;
             let centre = pose.transform_point(sc);
+            let mut cover = Cover::new(geom, pose);
             for (o, &support) in self.obstacles.iter().zip(&self.support) {
                 if (support && l == self.base_link) || o.aabb_distance(centre) > sr || o.point_distance(centre) > sr {
+                    continue;
+                }
+                if cover.lower(o) > 0.0 {
                     continue;
                 }
                 let (gap, upper) = o.gap_bounds(&geom.hull, pose, centre);
