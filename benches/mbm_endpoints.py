@@ -3,8 +3,8 @@
 For every problem of ``benches/data/mbm`` (21-100 of each family): is the start / goal free for
 ``ArmProblem.world`` (joint limits + exact hulls), does PyBullet (``vlmplan.sim.PyBulletWorld``,
 every object against every link as in MBM, vlmplan's self-collision pairs) find a contact, and is
-it closer than the 5 mm motion margin to an obstacle. Prints one row per family and every
-disagreement. ~1-2 minutes for all 560 problems::
+it closer than 5 mm to an obstacle (the old motion margin, under which it could not be planned).
+Prints one row per family and every disagreement. ~1-2 minutes for all 560 problems::
 
     python benches/mbm_endpoints.py [--families box,cage] [--problems N]
 """
@@ -27,6 +27,8 @@ from vlmplan.sim import PyBulletWorld
 
 #: PyBullet's margin compensation is good to 1e-4 m (tests/test_sim.py): below that is touching.
 TOLERANCE = 1e-4
+#: Endpoints closer than this to an obstacle are counted as near contact.
+NEAR = 0.005
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                         disagreements.append(f"{p.name} {end}: ours {hits}, PyBullet {theirs}")
                     if limits:
                         notes.append(f"{p.name} {end} is outside the URDF's joint limits: {[round(v, 4) for v in q]}")
-                    if ours and min(d for _, d in w.distances(q)) < pr.margin:
+                    if ours and min(d for _, d in w.distances(q)) < NEAR:
                         c["near"] += 1
         print(
             f"| {fam} | {c['endpoints']} | {c['free']} | {c['contact']} | {c['limits']} | {c['pb_contact']} | "

@@ -72,7 +72,7 @@ NAVIGATION_SETTINGS = PlannerSettings(
 )
 ARM_SETTINGS = PlannerSettings(
     birrt=BiRrtSettings(
-        step_size=0.6, goal_bias=0.05, max_iterations=20_000, time_limit=10.0, smooth=True, shortcut_iterations=20
+        step_size=0.6, goal_bias=0.05, max_iterations=200_000, time_limit=10.0, smooth=True, shortcut_iterations=20
     ),
     prm=PrmSettings(samples=100, k_neighbors=10, max_samples=1600, time_limit=10.0, shortcut_iterations=20),
 )

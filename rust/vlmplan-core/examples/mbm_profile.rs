@@ -89,7 +89,7 @@ fn main() {
     let urdf = std::path::Path::new(&data).join("franka_panda").join("panda.urdf");
     let birrt_settings = BiRrtSettings {
         goal_bias: 0.05,
-        max_iterations: 20_000,
+        max_iterations: std::env::var("ITERS").ok().map_or(20_000, |s| s.parse().expect("iterations")),
         time_limit: Some(Duration::from_secs(10)),
         smooth: std::env::var("SMOOTH").map_or(true, |s| s != "0"),
         shortcut_iterations: 20,

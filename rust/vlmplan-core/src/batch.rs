@@ -1,8 +1,10 @@
 //! Many seeded planner runs in parallel on rayon. Run `i` of a batch seeded with `seed` uses
 //! [`crate::rng::derive_seed`]`(seed, i)` and results come back in run order, so the same seed
 //! gives the same candidates whatever the thread count (unless a time limit cuts runs short).
-//! The PRM runs with equal settings share one [`prm::Roadmap`] seeded from the batch seed; its
-//! first level is built (in parallel) before the runs start.
+//! The BiRRT runs go first; the PRM runs with equal settings then share one [`prm::Roadmap`]
+//! seeded from the batch seed, with the first paths the BiRRT runs found as seed paths (so the
+//! PRM runs deliver whenever a BiRRT run did); its first level is built (in parallel) before the
+//! PRM runs start.
 
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -115,47 +117,62 @@ pub fn run_batch<V: Validator>(
 ) -> Result<Vec<RunResult>> {
     let threads = resolve_threads(threads)?;
     let stop = Stop { deadline: time_limit.map(|l| Instant::now() + l), cancel };
-    // One roadmap per distinct PRM settings, in order of first use.
-    let mut roadmaps: Vec<(PrmSettings, Roadmap)> = Vec::new();
-    for spec in specs {
-        if let RunSpec::Prm(s, _) = spec {
-            if !roadmaps.iter().any(|(t, _)| t == s) {
-                let map_seed = derive_seed(seed, ROADMAP_STREAM - roadmaps.len() as u64);
-                roadmaps.push((s.clone(), Roadmap::new(start, goal, s, map_seed)));
-            }
-        }
-    }
-    let roadmap_of = |s: &PrmSettings| roadmaps.iter().find(|(t, _)| t == s).map(|(_, m)| m);
-    let run = |(index, spec): (usize, &RunSpec)| {
+    let run_one = |(index, spec): (usize, &RunSpec), roadmaps: &[(PrmSettings, Roadmap)]| {
         let run_seed = derive_seed(seed, index as u64);
         let outcome = if let Some(status) = stop.check() {
             PlanOutcome { status, path: Vec::new(), iterations: 0, cost: f64::NAN, seconds: 0.0 }
         } else {
             match spec {
                 RunSpec::BiRrt(s) => birrt::plan(v, start, goal, s, run_seed, stop),
-                RunSpec::Prm(s, c) => match roadmap_of(s) {
-                    Some(map) => prm::plan_on(v, map, *c, s, run_seed, stop),
+                RunSpec::Prm(s, c) => match roadmaps.iter().find(|(t, _)| t == s) {
+                    Some((_, map)) => prm::plan_on(v, map, *c, s, run_seed, stop),
                     None => prm::plan(v, start, goal, *c, s, run_seed, stop),
                 },
             }
         };
         RunResult { index, seed: run_seed, outcome }
     };
-    // The first level of each roadmap, before the runs (its outcome is the runs' to report).
-    let prebuild = |parallel: bool| {
-        for (s, map) in &roadmaps {
-            let _ = map.level(v, 0, &stop.with_limit(s.time_limit), parallel);
+    let in_order = |pick: &dyn Fn(&RunSpec) -> bool| -> Vec<(usize, &RunSpec)> {
+        specs.iter().enumerate().filter(|(_, s)| pick(s)).collect()
+    };
+    let (birrts, prms) = (in_order(&|s| matches!(s, RunSpec::BiRrt(_))), in_order(&|s| matches!(s, RunSpec::Prm(..))));
+    let p = if threads > 1 { Some(pool(threads)?) } else { None };
+    let run_all = |runs: &[(usize, &RunSpec)], roadmaps: &[(PrmSettings, Roadmap)]| -> Vec<RunResult> {
+        match &p {
+            Some(p) => p.install(|| runs.par_iter().map(|&r| run_one(r, roadmaps)).collect()),
+            None => runs.iter().map(|&r| run_one(r, roadmaps)).collect(),
         }
     };
-    if threads == 1 {
-        prebuild(false);
-        return Ok(specs.iter().enumerate().map(run).collect());
+    // The BiRRT runs first: the first paths they find seed the PRM roadmaps.
+    let mut results = run_all(&birrts, &[]);
+    let seed_paths: Vec<Vec<f64>> = results
+        .iter()
+        .filter(|r| r.outcome.status == PlanStatus::Solved)
+        .take(prm::MAX_SEED_PATHS)
+        .map(|r| r.outcome.path.clone())
+        .collect();
+    // One roadmap per distinct PRM settings, in order of first use, its first level built (in
+    // parallel) before the PRM runs (its outcome is theirs to report).
+    let mut roadmaps: Vec<(PrmSettings, Roadmap)> = Vec::new();
+    for (_, spec) in &prms {
+        if let RunSpec::Prm(s, _) = spec {
+            if !roadmaps.iter().any(|(t, _)| t == s) {
+                let map_seed = derive_seed(seed, ROADMAP_STREAM - roadmaps.len() as u64);
+                let map = Roadmap::new(start, goal, s, map_seed).with_seed_paths(seed_paths.clone());
+                roadmaps.push((s.clone(), map));
+            }
+        }
     }
-    let p = pool(threads)?;
-    Ok(p.install(|| {
-        prebuild(true);
-        specs.par_iter().enumerate().map(run).collect()
-    }))
+    for (s, map) in &roadmaps {
+        let limit = stop.with_limit(s.time_limit);
+        let _ = match &p {
+            Some(p) => p.install(|| map.level(v, 0, &limit, true)),
+            None => map.level(v, 0, &limit, false),
+        };
+    }
+    results.extend(run_all(&prms, &roadmaps));
+    results.sort_by_key(|r| r.index);
+    Ok(results)
 }
 
 /// `true` when every run of the batch was cancelled or stopped by the batch's deadline.

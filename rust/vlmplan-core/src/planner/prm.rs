@@ -8,8 +8,9 @@
 //! `k_neighbors` nearest nodes; each further level adds `samples` more — half uniform, half
 //! Gaussian samples near obstacle boundaries (Boor, Overmars & van der Stappen, "The Gaussian
 //! sampling strategy for probabilistic roadmap planners", ICRA 1999) — and the first further
-//! level also the waypoints of one seeded RRT-Connect path from start to goal with its edges
-//! known free, so a problem RRT-Connect solves is connected. Edges are checked only when a
+//! level also the waypoints of free paths from start to goal with their edges known free: the
+//! first paths the batch's BiRRT runs found (see [`crate::batch`]), or else one seeded
+//! RRT-Connect run's, so a problem RRT-Connect solves is connected. Edges are checked only when a
 //! search needs them, always in the same direction, and each result is kept (atomically) for
 //! every run: an edge's state is a function of the edge alone, so the order in which runs check
 //! edges cannot change what any run returns, and the roadmap's content is a function of the
@@ -426,8 +427,14 @@ pub struct Roadmap {
     k_neighbors: usize,
     time_limit: Option<Duration>,
     seed: u64,
+    /// Paths known free (flat waypoints, start to goal) added to the first further level; when
+    /// there are none, that level seeds itself with an RRT-Connect run.
+    seed_paths: Vec<Vec<f64>>,
     levels: Mutex<Vec<Arc<Level>>>,
 }
+
+/// Most seed paths a roadmap takes.
+pub const MAX_SEED_PATHS: usize = 5;
 
 /// Candidate configurations drawn (and checked) together when sampling a level: the first free
 /// ones in draw order are kept, so checking a chunk in parallel changes nothing.
@@ -448,8 +455,17 @@ impl Roadmap {
             k_neighbors: settings.k_neighbors,
             time_limit: settings.time_limit,
             seed,
+            seed_paths: Vec::new(),
             levels: Mutex::new(Vec::new()),
         }
+    }
+
+    /// The same roadmap with free paths from start to goal (at most [`MAX_SEED_PATHS`], flat
+    /// waypoints with consecutive waypoints joined by free motions) to add, with their edges
+    /// known free, to its first further level instead of an RRT-Connect run of its own.
+    pub fn with_seed_paths(mut self, paths: Vec<Vec<f64>>) -> Roadmap {
+        self.seed_paths = paths.into_iter().take(MAX_SEED_PATHS).collect();
+        self
     }
 
     /// Level `index`, built (with the levels before it) if it does not exist yet; `parallel`
@@ -580,26 +596,32 @@ impl Roadmap {
             level.nodes.extend_from_slice(&uniform);
             level.nodes.extend_from_slice(&gaussian);
             if index == 1 {
-                // One RRT-Connect path, its waypoints as nodes and its edges known free.
-                // Its step: a twentieth of the space's diagonal (0.5 rad for the Panda, 0.6 m on
-                // a 10 m x 8 m floor).
-                let step_size = ROADMAP_RRT_STEP * dist2(v.lower(), v.upper()).sqrt();
-                let settings =
-                    BiRrtSettings { step_size, smooth: false, time_limit: self.time_limit, ..Default::default() };
-                let seed = derive_seed(self.seed, u64::MAX);
-                let r = birrt::plan(v, &self.start, &self.goal, &settings, seed, *stop);
-                if let Some(s) = stop.check() {
-                    return Err(s);
+                // Free paths (the batch's, or one RRT-Connect run's): their waypoints as nodes,
+                // their edges known free.
+                let mut paths = self.seed_paths.clone();
+                if paths.is_empty() {
+                    // Its step: a twentieth of the space's diagonal (0.5 rad for the Panda, 0.6 m
+                    // on a 10 m x 8 m floor).
+                    let step_size = ROADMAP_RRT_STEP * dist2(v.lower(), v.upper()).sqrt();
+                    let settings =
+                        BiRrtSettings { step_size, smooth: false, time_limit: self.time_limit, ..Default::default() };
+                    let r = birrt::plan(v, &self.start, &self.goal, &settings, derive_seed(self.seed, u64::MAX), *stop);
+                    if let Some(s) = stop.check() {
+                        return Err(s);
+                    }
+                    if r.status == PlanStatus::Solved {
+                        paths.push(r.path);
+                    }
                 }
-                if r.status == PlanStatus::Solved {
-                    let n = r.path.len() / dim;
+                for path in paths.iter().filter(|p| p.len() >= 2 * dim && p.len() % dim == 0) {
+                    let n = path.len() / dim;
                     let mut ids = vec![0u32];
-                    for q in r.path.chunks_exact(dim).take(n - 1).skip(1) {
+                    for q in path.chunks_exact(dim).take(n - 1).skip(1) {
                         ids.push(level.len() as u32);
                         level.nodes.extend_from_slice(q);
                     }
                     ids.push(1);
-                    path_edges = ids.windows(2).map(|w| [w[0], w[1]]).collect();
+                    path_edges.extend(ids.windows(2).map(|w| [w[0], w[1]]));
                 }
             }
         }
