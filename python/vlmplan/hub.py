@@ -217,7 +217,7 @@ def export_hub(
 def _card(ds: Any, configs: list, infos: list, split_counts: dict, summary: dict, stats: dict) -> str:
     import yaml
 
-    from . import __version__
+    from ._core import __version__
 
     n = len(ds)
     size = "n<1K" if n < 1000 else "1K<n<10K" if n < 10_000 else "10K<n<100K"

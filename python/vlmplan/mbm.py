@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 
 from .errors import SceneError
-from .planning import ArmProblem
+from .problems import ArmProblem
 from .scene import Box, Cylinder, Mesh, Scene, SceneObject, Sphere
 
 #: The Panda families, in MBM's order.

@@ -16,14 +16,16 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from . import _core
-from ._core import BiRrtSettings, PrmSettings
+from ._core import PLANNERS as _PLANNERS
+from ._core import PRM_COSTS as _PRM_COSTS
+from ._core import BiRrtSettings, PlanStatus, PrmSettings
+from ._core import plan as _plan
 from .errors import SettingsError
 from .problems import ArmProblem, NavigationProblem, Problem
 
 #: Run names the planners accept. "prm" alone spreads runs over the three costs.
-PLANNERS: tuple[str, ...] = _core.PLANNERS
-PRM_COSTS: tuple[str, ...] = _core.PRM_COSTS
+PLANNERS: tuple[str, ...] = _PLANNERS
+PRM_COSTS: tuple[str, ...] = _PRM_COSTS
 
 
 @dataclass(frozen=True)
@@ -291,7 +293,7 @@ def sample(
     world = problem.world
     t0 = time.perf_counter()
     # seed, threads and time_limit are checked by the binding (SettingsError naming the argument)
-    results = _core.plan(
+    results = _plan(
         world,
         list(problem.start),
         list(problem.goal),
@@ -305,7 +307,7 @@ def sample(
     wall = time.perf_counter() - t0
     candidates, failed = [], []
     for r in results:
-        if r.status is not _core.PlanStatus.SOLVED:
+        if r.status is not PlanStatus.SOLVED:
             failed.append(FailedRun(r.index, r.planner, r.cost_name, r.seed, r.status.value, r.seconds, r.iterations))
             continue
         candidates.append(

@@ -62,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _core
+from ._core import trail_features
 from .errors import InstructionError
 from .planning import Candidate
 from .problems import Problem
@@ -271,7 +271,7 @@ def context(problem: Problem, candidate: Candidate) -> TrailContext:
         problem.task,
         problem.scene,
         problem.world.trail_clearances(trail, res),
-        _core.trail_features(trail),
+        trail_features(trail),
         problem.world,
     )
 

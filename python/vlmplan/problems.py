@@ -28,7 +28,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from . import _core
+from ._core import ArmWorld, NavWorld
 from .errors import InvalidProblemError, RobotModelError, SettingsError
 from .scene import Scene
 
@@ -144,9 +144,9 @@ class NavigationProblem(_Problem):
         object.__setattr__(self, "goal", _finite_vector(self.goal, 2, "goal"))
 
     @cached_property
-    def world(self) -> _core.NavWorld:
+    def world(self) -> NavWorld:
         """The Rust collision world (built once per problem)."""
-        return _core.NavWorld(self.scene.core_objects(), self.scene.bounds, float(self.robot_radius))
+        return NavWorld(self.scene.core_objects(), self.scene.bounds, float(self.robot_radius))
 
     def trail(self, path: np.ndarray) -> np.ndarray:
         """The base path itself, ``(m, 2)``."""
@@ -214,10 +214,10 @@ class ArmProblem(_Problem):
             raise SettingsError(f"margin must be >= 0 metres, got {self.margin}")
 
     @cached_property
-    def world(self) -> _core.ArmWorld:
+    def world(self) -> ArmWorld:
         """The Rust collision world (the robot's URDF and hulls are read once per process; a world
         adds the scene's obstacles)."""
-        return _core.ArmWorld(
+        return ArmWorld(
             self.scene.core_objects(),
             panda_urdf_path(),
             list(self.base),

@@ -39,7 +39,7 @@ def template_hashes(names: list[str], templates_dir: Any) -> dict[str, str]:
 def run_manifest(config: dict[str, Any], ds: Dataset, info: dict[str, Any] | None = None) -> RunManifest:
     """The manifest of a run: ``config`` plus the dataset's identity and the vlmplan version;
     ``info`` plus the dataset's path and manifest fingerprint and the start time."""
-    from .. import __version__
+    from .._core import __version__
 
     full = dict(config, dataset=dataset_identity(ds), vlmplan=__version__)
     extra = {
