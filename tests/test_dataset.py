@@ -312,6 +312,19 @@ def test_bad_config_files_and_dirs(tmp_path):
             executor="serial",
             progress=False,
         )
+    # the error's advice works: a raised max_problems resumes the same directory (only a cap
+    # changed, no problem or image), planning the new problems and keeping what was planned
+    planned = {p.name: p.read_bytes() for p in (tmp_path / "y" / "records" / "plan").iterdir()}
+    assert len(planned) == 2
+    with pytest.raises(VlmplanError, match="max_problems=4"):
+        build(
+            {**TINY, "quotas": {"navigation": {"style": 50}}, "max_problems": 4, "layouts": ["single"]},
+            tmp_path / "y",
+            executor="serial",
+            progress=False,
+        )
+    again = {p.name: p.read_bytes() for p in (tmp_path / "y" / "records" / "plan").iterdir()}
+    assert len(again) == 4 and all(again[k] == v for k, v in planned.items())
     with pytest.raises(VlmplanError, match="another config"):
         build(
             {**TINY, "seed": 4, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},

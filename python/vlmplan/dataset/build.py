@@ -44,10 +44,15 @@ def _fingerprint(cfg: DatasetConfig) -> dict:
     return d
 
 
+#: Config fields that change no problem, image or record: ``annotations`` only changes the
+#: assembled manifest (re-done on every build), ``max_problems`` only how far a build may go.
+RESUMABLE_CHANGES = ("annotations", "max_problems")
+
+
 def _same_build(stored: Any, fp: dict) -> bool:
     """Whether a stored config builds the same problems and images: every field but
-    ``annotations``, which only changes the assembled manifest (re-done on every build)."""
-    strip = lambda d: {k: v for k, v in d.items() if k != "annotations"}  # noqa: E731
+    :data:`RESUMABLE_CHANGES`."""
+    strip = lambda d: {k: v for k, v in d.items() if k not in RESUMABLE_CHANGES}  # noqa: E731
     return isinstance(stored, dict) and strip(stored) == strip(fp)
 
 

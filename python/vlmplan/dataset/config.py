@@ -28,7 +28,7 @@ DEFAULT_CONFIG: dict[str, Any] = {
     "quotas": {"navigation": {"proximity": 90, "style": 36}, "manipulation": {"proximity": 258, "style": 174}},
     "max_items_per_problem": 6,
     "problems": None,
-    "max_problems": 1000,
+    "max_problems": 2000,
     "jitter": {"position": 0.5, "angle": 0.15},
     "layouts": ["single", "single_top", "multi", "gallery"],
     "width": 640,
@@ -64,7 +64,7 @@ class DatasetConfig:
     quotas: dict = field(default_factory=lambda: copy.deepcopy(DEFAULT_CONFIG["quotas"]))
     max_items_per_problem: int = 6
     problems: list | None = None  # built-in problem names used as bases (None: all)
-    max_problems: int = 1000  # per task: give up (error) if quotas unmet by then
+    max_problems: int = 2000  # per task: give up (error) if quotas unmet by then
     jitter: dict = field(default_factory=lambda: dict(DEFAULT_CONFIG["jitter"]))
     layouts: list = field(default_factory=lambda: list(DEFAULT_CONFIG["layouts"]))
     width: int = 640
