@@ -292,7 +292,7 @@ def test_bad_configs_name_the_field(change, field):
         DatasetConfig.from_dict({**DEFAULT_CONFIG, **change})
 
 
-def test_bad_config_files_and_dirs(tmp_path):
+def test_bad_config_files_and_dirs(tmp_path, capsys):
     with pytest.raises(DatasetConfigError, match="cannot read"):
         DatasetConfig.from_file(tmp_path / "missing.json")
     bad = tmp_path / "bad.json"
@@ -325,6 +325,12 @@ def test_bad_config_files_and_dirs(tmp_path):
         )
     again = {p.name: p.read_bytes() for p in (tmp_path / "y" / "records" / "plan").iterdir()}
     assert len(again) == 4 and all(again[k] == v for k, v in planned.items())
+    from vlmplan.cli import main
+
+    argv = ["dataset", "build", "--out", str(tmp_path / "y"), "--executor", "serial", "--no-progress"]
+    assert main([*argv, "--max-problems", "6"]) == 2  # the stored config, its cap raised
+    assert "max_problems=6" in capsys.readouterr().err
+    assert len(list((tmp_path / "y" / "records" / "plan").iterdir())) == 6
     with pytest.raises(VlmplanError, match="another config"):
         build(
             {**TINY, "seed": 4, "quotas": {"navigation": {"style": 50}}, "max_problems": 2, "layouts": ["single"]},

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from typing import Any
 
-from ..dataset import EXECUTORS, build, stored_config
+from ..dataset import EXECUTORS, as_config, build, stored_config
 from ..dataset.build import BUILD_STATS, WRITE_FROM
 from ..dataset.storage import Storage
 from ._common import positive_int
@@ -17,6 +18,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     config = args.config
     if config is None:  # re-running a built directory (e.g. to import annotations): its own config
         config = stored_config(args.out)
+    if args.max_problems is not None:  # only a cap: a built directory resumes with it
+        config = dataclasses.replace(as_config(config), max_problems=args.max_problems)
     executor = args.executor or ("ray" if args.ray_address else "process")
     manifest = build(
         config,
@@ -94,6 +97,14 @@ def add_commands(sub: Any) -> None:
         default=None,
         help="who writes images and records: the workers (to --out) or the driver (from what the workers return); "
         "default: the driver for Ray on a local --out, else the workers",
+    )
+    b.add_argument(
+        "--max-problems",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="problems per task to try before giving up on the quotas (default: the config's, 2000); "
+        "raising it resumes a build that stopped short",
     )
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_build)

@@ -209,7 +209,8 @@ def build(
                     elif s.next_select >= cfg.max_problems:
                         raise DatasetError(
                             f"{s.task}: quotas not met after max_problems={cfg.max_problems} problems "
-                            f"(still missing {s.remaining}); raise 'max_problems' or lower 'quotas'"
+                            f"(still missing {s.remaining}); raise 'max_problems' (--max-problems N resumes the "
+                            "build) or lower 'quotas'"
                         )
             # 2. keep the plan window full
             n_plan = sum(1 for kind, _ in pending.values() if kind == "plan")
