@@ -230,6 +230,29 @@ def test_away_from_must_also_hold_in_the_top_view():
     assert j.truth == 0 and j.reason == ""
 
 
+def test_two_trails_level_from_above_leave_the_top_view_undecided():
+    """Two trails both pass right over the box, one just above it and one high: "pass close to
+    the box" picks the low one in 3-D, but from above they look the same, so no item — whatever
+    order the trails come in (the build judged them in cluster order, the audit in colour order,
+    and an index tie-break once made them disagree: arm_0030_0)."""
+    import itertools
+
+    problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")
+    top = max(o.z_range()[1] for o in problem.scene.objects if o.label == "box")
+    low = _arm_trail(problem, (0.50, 0.1, top + 0.04), (0.55, 0.0, top + 0.03), (0.50, -0.1, top + 0.04))
+    high = _arm_trail(problem, (0.50, 0.1, 1.40), (0.55, 0.0, 1.45), (0.50, -0.1, 1.40))
+    around = _arm_trail(problem, (0.85, 0.2, 0.95), (0.90, 0.0, 0.95), (0.85, -0.2, 0.95))
+    pref = Preference("close_to", ("box",))
+    ctxs = [context(problem, c) for c in (low, high, around)]
+    assert ctxs[0].clearance("box") < ctxs[1].clearance("box") - 0.1  # 3-D alone: the low one
+    assert ctxs[0].planar_clearance("box") == ctxs[1].planar_clearance("box") == 0.0
+    for order in itertools.permutations(range(3)):
+        j = judge(pref, [ctxs[i] for i in order])
+        assert j.truth is None and "level with it" in j.reason, (order, j)
+    j = judge(pref, [ctxs[0], ctxs[2]])  # without the high one, the top view agrees
+    assert j.truth == 0 and j.reason == ""
+
+
 def test_between_needs_exactly_one_trail_through_the_gap():
     problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")  # box (0.55, 0), vase (0.80, -0.05)
     middle = _arm_trail(problem, (0.60, 0.2, 0.95), (0.675, -0.025, 0.95), (0.60, -0.2, 0.95))

@@ -101,6 +101,9 @@ ARC_MAX_TURN = math.radians(60)
 #: curved: a trail that is no arc but swings out this much wider (bulge / chord) than the truth
 #: makes the item ambiguous.
 ARC_WIDER = 0.08
+#: The arm's top-view check: a trail within this (metres of clearance or length) of the truth
+#: as seen from above looks the same as it there (two trails both passing over X).
+TOP_VIEW_EQUAL = 0.005
 #: shortest/longest: the runner-up's length must differ by this share (a person compares lengths
 #: by eye).
 LENGTH_SHARE = 0.15
@@ -554,15 +557,16 @@ def _top_view(
     measure: Callable[[TrailContext, Sequence[str]], float], what: str
 ) -> Callable[[Sequence[TrailContext], Sequence[str], int], str | None]:
     """The truth must also be the best by ``measure`` (higher is better) as the top view shows it
-    (the arm: heights foreshortened away; navigation is planar already)."""
+    (the arm: heights foreshortened away; navigation is planar already), and strictly: a trail
+    as good from above (two trails both passing over X) leaves the picture undecided — and an
+    order-independent rule, whatever order the trails are given in."""
 
     def agrees(ctxs: Sequence[TrailContext], objs: Sequence[str], truth: int) -> str | None:
         if ctxs[0].task != ARM:
             return None
         seen = [measure(c, objs) for c in ctxs]
-        best = int(np.argmax(seen))
-        if best != truth:
-            return f"the top view disagrees: another trail is {what} from above"
+        if any(i != truth and v >= seen[truth] - TOP_VIEW_EQUAL for i, v in enumerate(seen)):
+            return f"the top view disagrees: another trail is {what} from above, or level with it"
         return None
 
     return agrees
