@@ -42,7 +42,7 @@ Usage::
     python benches/plan_latency.py                 # full run (~1 minute on 2 cores)
     python benches/plan_latency.py --quick         # smoke run (a few seconds)
     python benches/plan_latency.py --json out.json
-    python benches/plan_latency.py --mbm               # MotionBenchMaker per-family table only (~15 min)
+    python benches/plan_latency.py --mbm               # MotionBenchMaker per-family table only (~6 min)
     python benches/plan_latency.py --mbm --families box,cage --problems 10
 
 MotionBenchMaker part (``--mbm``, or ``mbm`` in ``--tasks``): the Panda problems 21-100 of the seven
