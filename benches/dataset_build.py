@@ -182,8 +182,10 @@ def main() -> int:
             _report(f"{args.scale}x the {args.config} dataset", big, args.workers)
             for what in ("wall_seconds", "cpu_seconds"):
                 ratio = big[what] / (args.scale * r[what])
-                ok = "ok" if abs(ratio - 1) <= TARGET_LINEAR else "MISSED"
-                print(f"  {what.split('_')[0]}: {big[what]:.0f} s = {ratio:.3f} x {args.scale} x 1x ({ok}: within 10%)")
+                # the target bounds the cost of scale: faster than linear (quotas fill with fewer
+                # problems per item at scale) passes
+                ok = "ok" if ratio <= 1 + TARGET_LINEAR else "MISSED"
+                print(f"  {what.split('_')[0]}: {big[what]:.0f} s = {ratio:.3f} x {args.scale} x 1x ({ok}: <= 1.10)")
             ok_m = "ok" if big["peak_rss_bytes"] <= TARGET_RSS else "MISSED"
             print(
                 f"  peak RSS {big['peak_rss_bytes'] / 2**20:.0f} MiB vs {r['peak_rss_bytes'] / 2**20:.0f} MiB at 1x "
