@@ -5,6 +5,7 @@ that is an arc)."""
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -16,12 +17,14 @@ from vlmplan.planning import Candidate
 from vlmplan.preferences import (
     GOAL_CLEAR,
     GOAL_MARKER,
+    TURN_SCALE,
     Judgement,
     Preference,
     context,
     goal_landmark,
     judge,
     resample_by_step,
+    sharpest_turn,
 )
 from vlmplan.problems import problem_from_dict
 from vlmplan.render import Renderer
@@ -205,6 +208,10 @@ def test_close_to_needs_a_trail_that_is_close(limit):
 # ---- what a person reading the images would dispute (the independent review of the default build)
 
 
+def _trail_candidate(trail):
+    return vlmplan.Candidate(0, np.zeros((2, 7)), "test", "test", 0, 0.0, 0.0, 0, 0.0, resample_by_step(trail, 0.01))
+
+
 def _arm_trail(problem, *via):
     """A hand-made tool-point trail from the problem's start through ``via`` to its goal."""
     start, goal = problem.endpoints
@@ -251,6 +258,38 @@ def test_two_trails_level_from_above_leave_the_top_view_undecided():
         assert j.truth is None and "level with it" in j.reason, (order, j)
     j = judge(pref, [ctxs[0], ctxs[2]])  # without the high one, the top view agrees
     assert j.truth == 0 and j.reason == ""
+
+
+def test_smooth_ignores_turns_under_the_markers():
+    """Two copies of one smooth arc, one with a sharp tooth in its first 3 cm (under the start
+    marker, arm_0471_0), one with the tooth halfway: the halfway one is what a person sees."""
+    problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")
+    start, goal = (np.asarray(p, dtype=float) for p in problem.endpoints)
+    t = np.linspace(0.0, 1.0, 101)[:, None]
+    arc = start + t * (goal - start) + np.sin(np.pi * t) * np.array([0.25, 0.0, 0.0])
+
+    def jog(at: int) -> np.ndarray:
+        p = arc.copy()
+        p[at : at + 2] += np.array([0.0, 0.0, 0.03])  # a tooth 3 cm high, ~1 cm wide
+        return p
+
+    trails = [jog(1), jog(50)]
+    ctxs = [context(problem, _trail_candidate(p)) for p in trails]
+    whole = [sharpest_turn(p, TURN_SCALE["manipulation"]) for p in trails]
+    assert min(whole) > math.radians(30)  # over the whole trail both jogs count
+    j = judge(Preference("smooth"), ctxs)
+    assert j.truth == 0, j
+    assert judge(Preference("smooth"), ctxs[::-1]).truth == 1
+
+
+def test_a_goal_over_another_object_is_not_named_by_its_neighbour():
+    """arm_0710_0: the hand ends 20 cm over the book, so from above the star sits on the book,
+    while the lamp beside it is nearer in 3-D: naming the lamp would mislead."""
+    data = json.loads((Path(__file__).parent / "data" / "goal_arm_0710.json").read_text())
+    problem = problem_from_dict(data["problem"])
+    by = dict(problem.goal_distances())
+    assert by["lamp"] < by["book"] - GOAL_CLEAR  # the old rule named the lamp
+    assert goal_landmark(problem) == GOAL_MARKER
 
 
 def test_between_needs_exactly_one_trail_through_the_gap():

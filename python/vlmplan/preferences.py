@@ -46,7 +46,8 @@ preference        rule (value of a trail; when it is moot)
 ``zigzag``        value number of side-to-side swings of at least :data:`SWING_AMPLITUDE`
                   (0.25 m / 0.025 m) across the chord. Moot below 3 swings.
 ``smooth``        value −sharpest turn, measured over :data:`TURN_SCALE` (0.25 m / 0.03 m)
-                  steps. Moot if even the smoothest turns more than 60° at once.
+                  steps, away from the ends (:data:`SMOOTH_ENDS`, 0.3 m / 0.04 m: under the
+                  markers). Moot if even the smoothest turns more than 60° at once.
 ``shortest``      value −length; the runner-up must also be :data:`LENGTH_SHARE` (15 %) longer.
 ``longest``       value length; 15 % longer than the runner-up.
 ================  ===========================================================================
@@ -90,6 +91,9 @@ BETWEEN_ABOVE = 0.05
 SWING_AMPLITUDE = {NAV: 0.25, ARM: 0.025}
 #: smooth: turns are measured between steps of this length along the trail.
 TURN_SCALE = {NAV: 0.25, ARM: 0.03}
+#: smooth: turns this near the start or the goal (m of trail) do not count; they sit under the
+#: start and goal markers, where no one can see them (the arm's first and last centimetres).
+SMOOTH_ENDS = {NAV: 0.3, ARM: 0.04}
 #: Resolution (m) of the clearance measurement along a trail.
 CLEARANCE_RESOLUTION = {NAV: 0.05, ARM: 0.01}
 #: A proximity preference about X is moot when the start or the goal is this close to X: every
@@ -435,8 +439,19 @@ def sharpest_turn(pts: np.ndarray, step: float) -> float:
     return float(np.max(np.arccos(cos)))
 
 
+def trim_ends(pts: np.ndarray, skip: float) -> np.ndarray:
+    """The part of a trail more than ``skip`` of arc length from both of its ends (the whole trail
+    when it is too short to trim)."""
+    s = _arc_length(pts)
+    if s[-1] <= 2 * skip:
+        return pts
+    keep = (s > skip) & (s < s[-1] - skip)
+    ends = np.array([[np.interp(t, s, pts[:, d]) for d in range(pts.shape[1])] for t in (skip, s[-1] - skip)])
+    return np.vstack([ends[:1], pts[keep], ends[1:]])
+
+
 def _smooth(ctx: TrailContext, objs: Sequence[str]) -> float | None:
-    return -sharpest_turn(ctx.trail, TURN_SCALE[ctx.task])
+    return -sharpest_turn(trim_ends(ctx.trail, SMOOTH_ENDS[ctx.task]), TURN_SCALE[ctx.task])
 
 
 def _length(sign: float) -> Callable[[TrailContext, Sequence[str]], float | None]:
@@ -902,7 +917,8 @@ def goal_landmark(problem: Problem) -> str:
     """What a person calls the goal: for the arm, the object the hand ends right above (its
     footprint under the tool point, its top within :data:`GOAL_NEAR` below); else the object
     nearest the goal when the robot ends within :data:`GOAL_NEAR` of it and its label names one
-    thing (for the arm, only when the next object is :data:`GOAL_CLEAR` farther); else
+    thing (for the arm, only when the next object is :data:`GOAL_CLEAR` farther and the hand
+    is not over another object's footprint); else
     :data:`GOAL_MARKER` (the star drawn at the goal)."""
     dists = problem.goal_distances()
     by_id = {o.id: o for o in problem.scene.objects}
@@ -914,16 +930,9 @@ def goal_landmark(problem: Problem) -> str:
         i for i, _ in dists if by_id[i].label not in _NOT_LANDMARKS and counts[by_id[i].label] == 1 and i not in support
     }
     near = GOAL_NEAR[problem.task]
+    g = np.asarray(problem.endpoints[1], dtype=float)
     if problem.task == ARM:
-        g = np.asarray(problem.endpoints[1], dtype=float)
-        under = []
-        for i in sorted(landmarks):
-            lo, hi = by_id[i].z_range()
-            if not 0.0 <= g[2] - hi <= near:
-                continue
-            p = np.array([[g[0], g[1], 0.5 * (lo + hi)]] * 2)
-            if problem.world.trail_clearances(p, 1.0)[i]["min"] <= 1e-6:
-                under.append(i)
+        under = [i for i in _objects_below(problem, g, sorted(landmarks)) if g[2] - by_id[i].z_range()[1] <= near]
         if len(under) == 1:
             return by_id[under[0]].label
     # rivals: anything a person might name instead (not walls, rugs, ...; twins of a label count)
@@ -935,7 +944,23 @@ def goal_landmark(problem: Problem) -> str:
     rivals = [e for e, j in ranked if j != i]
     if problem.task == ARM and rivals and rivals[0] - d < GOAL_CLEAR:
         return GOAL_MARKER  # another object is about as near: naming one would mislead
+    if problem.task == ARM and any(j != i for j in _objects_below(problem, g, [j for _, j in ranked])):
+        return GOAL_MARKER  # the star sits over another object, seen from above
     return by_id[i].label
+
+
+def _objects_below(problem: Problem, point: np.ndarray, ids: Sequence[str]) -> list[str]:
+    """The objects among ``ids`` whose footprint holds ``point`` seen from above, under it."""
+    by_id = {o.id: o for o in problem.scene.objects}
+    out = []
+    for i in ids:
+        lo, hi = by_id[i].z_range()
+        if point[2] < hi:
+            continue
+        p = np.array([[point[0], point[1], 0.5 * (lo + hi)]] * 2)
+        if problem.world.trail_clearances(p, 1.0)[i]["min"] <= 1e-6:
+            out.append(i)
+    return out
 
 
 #: Labels never tagged in the images.

@@ -30,8 +30,9 @@ CONFIG = "config.json"
 BUILD_STATS = "build_stats.json"
 #: Version of the records' layout: a directory written with another one is not resumed
 #: (5: plan records carry objects_visible and were judged by the stricter rules; 6: the arm's
-#: top-view check is strict and independent of the trails' order).
-RECORDS_FORMAT = 6
+#: top-view check is strict and independent of the trails' order; 7: smooth ignores the trails'
+#: ends, a goal over another object is the marked goal).
+RECORDS_FORMAT = 7
 #: Who writes the tasks' files: the workers themselves, or the driver from what they return.
 WRITE_FROM = ("workers", "driver")
 
