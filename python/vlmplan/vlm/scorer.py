@@ -17,6 +17,7 @@ This is the one place that turns query-method requests into client queries; ``vl
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import dataclasses
 import io
 import os
@@ -151,6 +152,7 @@ class VLMScorer:
         self._own_loop: asyncio.AbstractEventLoop | None = None
         self._images: OrderedDict[tuple[bytes, str], bytes] = OrderedDict()
         self._contexts: OrderedDict[tuple, tuple[Any, list[Any], list[Any]]] = OrderedDict()
+        self._prep: concurrent.futures.ThreadPoolExecutor | None = None
         for name in self.templates():  # a missing template is an error now, not at the first item
             load_template(name, templates_dir)
 
@@ -378,7 +380,16 @@ class VLMScorer:
         ``problem`` and ``candidates``). Every request of a step goes out at once; when one fails
         the others still finish (their answers are cached, so a rerun does not pay for them
         again) and the item is an error. :class:`~vlmplan.vlm.batch.BatchPending` propagates."""
-        images, features = self.queries(shown, instruction)
+        if self.method.name == "geometry":
+            # the features (an image set's stored trails, their clearances) take milliseconds:
+            # off the event loop, on one thread (the scorer's caches see one writer), so the
+            # requests in flight are not held up
+            if self._prep is None:
+                self._prep = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="vlmplan-geometry")
+            loop = asyncio.get_running_loop()
+            images, features = await loop.run_in_executor(self._prep, self.queries, shown, instruction)
+        else:
+            images, features = self.queries(shown, instruction)
         colours = tuple(shown.colours)
         calls: list[Call] = []
         all_texts: list[str] = []
@@ -446,6 +457,9 @@ class VLMScorer:
     def close(self) -> None:
         """Closes the clients and cache this scorer made (none when it was given a client). An
         asynchronous client it made must be closed with :meth:`aclose` on its loop first."""
+        prep, self._prep = self._prep, None
+        if prep is not None:
+            prep.shutdown(wait=True)
         owned, self._owned = self._owned, []
         for thing in owned:
             thing.close()
