@@ -553,6 +553,7 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
             "planned": [],
             "build_ms": [],
             "single_ms": [],
+            "single_raw_ms": [],
             "single_solved": 0,
             "single_runs": 0,
             "job_ms_1": [],
@@ -594,6 +595,12 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
                 if len(c):
                     f["single_solved"] += 1
                     f["single_ms"].append(dt * 1e3)
+                gc.collect()
+                t0 = time.perf_counter()  # unsmoothed: like for like with OMPL's unsimplified solves
+                c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1, birrt={"smooth": False})
+                dt = time.perf_counter() - t0
+                if len(c):
+                    f["single_raw_ms"].append(dt * 1e3)
                     mine.append(dt * 1e3)
             order = (1, cores) if len(f["planned"]) % 2 == 1 else (cores, 1)
             for threads in order:
@@ -658,12 +665,13 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
     )
     print(
         f"| family | problems | endpoints free | of them < {near_mm} mm from an obstacle (solved) | solved | "
-        f"{n}/{n} jobs | paths per {n}-job median (min) | 1 BiRRT plan ms | {n}-job ms 1 thr | "
+        f"{n}/{n} jobs | paths per {n}-job median (min) | 1 BiRRT plan ms | same, unsmoothed | {n}-job ms 1 thr | "
         f"{n}-job ms {cores} thr | world build ms | OMPL RRTC ms, PyBullet | OMPL RRTC ms, vlmplan checks |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     keys = (
         "single_ms",
+        "single_raw_ms",
         "job_ms_1",
         "job_ms_n",
         "build_ms",
@@ -680,7 +688,8 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
         paths = f"{_median(f['paths']):.0f} ({min(f['paths'])})" if f["paths"] else "-"
         return (
             f"| {name} | {f['problems']} | {f['free']} | {near} ({f['near_solved']}) | {f['solved']} | "
-            f"{f['full']}/{planned} | {paths} | {_ms(f['single_ms'], 1)} | {_ms(f['job_ms_1'], 0)} | "
+            f"{f['full']}/{planned} | {paths} | {_ms(f['single_ms'], 1)} | {_ms(f['single_raw_ms'], 1)} | "
+            f"{_ms(f['job_ms_1'], 0)} | "
             f"{_ms(f['job_ms_n'], 0)} | {_ms(f['build_ms'], 2)} | {_ms(f['ompl_pb_ms'], 0)} | "
             f"{_ms(f['ompl_vc_ms'], 1)} |"
         )
@@ -700,7 +709,8 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
         f"than {near_mm} mm to an obstacle (the old margin, under which they could not be planned) are counted "
         f"apart; solved = the default {n}-job ({cores} threads, seed 0) returned >= 1 path; times are medians over "
         f"the planned problems (1 BiRRT plan: {res['seeds']} seeds each, solved runs, 1 thread, wall around "
-        f"sample(), shortcut-smoothed); OMPL RRTConnect (range = our BiRRT step, unsimplified): {res['seeds']} solves "
+        f"sample(), shortcut-smoothed, and the same unsmoothed); OMPL RRTConnect (range = our BiRRT step, "
+        f"unsimplified; the ratios are against our unsmoothed plans, like for like): {res['seeds']} solves "
         f"on each of the first {res['ompl_problems']} planned problems per family, with PyBullet validity at the "
         f"0.02 rad resolution, and with vlmplan's is_free / certified is_free_motion as its state checker and "
         f"motion validator (the fastest checking it can be given here)."
@@ -755,7 +765,7 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
     if total["ratio_vc"]:
         checks.append(
             check(
-                "MBM: OMPL RRTConnect (vlmplan checks) / vlmplan BiRRT, single plan, median per problem",
+                "MBM: OMPL RRTConnect (vlmplan checks) / vlmplan BiRRT unsmoothed, single plan, median per problem",
                 _median(total["ratio_vc"]),
                 MBM_OMPL_RATIO_TARGET,
                 "x",
@@ -765,7 +775,7 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
     if total["ratio_pb"]:
         checks.append(
             check(
-                "MBM: OMPL RRTConnect (PyBullet) / vlmplan BiRRT, single plan, median per problem (info)",
+                "MBM: OMPL RRTConnect (PyBullet) / vlmplan BiRRT unsmoothed, single plan, median per problem (info)",
                 _median(total["ratio_pb"]),
                 MBM_OMPL_RATIO_TARGET,
                 "x",
@@ -775,6 +785,7 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
         )
     res["summary"] = {
         "single_ms": single,
+        "single_raw_ms": _median(total["single_raw_ms"]),
         "job_ms_n": job,
         "job_ms_1": _median(total["job_ms_1"]),
         "build_ms": _median(total["build_ms"]),
