@@ -587,21 +587,18 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
             f["planned"].append(p.index)
             mine = []
             for s in range(args.mbm_seeds):
-                gc.collect()
-                t0 = time.perf_counter()
-                c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1)
-                dt = time.perf_counter() - t0
                 f["single_runs"] += 1
-                if len(c):
-                    f["single_solved"] += 1
-                    f["single_ms"].append(dt * 1e3)
-                gc.collect()
-                t0 = time.perf_counter()  # unsmoothed: like for like with OMPL's unsimplified solves
-                c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1, birrt={"smooth": False})
-                dt = time.perf_counter() - t0
-                if len(c):
-                    f["single_raw_ms"].append(dt * 1e3)
-                    mine.append(dt * 1e3)
+                # smoothed (the default), then unsmoothed: like for like with OMPL's unsimplified solves
+                for key, smooth in (("single_ms", True), ("single_raw_ms", False)):
+                    gc.collect()
+                    t0 = time.perf_counter()
+                    c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1, birrt={"smooth": smooth})
+                    dt = time.perf_counter() - t0
+                    if len(c):
+                        f[key].append(dt * 1e3)
+                        f["single_solved"] += smooth
+                        if not smooth:
+                            mine.append(dt * 1e3)
             order = (1, cores) if len(f["planned"]) % 2 == 1 else (cores, 1)
             for threads in order:
                 gc.collect()

@@ -209,14 +209,14 @@ def test_close_to_needs_a_trail_that_is_close(limit):
 
 
 def _trail_candidate(trail):
+    """An arm candidate whose drawn trail is ``trail`` (tool points), resampled every 1 cm."""
     return vlmplan.Candidate(0, np.zeros((2, 7)), "test", "test", 0, 0.0, 0.0, 0, 0.0, resample_by_step(trail, 0.01))
 
 
 def _arm_trail(problem, *via):
     """A hand-made tool-point trail from the problem's start through ``via`` to its goal."""
     start, goal = problem.endpoints
-    pts = np.vstack([start, *[np.asarray(v, dtype=float) for v in via], goal])
-    return vlmplan.Candidate(0, np.zeros((2, 7)), "test", "test", 0, 0.0, 0.0, 0, 0.0, resample_by_step(pts, 0.01))
+    return _trail_candidate(np.vstack([start, *[np.asarray(v, dtype=float) for v in via], goal]))
 
 
 def test_away_from_must_also_hold_in_the_top_view():

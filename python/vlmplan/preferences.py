@@ -930,13 +930,15 @@ def goal_landmark(problem: Problem) -> str:
         i for i, _ in dists if by_id[i].label not in _NOT_LANDMARKS and counts[by_id[i].label] == 1 and i not in support
     }
     near = GOAL_NEAR[problem.task]
-    g = np.asarray(problem.endpoints[1], dtype=float)
-    if problem.task == ARM:
-        under = [i for i in _objects_below(problem, g, sorted(landmarks)) if g[2] - by_id[i].z_range()[1] <= near]
-        if len(under) == 1:
-            return by_id[under[0]].label
     # rivals: anything a person might name instead (not walls, rugs, ...; twins of a label count)
     ranked = sorted((d, i) for i, d in dists if by_id[i].label not in _NOT_LANDMARKS and i not in support)
+    below: list[str] = []  # the arm: objects under the hand, seen from above
+    if problem.task == ARM:
+        g = np.asarray(problem.endpoints[1], dtype=float)
+        below = _objects_below(problem, g, sorted(j for _, j in ranked))
+        under = [i for i in below if i in landmarks and g[2] - by_id[i].z_range()[1] <= near]
+        if len(under) == 1:
+            return by_id[under[0]].label
     usable = [(d, i) for d, i in ranked if i in landmarks]
     if not usable or usable[0][0] > near:
         return GOAL_MARKER
@@ -944,7 +946,7 @@ def goal_landmark(problem: Problem) -> str:
     rivals = [e for e, j in ranked if j != i]
     if problem.task == ARM and rivals and rivals[0] - d < GOAL_CLEAR:
         return GOAL_MARKER  # another object is about as near: naming one would mislead
-    if problem.task == ARM and any(j != i for j in _objects_below(problem, g, [j for _, j in ranked])):
+    if any(j != i for j in below):
         return GOAL_MARKER  # the star sits over another object, seen from above
     return by_id[i].label
 

@@ -590,6 +590,38 @@ class Renderer:
         w, h = image_size(width, height, max_pixels)
         return self.camera(camera, w, h, trails), kind
 
+    def _draw_layout(
+        self,
+        candidates: Iterable[Any],
+        layout: str,
+        camera: str | Camera | None,
+        width: int | None,
+        height: int | None,
+        max_pixels: int | None,
+        colors: Sequence[Any] | None,
+        frames: int,
+        legend: bool,
+        order: Sequence[int] | None,
+        tags: Sequence[str],
+        measure: bool,
+    ) -> tuple[list[Image.Image], list[list[float]] | None]:
+        """The images of a layout and, with ``measure`` (not for a gallery), each trail's visible
+        fraction in each of them."""
+        trails = self._trails(candidates)
+        entries = self.trail_colors(len(trails), colors)
+        cam, kind = self._layout_camera(layout, camera, width, height, max_pixels, trails)
+        if kind == "gallery":
+            return [self._gallery(trails, entries, cam, width, height, max_pixels, frames)], None
+        bg = self.background(cam)
+        if kind == "single":
+            drawn = [self._overlay(bg, trails, entries, legend=legend, order=order, tags=tags, measure=measure)]
+        else:
+            drawn = [
+                self._overlay(bg, [t], [e], legend=legend, tags=tags, measure=measure) for t, e in zip(trails, entries)
+            ]
+        images = [_drawn(d) for d in drawn]
+        return images, ([f for _, f in drawn] if measure else None)  # type: ignore[misc]
+
     def render_and_measure(
         self,
         candidates: Iterable[Any],
@@ -607,19 +639,9 @@ class Renderer:
         """:meth:`render`, and how much of each trail shows in each image (as :meth:`visibility`
         measures, on the real images: dots behind objects are the hollow rings drawn); None for a
         gallery."""
-        trails = self._trails(candidates)
-        entries = self.trail_colors(len(trails), colors)
-        cam, kind = self._layout_camera(layout, camera, width, height, max_pixels, trails)
-        if kind == "gallery":
-            return [self._gallery(trails, entries, cam, width, height, max_pixels, frames)], None
-        bg = self.background(cam)
-        if kind == "single":
-            drawn = [self._overlay(bg, trails, entries, legend=legend, order=order, tags=tags, measure=True)]
-        else:
-            drawn = [
-                self._overlay(bg, [t], [e], legend=legend, tags=tags, measure=True) for t, e in zip(trails, entries)
-            ]
-        return [img for img, _ in drawn], [f for _, f in drawn]  # type: ignore[misc]
+        return self._draw_layout(
+            candidates, layout, camera, width, height, max_pixels, colors, frames, legend, order, tags, True
+        )
 
     def render(
         self,
@@ -638,15 +660,9 @@ class Renderer:
         """Images of ``candidates`` in a layout of :data:`~vlmplan.render.layouts.LAYOUTS` (see
         :func:`vlmplan.render.render`); ``order``: the trails' z-order in single images (first at
         the bottom; default the candidates' order); ``tags``: ids of objects to label."""
-        trails = self._trails(candidates)
-        entries = self.trail_colors(len(trails), colors)
-        cam, kind = self._layout_camera(layout, camera, width, height, max_pixels, trails)
-        if kind == "gallery":
-            return [self._gallery(trails, entries, cam, width, height, max_pixels, frames)]
-        bg = self.background(cam)
-        if kind == "single":
-            return [_drawn(self._overlay(bg, trails, entries, legend=legend, order=order, tags=tags))]
-        return [_drawn(self._overlay(bg, [t], [e], legend=legend, tags=tags)) for t, e in zip(trails, entries)]
+        return self._draw_layout(
+            candidates, layout, camera, width, height, max_pixels, colors, frames, legend, order, tags, False
+        )[0]
 
     def gallery_geometry(
         self, rows: int, frames: int, width: int | None, height: int | None, max_pixels: int | None
