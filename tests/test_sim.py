@@ -417,3 +417,56 @@ def test_ompl_peer_disc_paths_are_valid_in_pybullet():
             assert path_collisions_disc(w, r["path"], 0.005, tolerance=0.001) == []
     again = peer.ompl_rrtconnect_disc(scene, (0.8, 0.8), (9.2, 7.2), R, n=1, resolution=0.001)
     np.testing.assert_array_equal(again[0]["path"], res[0]["path"])  # seeded: reproducible
+
+
+# ------------------------------------------------------------------ the Panda that images draw
+
+
+def test_light_panda_is_pybullet_datas_robot_with_lighter_visual_meshes():
+    """The URDF images draw (``PANDA_LIGHT_URDF``) is pybullet_data's but for the visual meshes'
+    files: the same links, joints, limits, origins and collision meshes, so a drawn pose is the
+    planned one; its visual meshes are decimated (fewer triangles) yet fill the same space."""
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    from vlmplan.sim import PANDA_LIGHT_URDF, PANDA_URDF, PyBulletScene
+
+    full, light = ET.parse(PANDA_URDF).getroot(), ET.parse(PANDA_LIGHT_URDF).getroot()
+    full_visuals = [m.get("filename") for m in full.iterfind("link/visual/geometry/mesh")]
+    light_visuals = [m.get("filename") for m in light.iterfind("link/visual/geometry/mesh")]
+    assert len(full_visuals) == len(light_visuals) == 11
+    assert ET.tostring(light) == ET.tostring(full)  # byte-equal trees: only the mesh files differ
+
+    def triangles(urdf: str, visual: str) -> np.ndarray:
+        path = Path(urdf).parent / visual.replace("package://", "")
+        verts, faces = [], []
+        for line in path.read_text().splitlines():
+            tok = line.split()
+            if tok and tok[0] == "v":
+                verts.append([float(x) for x in tok[1:4]])
+            elif tok and tok[0] == "f":
+                idx = [int(t.split("/")[0]) - 1 for t in tok[1:]]
+                faces += [(idx[0], idx[i], idx[i + 1]) for i in range(1, len(idx) - 1)]
+        return np.asarray(verts)[np.asarray(faces)]
+
+    total_full = total_light = 0
+    for visual in sorted(set(full_visuals)):
+        a, b = triangles(PANDA_URDF, visual), triangles(PANDA_LIGHT_URDF, visual)
+        total_full, total_light = total_full + len(a), total_light + len(b)
+        lo_a, hi_a = a.reshape(-1, 3).min(0), a.reshape(-1, 3).max(0)
+        lo_b, hi_b = b.reshape(-1, 3).min(0), b.reshape(-1, 3).max(0)
+        np.testing.assert_allclose(lo_b, lo_a, atol=2e-3, err_msg=visual)  # same extent to 2 mm
+        np.testing.assert_allclose(hi_b, hi_a, atol=2e-3, err_msg=visual)
+    assert total_light < 0.2 * total_full
+
+    # the same frames at a random pose, whichever URDF the world loads
+    q = np.array([0.3, -0.4, 0.2, -2.0, 0.1, 1.7, 0.5])
+    scene = Scene("t", ((-10.0, -10.0), (10.0, 10.0)), [])
+    with (
+        PyBulletScene(scene, arm_base=BASE) as w_full,
+        PyBulletScene(scene, arm_base=BASE, arm_urdf=PANDA_LIGHT_URDF) as w_light,
+    ):
+        f_full, f_light = w_full.link_world_frames(q), w_light.link_world_frames(q)
+        assert list(f_full) == list(f_light)
+        for name in f_full:
+            np.testing.assert_allclose(f_light[name], f_full[name], atol=1e-12)

@@ -22,7 +22,7 @@ from .._pybullet import pybullet, pybullet_data
 from .._util import quiet_output
 from ..errors import RenderError
 from ..problems import densify
-from ..sim.scene import PyBulletScene
+from ..sim.scene import PANDA_LIGHT_URDF, PyBulletScene
 from .camera import Camera, arm_perspective, follow_camera, nav_perspective
 
 #: Height (m) above the floor at which navigation trails are drawn.
@@ -290,7 +290,11 @@ class ArmView(RobotView):
     def make_world(self) -> PyBulletScene:
         p = self.problem
         return PyBulletScene(
-            p.scene, arm_base=p.base, arm_base_yaw=float(p.base_yaw), finger_opening=float(p.finger_opening)
+            p.scene,
+            arm_base=p.base,
+            arm_base_yaw=float(p.base_yaw),
+            finger_opening=float(p.finger_opening),
+            arm_urdf=PANDA_LIGHT_URDF,  # images draw the Panda's decimated visual meshes
         )
 
     def load_robot(self) -> int:

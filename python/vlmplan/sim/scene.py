@@ -23,6 +23,11 @@ from ..scene import Box, Cylinder, Mesh, Scene, SceneObject, Sphere
 PANDA_NEUTRAL = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 
 PANDA_URDF = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+#: The same Panda (pybullet_data's URDF: its links, joints and collision meshes) with visual meshes
+#: decimated to ~13% of their triangles (``tools/make_light_panda.py``): what images draw. TinyRenderer
+#: transforms every visual triangle for every image; the full meshes (~100k triangles) cost ~55 ms of
+#: a 640 x 480 arm image and ~80 ms of loading a world.
+PANDA_LIGHT_URDF = os.path.join(os.path.dirname(os.path.dirname(__file__)), "assets", "panda_light", "panda.urdf")
 PANDA_TOOL_LINK = "panda_grasptarget"
 PANDA_FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
 PANDA_FINGER_MAX = 0.04
@@ -83,6 +88,9 @@ class PyBulletScene:
     finger_opening:
         Position of each finger joint (``panda_finger_joint1/2``) in metres, 0 = closed,
         at most 0.04.
+    arm_urdf:
+        The Panda's URDF: :data:`PANDA_URDF` (pybullet_data's, the default) or
+        :data:`PANDA_LIGHT_URDF` (the same robot with lighter visual meshes, for images).
 
     Each world has its own client id, so several worlds coexist. Use as a context manager or call
     :meth:`close`.
@@ -95,6 +103,7 @@ class PyBulletScene:
         arm_base: Sequence[float] | None = None,
         arm_base_yaw: float = 0.0,
         finger_opening: float = 0.0,
+        arm_urdf: str = PANDA_URDF,
     ) -> None:
         if not isinstance(scene, Scene):
             raise SceneError(f"PyBulletScene needs a vlmplan Scene, got {type(scene).__name__}")
@@ -114,7 +123,7 @@ class PyBulletScene:
 
         self.arm: int | None = None
         if arm_base is not None:
-            self._load_arm(arm_base, arm_base_yaw, finger_opening)
+            self._load_arm(arm_base, arm_base_yaw, finger_opening, arm_urdf)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -195,7 +204,7 @@ class PyBulletScene:
         return body
 
     # ------------------------------------------------------------------ arm
-    def _load_arm(self, base: Sequence[float], yaw: float, finger_opening: float) -> None:
+    def _load_arm(self, base: Sequence[float], yaw: float, finger_opening: float, urdf: str) -> None:
         cid = self._client
         base_v = finite_vec(base, 3, "arm_base", SceneError)
         try:
@@ -207,13 +216,13 @@ class PyBulletScene:
             raise SceneError("arm_base_yaw must be finite")
         if not (math.isfinite(finger_opening) and 0.0 <= finger_opening <= PANDA_FINGER_MAX):
             raise RobotModelError(f"finger_opening must be in [0, {PANDA_FINGER_MAX}] m, got {finger_opening!r}")
-        if not os.path.exists(PANDA_URDF):
-            raise RobotModelError(f"Panda URDF not found at {PANDA_URDF}")
+        if not os.path.exists(urdf):
+            raise RobotModelError(f"Panda URDF not found at {urdf}")
         self.arm_base = tuple(float(v) for v in base_v)
         self.arm_base_yaw = yaw
         self.finger_opening = finger_opening
         self.arm = pybullet.loadURDF(
-            PANDA_URDF,
+            urdf,
             basePosition=list(base_v),
             baseOrientation=pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
             useFixedBase=True,
@@ -221,7 +230,7 @@ class PyBulletScene:
             physicsClientId=cid,
         )
         if self.arm < 0:
-            raise RobotModelError(f"PyBullet could not load {PANDA_URDF}")
+            raise RobotModelError(f"PyBullet could not load {urdf}")
         arm = self.arm
         root = pybullet.getBodyInfo(arm, physicsClientId=cid)[0].decode()
         self._link_names: dict[int, str] = {-1: root}
