@@ -578,3 +578,26 @@ def test_export_hub_shards_load_back_with_datasets(tiny, tmp_path, monkeypatch, 
     assert main(["dataset", "export-hub", str(tiny[0]), str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "exists" in err[0]
+
+
+def test_a_worker_runs_every_thread_pool_on_one_thread():
+    """A build's worker leaves the parallelism to the executor: scikit-learn's OpenMP runtime and
+    every BLAS run one thread (unlimited, K-means on 50 trails spun a second thread per worker)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import json, threadpoolctl\n"
+        "from vlmplan.dataset.tasks import init_worker\n"
+        "init_worker()\n"
+        "from vlmplan.cluster import cluster  # what the plan step imports\n"
+        "import sklearn.cluster\n"
+        "print(json.dumps([(i['internal_api'], i['num_threads']) for i in threadpoolctl.threadpool_info()]))\n"
+    )
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    }
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    pools = json.loads(out.stdout.strip().splitlines()[-1])
+    assert any(api == "openmp" for api, _ in pools)  # scikit-learn's runtime is loaded and seen
+    assert all(n == 1 for _, n in pools), pools

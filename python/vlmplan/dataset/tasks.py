@@ -46,6 +46,8 @@ clock = time.process_time
 PARENT_CHECK_S = 1.0
 
 _WORKER_READY = False
+#: The thread-pool variables a worker sets to 1 (the executor provides the parallelism).
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -78,7 +80,14 @@ def init_worker(parent: int | None = None) -> None:
     global _WORKER_READY
     if _WORKER_READY:
         return
+    # limits set before a thread pool's library loads bind it from the start; threadpoolctl only
+    # reaches the libraries already loaded, so scikit-learn (its OpenMP runtime, scipy's BLAS) is
+    # imported first: unlimited, K-means on 50 trails spun a second OpenMP thread per worker
+    # (2x the CPU time of the cluster stage, and a core taken from the other worker)
+    for var in THREAD_VARS:
+        os.environ.setdefault(var, "1")
     try:
+        import sklearn.cluster  # noqa: F401
         import threadpoolctl
 
         threadpoolctl.threadpool_limits(1)
