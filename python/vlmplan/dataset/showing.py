@@ -87,26 +87,24 @@ def plan_showing(
     with shared_renderer(problem) as r:
         cams = r.cameras(size[0], size[1], shown)
         cameras = {lay: cams["perspective" if lay == "single" else "top"] for lay in measured}
-        best: tuple[float, tuple[int, ...], dict[str, tuple[float, ...]]] | None = None
+        best: tuple[float, tuple[int, ...], dict[str, tuple[float, ...]], dict[str, dict[str, float]]] | None = None
         depth = any(j.truth is not None for _, j in judged)
         for _ in range(ORDER_TRIES):
             order = tuple(int(i) for i in rng.permutation(k))
-            vis = {
-                lay: tuple(r.visibility(shown, lay, camera=cameras[lay], order=order, tags=tags, scene_depth=depth)[0])
-                for lay in measured
-            }
+            vis: dict[str, tuple[float, ...]] = {}
+            objects: dict[str, dict[str, float]] = {}
+            for lay in measured:
+                fractions, seen = r.measure(shown, lay, camera=cameras[lay], order=order, tags=tags, scene_depth=depth)
+                vis[lay] = tuple(fractions)
+                if seen is not None:
+                    objects[lay] = seen
             worst = min(min(v) for v in vis.values())
             if best is None or worst > best[0]:
-                best = (worst, order, vis)
+                best = (worst, order, vis, objects)
             if worst >= MIN_TRUTH_VISIBLE:
                 break
         assert best is not None
-        objects = (
-            {lay: r.object_visibility(shown, lay, camera=cameras[lay], order=best[1], tags=tags) for lay in measured}
-            if depth
-            else {}
-        )
-    return Showing(best[1], tags, cameras, best[2], objects)
+    return Showing(best[1], tags, cameras, best[2], best[3])
 
 
 def hidden_reason(

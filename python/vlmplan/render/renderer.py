@@ -402,7 +402,8 @@ class Renderer:
             _ov.draw_legend(draw, entries, style, corner, cam.width - 8)
             legend_box = (corner[0], corner[1], corner[0] + bw, corner[1] + bh)
             taken.append(legend_box)
-        self._seen = self._objects_seen(frame, legend_box)
+        if measure:
+            self._seen = self._objects_seen(frame, legend_box)
         for text, anchor in self._tag_anchors(cam, tags, frame, legend_box):
             tag_size = _ov.tag_box(draw, text, style)
             box = _ov.place_tag(anchor, tag_size, (cam.width, cam.height), np.vstack(avoid), taken)
@@ -456,14 +457,24 @@ class Renderer:
     def _objects_seen(
         self, frame: Frame, legend_box: tuple[float, float, float, float] | None
     ) -> dict[str, float] | None:
+        """Each object's share of the image: its pixels in the segmentation, less those under
+        the legend (one count over the image, not one mask per object)."""
         if frame.seg is None:
             return None
-        area = float(frame.seg.size)
-        out = {}
-        for oid in self.world.object_to_body:
-            mask = self._object_mask(frame, oid, legend_box)
-            out[oid] = float(np.count_nonzero(mask)) / area
-        return out
+        seg = frame.seg
+        bodies = self.world.object_to_body
+        top = max(bodies.values(), default=-1) + 1
+
+        def counts(pixels: np.ndarray) -> np.ndarray:
+            ids = pixels[(pixels >= 0) & (pixels < top)]
+            return np.bincount(ids.ravel(), minlength=top)
+
+        seen = counts(seg)
+        if legend_box is not None:
+            x0, y0, x1, y1 = (int(round(v)) for v in legend_box)
+            seen = seen - counts(seg[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)])
+        area = float(seg.size)
+        return {oid: float(seen[body]) / area for oid, body in bodies.items()}
 
     def _tag_anchors(
         self,
@@ -532,6 +543,32 @@ class Renderer:
             _measured(self._overlay(frame, [t], [e], legend=legend, tags=tags, measure=True))
             for t, e in zip(trails, entries)
         ]
+
+    def measure(
+        self,
+        candidates: Iterable[Any],
+        layout: str = "single",
+        camera: str | Camera | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        order: Sequence[int] | None = None,
+        tags: Sequence[str] = (),
+        colors: Sequence[Any] | None = None,
+        legend: bool = True,
+        scene_depth: bool = True,
+    ) -> tuple[list[float], dict[str, float] | None]:
+        """Of a single-image layout (``single``, ``single_top``), in one pass: each trail's
+        visible share (:meth:`visibility`) and each object's share of the image
+        (:meth:`object_visibility`; None without ``scene_depth``, when no scene is rendered)."""
+        trails = self._trails(candidates)
+        entries = self.trail_colors(len(trails), colors)
+        cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
+        if kind != "single":
+            raise RenderError(f"trails and objects are measured together in single-image layouts, not '{layout}'")
+        bg = self.background(cam) if scene_depth else None
+        frame = Frame(None, bg.occluder_depth if bg else None, cam, None, bg.seg if bg else None)  # type: ignore[arg-type]
+        fractions = _measured(self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True))
+        return fractions, (dict(self._seen) if self._seen is not None else None)
 
     def object_visibility(
         self,
