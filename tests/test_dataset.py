@@ -601,3 +601,31 @@ def test_a_worker_runs_every_thread_pool_on_one_thread():
     pools = json.loads(out.stdout.strip().splitlines()[-1])
     assert any(api == "openmp" for api, _ in pools)  # scikit-learn's runtime is loaded and seen
     assert all(n == 1 for _, n in pools), pools
+
+
+def test_images_drawn_on_the_plan_steps_backgrounds_equal_fresh_renders(tiny, tmp_path):
+    """The render step draws on the backgrounds the plan step measured on (handed over by the
+    driver); rendered afresh from the stored plan record (as a resumed build does) every image,
+    geometry and item record is the same, byte for byte."""
+    from vlmplan.dataset.config import DatasetConfig
+    from vlmplan.dataset.tasks import render_task
+    from vlmplan.records import PlanRecord
+
+    out, _ = tiny
+    cfg = DatasetConfig.from_dict(
+        {k: v for k, v in json.loads((out / "config.json").read_text()).items() if k != "records_format"}
+    )
+    cfg_dict = cfg.to_dict()
+    cfg_dict["annotations"] = None
+    fresh = tmp_path / "fresh"
+    items = sorted((out / "records" / "items").glob("*.json"))
+    assert len(items) >= 4
+    for path in items:
+        done = json.loads(path.read_text())
+        rec = PlanRecord.from_record(json.loads((out / "records" / "plan" / path.name).read_text()))
+        render_task(cfg_dict, rec, done["order"], done["chosen"], str(fresh))  # no backgrounds given
+        key = rec.key
+        built = {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted((out / "images" / key).iterdir())}
+        again = {p.relative_to(fresh).as_posix(): p.read_bytes() for p in sorted((fresh / "images" / key).iterdir())}
+        assert built == again, key
+        assert (fresh / "records" / "items" / path.name).read_bytes() == path.read_bytes()

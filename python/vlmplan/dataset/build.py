@@ -194,6 +194,7 @@ def build(
             for s in streams:
                 while s.active and s.next_select in s.plans:
                     rec = s.plans.pop(s.next_select)
+                    backgrounds = s.backgrounds.pop(s.next_select, None)
                     s.next_select += 1
                     _count_rejections(rejections[s.task], rec)
                     sel = s.select(cfg, rec)
@@ -205,7 +206,10 @@ def build(
                             counts["reused_renders"] += 1
                             bar.update(len(chosen))
                         else:
-                            pending[ex.submit(render_task, cfg_dict, rec, order, chosen, sink)] = ("render", s)
+                            pending[ex.submit(render_task, cfg_dict, rec, order, chosen, sink, backgrounds)] = (
+                                "render",
+                                s,
+                            )
                     if s.filled:
                         s.active = False
                     elif s.next_select >= cfg.max_problems:
@@ -253,6 +257,8 @@ def build(
                     bar.planned(counts["planned"])
                     if s.active:
                         s.plans[res["index"]] = res["record"]
+                        if "backgrounds" in res:
+                            s.backgrounds[res["index"]] = res["backgrounds"]
                 else:
                     counts["rendered"] += 1
                     bar.update(res["n_items"])

@@ -56,6 +56,10 @@ class Showing:
     #: layout -> object id -> the share of the image the object shows in (measured only when
     #: some preference has a truth).
     objects: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: layout -> the scene's background render (:class:`vlmplan.render.renderer.Frame`) the
+    #: measures were taken on, for the render step to draw on instead of rendering it again
+    #: (only when the scene was rendered: some preference has a truth). Not stored.
+    backgrounds: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
 
 def tagged_objects(problem: Problem, judged: Sequence[tuple[Preference, Judgement]], mode: str) -> tuple[str, ...]:
@@ -104,7 +108,8 @@ def plan_showing(
             if worst >= MIN_TRUTH_VISIBLE:
                 break
         assert best is not None
-    return Showing(best[1], tags, cameras, best[2], best[3])
+        backgrounds = {lay: r.background(cameras[lay]) for lay in measured} if depth else {}
+    return Showing(best[1], tags, cameras, best[2], best[3], backgrounds)
 
 
 def hidden_reason(

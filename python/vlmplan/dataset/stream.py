@@ -34,6 +34,8 @@ class Stream:
         self.next_submit = 0
         self.next_select = 0
         self.plans: dict[int, PlanRecord] = {}
+        #: the background renders a plan step measured on, by stream position, until selected
+        self.backgrounds: dict[int, dict] = {}
         self.selected: list[str] = []  # keys with items, in order
         self.active = sum(self.remaining.values()) > 0 and bool(bases(cfg, task))
         if sum(self.remaining.values()) > 0 and not bases(cfg, task):

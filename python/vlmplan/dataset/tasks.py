@@ -175,6 +175,7 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
     t0 = clock()
     pid, problem = make_problem(cfg, task, j)
     base = pid.split("@")[0]
+    showing = None
     if problem is None:
         rec = PlanRecord(key, task, j, pid, base, "no collision-free jitter")
     else:
@@ -200,7 +201,6 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
             rejected = [(pref.describe(), jd.reason) for pref, jd in judged if jd.truth is None]
             # how the candidates would be shown: only worth deciding (a renderer, cameras, the
             # trails' visibility) when some preference was accepted and an item may come of it
-            showing = None
             if any(jd.truth is not None for _, jd in judged):
                 showing = plan_showing(
                     problem,
@@ -255,14 +255,26 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
     t5 = clock()
     files = [(plan_rel(key), json_bytes(rec.to_record()))]
     times["write"] += clock() - t5
-    return _deliver({"kind": "plan", "task": task, "index": j, "record": rec, "times": times}, files, sink)
+    result: dict[str, Any] = {"kind": "plan", "task": task, "index": j, "record": rec, "times": times}
+    if rec.truths and showing is not None:  # the render step may draw on them (never stored)
+        result["backgrounds"] = showing.backgrounds
+    return _deliver(result, files, sink)
 
 
-def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[int], sink: str | None) -> dict:
+def render_task(
+    cfg_dict: dict,
+    rec: PlanRecord,
+    order: list[int],
+    chosen: list[int],
+    sink: str | None,
+    backgrounds: dict[str, Any] | None = None,
+) -> dict:
     """Step 2 of a problem: render its layouts in colour ``order`` (the plan record's draw order,
     tags and cameras), encode the PNGs, the image set's geometry (``geometry.npz``) and
     ``records/items/<key>.json`` (the items ``chosen``: indices into the plan record's truths);
-    see the module docs for ``sink``."""
+    see the module docs for ``sink``. ``backgrounds``: the scene renders the plan step measured on
+    (layout -> frame, its result's ``"backgrounds"``), drawn on instead of rendered again; without
+    them (a resumed build) they are rendered, to the same pixels."""
     init_worker()
     from ..planning import Candidate
     from ..render import encode_images, shared_renderer
@@ -283,6 +295,9 @@ def render_task(cfg_dict: dict, rec: PlanRecord, order: list[int], chosen: list[
     visibility: dict[str, tuple[float, ...]] = {}
     encode = 0.0
     with shared_renderer(problem) as r:
+        for lay, frame in (backgrounds or {}).items():
+            if lay in cams:
+                r.adopt_background(cams[lay], frame)
         colours = tuple(name for name, _ in r.trail_colors(len(cands)))
         for lay in cfg.layouts:
             size: dict[str, Any] = {} if lay in cams or lay == "multi" and "single" in cams else settings.size_of(lay)

@@ -13,7 +13,7 @@ import weakref
 from collections import OrderedDict
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -321,6 +321,17 @@ class Renderer:
             self._bg.popitem(last=False)
         return frame
 
+    def adopt_background(self, camera: Camera, frame: Frame) -> None:
+        """Takes ``frame`` as :meth:`background` of ``camera``: a background this problem's scene
+        rendered elsewhere (another process of the same build rendered it with the same world and
+        camera, so its pixels are the ones :meth:`background` would render)."""
+        if frame.rgb is None or frame.rgb.shape[:2] != (camera.height, camera.width):
+            got = None if frame.rgb is None else frame.rgb.shape[:2][::-1]
+            raise RenderError(f"a background for a {camera.width}x{camera.height} camera, got {got}")
+        self._bg[camera.key] = replace(frame, camera=camera)
+        while len(self._bg) > self._cache_size:
+            self._bg.popitem(last=False)
+
     def frame(self, camera: Camera, config: Sequence[float]) -> Frame:
         """A fresh render with the robot at ``config`` (not cached)."""
         self.pose_robot(config)
@@ -567,7 +578,9 @@ class Renderer:
             raise RenderError(f"trails and objects are measured together in single-image layouts, not '{layout}'")
         bg = self.background(cam) if scene_depth else None
         frame = Frame(None, bg.occluder_depth if bg else None, cam, None, bg.seg if bg else None)  # type: ignore[arg-type]
-        fractions = _measured(self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True))
+        fractions = _measured(
+            self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True)
+        )
         return fractions, (dict(self._seen) if self._seen is not None else None)
 
     def object_visibility(
