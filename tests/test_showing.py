@@ -383,3 +383,36 @@ def test_an_object_no_one_can_see_is_never_named():
         bare = r.render(cands, "single_top", camera=s.cameras["single_top"], order=s.order, tags=())[0]
         lamp = r.render(cands, "single_top", camera=s.cameras["single_top"], order=s.order, tags=("lamp",))[0]
     assert np.array_equal(np.asarray(flat), np.asarray(bare)) and not np.array_equal(np.asarray(lamp), np.asarray(bare))
+
+
+def test_the_kept_draw_order_is_the_best_of_every_order_tried_in_full():
+    """plan_showing stops measuring an order once it cannot beat the best so far; what it keeps
+    (order, visibility, objects) is what measuring every layout of every tried order keeps."""
+    from vlmplan.dataset.showing import ORDER_TRIES
+
+    problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")
+    judged = [(Preference("away_from", ("mug",)), Judgement(0, 1.0, (1.0,) * 6))]
+    lays = ["single", "single_top"]
+    several = 0
+    for seed in range(6):
+        shown = vlmplan.cluster(vlmplan.sample(problem, 50, seed=seed), k=6, seed=seed).candidates
+        s = plan_showing(problem, shown, judged, layouts=lays, size=(640, 480), tag_mode="named", seed=seed)
+        rng = np.random.default_rng(seed)
+        tried = []
+        with Renderer(problem) as r:
+            for _ in range(ORDER_TRIES):
+                order = tuple(int(i) for i in rng.permutation(len(shown)))
+                full = {lay: r.measure(shown, lay, camera=s.cameras[lay], order=order, tags=s.tags) for lay in lays}
+                worst = min(min(f) for f, _ in full.values())
+                tried.append((worst, order, full))
+                if worst >= MIN_TRUTH_VISIBLE:
+                    break
+        best = tried[0]
+        for t in tried[1:]:
+            if t[0] > best[0]:
+                best = t
+        assert s.order == best[1], seed
+        assert s.visibility == {lay: tuple(f) for lay, (f, _) in best[2].items()}, seed
+        assert s.objects == {lay: o for lay, (_, o) in best[2].items()}, seed
+        several += len(tried) > 1
+    assert several >= 2  # the early stop had orders to skip

@@ -97,16 +97,28 @@ def plan_showing(
             order = tuple(int(i) for i in rng.permutation(k))
             vis: dict[str, tuple[float, ...]] = {}
             objects: dict[str, dict[str, float]] = {}
-            for lay in measured:
+            # the layout where the best order so far was worst first: once an order's least
+            # visible trail shows no more than the best's, it cannot be kept and its other
+            # layouts are not measured (the same order is kept as when measuring all)
+            first = [] if best is None else [min(best[2], key=lambda lay: min(best[2][lay]))]  # type: ignore[index]
+            for lay in first + [lay for lay in measured if lay not in first]:
                 fractions, seen = r.measure(shown, lay, camera=cameras[lay], order=order, tags=tags, scene_depth=depth)
                 vis[lay] = tuple(fractions)
                 if seen is not None:
                     objects[lay] = seen
-            worst = min(min(v) for v in vis.values())
-            if best is None or worst > best[0]:
-                best = (worst, order, vis, objects)
-            if worst >= MIN_TRUTH_VISIBLE:
-                break
+                if best is not None and min(vis[lay]) <= best[0]:
+                    break
+            else:
+                worst = min(min(v) for v in vis.values())
+                if best is None or worst > best[0]:
+                    best = (
+                        worst,
+                        order,
+                        {lay: vis[lay] for lay in measured},
+                        {lay: objects[lay] for lay in measured if lay in objects},
+                    )
+                if worst >= MIN_TRUTH_VISIBLE:
+                    break
         assert best is not None
         backgrounds = {lay: r.background(cameras[lay]) for lay in measured} if depth else {}
     return Showing(best[1], tags, cameras, best[2], best[3], backgrounds)
