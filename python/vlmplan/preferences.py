@@ -136,27 +136,33 @@ def resample_by_step(pts: np.ndarray, step: float) -> np.ndarray:
     return np.column_stack([np.interp(t, s, pts[:, d]) for d in range(pts.shape[1])])
 
 
-def _segments_cross(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> bool:
-    def orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
-        return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
-
-    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
-    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
-    return d1 * d2 < 0 and d3 * d4 < 0
+def _crossing_segments(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per segment of a planar polyline, whether it properly crosses segment ``a``-``b``
+    (the signs of the four orientations differ pairwise; touching or collinear is no crossing)."""
+    p, q = xy[:-1], xy[1:]
+    d1 = (b[0] - a[0]) * (p[:, 1] - a[1]) - (b[1] - a[1]) * (p[:, 0] - a[0])
+    d2 = (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0])
+    d3 = (q[:, 0] - p[:, 0]) * (a[1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (a[0] - p[:, 0])
+    d4 = (q[:, 0] - p[:, 0]) * (b[1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (b[0] - p[:, 0])
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
 
 
 def self_crossings(xy: np.ndarray) -> int:
     """How many times a planar polyline crosses itself (non-adjacent segments)."""
     a, b = xy[:-1], xy[1:]
+    n = len(a)
     count = 0
-    for i in range(len(a) - 2):
-        c, d = a[i + 2 :], b[i + 2 :]
-        p, q = a[i], b[i]
-        d1 = (d[:, 0] - c[:, 0]) * (p[1] - c[:, 1]) - (d[:, 1] - c[:, 1]) * (p[0] - c[:, 0])
-        d2 = (d[:, 0] - c[:, 0]) * (q[1] - c[:, 1]) - (d[:, 1] - c[:, 1]) * (q[0] - c[:, 0])
-        d3 = (q[0] - p[0]) * (c[:, 1] - p[1]) - (q[1] - p[1]) * (c[:, 0] - p[0])
-        d4 = (q[0] - p[0]) * (d[:, 1] - p[1]) - (q[1] - p[1]) * (d[:, 0] - p[0])
-        count += int(np.count_nonzero((d1 * d2 < 0) & (d3 * d4 < 0)))
+    rows = max(1, 1_000_000 // max(n, 1))  # segment pairs are compared a block of rows at a time
+    for i0 in range(0, max(n - 2, 0), rows):
+        i = np.arange(i0, min(i0 + rows, n - 2))
+        p, q = a[i][:, None, :], b[i][:, None, :]  # segment i against every segment j
+        c, d = a[None, :, :], b[None, :, :]
+        d1 = (d[..., 0] - c[..., 0]) * (p[..., 1] - c[..., 1]) - (d[..., 1] - c[..., 1]) * (p[..., 0] - c[..., 0])
+        d2 = (d[..., 0] - c[..., 0]) * (q[..., 1] - c[..., 1]) - (d[..., 1] - c[..., 1]) * (q[..., 0] - c[..., 0])
+        d3 = (q[..., 0] - p[..., 0]) * (c[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (c[..., 0] - p[..., 0])
+        d4 = (q[..., 0] - p[..., 0]) * (d[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (d[..., 0] - p[..., 0])
+        later = np.arange(n)[None, :] >= i[:, None] + 2  # non-adjacent pairs, each once
+        count += int(np.count_nonzero((d1 * d2 < 0) & (d3 * d4 < 0) & later))
     return count
 
 
@@ -349,15 +355,14 @@ def _between(ctx: TrailContext, objs: Sequence[str]) -> float | None:
     pts = resample_by_step(ctx.trail, TURN_SCALE[ctx.task] / 4)
     gap = b - a
     hits = []
-    for i in range(len(pts) - 1):
+    for i in np.flatnonzero(_crossing_segments(pts[:, :2], a, b)):
         p, q = pts[i, :2], pts[i + 1, :2]
-        if _segments_cross(p, q, a, b):
-            d = q - p
-            den = _cross2(d, gap)
-            s = _cross2(a - p, gap) / den if den != 0 else 0.0
-            u = _cross2(a - p, d) / den if den != 0 else 0.5
-            z = float(pts[i, 2] + s * (pts[i + 1, 2] - pts[i, 2])) if pts.shape[1] == 3 else 0.0
-            hits.append((u, z))
+        d = q - p
+        den = _cross2(d, gap)
+        s = _cross2(a - p, gap) / den if den != 0 else 0.0
+        u = _cross2(a - p, d) / den if den != 0 else 0.5
+        z = float(pts[i, 2] + s * (pts[i + 1, 2] - pts[i, 2])) if pts.shape[1] == 3 else 0.0
+        hits.append((u, z))
     if len(hits) != 1:
         return None
     u, z = hits[0]
