@@ -115,3 +115,31 @@ def test_planned_candidates_can_be_scored():
     cands = vlmplan.sample(PROBLEM, 12, seed=0)
     scores = score_candidates(PROBLEM, list(cands), parse("Go to the shelf, staying away from the lamp.", SCENE))
     assert scores.shape == (len(cands),) and scores.max() == 100.0 and scores.min() == 0.0
+
+
+def test_self_crossings_counts_every_crossing_once():
+    from vlmplan.preferences import self_crossings
+
+    star = np.array([[np.cos(a), np.sin(a)] for a in np.pi / 2 + 4 * np.pi / 5 * np.arange(6)])
+    assert self_crossings(star) == 5  # a pentagram drawn in one stroke
+    assert self_crossings(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)) == 0
+    eight = np.array([[0, 0], [1, 1], [1, 0], [0, 1]], dtype=float)
+    assert self_crossings(eight) == 1
+    assert self_crossings(np.zeros((0, 2))) == self_crossings(np.zeros((2, 2))) == 0
+
+    def brute(xy):
+        def orient(a, b, c):
+            return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+        n = len(xy) - 1
+        return sum(
+            orient(xy[j], xy[j + 1], xy[i]) * orient(xy[j], xy[j + 1], xy[i + 1]) < 0
+            and orient(xy[i], xy[i + 1], xy[j]) * orient(xy[i], xy[i + 1], xy[j + 1]) < 0
+            for i in range(n)
+            for j in range(i + 2, n)
+        )
+
+    rng = np.random.default_rng(0)
+    for n in (12, 30, 120):
+        walk = rng.normal(size=(n, 2)).cumsum(axis=0)
+        assert self_crossings(walk) == brute(walk) > 0
