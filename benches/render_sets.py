@@ -7,7 +7,10 @@ it in this process, ``--reps`` times, measuring **CPU time** (``time.process_tim
 worker spends, whatever else the machine runs):
 
 * ``image set``: the build's render step itself (``vlmplan.dataset.tasks.render_task``: renderer
-  set-up, every layout, PNG encoding, geometry and item record), output to a temporary directory;
+  set-up, every layout, PNG encoding, geometry and item record), output to a temporary directory,
+  rendering every background itself (as a resumed build does); ``in a build``: the same step given
+  the two backgrounds the plan step rendered for its measures (what a build does since the plan
+  step hands them over; timed only on versions that take them);
 * per layout (``single``, ``single_top``, ``multi``, ``gallery``): the renderer call the build
   makes for it plus the PNG encoding of its images, on a fresh :class:`~vlmplan.render.Renderer`;
   ``set-up``: building that renderer (its PyBullet world: the scene and the robot).
@@ -30,6 +33,7 @@ from __future__ import annotations
 import argparse
 import copy
 import hashlib
+import inspect
 import json
 import statistics
 import sys
@@ -67,7 +71,7 @@ def main() -> int:
     from vlmplan.planning import Candidate
     from vlmplan.problems import problem_from_dict
     from vlmplan.records import PlanRecord
-    from vlmplan.render import Renderer, png_bytes
+    from vlmplan.render import Renderer, png_bytes, shared_renderer
 
     tmp = tempfile.TemporaryDirectory(prefix="vlmplan-render-sets-")
     root = args.dataset
@@ -93,6 +97,10 @@ def main() -> int:
     per_set: dict[str, list[float]] = {"navigation": [], "manipulation": []}
     per_layout: dict[str, dict[str, list[float]]] = {t: {k: [] for k in ("set-up", *LAYOUTS)} for t in per_set}
     digest = hashlib.sha256()
+    # a version whose render step takes the plan step's backgrounds is timed both ways
+    handover = "backgrounds" in inspect.signature(render_task).parameters
+    per_handover: dict[str, list[float]] = {t: [] for t in per_set}
+    handover_digest = hashlib.sha256()
     for rep in range(args.reps):
         for plan, items in sets:
             rec = PlanRecord.from_record(plan)
@@ -104,6 +112,17 @@ def main() -> int:
                 if rep == 0:
                     for p in sorted(Path(out).rglob("*.png")):
                         digest.update(p.relative_to(out).as_posix().encode() + p.read_bytes())
+            if handover:  # the build's render step: drawn on the backgrounds the plan step rendered
+                problem = problem_from_dict(rec.problem)
+                with shared_renderer(problem) as r:
+                    bgs = {lay: r.background(camera_from_dict(d)) for lay, d in rec.cameras.items()}
+                with tempfile.TemporaryDirectory() as out:
+                    c0 = time.process_time()
+                    render_task(cfg_dict, rec, order, chosen, out, bgs)
+                    per_handover[rec.task].append(time.process_time() - c0)
+                    if rep == 0:
+                        for p in sorted(Path(out).rglob("*.png")):
+                            handover_digest.update(p.relative_to(out).as_posix().encode() + p.read_bytes())
             # per layout, the calls the build makes
             problem = problem_from_dict(rec.problem)
             cands = [Candidate.from_path(problem, rec.paths[i], index=rec.shown[i].run) for i in order]
@@ -127,9 +146,10 @@ def main() -> int:
     result: dict = {"sets": len(sets), "reps": args.reps, "png_sha256": digest.hexdigest(), "tasks": {}}
     print(f"\nCPU seconds per image set (mean; median in brackets), {args.reps} rep(s):")
     print(f"  {'':<14}" + "".join(f"{t:>24}" for t in per_set))
-    rows = [("image set", {t: per_set[t] for t in per_set})] + [
-        (k, {t: per_layout[t][k] for t in per_set}) for k in ("set-up", *LAYOUTS)
-    ]
+    rows = [("image set", {t: per_set[t] for t in per_set})]
+    if handover:
+        rows.append(("  in a build", per_handover))
+    rows += [(k, {t: per_layout[t][k] for t in per_set}) for k in ("set-up", *LAYOUTS)]
     for name, by_task in rows:
         cells = []
         for t in per_set:
@@ -141,9 +161,13 @@ def main() -> int:
             "sets": len(per_set[t]) // max(args.reps, 1),
             "image_set_mean": statistics.mean(per_set[t]) if per_set[t] else None,
             "image_set_median": statistics.median(per_set[t]) if per_set[t] else None,
+            "in_build_mean": statistics.mean(per_handover[t]) if per_handover[t] else None,
             **{f"{k}_mean": statistics.mean(v) if v else None for k, v in per_layout[t].items()},
         }
     print(f"\nPNG digest (all images, first rep): {result['png_sha256'][:16]}")
+    if handover:
+        same = handover_digest.hexdigest() == result["png_sha256"]
+        print(f"  drawn on the plan step's backgrounds: {handover_digest.hexdigest()[:16]} (the same: {same})")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     tmp.cleanup()

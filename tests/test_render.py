@@ -386,3 +386,34 @@ def test_floors_drawn_per_pixel_match_tinyrenderers_own(which, nav_problem, arm_
             floor_px = sum(int(np.all(mine == floor_colour(c), axis=-1).sum()) for _, _, c in floors)
             assert floor_px > 0.02 * cam.width * cam.height  # the floor is in view at all
             assert differ <= 0.001 * cam.width * cam.height, (cam.name, differ)
+
+
+def test_the_drawn_husky_is_pybullet_datas_with_lighter_meshes():
+    """The Husky images draw is pybullet_data's URDF, unchanged, over meshes decimated to fewer
+    triangles within 2 mm of each mesh's extent (``tools/make_light_robots.py``)."""
+    import struct
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    import pybullet_data
+
+    from vlmplan.render.robots import HUSKY_URDF
+
+    original = Path(pybullet_data.getDataPath()) / "husky" / "husky.urdf"
+    assert Path(HUSKY_URDF).read_bytes() == original.read_bytes()
+
+    def triangles(stl: Path) -> np.ndarray:
+        data = stl.read_bytes()
+        (n,) = struct.unpack_from("<I", data, 80)
+        rec = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+        return np.frombuffer(data, dtype=rec, count=n, offset=84)["v"].reshape(-1, 3)
+
+    meshes = {m.get("filename") for m in ET.parse(original).getroot().iterfind("link/visual/geometry/mesh")}
+    assert len(meshes) == 5
+    full = light = 0
+    for name in sorted(meshes):
+        a, b = triangles(original.parent / name), triangles(Path(HUSKY_URDF).parent / name)
+        full, light = full + len(a), light + len(b)
+        np.testing.assert_allclose(b.min(0), a.min(0), atol=2e-3, err_msg=name)
+        np.testing.assert_allclose(b.max(0), a.max(0), atol=2e-3, err_msg=name)
+    assert light < 0.35 * full

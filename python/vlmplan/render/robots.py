@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .._pybullet import pybullet, pybullet_data
+from .._pybullet import pybullet
 from .._util import quiet_output
 from ..errors import RenderError
 from ..problems import densify
@@ -39,7 +39,10 @@ HEADING_LOOKAHEAD = 1.0
 FLOOR_RGBA = (0.93, 0.92, 0.89, 1.0)
 GROUND_RGBA = (0.79, 0.78, 0.75, 1.0)
 
-HUSKY_URDF = os.path.join(pybullet_data.getDataPath(), "husky", "husky.urdf")
+#: pybullet_data's Husky with its meshes decimated to ~27% of their triangles (each mesh's extent
+#: kept to 2 mm; ``tools/make_light_robots.py``): its wheels were 7,000 triangles each, half of a
+#: follow-camera gallery frame's render time. Links, joints and colours are pybullet_data's.
+HUSKY_URDF = os.path.join(os.path.dirname(os.path.dirname(__file__)), "assets", "husky_light", "husky.urdf")
 #: Length (m, bumper to bumper) of the unscaled Husky chassis, measured from its link AABBs.
 HUSKY_LENGTH = 1.01
 #: Husky repaint by link name: a dark chassis, light top plate, black wheels.

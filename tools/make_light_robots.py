@@ -1,5 +1,6 @@
-"""Writes ``python/vlmplan/assets/panda_light/``: pybullet_data's Franka Panda with its visual meshes
-decimated, for rendering only (the collision meshes, joints and links are pybullet_data's own).
+"""Writes ``python/vlmplan/assets/panda_light/`` and ``husky_light/``: pybullet_data's Franka Panda and
+Clearpath Husky with their visual meshes decimated, for rendering only (the collision meshes, joints
+and links are pybullet_data's own).
 
 The Panda's visual meshes have ~103k triangles; TinyRenderer transforms every one of them for every
 image, which made a 640 x 480 arm image cost ~70 ms of which ~55 ms was the robot, and loading the
@@ -13,10 +14,12 @@ texture. The output is committed; rerun this script (it is deterministic)
 only when the ratio or pybullet_data changes::
 
     pip install fast-simplification==0.2.0
-    python tools/make_light_panda.py
+    python tools/make_light_robots.py
 
-The meshes are derived from franka_ros's (Apache License 2.0, (c) Franka Emika GmbH), as shipped by
-pybullet_data; the licence is copied next to them.
+The Panda's meshes are derived from franka_ros's (Apache License 2.0, (c) Franka Emika GmbH), as
+shipped by pybullet_data; the licence is copied next to them. The Husky's (its wheels are 7,000
+triangles each; the URDF colours them, by material) from Clearpath Robotics' husky_description (BSD;
+the licence is in the URDF, copied unchanged).
 """
 
 from __future__ import annotations
@@ -36,7 +39,10 @@ AGG = 2.0
 SMALL = 200
 
 SRC = Path(pybullet_data.getDataPath()) / "franka_panda"
-OUT = Path(__file__).resolve().parents[1] / "python" / "vlmplan" / "assets" / "panda_light"
+ASSETS = Path(__file__).resolve().parents[1] / "python" / "vlmplan" / "assets"
+OUT = ASSETS / "panda_light"
+HUSKY_SRC = Path(pybullet_data.getDataPath()) / "husky"
+HUSKY_OUT = ASSETS / "husky_light"
 
 
 #: A face is "dark" when its texture colour's mean channel is below this.
@@ -128,6 +134,58 @@ def write_obj(
     return n_tris
 
 
+def read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A binary STL's welded vertices and triangles."""
+    data = path.read_bytes()
+    n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
+    rec = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+    tris = np.frombuffer(data, dtype=rec, count=n, offset=84)["v"].astype(np.float64)
+    verts, inverse = np.unique(tris.reshape(-1, 3), axis=0, return_inverse=True)
+    return verts, inverse.reshape(-1, 3)
+
+
+def write_stl(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
+    tri = verts[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.where(norm > 0, normal / np.maximum(norm, 1e-300), 0.0)
+    rec = np.zeros(len(faces), dtype=[("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+    rec["normal"], rec["v"] = normal, tri
+    header = b"decimated by vlmplan tools/make_light_robots.py".ljust(80, b" ")
+    path.write_bytes(header + np.uint32(len(faces)).tobytes() + rec.tobytes())
+
+
+#: The Husky's meshes are one colour each: decimated whole, as hard as keeps their extents to this.
+HUSKY_EXTENT_TOL = 2e-3
+
+
+def decimate_within(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The most aggressive decimation (of fast-simplification's ``agg`` 7, 5, 2) that keeps the
+    mesh's bounding box to :data:`HUSKY_EXTENT_TOL`."""
+    import fast_simplification
+
+    for agg in (7.0, 5.0, AGG):
+        pts, dec = fast_simplification.simplify(verts, faces.astype(np.int32), target_reduction=1.0 - KEEP, agg=agg)
+        off = max(np.abs(pts.min(0) - verts.min(0)).max(), np.abs(pts.max(0) - verts.max(0)).max())
+        if off <= HUSKY_EXTENT_TOL:
+            return np.asarray(pts), np.asarray(dec)
+    return verts, faces
+
+
+def husky() -> tuple[int, int]:
+    if HUSKY_OUT.exists():
+        shutil.rmtree(HUSKY_OUT)
+    (HUSKY_OUT / "meshes").mkdir(parents=True)
+    shutil.copy(HUSKY_SRC / "husky.urdf", HUSKY_OUT / "husky.urdf")
+    before = after = 0
+    for src in sorted((HUSKY_SRC / "meshes").iterdir()):
+        verts, faces = read_stl(src)
+        pts, dec = decimate_within(verts, faces)
+        write_stl(HUSKY_OUT / "meshes" / src.name, pts, dec)
+        before, after = before + len(faces), after + len(dec)
+    return before, after
+
+
 def main() -> int:
     if OUT.exists():
         shutil.rmtree(OUT)
@@ -170,7 +228,9 @@ def main() -> int:
             before += len(tris)
         after += write_obj(dst, header, out)
     Image.fromarray(palette).save(OUT / "meshes" / "visual" / "palette.png")
-    print(f"{before} -> {after} visual triangles ({after / before:.1%}), {n_colours} colours, in {OUT}")
+    print(f"Panda: {before} -> {after} visual triangles ({after / before:.1%}), {n_colours} colours, in {OUT}")
+    before, after = husky()
+    print(f"Husky: {before} -> {after} mesh triangles ({after / before:.1%}) in {HUSKY_OUT}")
     return 0
 
 
