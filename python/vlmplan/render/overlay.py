@@ -69,16 +69,15 @@ class Style:
 # ---------------------------------------------------------------------------------------- drawing
 def draw_line(draw: ImageDraw.ImageDraw, trail: ScreenTrail, color: RGB, width: int) -> None:
     """A thin solid line under the dots, so a trail can be followed through gaps."""
-    pts: list[tuple[float, float]] = []
-    for p in trail.pix:
-        if np.all(np.isfinite(p)):
-            pts.append((float(p[0]), float(p[1])))
-        else:
-            if len(pts) >= 2:
-                draw.line(pts, fill=color, width=width, joint="curve")
-            pts = []
-    if len(pts) >= 2:
-        draw.line(pts, fill=color, width=width, joint="curve")
+    pix = np.asarray(trail.pix, dtype=float)
+    if not len(pix):
+        return
+    finite = np.isfinite(pix).all(axis=1)
+    # runs of finite points, split where a point is not (behind the camera)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], finite.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a >= 2:
+            draw.line([(float(x), float(y)) for x, y in pix[a:b]], fill=color, width=width, joint="curve")
 
 
 def draw_dots(draw: ImageDraw.ImageDraw, xy: np.ndarray, hidden: np.ndarray, color: RGB, radius: float) -> None:
@@ -384,8 +383,19 @@ class OwnerDraw:
 
 def ink(xy: np.ndarray, hidden: np.ndarray, radius: float, size: tuple[int, int]) -> int:
     """How many pixels a trail's dots cover when drawn alone (the visibility denominator)."""
-    mask = Image.new("I", size, 0)
+    if not len(xy):
+        return 0
+    # drawn on the part of the image the dots can touch, shifted by a whole number of pixels
+    # (exact in floating point, so each dot covers the same pixels as on the whole image)
+    pad = int(math.ceil(radius)) + 2
+    x0 = max(0, int(math.floor(float(np.min(xy[:, 0])))) - pad)
+    y0 = max(0, int(math.floor(float(np.min(xy[:, 1])))) - pad)
+    x1 = min(size[0], int(math.ceil(float(np.max(xy[:, 0])))) + pad + 1)
+    y1 = min(size[1], int(math.ceil(float(np.max(xy[:, 1])))) + pad + 1)
+    if x1 <= x0 or y1 <= y0:
+        return 0
+    mask = Image.new("I", (x1 - x0, y1 - y0), 0)
     d = OwnerDraw(None, mask)
     d.owner = 1
-    draw_dots(d, xy, hidden, (0, 0, 0), radius)  # type: ignore[arg-type]
+    draw_dots(d, xy - np.array([x0, y0], dtype=float), hidden, (0, 0, 0), radius)  # type: ignore[arg-type]
     return int((np.asarray(mask) == 1).sum())

@@ -372,7 +372,7 @@ class Renderer:
         if sorted(z) != list(range(k)):
             raise RenderError(f"a draw order must be a permutation of 0..{k - 1}, got {list(order or [])}")
         screens = [_sc.ScreenTrail.of(cam, t.points) for t in trails]
-        if not spare_robot:
+        if not spare_robot and img is not None:  # lines own no pixel: nothing to measure
             for i in z:
                 _ov.draw_line(draw, screens[i], entries[i][1], style.line_width)
         kept = _sc.place_dots([screens[i] for i in z], style.dot_spacing, style.dot_radius)
@@ -434,7 +434,7 @@ class Renderer:
             )
         if mask is None:
             return img, None
-        owners = np.asarray(mask)
+        owners = np.bincount(np.asarray(mask).ravel().clip(0, k + 1), minlength=k + 2)
         fractions = []
         for i, screen in enumerate(screens):
             raw_xy, raw_w = _sc.dots_along(
@@ -448,7 +448,7 @@ class Renderer:
             )
             hidden = _sc.hidden_mask(raw_xy, raw_w, frame.occluder_depth)
             alone = _ov.ink(raw_xy[inside], hidden[inside], style.dot_radius, (cam.width, cam.height))
-            owned = int((owners == i + 1).sum())
+            owned = int(owners[i + 1])
             fractions.append(min(1.0, owned / alone) * float(inside.mean()) if alone else 0.0)
         return img, fractions
 
