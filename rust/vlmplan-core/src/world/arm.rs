@@ -34,6 +34,7 @@
 
 use std::cell::RefCell;
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use parry3d_f64::bounding_volume::{Aabb, BoundingVolume};
@@ -110,7 +111,12 @@ pub struct ArmWorld {
     pairs: Vec<(usize, usize)>,
     margin: f64,
     resolution: f64,
+    /// Distinguishes this world's entries in the thread-local [`Arena`] from another world's.
+    id: u64,
 }
+
+/// Source of [`ArmWorld`] ids.
+static NEXT_WORLD_ID: AtomicU64 = AtomicU64::new(1);
 
 /// One piece of a motion being certified: configurations `a` and `b` of the arena and the
 /// checks not yet certified on it.
@@ -141,6 +147,10 @@ struct Arena {
     exact_below: Vec<f64>,
     heuristic_at: Vec<f64>,
     queue: VecDeque<Piece>,
+    /// The world whose last motion check left its end configuration `b` in slot 1 (0: none).
+    /// A motion from that configuration (the next step of a BiRRT connect) takes its link
+    /// poses and what is known of its distance bounds from there instead of computing them again.
+    last_world: u64,
 }
 
 thread_local! {
@@ -262,6 +272,7 @@ impl ArmWorld {
             support,
             margin,
             resolution,
+            id: NEXT_WORLD_ID.fetch_add(1, Ordering::Relaxed),
         })
     }
 
@@ -442,13 +453,15 @@ impl ArmWorld {
             if support && c == self.base_link {
                 continue;
             }
+            // An obstacle a cheap bound puts at least as far as the nearest one so far cannot
+            // lower the result: refining it could only tighten `upper`.
             let boxed = o.aabb_distance(centre);
-            if boxed - r >= cap {
+            if boxed - r >= cap.min(lower) {
                 lower = lower.min(boxed - r);
                 continue;
             }
             let sphere = (o.point_distance(centre).max(boxed) - r).max(cover.lower(o));
-            if sphere >= cap {
+            if sphere >= cap.min(lower) {
                 lower = lower.min(sphere);
                 continue;
             }
@@ -660,6 +673,26 @@ impl ArmWorld {
         k
     }
 
+    /// Moves arena configuration `k` (its joints, poses, axes and what is known of its
+    /// bounds: facts about that configuration in this world) to slot 0.
+    fn move_to_first(&self, ar: &mut Arena, k: usize) {
+        let (dof, nl, nc) = (self.dim(), self.links, self.constraints());
+        ar.q.copy_within(k * dof..(k + 1) * dof, 0);
+        ar.poses.copy_within(k * nl..(k + 1) * nl, 0);
+        ar.axes.copy_within(k * dof..(k + 1) * dof, 0);
+        ar.rho.copy_within(k * nl * dof..(k + 1) * nl * dof, 0);
+        for v in [
+            &mut ar.bound,
+            &mut ar.upper,
+            &mut ar.cheap_cap,
+            &mut ar.plane_cap,
+            &mut ar.exact_below,
+            &mut ar.heuristic_at,
+        ] {
+            v.copy_within(k * nc..(k + 1) * nc, 0);
+        }
+    }
+
     /// The reach bound λ of check `c` over the piece from arena configuration `i` with joint
     /// changes `dq`: no point of the link (of the moving link of a pair, relative to the other)
     /// moves farther. The global bound is `Σ_k R[k]·|Δq_k|`; with the joints' axes at `i`, a
@@ -749,9 +782,17 @@ impl ArmWorld {
     /// The certified motion check of the module docs. `a` is assumed free.
     fn certified_motion(&self, ar: &mut Arena, a: &[f64], b: &[f64]) -> bool {
         let (dof, nc) = (a.len(), self.constraints());
-        ar.len = 0;
         ar.queue.clear();
-        let ia = self.push(ar, a);
+        let reuse = ar.last_world == self.id && ar.len >= 2 && ar.q[dof..2 * dof] == *a;
+        ar.last_world = self.id;
+        let ia = if reuse {
+            self.move_to_first(ar, 1);
+            ar.len = 1;
+            0
+        } else {
+            ar.len = 0;
+            self.push(ar, a)
+        };
         let ib = self.push(ar, b);
         let all: u128 = if nc == 128 { u128::MAX } else { (1u128 << nc) - 1 };
         if !self.clear_all(ar, ib, all) {
