@@ -49,15 +49,28 @@ enum Extend {
     Reached(usize),
 }
 
+/// Nodes per block of [`Tree::lanes`].
+const LANES: usize = 8;
+
 struct Tree {
     dim: usize,
     nodes: Vec<f64>,
     parent: Vec<u32>,
+    /// The nodes again for the nearest-neighbour scan, as `f32` in blocks of [`LANES`] nodes
+    /// stored coordinate by coordinate (block `b`, coordinate `k`, node `b·LANES + l` at
+    /// `(b·dim + k)·LANES + l`; unused slots of the last block are infinite), so the scan
+    /// compares a block of nodes per instruction.
+    lanes: Vec<f32>,
+    /// The query in `f32` (scratch).
+    query: Vec<f32>,
 }
 
 impl Tree {
     fn new(root: &[f64]) -> Self {
-        Tree { dim: root.len(), nodes: root.to_vec(), parent: vec![u32::MAX] }
+        let mut tree =
+            Tree { dim: root.len(), nodes: Vec::new(), parent: Vec::new(), lanes: Vec::new(), query: Vec::new() };
+        tree.push(root, u32::MAX as usize);
+        tree
     }
     fn len(&self) -> usize {
         self.parent.len()
@@ -65,28 +78,42 @@ impl Tree {
     fn node(&self, i: usize) -> &[f64] {
         &self.nodes[i * self.dim..(i + 1) * self.dim]
     }
-    /// The nearest node (first of equals) and its distance. The squared distance is summed over
-    /// the first half of the coordinates first: a node already farther than the best so far is
-    /// left there (the answer is the full scan's).
-    fn nearest(&self, q: &[f64]) -> (usize, f64) {
-        let mut best = (0, f64::INFINITY);
-        let half = self.dim / 2;
-        for (i, n) in self.nodes.chunks_exact(self.dim).enumerate() {
-            let head = dist2(&n[..half], &q[..half]);
-            if head >= best.1 {
-                continue;
+    /// The nearest node and its distance. The scan compares squared distances in `f32` (a
+    /// block of [`LANES`] nodes at a time; the first of equals wins); the distance returned is
+    /// the `f64` one to the node found. Near-ties within `f32` rounding may go to either node.
+    fn nearest(&mut self, q: &[f64]) -> (usize, f64) {
+        let dim = self.dim;
+        self.query.clear();
+        self.query.extend(q.iter().map(|&x| x as f32));
+        let mut best = (0, f32::INFINITY);
+        for (b, block) in self.lanes.chunks_exact(dim * LANES).enumerate() {
+            let mut acc = [0.0f32; LANES];
+            for (row, &qk) in block.chunks_exact(LANES).zip(&self.query) {
+                for (a, &x) in acc.iter_mut().zip(row) {
+                    let d = x - qk;
+                    *a += d * d;
+                }
             }
-            let d = head + dist2(&n[half..], &q[half..]);
-            if d < best.1 {
-                best = (i, d);
+            let low = acc.iter().copied().fold(f32::INFINITY, f32::min);
+            if low < best.1 {
+                let l = acc.iter().position(|&a| a == low).unwrap_or(0);
+                best = (b * LANES + l, low);
             }
         }
-        (best.0, best.1.sqrt())
+        (best.0, dist2(self.node(best.0), q).sqrt())
     }
     fn push(&mut self, q: &[f64], parent: usize) -> usize {
+        let (i, dim) = (self.len(), self.dim);
+        if i % LANES == 0 {
+            self.lanes.resize(self.lanes.len() + dim * LANES, f32::INFINITY);
+        }
+        let (b, l) = (i / LANES, i % LANES);
+        for (k, &x) in q.iter().enumerate() {
+            self.lanes[(b * dim + k) * LANES + l] = x as f32;
+        }
         self.nodes.extend_from_slice(q);
         self.parent.push(parent as u32);
-        self.len() - 1
+        i
     }
     /// Waypoints from node `i` back to the root.
     fn branch(&self, mut i: usize) -> Vec<f64> {
@@ -225,6 +252,41 @@ pub(crate) fn reverse_waypoints(p: &mut [f64], dim: usize) {
     for i in 0..n / 2 {
         for k in 0..dim {
             p.swap(i * dim + k, (n - 1 - i) * dim + k);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_matches_a_scan_in_f64() {
+        for dim in [2usize, 7] {
+            let mut rng = Rng::new(dim as u64);
+            let root: Vec<f64> = (0..dim).map(|_| rng.range(-3.0, 3.0)).collect();
+            let mut tree = Tree::new(&root);
+            // Up to 203 nodes: full and partial blocks, clustered and spread.
+            for n in 1..203 {
+                let q: Vec<f64> = if n % 3 == 0 {
+                    tree.node(n / 2).iter().map(|x| x + rng.range(-0.01, 0.01)).collect()
+                } else {
+                    (0..dim).map(|_| rng.range(-3.0, 3.0)).collect()
+                };
+                tree.push(&q, 0);
+                for _ in 0..5 {
+                    let target: Vec<f64> = (0..dim).map(|_| rng.range(-3.5, 3.5)).collect();
+                    let truth =
+                        (0..tree.len()).map(|i| dist2(tree.node(i), &target).sqrt()).fold(f64::INFINITY, f64::min);
+                    let (i, d) = tree.nearest(&target);
+                    assert!(i < tree.len());
+                    assert_eq!(d, dist2(tree.node(i), &target).sqrt());
+                    assert!(d <= truth + 1e-5, "dim {dim}, {} nodes: found {d}, nearest {truth}", tree.len());
+                }
+                // A node itself is found at distance zero (or a duplicate of it).
+                let own = tree.node(n).to_vec();
+                assert!(tree.nearest(&own).1 <= 1e-5);
+            }
         }
     }
 }

@@ -103,6 +103,7 @@ impl Motion {
     fn apply(&self, frame: Pose, q: &[f64]) -> Pose {
         match *self {
             Motion::Fixed => frame,
+            Motion::Rotate { axis, value } if axis == Vector::Z => rotate_about_z(frame, value.eval(q)),
             Motion::Rotate { axis, value } => frame * axis_rotation(axis, value.eval(q)),
             Motion::Translate { axis, value } => frame.prepend_translation(axis * value.eval(q)),
         }
@@ -123,6 +124,27 @@ impl Motion {
 fn axis_rotation(axis: Vector, angle: f64) -> Rotation {
     let (s, c) = (0.5 * angle).sin_cos();
     Rotation::from_xyzw(axis.x * s, axis.y * s, axis.z * s, c)
+}
+
+/// `frame * Rz(angle)` written out (the Panda's joints all turn about their z axis): the
+/// quaternion product with `(0, 0, sin, cos)` of half the angle, the translation unchanged.
+#[inline]
+fn rotate_about_z(frame: Pose, angle: f64) -> Pose {
+    let (s, c) = (0.5 * angle).sin_cos();
+    let r = frame.rotation;
+    let rotation = Rotation::from_xyzw(r.x * c + r.y * s, r.y * c - r.x * s, r.z * c + r.w * s, r.w * c - r.z * s);
+    Pose::from_parts(frame.translation, rotation)
+}
+
+/// `rotation * axis`, written out for the z axis (the rotation matrix's third column).
+#[inline]
+fn rotate_axis(rotation: Rotation, axis: Vector) -> Vector {
+    if axis == Vector::Z {
+        let (x, y, z, w) = (rotation.x, rotation.y, rotation.z, rotation.w);
+        Vector::new(2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+    } else {
+        rotation * axis
+    }
 }
 
 /// One step of a precomputed chain: `frame <- frame * pre * motion(q)`.
@@ -665,7 +687,7 @@ impl ArmModel {
                 frame *= step.pre;
                 if let Motion::Rotate { axis, value: JointValue { index: Some(j), .. } } = step.motion {
                     if let Some(a) = axes.get_mut(j) {
-                        *a = (frame.translation, frame.rotation * axis);
+                        *a = (frame.translation, rotate_axis(frame.rotation, axis));
                     }
                 }
                 frame = step.motion.apply(frame, q);
