@@ -39,7 +39,8 @@ impl Default for BiRrtSettings {
     }
 }
 
-/// Connect-loop extensions between two checks of the stop condition.
+/// Iterations, and connect-loop extensions, between two checks of the stop condition (reading
+/// the clock costs about as much as a navigation extension).
 const STOP_CHECK_EVERY: usize = 16;
 
 #[derive(PartialEq)]
@@ -172,12 +173,15 @@ pub fn plan<V: Validator>(
     let mut target = Vec::with_capacity(dim);
     let (lower, upper) = (v.lower().to_vec(), v.upper().to_vec());
 
-    // Extensions since the start: the stop condition is checked every STOP_CHECK_EVERY of
-    // them, in the connect loop too (a connect of many short steps must not outlive a limit).
+    // The stop condition is checked every STOP_CHECK_EVERY iterations (the first included),
+    // and every STOP_CHECK_EVERY extensions in the connect loop too (a connect of many short
+    // steps must not outlive a limit).
     let mut extensions: usize = 0;
     for iteration in 0..settings.max_iterations {
-        if let Some(status) = stop.check() {
-            return PlanOutcome::failed(status, iteration, started);
+        if iteration % STOP_CHECK_EVERY == 0 {
+            if let Some(status) = stop.check() {
+                return PlanOutcome::failed(status, iteration, started);
+            }
         }
         if rng.uniform() < settings.goal_bias {
             sample.copy_from_slice(b.node(0));

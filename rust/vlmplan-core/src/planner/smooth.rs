@@ -8,6 +8,9 @@ use super::Stop;
 use crate::rng::Rng;
 use crate::validity::Validator;
 
+/// Attempts between two checks of the stop condition (the first included).
+const STOP_CHECK_EVERY: usize = 4;
+
 fn seg_len(p: &[f64], dim: usize, i: usize) -> f64 {
     let a = &p[i * dim..(i + 1) * dim];
     let b = &p[(i + 1) * dim..(i + 2) * dim];
@@ -59,9 +62,9 @@ pub fn shortcut<V: Validator, C: Fn(&[f64], &[f64]) -> f64>(
     // Scratch buffers, reused across iterations.
     let (mut p1, mut p2, mut out) = (Vec::with_capacity(dim), Vec::with_capacity(dim), Vec::with_capacity(path.len()));
     let (mut new_len, mut new_cost) = (Vec::new(), Vec::new());
-    for _ in 0..iterations {
+    for iteration in 0..iterations {
         let n = path.len() / dim;
-        if n < 3 || stop.check().is_some() {
+        if n < 3 || (iteration % STOP_CHECK_EVERY == 0 && stop.check().is_some()) {
             break;
         }
         if dirty {

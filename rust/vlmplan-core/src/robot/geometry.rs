@@ -11,7 +11,7 @@ use parry3d_f64::shape::{ConvexPolyhedron, SupportMap};
 /// Cells per cube face edge of the seed table: the directions through the centres of a
 /// `SEED_GRID × SEED_GRID` grid on each face of a cube seed the hill climb; a query starts
 /// from the support vertex of the cell its direction passes through.
-const SEED_GRID: usize = 4;
+const SEED_GRID: usize = 8;
 const SEED_DIRECTIONS: usize = 6 * SEED_GRID * SEED_GRID;
 /// Hulls with at most this many vertices are scanned (faster than climbing).
 const SCAN_VERTICES: usize = 32;
