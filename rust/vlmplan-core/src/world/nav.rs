@@ -157,6 +157,9 @@ fn outline_of(o: &ObjectSpec, shape: &SharedShape) -> Outline {
     Outline::Polygon { vertices }
 }
 
+/// Most obstacles for which [`NavWorld`] scans the obstacles' boxes instead of walking its BVH.
+const LINEAR_SCAN_OBSTACLES: usize = 64;
+
 /// A disc robot among object footprints.
 pub struct NavWorld {
     footprints: Vec<Footprint>,
@@ -165,6 +168,9 @@ pub struct NavWorld {
     /// The obstacles' outlines, in BVH leaf order.
     outlines: Vec<Outline>,
     bvh: Bvh,
+    /// The obstacles' footprint boxes `[min x, min y, max x, max y]`, in BVH leaf order: with
+    /// few obstacles a scan of these finds the candidates faster than the BVH's traversal.
+    boxes: Vec<[f64; 4]>,
     radius: f64,
     /// Floor bounds.
     floor_lower: [f64; 2],
@@ -235,7 +241,9 @@ impl NavWorld {
         let aabbs: Vec<Aabb> =
             obstacle_index.iter().map(|&i| footprints[i].shape.compute_aabb(&footprints[i].pose)).collect();
         let bvh = Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs);
+        let boxes = aabbs.iter().map(|a| [a.mins.x, a.mins.y, a.maxs.x, a.maxs.y]).collect();
         Ok(NavWorld {
+            boxes,
             footprints,
             obstacle_index,
             outlines,
@@ -254,6 +262,21 @@ impl NavWorld {
 
     pub fn floor_bounds(&self) -> ([f64; 2], [f64; 2]) {
         (self.floor_lower, self.floor_upper)
+    }
+
+    /// Whether `test` holds for every obstacle (BVH leaf index) whose box meets `query`
+    /// (boxes touching count): a scan of the boxes for a few obstacles, else the BVH.
+    #[inline]
+    fn all_near(&self, query: &Aabb, mut test: impl FnMut(usize) -> bool) -> bool {
+        if self.boxes.len() > LINEAR_SCAN_OBSTACLES {
+            return self.bvh.intersect_aabb(query).all(|leaf| test(leaf as usize));
+        }
+        let (lo, hi) = (query.mins, query.maxs);
+        self.boxes
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b[0] <= hi.x && b[1] <= hi.y && lo.x <= b[2] && lo.y <= b[3])
+            .all(|(k, _)| test(k))
     }
 
     fn inside(&self, q: &[f64]) -> bool {
@@ -336,13 +359,10 @@ impl Validator for NavWorld {
         }
         let p = Vector::new(q[0], q[1]);
         let query_box = Aabb::new(p, p).loosened(self.radius);
-        for leaf in self.bvh.intersect_aabb(&query_box) {
-            let f = &self.footprints[self.obstacle_index[leaf as usize]];
-            if f.shape.distance_to_point(&f.pose, p, true) < self.radius {
-                return false;
-            }
-        }
-        true
+        self.all_near(&query_box, |leaf| {
+            let f = &self.footprints[self.obstacle_index[leaf]];
+            f.shape.distance_to_point(&f.pose, p, true) >= self.radius
+        })
     }
 
     /// Closed-form swept-disc tests: a few hundred instructions a motion.
@@ -360,9 +380,7 @@ impl Validator for NavWorld {
         let query_box = Aabb::new(pa.min(pb), pa.max(pb)).loosened(self.radius);
         let clearance = self.radius + MOTION_MARGIN;
         let (a, b) = ([a[0], a[1]], [b[0], b[1]]);
-        let free =
-            self.bvh.intersect_aabb(&query_box).all(|leaf| self.outlines[leaf as usize].segment_clear(a, b, clearance));
-        free
+        self.all_near(&query_box, |leaf| self.outlines[leaf].segment_clear(a, b, clearance))
     }
 }
 
@@ -472,6 +490,46 @@ mod tests {
             }
         }
         assert!(free > 1000 && blocked > 1000, "{free} free, {blocked} blocked");
+    }
+
+    /// The box scan (few obstacles) and the BVH (many) find the same answers as testing every
+    /// obstacle.
+    #[test]
+    fn box_scan_and_bvh_agree_with_testing_every_obstacle() {
+        use crate::rng::Rng;
+        let mut rng = Rng::new(12);
+        let objects: Vec<ObjectSpec> = (0..LINEAR_SCAN_OBSTACLES + 30)
+            .map(|i| {
+                let c = [rng.range(0.0, 10.0), rng.range(0.0, 8.0), 0.5];
+                let shape = if i % 2 == 0 {
+                    ShapeSpec::Box { size: [rng.range(0.05, 0.6), rng.range(0.05, 0.6), 1.0] }
+                } else {
+                    ShapeSpec::Cylinder { radius: rng.range(0.05, 0.3), height: 1.0 }
+                };
+                obj(&format!("o{i}"), shape, c, rng.range(0.0, 3.0))
+            })
+            .collect();
+        for n in [12, objects.len()] {
+            let w = world(objects[..n].to_vec(), 0.2);
+            assert_eq!(w.boxes.len() > LINEAR_SCAN_OBSTACLES, n > LINEAR_SCAN_OBSTACLES);
+            let clearance = w.radius + MOTION_MARGIN;
+            let (mut free, mut blocked) = (0, 0);
+            for _ in 0..5000 {
+                let a = [rng.range(0.2, 9.8), rng.range(0.2, 7.8)];
+                let b = [(a[0] + rng.range(-1.5, 1.5)).clamp(0.2, 9.8), (a[1] + rng.range(-1.5, 1.5)).clamp(0.2, 7.8)];
+                let every = w.outlines.iter().all(|o| o.segment_clear(a, b, clearance));
+                assert_eq!(w.is_free_motion(&a, &b), every, "{n} obstacles: {a:?} -> {b:?}");
+                let p = Vector::new(a[0], a[1]);
+                let state = w.footprints.iter().all(|f| f.shape.distance_to_point(&f.pose, p, true) >= w.radius);
+                assert_eq!(w.is_free(&a), state, "{n} obstacles: {a:?}");
+                if every {
+                    free += 1;
+                } else {
+                    blocked += 1;
+                }
+            }
+            assert!(free > 300 && blocked > 300, "{n} obstacles: {free} free, {blocked} blocked");
+        }
     }
 
     #[test]
