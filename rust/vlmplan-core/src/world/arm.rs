@@ -736,7 +736,8 @@ impl ArmWorld {
             return true;
         }
         // Cheap bounds first: they may settle it, or show that nothing can.
-        for k in [i, j] {
+        let ends = if ar.bound[i * nc + c] <= ar.bound[j * nc + c] { [i, j] } else { [j, i] };
+        for k in ends {
             let idx = k * nc + c;
             if ar.cheap_cap[idx] < need {
                 let (lo, up) = self.cheap_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, need);
@@ -744,25 +745,28 @@ impl ArmWorld {
                 ar.upper[idx] = ar.upper[idx].min(up);
                 ar.cheap_cap[idx] = need;
             }
-        }
-        if ok(ar) {
-            return true;
+            if ok(ar) {
+                return true;
+            }
         }
         if ar.upper[i * nc + c] + ar.upper[j * nc + c] <= need {
             return false;
         }
-        // Then separating planes and support points (tight upper bounds): no GJK yet.
-        for k in [i, j] {
+        // Then separating planes and support points (tight upper bounds): no GJK yet. The end
+        // with the lower bound first: raising it alone often settles the piece.
+        let ends = if ar.bound[i * nc + c] <= ar.bound[j * nc + c] { [(i, j), (j, i)] } else { [(j, i), (i, j)] };
+        for (k, other) in ends {
             let idx = k * nc + c;
-            if ar.plane_cap[idx] < need {
-                let (lo, up) = self.plane_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, need);
+            let cap = need - ar.bound[other * nc + c].max(0.0);
+            if ar.plane_cap[idx] < cap {
+                let (lo, up) = self.plane_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, cap);
                 ar.bound[idx] = ar.bound[idx].max(lo);
                 ar.upper[idx] = ar.upper[idx].min(up);
-                ar.plane_cap[idx] = need;
+                ar.plane_cap[idx] = cap;
             }
-        }
-        if ok(ar) {
-            return true;
+            if ok(ar) {
+                return true;
+            }
         }
         if ar.upper[i * nc + c] + ar.upper[j * nc + c] <= need {
             return false;
