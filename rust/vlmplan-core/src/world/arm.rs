@@ -727,8 +727,10 @@ impl ArmWorld {
     }
 
     /// Is check `c` certified on the piece between arena configurations `i` and `j` whose
-    /// reach bound is `lambda`? Bounds are refined only as far as the test needs.
-    fn piece_certified(&self, ar: &mut Arena, i: usize, j: usize, c: usize, lambda: f64) -> bool {
+    /// reach bound is `lambda`? Bounds are refined only as far as the test needs; unless
+    /// `thorough` (the piece is being split anyway: another check failed on it) only the cheap
+    /// bounds are tried, and the halves take the check up again.
+    fn piece_certified(&self, ar: &mut Arena, i: usize, j: usize, c: usize, lambda: f64, thorough: bool) -> bool {
         let nc = self.constraints();
         let need = lambda + 2.0 * self.required(c);
         let ok = |ar: &Arena| ar.bound[i * nc + c] + ar.bound[j * nc + c] > need;
@@ -749,7 +751,7 @@ impl ArmWorld {
                 return true;
             }
         }
-        if ar.upper[i * nc + c] + ar.upper[j * nc + c] <= need {
+        if !thorough || ar.upper[i * nc + c] + ar.upper[j * nc + c] <= need {
             return false;
         }
         // Then separating planes and support points (tight upper bounds): no GJK yet. The end
@@ -812,11 +814,14 @@ impl ArmWorld {
             for ((d, x), y) in dq.iter_mut().zip(qi).zip(qj) {
                 *d = (y - x).abs();
             }
+            let mut split = false;
             for c in bits(pending) {
                 let lambda = self.lambda(ar, i, c, &dq[..dof]);
                 lambdas[c] = lambda;
-                if self.piece_certified(ar, i, j, c, lambda) {
+                if self.piece_certified(ar, i, j, c, lambda, !split) {
                     pending &= !(1u128 << c);
+                } else {
+                    split = true;
                 }
             }
             if pending == 0 {
