@@ -834,9 +834,10 @@ def clear_cache() -> None:
 
 #: Robot views (PyBullet world, robot, floors) kept by :func:`shared_renderer`, by world key.
 _WORLDS: OrderedDict[str, RobotView] = OrderedDict()
-#: How many worlds :func:`shared_renderer` keeps. One: a world is 35 MB (a home and the Husky) to
-#: 130 MB (a table and the Panda's meshes), and a dataset worker that kept all 8 of the default
-#: config's pairs doubled the build's peak memory (1.5 GiB) for ~5% of its CPU time.
+#: How many worlds :func:`shared_renderer` keeps. One: a world is ~31 MiB (a home and the Husky) to
+#: ~35 MiB (a table and the light Panda; 130 MB with pybullet_data's full meshes), mostly the
+#: PyBullet client itself, and the default config's problems cycle through 25 scenes, so only a
+#: pool of all of them would hit (~0.8 GiB a worker for ~25 ms a problem).
 WORLD_POOL_SIZE = 1
 
 
