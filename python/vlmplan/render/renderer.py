@@ -541,11 +541,9 @@ class Renderer:
         camera, cached) so dots behind scene objects are the hollow rings the images draw: the
         shares are then exactly those :meth:`render_and_measure` measures on the real images;
         without it no scene is rendered and such dots count as drawn in full."""
-        trails = self._trails(candidates)
-        entries = self.trail_colors(len(trails), colors)
-        cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
-        bg = self.background(cam) if scene_depth else None
-        frame = Frame(None, bg.occluder_depth if bg else None, cam, None, bg.seg if bg else None)  # type: ignore[arg-type]
+        trails, entries, frame, kind = self._measure_frame(
+            candidates, layout, camera, width, height, colors, scene_depth
+        )
         if kind == "single":
             return [
                 _measured(self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True))
@@ -571,13 +569,11 @@ class Renderer:
         """Of a single-image layout (``single``, ``single_top``), in one pass: each trail's
         visible share (:meth:`visibility`) and each object's share of the image
         (:meth:`object_visibility`; None without ``scene_depth``, when no scene is rendered)."""
-        trails = self._trails(candidates)
-        entries = self.trail_colors(len(trails), colors)
-        cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
+        trails, entries, frame, kind = self._measure_frame(
+            candidates, layout, camera, width, height, colors, scene_depth
+        )
         if kind != "single":
-            raise RenderError(f"trails and objects are measured together in single-image layouts, not '{layout}'")
-        bg = self.background(cam) if scene_depth else None
-        frame = Frame(None, bg.occluder_depth if bg else None, cam, None, bg.seg if bg else None)  # type: ignore[arg-type]
+            raise RenderError(f"trails and objects are measured in single-image layouts, not '{layout}'")
         fractions = _measured(
             self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True)
         )
@@ -599,16 +595,28 @@ class Renderer:
         object shows in: the share of the image's pixels where the render sees it, not behind
         other objects or the robot, and not under the legend. An object the instruction names
         that shows in none cannot be found by anyone looking."""
+        _, seen = self.measure(candidates, layout, camera, width, height, order, tags, colors, legend, True)
+        assert seen is not None  # the scene was rendered
+        return seen
+
+    def _measure_frame(
+        self,
+        candidates: Iterable[Any],
+        layout: str,
+        camera: str | Camera | None,
+        width: int | None,
+        height: int | None,
+        colors: Sequence[Any] | None,
+        scene_depth: bool,
+    ) -> tuple[list[Trail], list, Frame, str]:
+        """What a measure draws on: the trails, their colours, the layout's kind and a frame with
+        no pixels (the scene's depth and segmentation with ``scene_depth``, else none)."""
         trails = self._trails(candidates)
         entries = self.trail_colors(len(trails), colors)
         cam, kind = self._layout_camera(layout, camera, width, height, None, trails)
-        if kind != "single":
-            raise RenderError(f"object visibility is measured in single-image layouts, not '{layout}'")
-        bg = self.background(cam)
-        frame = Frame(None, bg.occluder_depth, cam, None, bg.seg)  # type: ignore[arg-type]
-        self._overlay(frame, trails, entries, legend=legend, order=order, tags=tags, measure=True)
-        assert self._seen is not None
-        return dict(self._seen)
+        bg = self.background(cam) if scene_depth else None
+        frame = Frame(None, bg.occluder_depth if bg else None, cam, None, bg.seg if bg else None)  # type: ignore[arg-type]
+        return trails, entries, frame, kind
 
     def _layout_camera(
         self,
