@@ -136,14 +136,14 @@ def resample_by_step(pts: np.ndarray, step: float) -> np.ndarray:
     return np.column_stack([np.interp(t, s, pts[:, d]) for d in range(pts.shape[1])])
 
 
-def _crossing_segments(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per segment of a planar polyline, whether it properly crosses segment ``a``-``b``
-    (the signs of the four orientations differ pairwise; touching or collinear is no crossing)."""
-    p, q = xy[:-1], xy[1:]
-    d1 = (b[0] - a[0]) * (p[:, 1] - a[1]) - (b[1] - a[1]) * (p[:, 0] - a[0])
-    d2 = (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0])
-    d3 = (q[:, 0] - p[:, 0]) * (a[1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (a[0] - p[:, 0])
-    d4 = (q[:, 0] - p[:, 0]) * (b[1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (b[0] - p[:, 0])
+def _crossings(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether segments ``p``-``q`` properly cross segments ``a``-``b`` (endpoint arrays whose last
+    axis is x, y; the others broadcast): the signs of the four orientations differ pairwise;
+    touching or collinear is no crossing."""
+    d1 = (b[..., 0] - a[..., 0]) * (p[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (p[..., 0] - a[..., 0])
+    d2 = (b[..., 0] - a[..., 0]) * (q[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (q[..., 0] - a[..., 0])
+    d3 = (q[..., 0] - p[..., 0]) * (a[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (a[..., 0] - p[..., 0])
+    d4 = (q[..., 0] - p[..., 0]) * (b[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (b[..., 0] - p[..., 0])
     return (d1 * d2 < 0) & (d3 * d4 < 0)
 
 
@@ -155,14 +155,10 @@ def self_crossings(xy: np.ndarray) -> int:
     rows = max(1, 1_000_000 // max(n, 1))  # segment pairs are compared a block of rows at a time
     for i0 in range(0, max(n - 2, 0), rows):
         i = np.arange(i0, min(i0 + rows, n - 2))
-        p, q = a[i][:, None, :], b[i][:, None, :]  # segment i against every segment j
-        c, d = a[None, :, :], b[None, :, :]
-        d1 = (d[..., 0] - c[..., 0]) * (p[..., 1] - c[..., 1]) - (d[..., 1] - c[..., 1]) * (p[..., 0] - c[..., 0])
-        d2 = (d[..., 0] - c[..., 0]) * (q[..., 1] - c[..., 1]) - (d[..., 1] - c[..., 1]) * (q[..., 0] - c[..., 0])
-        d3 = (q[..., 0] - p[..., 0]) * (c[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (c[..., 0] - p[..., 0])
-        d4 = (q[..., 0] - p[..., 0]) * (d[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (d[..., 0] - p[..., 0])
-        later = np.arange(n)[None, :] >= i[:, None] + 2  # non-adjacent pairs, each once
-        count += int(np.count_nonzero((d1 * d2 < 0) & (d3 * d4 < 0) & later))
+        # every segment j against the block's segments i, non-adjacent pairs once each
+        cross = _crossings(a[None, :, :], b[None, :, :], a[i][:, None, :], b[i][:, None, :])
+        later = np.arange(n)[None, :] >= i[:, None] + 2
+        count += int(np.count_nonzero(cross & later))
     return count
 
 
@@ -355,7 +351,7 @@ def _between(ctx: TrailContext, objs: Sequence[str]) -> float | None:
     pts = resample_by_step(ctx.trail, TURN_SCALE[ctx.task] / 4)
     gap = b - a
     hits = []
-    for i in np.flatnonzero(_crossing_segments(pts[:, :2], a, b)):
+    for i in np.flatnonzero(_crossings(pts[:-1, :2], pts[1:, :2], a, b)):
         p, q = pts[i, :2], pts[i + 1, :2]
         d = q - p
         den = _cross2(d, gap)
