@@ -105,24 +105,19 @@ def main() -> int:
         for plan, items in sets:
             rec = PlanRecord.from_record(plan)
             order, chosen = items["order"], items["chosen"]
-            with tempfile.TemporaryDirectory() as out:
-                c0 = time.process_time()
-                render_task(cfg_dict, rec, order, chosen, out)
-                per_set[rec.task].append(time.process_time() - c0)
-                if rep == 0:
-                    for p in sorted(Path(out).rglob("*.png")):
-                        digest.update(p.relative_to(out).as_posix().encode() + p.read_bytes())
+            ways = [(per_set, digest, ())]
             if handover:  # the build's render step: drawn on the backgrounds the plan step rendered
-                problem = problem_from_dict(rec.problem)
-                with shared_renderer(problem) as r:
+                with shared_renderer(problem_from_dict(rec.problem)) as r:
                     bgs = {lay: r.background(camera_from_dict(d)) for lay, d in rec.cameras.items()}
+                ways.append((per_handover, handover_digest, (bgs,)))
+            for times, hashed, extra in ways:
                 with tempfile.TemporaryDirectory() as out:
                     c0 = time.process_time()
-                    render_task(cfg_dict, rec, order, chosen, out, bgs)
-                    per_handover[rec.task].append(time.process_time() - c0)
+                    render_task(cfg_dict, rec, order, chosen, out, *extra)
+                    times[rec.task].append(time.process_time() - c0)
                     if rep == 0:
                         for p in sorted(Path(out).rglob("*.png")):
-                            handover_digest.update(p.relative_to(out).as_posix().encode() + p.read_bytes())
+                            hashed.update(p.relative_to(out).as_posix().encode() + p.read_bytes())
             # per layout, the calls the build makes
             problem = problem_from_dict(rec.problem)
             cands = [Candidate.from_path(problem, rec.paths[i], index=rec.shown[i].run) for i in order]

@@ -108,6 +108,17 @@ def decimate(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.asarray(out_pts), np.asarray(out_faces)
 
 
+def face_normals(tri: np.ndarray, degenerate: np.ndarray | float) -> np.ndarray:
+    """Unit normals of triangles ``tri`` (n x 3 x 3), ``degenerate`` for those with no area."""
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.where(norm > 0, n / np.maximum(norm, 1e-300), degenerate)
+
+
+#: A binary STL's triangle record.
+STL_RECORD = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+
+
 def write_obj(
     path: Path, header: list[str], groups: list[tuple[list[str], np.ndarray, np.ndarray, tuple[float, float]]]
 ) -> int:
@@ -118,10 +129,7 @@ def write_obj(
         lines += head
         lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in pts]
         lines.append(f"vt {uv[0]:.6f} {uv[1]:.6f}")
-        a, b, c = pts[faces[:, 0]], pts[faces[:, 1]], pts[faces[:, 2]]
-        n = np.cross(b - a, c - a)
-        norm = np.linalg.norm(n, axis=1, keepdims=True)
-        n = np.where(norm > 0, n / np.maximum(norm, 1e-300), np.array([0.0, 0.0, 1.0]))
+        n = face_normals(pts[faces], np.array([0.0, 0.0, 1.0]))
         lines += [f"vn {x:.4f} {y:.4f} {z:.4f}" for x, y, z in n]
         for fi, (i, j, k) in enumerate(faces):
             vn = base_n + fi + 1
@@ -138,19 +146,15 @@ def read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """A binary STL's welded vertices and triangles."""
     data = path.read_bytes()
     n = int(np.frombuffer(data, dtype="<u4", count=1, offset=80)[0])
-    rec = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
-    tris = np.frombuffer(data, dtype=rec, count=n, offset=84)["v"].astype(np.float64)
+    tris = np.frombuffer(data, dtype=STL_RECORD, count=n, offset=84)["v"].astype(np.float64)
     verts, inverse = np.unique(tris.reshape(-1, 3), axis=0, return_inverse=True)
     return verts, inverse.reshape(-1, 3)
 
 
 def write_stl(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
     tri = verts[faces]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(normal, axis=1, keepdims=True)
-    normal = np.where(norm > 0, normal / np.maximum(norm, 1e-300), 0.0)
-    rec = np.zeros(len(faces), dtype=[("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
-    rec["normal"], rec["v"] = normal, tri
+    rec = np.zeros(len(faces), dtype=STL_RECORD)
+    rec["normal"], rec["v"] = face_normals(tri, 0.0), tri
     header = b"decimated by vlmplan tools/make_light_robots.py".ljust(80, b" ")
     path.write_bytes(header + np.uint32(len(faces)).tobytes() + rec.tobytes())
 
