@@ -32,6 +32,7 @@ from vlmplan.render import (  # noqa: E402
     trail_colors,
 )
 from vlmplan.render.overlay import OUTLINE  # noqa: E402
+from vlmplan.render.robots import view_for  # noqa: E402
 from vlmplan.render.screen import ScreenTrail, dots_along, place_dots  # noqa: E402
 
 K = 4  # trails per test image
@@ -358,17 +359,21 @@ def test_navigation_robot_is_a_husky_of_the_robot_size(nav_renderer):
 def test_floors_drawn_per_pixel_match_tinyrenderers_own(which, nav_problem, arm_problem, nav_shown, arm_shown):
     """The floors are not bodies of the renderer's world: the pixels where TinyRenderer drew
     nothing get the floor colour wherever the pixel's ray meets a floor's top face. The same
-    scene with real floor boxes, rendered by TinyRenderer, differs on floor-edge pixels only."""
+    scene with real floor boxes (and whole boxes, not open ones with tops filled in), rendered by
+    TinyRenderer, differs on edge pixels only."""
     from vlmplan._pybullet import pybullet
     from vlmplan.render.renderer import LIGHT, SKY, floor_colour
 
     problem, shown = (nav_problem, nav_shown) if which == "nav" else (arm_problem, arm_shown)
-    with Renderer(problem) as r:
-        cid = r.world.client
-        views = [r.cameras(640, 480, shown)["perspective"], r.cameras(640, 480, shown)["top"]]
+    with Renderer(problem) as mine_r:
+        views = [mine_r.cameras(640, 480, shown)["perspective"], mine_r.cameras(640, 480, shown)["top"]]
         if which == "nav":
-            views.append(r.view.follow((*problem.start, 0.4), 226, 170))
-        ours = [r.background(cam).rgb.copy() for cam in views]
+            views.append(mine_r.view.follow((*problem.start, 0.4), 226, 170))
+        ours = [mine_r.background(cam).rgb.copy() for cam in views]
+    # the reference: TinyRenderer's own boxes (their tops too) and floors
+    view = view_for(problem, open_boxes=False)
+    with Renderer(problem, view=view) as r:
+        cid = r.world.client
         floors = r.view.floors()
         assert floors, "every scene stands on a floor"
         for half, centre, rgba in floors:  # what the renderer drew before: real boxes
@@ -386,6 +391,7 @@ def test_floors_drawn_per_pixel_match_tinyrenderers_own(which, nav_problem, arm_
             floor_px = sum(int(np.all(mine == floor_colour(c), axis=-1).sum()) for _, _, c in floors)
             assert floor_px > 0.02 * cam.width * cam.height  # the floor is in view at all
             assert differ <= 0.001 * cam.width * cam.height, (cam.name, differ)
+    view.world.close()
 
 
 def test_the_drawn_husky_is_pybullet_datas_with_lighter_meshes():
@@ -417,3 +423,78 @@ def test_the_drawn_husky_is_pybullet_datas_with_lighter_meshes():
         np.testing.assert_allclose(b.min(0), a.min(0), atol=2e-3, err_msg=name)
         np.testing.assert_allclose(b.max(0), a.max(0), atol=2e-3, err_msg=name)
     assert light < 0.35 * full
+
+
+@pytest.mark.parametrize("which", ["nav", "arm"])
+def test_open_boxes_with_filled_in_tops_render_like_whole_boxes(which, nav_problem, arm_problem, nav_shown, arm_shown):
+    """The renderer's world draws boxes without their tops and fills the tops in per pixel, in
+    front of whatever TinyRenderer drew behind them: the colours, the segmentation and the
+    occluders' depth equal a world of whole boxes but for a few pixels along the tops' edges."""
+    problem, shown = (nav_problem, nav_shown) if which == "nav" else (arm_problem, arm_shown)
+    whole, opened = view_for(problem, open_boxes=False), view_for(problem, open_boxes=True)
+    assert view_for(problem).open_boxes == (which == "arm")  # what images use: the arm's table
+    with Renderer(problem, view=opened) as r, Renderer(problem, view=whole) as ref:
+        assert r.world.open_tops and not ref.world.open_tops
+        tops = {body for body, _, _ in r.world.open_tops}
+        cams = r.cameras(640, 480, shown)
+        for cam in (cams["perspective"], cams["top"]):
+            a, b = r.background(cam), ref.background(cam)
+            n = cam.width * cam.height
+            assert a.seg is not None and b.seg is not None
+            assert int((a.seg != b.seg).sum()) <= 0.0005 * n, cam.name
+            assert int(np.any(a.rgb != b.rgb, axis=-1).sum()) <= 0.0005 * n, cam.name
+            on_tops = np.isin(b.seg, list(tops))
+            assert on_tops.sum() > 0.01 * n  # the boxes are in view (the table fills an arm image)
+            both = np.isfinite(a.occluder_depth) & np.isfinite(b.occluder_depth)
+            assert int((np.isfinite(a.occluder_depth) != np.isfinite(b.occluder_depth)).sum()) <= 0.0005 * n
+            assert float(np.abs(a.occluder_depth[both] - b.occluder_depth[both]).max()) < 0.005
+    whole.world.close()
+    opened.world.close()
+
+
+def test_plane_hits_match_a_direct_ray_plane_test():
+    """:func:`plane_hits` (per-row intervals of affine tests) against intersecting each pixel's
+    ray with the plane and testing the point: the same pixels but for rounding at the edges, and
+    the same depth — for turned boxes, boxes partly behind the eye and boxes out of view."""
+    from vlmplan.render.camera import PIXEL_OFFSET, Camera
+    from vlmplan.render.renderer import plane_hits
+
+    rng = np.random.default_rng(5)
+    checked = 0
+    for _ in range(40):
+        eye = rng.uniform([-3, -3, 0.5], [3, 3, 4])
+        target = rng.uniform([-1, -1, 0], [1, 1, 0.5])
+        cam = Camera(tuple(eye), tuple(target), (0.0, 0.0, 1.0), float(rng.uniform(40, 80)), 0.05, 20.0, 160, 120)
+        half = rng.uniform([0.05, 0.05, 0.05], [2.0, 1.5, 0.6])
+        centre = rng.uniform([-1.5, -1.5, 0.0], [1.5, 1.5, 0.8])
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        # direct: the pixel's ray (through its NDC point at the near and far planes) meets z = top
+        W, H = cam.width, cam.height
+        u = np.arange(W) - PIXEL_OFFSET[0]
+        v = np.arange(H) - PIXEL_OFFSET[1]
+        x, y = np.meshgrid(2.0 * u / W - 1.0, 1.0 - 2.0 * v / H)
+        inv = np.linalg.inv(cam._pv)
+        ends = []
+        for zn in (-1.0, 1.0):
+            p = np.stack([x, y, np.full_like(x, zn), np.ones_like(x)], axis=-1) @ inv.T
+            ends.append(p[..., :3] / p[..., 3:])
+        top = centre[2] + half[2]
+        t = (top - ends[0][..., 2]) / (ends[1][..., 2] - ends[0][..., 2])
+        pt = ends[0] + t[..., None] * (ends[1] - ends[0])
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = pt[..., 0] - centre[0], pt[..., 1] - centre[1]
+        lx, ly = c * dx + s * dy, -s * dx + c * dy
+        want = (t >= 0) & (t <= 1) & (np.abs(lx) <= half[0]) & (np.abs(ly) <= half[1])
+        got = np.zeros((H, W), dtype=bool)
+        depth = np.full((H, W), np.nan)
+        hits = plane_hits(cam, half, centre, yaw)
+        if hits is not None:
+            rows, cols, hit, dist = hits
+            got[rows, cols] = hit
+            depth[rows, cols] = np.where(hit, dist, np.nan)
+        assert int((got != want).sum()) <= 2 + 0.01 * want.sum()
+        if want.any():
+            checked += 1
+            both = got & want
+            assert np.allclose(depth[both], cam.depth(pt[both]), rtol=1e-6, atol=1e-6)
+    assert checked >= 10

@@ -470,3 +470,37 @@ def test_light_panda_is_pybullet_datas_robot_with_lighter_visual_meshes():
         assert list(f_full) == list(f_light)
         for name in f_full:
             np.testing.assert_allclose(f_light[name], f_full[name], atol=1e-12)
+
+
+def test_an_open_box_has_its_sides_and_bottom_wound_outward_and_no_top():
+    """What images draw of a box (``open_boxes``): ten triangles, every one wound
+    counter-clockwise seen from outside (TinyRenderer culls the others), none on the top face
+    (the renderer fills that in), the collision shape still the whole box."""
+    import numpy as np
+
+    from vlmplan import Box, Scene
+    from vlmplan.sim.scene import PyBulletScene, open_box_mesh
+
+    half = (0.7, 0.45, 0.375)
+    verts, tris, normals = open_box_mesh(half)
+    v = np.asarray(verts)
+    assert len(tris) == 30
+    faces = set()
+    for i in range(0, 30, 3):
+        a, b, c = v[tris[i : i + 3]]
+        n = np.cross(b - a, c - a)
+        centre = (a + b + c) / 3
+        assert float(np.dot(n, centre)) > 0  # outward: the box is centred at the origin
+        assert np.allclose(normals[tris[i]], n / np.linalg.norm(n))
+        axis = int(np.argmax(np.abs(n)))
+        faces.add((axis, float(np.sign(n[axis]))))
+    assert (2, 1.0) not in faces and len(faces) == 5
+    scene = Scene("open", ((-5.0, -5.0), (5.0, 5.0)), [Box("table", (0.5, 0.0, 0.375), size=(1.4, 0.9, 0.75))])
+    with PyBulletScene(scene, open_boxes=True) as w, PyBulletScene(scene) as whole:
+        assert [b for b, _, _ in w.open_tops] == [w.object_to_body["table"]] and not whole.open_tops
+        body = w.object_to_body["table"]
+        from vlmplan._pybullet import pybullet
+
+        aabb = pybullet.getAABB(body, -1, physicsClientId=w.client)
+        ref = pybullet.getAABB(whole.object_to_body["table"], -1, physicsClientId=whole.client)
+        assert np.allclose(aabb, ref)

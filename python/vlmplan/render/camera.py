@@ -172,9 +172,14 @@ class Camera:
         return self.clip(points)[:, 3]
 
     def linear_depth(self, buffer: np.ndarray) -> np.ndarray:
-        """Metric depth along the viewing axis from PyBullet's non-linear depth buffer."""
-        n, f = float(self.near), float(self.far)
-        return f * n / (f - (f - n) * np.asarray(buffer, dtype=float))
+        """Metric depth along the viewing axis from PyBullet's non-linear depth buffer, in the
+        buffer's precision (float32 for a float32 buffer: ~1e-6 m at a few metres, far finer than
+        the buffer's own steps)."""
+        buf = np.asarray(buffer)
+        if buf.dtype != np.float32:
+            buf = buf.astype(float)
+        n, f = buf.dtype.type(self.near), buf.dtype.type(self.far)
+        return f * n / (f - (f - n) * buf)
 
 
 # ---------------------------------------------------------------------------------------- fitting

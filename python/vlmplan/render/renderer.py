@@ -9,6 +9,7 @@ from :mod:`vlmplan.render.overlay`; the named layouts from :mod:`vlmplan.render.
 from __future__ import annotations
 
 import hashlib
+import math
 import weakref
 from collections import OrderedDict
 from collections.abc import Iterable, Iterator, Sequence
@@ -52,43 +53,105 @@ class Frame:
     seg: np.ndarray | None = None  # PyBullet body id per pixel (-1: sky)
 
 
+def plane_hits(
+    camera: Camera, half: Sequence[float], centre: Sequence[float], yaw: float = 0.0, *, depth: bool = True
+) -> tuple[slice, slice, np.ndarray, np.ndarray | None] | None:
+    """Where the camera sees the top face of a box (``half`` extents, ``centre``, ``yaw`` about
+    z): ``(rows, cols, hit, depth)`` — a window of the image, which of its pixels' rays meet the
+    face within the clip range, and (with ``depth``) the face's distance along the viewing axis
+    there (metres, like :meth:`~vlmplan.render.camera.Camera.depth`) — or None when no pixel
+    can. Pixel ``(col, row)`` samples the image point ``(col, row)`` minus
+    :data:`~vlmplan.render.camera.PIXEL_OFFSET`, where TinyRenderer samples it: the face covers
+    the pixels TinyRenderer's own face would but for a few along its edges.
+
+    On the plane ``z = top`` clip coordinates are ``M @ (X, Y, 1)``; a pixel's ray meets it at the
+    homogeneous point ``q = (M0 - x M3) x (M1 - y M3)``, affine in the pixel's NDC ``(x, y)``. Each
+    test (in front of the eye, within the clip range, inside the face) is then, for either sign of
+    ``q``'s last coordinate, a linear inequality in ``x`` along a row: a row's hits are an interval,
+    found per row, and the window is only compared with its ends."""
+    W, H = camera.width, camera.height
+    hx, hy, hz = (float(v) for v in half)
+    cx, cy, cz = (float(v) for v in centre)
+    top = cz + hz
+    c, s = math.cos(float(yaw)), math.sin(float(yaw))
+    pv = camera._pv
+    # the window: the face's projected corners (the whole image when one is behind the eye)
+    corners = np.array([[cx + c * a * hx - s * b * hy, cy + s * a * hx + c * b * hy, top, 1.0] for a, b in _CORNERS])
+    clip = corners @ pv.T
+    if np.all(clip[:, 3] > 1e-9):
+        cu = (clip[:, 0] / clip[:, 3] + 1.0) / 2.0 * W + PIXEL_OFFSET[0]
+        cv = (1.0 - clip[:, 1] / clip[:, 3]) / 2.0 * H + PIXEL_OFFSET[1]
+        c0, c1 = max(math.floor(cu.min()) - 1, 0), min(math.ceil(cu.max()) + 2, W)
+        r0, r1 = max(math.floor(cv.min()) - 1, 0), min(math.ceil(cv.max()) + 2, H)
+        if c0 >= c1 or r0 >= r1:
+            return None
+    else:
+        c0, c1, r0, r1 = 0, W, 0, H
+    m = pv[:, [0, 1, 3]].copy()
+    m[:, 2] += top * pv[:, 2]
+    # q = K + x Kx + y Ky; a functional l of q has the coefficients l @ coef (constant, x, y)
+    coef = np.column_stack([_cross(m[0], m[1]), _cross(m[1], m[3]), _cross(m[3], m[0])])
+    x = 2.0 * (np.arange(c0, c1, dtype=float) - PIXEL_OFFSET[0]) / W - 1.0
+    y = 1.0 - 2.0 * (np.arange(r0, r1, dtype=float) - PIXEL_OFFSET[1]) / H
+    q2 = np.array([0.0, 0.0, 1.0])
+    lx = np.array([c, s, -(c * cx + s * cy)])  # box-frame x, times q2
+    ly = np.array([-s, c, s * cx - c * cy])
+    hit = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    for sign in (1.0, -1.0):  # q2 > 0, then q2 < 0: each test is then l . q >= 0 for an l
+        w, sq = sign * m[3], sign * q2
+        tests = np.stack([sq, w, w - m[2], w + m[2], hx * sq - lx, hx * sq + lx, hy * sq - ly, hy * sq + ly]) @ coef
+        a = tests[:, 0][:, None] + tests[:, 2][:, None] * y[None, :]  # per test, per row: a + b x >= 0
+        b = tests[:, 1][:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = -a / b
+        lo = np.max(np.where(b > 0, root, -np.inf), axis=0)
+        hi = np.min(np.where(b < 0, root, np.inf), axis=0)
+        flat = np.all((b != 0) | (a >= 0), axis=0)  # tests independent of x must hold outright
+        rows = flat & (lo <= hi)
+        if rows.any():
+            hit |= rows[:, None] & (x[None, :] >= lo[:, None]) & (x[None, :] <= hi[:, None])
+    if not hit.any():
+        return None
+    dist = None
+    if depth:  # in float32, like the depth buffer it is compared with
+        kw, kq = m[3] @ coef, q2 @ coef
+        x32 = x.astype(np.float32)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            num = (kw[0] + kw[2] * y).astype(np.float32)[:, None] + np.float32(kw[1]) * x32[None, :]
+            dist = num / ((kq[0] + kq[2] * y).astype(np.float32)[:, None] + np.float32(kq[1]) * x32[None, :])
+    return slice(r0, r1), slice(c0, c1), hit, dist
+
+
+_CORNERS = ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+#: An open box's top face is filled in where TinyRenderer drew something farther than this
+#: behind it (metres; the depth buffer's float precision): what stands on the face stays.
+LID_DEPTH_SLACK = 1e-3
+
+
 def floor_map(camera: Camera, floors: Sequence[tuple[Sequence[float], Sequence[float]]]) -> np.ndarray:
     """Per pixel, the index of the first of ``floors`` (axis-aligned boxes ``(half extents,
     centre)``; the one with the highest top wins) whose top face the pixel's ray meets within the
-    camera's clip range, or -1. Pixel ``(col, row)`` samples the image point ``(col, row)`` minus
-    :data:`~vlmplan.render.camera.PIXEL_OFFSET`, where TinyRenderer samples it: the map agrees
-    with TinyRenderer's own coverage of such a face but for a few pixels along its edges."""
-    W, H = camera.width, camera.height
-    pv = camera._pv
-    u = np.arange(W, dtype=float) - PIXEL_OFFSET[0]
-    v = np.arange(H, dtype=float) - PIXEL_OFFSET[1]
-    x = (2.0 * u / W - 1.0)[None, :]
-    y = (1.0 - 2.0 * v / H)[:, None]
-    out = np.full((H, W), -1, dtype=np.int8)
+    camera's clip range (:func:`plane_hits`), or -1."""
+    out = np.full((camera.height, camera.width), -1, dtype=np.int8)
     order = sorted(range(len(floors)), key=lambda i: -(floors[i][1][2] + floors[i][0][2]))
     for i in order:
-        half, centre = floors[i]
-        top = float(centre[2]) + float(half[2])
-        # clip = M @ (X, Y, 1) on the plane z = top; the pixel's (x, y) fixes X, Y (Cramer's rule)
-        m = pv[:, [0, 1, 3]].copy()
-        m[:, 2] += top * pv[:, 2]
-        a0, a1, ar = m[0, 0] - x * m[3, 0], m[0, 1] - x * m[3, 1], x * m[3, 2] - m[0, 2]
-        b0, b1, br = m[1, 0] - y * m[3, 0], m[1, 1] - y * m[3, 1], y * m[3, 2] - m[1, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            det = a0 * b1 - a1 * b0
-            X = (ar * b1 - a1 * br) / det
-            Y = (a0 * br - ar * b0) / det
-            cw = m[3, 0] * X + m[3, 1] * Y + m[3, 2]
-            cz = m[2, 0] * X + m[2, 1] * Y + m[2, 2]
-            hit = (
-                (cw > 0)
-                & (np.abs(cz) <= cw)
-                & (np.abs(X - float(centre[0])) <= float(half[0]))
-                & (np.abs(Y - float(centre[1])) <= float(half[1]))
-                & (out < 0)
-            )
-        out[hit] = i
+        hits = plane_hits(camera, floors[i][0], floors[i][1], depth=False)
+        if hits is None:
+            continue
+        rows, cols, hit, _ = hits
+        window = out[rows, cols]
+        window[hit & (window < 0)] = i
     return out
+
+
+def _words(colours: Sequence[Sequence[int]]) -> np.ndarray:
+    """RGB colours as opaque RGBA pixel words (the layout of TinyRenderer's buffer)."""
+    rgba = np.array([[*c[:3], 255] for c in colours], dtype=np.uint8).reshape(-1, 4)
+    return rgba.view(np.uint32)[:, 0]
 
 
 _FLOOR_COLOURS: dict[tuple, tuple[int, int, int]] = {}
@@ -180,6 +243,20 @@ class Renderer:
         self._floors = [
             (tuple(float(v) for v in half), tuple(float(v) for v in centre), floor_colour(rgba))
             for half, centre, rgba in self.view.floors()
+        ]
+        #: the colour (an RGBA word) a sky pixel gets, by floor index + 1 (0: no floor)
+        self._sky_fill = _words([SKY] + [colour for _, _, colour in self._floors])
+        # the top faces of the world's open boxes (:class:`~vlmplan.sim.scene.PyBulletScene`
+        # ``open_boxes``), filled in per pixel in front of whatever TinyRenderer drew behind them
+        self._lids = [
+            (
+                tuple(s / 2 for s in box.size),
+                tuple(float(v) for v in box.center),
+                float(box.yaw),
+                _words([floor_colour(rgba)])[0],
+                body,
+            )
+            for body, box, rgba in self.world.open_tops
         ]
         self._floor_maps: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
@@ -280,27 +357,39 @@ class Renderer:
             physicsClientId=cid,
             **LIGHT,
         )
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
-        seg = np.asarray(seg).reshape(h, w)
-        depth = camera.linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w)).astype(np.float32)
+        # the pixels as one RGBA word each (a copy: pybullet's buffer is not ours to paint)
+        words = np.array(rgba, dtype=np.uint8).reshape(h, w, 4).view(np.uint32)[:, :, 0]
+        seg = np.array(seg).reshape(h, w)
+        depth = camera.linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w))
+        for half, centre, yaw, colour, body in self._lids:
+            hits = plane_hits(camera, half, centre, yaw)
+            if hits is None:
+                continue
+            rows, cols, hit, dist = hits
+            assert dist is not None
+            win_words, win_seg, win_depth = words[rows, cols], seg[rows, cols], depth[rows, cols]
+            # in front of what was drawn there (the sky, the box's own far sides: never its
+            # nearer sides, which end at the face's edge, nor what stands on it)
+            paint = hit & ((win_seg < 0) | (win_depth > dist + LID_DEPTH_SLACK))
+            win_words[paint] = colour
+            win_seg[paint] = body
+            win_depth[paint] = dist[paint]
         sky = seg < 0
-        rgb[sky] = SKY
-        if self._floors:
-            fmap = self._floor_map(camera)
-            for i, (_, _, colour) in enumerate(self._floors):
-                rgb[sky & (fmap == i)] = colour
-        free = sky | (seg == self.robot_body)
+        np.copyto(words, self._sky_words(camera), where=sky)
         robot = seg == self.robot_body
-        depth[free] = np.inf
+        np.copyto(depth, np.float32(np.inf), where=sky | robot)
+        rgb = words.view(np.uint8).reshape(h, w, 4)[:, :, :3].copy()
         return Frame(rgb, depth, camera, robot, seg)
 
-    def _floor_map(self, camera: Camera) -> np.ndarray:
-        """Per pixel, which floor's top face the camera sees there (index into the view's floors,
-        -1 none); cached per camera."""
+    def _sky_words(self, camera: Camera) -> np.ndarray:
+        """Per pixel, the colour (an RGBA word) a pixel where TinyRenderer drew nothing gets:
+        the first floor whose top face the camera sees there (:func:`floor_map`), else the sky;
+        cached per camera."""
         key = camera.key
         hit = self._floor_maps.get(key)
         if hit is None:
-            hit = self._floor_maps[key] = floor_map(camera, [(half, centre) for half, centre, _ in self._floors])
+            fmap = floor_map(camera, [(half, centre) for half, centre, _ in self._floors])
+            hit = self._floor_maps[key] = self._sky_fill[fmap.astype(np.intp) + 1]
             while len(self._floor_maps) > self._cache_size:
                 self._floor_maps.popitem(last=False)
         else:

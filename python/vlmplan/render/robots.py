@@ -95,9 +95,17 @@ class RobotView:
     robot_colors: tuple[tuple[int, int, int], ...] = ()
     #: The camera a gallery uses when none is asked for.
     gallery_camera: str = "perspective"
+    #: Whether boxes are drawn open, their tops filled in by the renderer (see ``__init__``):
+    #: where box tops fill much of an image (an arm's table: 60-80 % of its pixels, ~40 of a
+    #: 640 x 480 image's ~60 ms), not where many small tops each cost a fill (a home's walls).
+    opens_boxes: bool = False
 
-    def __init__(self, problem: Any) -> None:
+    def __init__(self, problem: Any, *, open_boxes: bool | None = None) -> None:
+        """``open_boxes``: boxes drawn without their tops, which the renderer fills in per pixel
+        (:class:`~vlmplan.sim.scene.PyBulletScene`), or whole by TinyRenderer; None: the view's
+        :attr:`opens_boxes`."""
         self.problem = problem
+        self.open_boxes = type(self).opens_boxes if open_boxes is None else bool(open_boxes)
         self.world = self.make_world()
         self.robot_body = self.load_robot()
         self.pose: tuple[float, ...] | None = None
@@ -158,7 +166,7 @@ class NavigationView(RobotView):
     gallery_camera = "follow"
 
     def make_world(self) -> PyBulletScene:
-        return PyBulletScene(self.problem.scene)
+        return PyBulletScene(self.problem.scene, open_boxes=self.open_boxes)
 
     def load_robot(self) -> int:
         cid = self.world.client
@@ -289,6 +297,7 @@ class NavigationView(RobotView):
 
 class ArmView(RobotView):
     robot_colors = ((235, 235, 235),)
+    opens_boxes = True
 
     def make_world(self) -> PyBulletScene:
         p = self.problem
@@ -298,6 +307,7 @@ class ArmView(RobotView):
             arm_base_yaw=float(p.base_yaw),
             finger_opening=float(p.finger_opening),
             arm_urdf=PANDA_LIGHT_URDF,  # images draw the Panda's decimated visual meshes
+            open_boxes=self.open_boxes,
         )
 
     def load_robot(self) -> int:
@@ -365,11 +375,11 @@ class ArmView(RobotView):
 VIEWS: dict[str, type[RobotView]] = {"navigation": NavigationView, "manipulation": ArmView}
 
 
-def view_for(problem: Any) -> RobotView:
-    """The :class:`RobotView` of a problem's task."""
+def view_for(problem: Any, *, open_boxes: bool | None = None) -> RobotView:
+    """The :class:`RobotView` of a problem's task (``open_boxes``: see :class:`RobotView`)."""
     cls = VIEWS.get(getattr(problem, "task", None))  # type: ignore[arg-type]
     if cls is None:
         raise RenderError(
             f"cannot render a problem of task {getattr(problem, 'task', None)!r}; known tasks: {sorted(VIEWS)}"
         )
-    return cls(problem)
+    return cls(problem, open_boxes=open_boxes)

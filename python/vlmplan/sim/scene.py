@@ -36,9 +36,6 @@ _GREY = (0.6, 0.6, 0.6, 1.0)
 _AABB_SLACK = 0.005  # extra metres around AABBs before the narrow phase (AABBs are conservative)
 
 
-_GREY = (0.6, 0.6, 0.6, 1.0)
-
-
 def finite_vec(value: Any, n: int | None, what: str, error: type[Exception] = InvalidProblemError) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
@@ -49,6 +46,37 @@ def finite_vec(value: Any, n: int | None, what: str, error: type[Exception] = In
     if not np.all(np.isfinite(arr)):
         raise error(f"{what} must be finite, got {arr.tolist()}")
     return arr
+
+
+#: The faces of an open box (:class:`PyBulletScene` ``open_boxes``): outward normal axis and sign
+#: of its four sides and its bottom; no top.
+_OPEN_BOX_FACES = ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, -1.0))
+
+
+def open_box_mesh(half: Sequence[float]) -> tuple[list[list[float]], list[int], list[list[float]]]:
+    """Vertices, triangle indices and per-vertex normals of a box of half extents ``half`` without
+    its top face: its four sides and its bottom, each two triangles wound counter-clockwise seen
+    from outside (TinyRenderer draws nothing of a face turned away from the camera)."""
+    h = [float(v) for v in half]
+    verts: list[list[float]] = []
+    normals: list[list[float]] = []
+    tris: list[int] = []
+    for axis, sign in _OPEN_BOX_FACES:
+        u, v = (a for a in range(3) if a != axis)
+        n = [0.0, 0.0, 0.0]
+        n[axis] = sign
+        base = len(verts)
+        for a, b in ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)):
+            p = [0.0, 0.0, 0.0]
+            p[axis], p[u], p[v] = sign * h[axis], a * h[u], b * h[v]
+            verts.append(p)
+            normals.append(list(n))
+        for tri in ((base, base + 1, base + 2), (base, base + 2, base + 3)):
+            pa, pb, pc = (np.array(verts[i]) for i in tri)
+            if float(np.dot(np.cross(pb - pa, pc - pa), n)) < 0:
+                tri = (tri[0], tri[2], tri[1])
+            tris += list(tri)
+    return verts, tris, normals
 
 
 def _hull_triangles(vertices: Sequence[Sequence[float]]) -> list[int] | None:
@@ -91,6 +119,13 @@ class PyBulletScene:
     arm_urdf:
         The Panda's URDF: :data:`PANDA_URDF` (pybullet_data's, the default) or
         :data:`PANDA_LIGHT_URDF` (the same robot with lighter visual meshes, for images).
+    open_boxes:
+        For images: draw each box without its top face (:func:`open_box_mesh`; its collision
+        shape stays the whole box), listed in :attr:`open_tops` for the renderer to fill in per
+        pixel (:func:`vlmplan.render.renderer.plane_hits`). TinyRenderer shades every pixel a
+        face covers (~150 ns each) and a table's top covers most of an arm image: drawn by the
+        renderer, an image costs a third of the time and differs only in a few pixels along the
+        tops' edges.
 
     Each world has its own client id, so several worlds coexist. Use as a context manager or call
     :meth:`close`.
@@ -104,6 +139,7 @@ class PyBulletScene:
         arm_base_yaw: float = 0.0,
         finger_opening: float = 0.0,
         arm_urdf: str = PANDA_URDF,
+        open_boxes: bool = False,
     ) -> None:
         if not isinstance(scene, Scene):
             raise SceneError(f"PyBulletScene needs a vlmplan Scene, got {type(scene).__name__}")
@@ -116,6 +152,10 @@ class PyBulletScene:
         #: body id -> object id, and back.
         self.body_to_object: dict[int, str] = {}
         self.object_to_body: dict[str, int] = {}
+        #: ``(body, box, rgba)`` of every box drawn without its top face (``open_boxes``), in body
+        #: order.
+        self.open_tops: list[tuple[int, Box, tuple[float, ...]]] = []
+        self._open_boxes = bool(open_boxes)
         for obj in scene.objects:
             body = self._create_object(obj)
             self.body_to_object[body] = obj.id  # type: ignore[assignment]
@@ -164,7 +204,20 @@ class PyBulletScene:
         if isinstance(obj, Box):
             half = [s / 2 for s in obj.size]
             col = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-            vis = pybullet.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=cid)
+            if self._open_boxes:
+                box_verts, box_tris, normals = open_box_mesh(half)
+                vis = pybullet.createVisualShape(
+                    pybullet.GEOM_MESH,
+                    vertices=box_verts,
+                    indices=box_tris,
+                    normals=normals,
+                    rgbaColor=rgba,
+                    physicsClientId=cid,
+                )
+            else:
+                vis = pybullet.createVisualShape(
+                    pybullet.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=cid
+                )
         elif isinstance(obj, Cylinder):
             col = pybullet.createCollisionShape(
                 pybullet.GEOM_CYLINDER, radius=obj.radius, height=obj.height, physicsClientId=cid
@@ -201,6 +254,8 @@ class PyBulletScene:
         )
         # exact geometry: no rounded corners, no inflated hulls
         pybullet.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
+        if isinstance(obj, Box) and self._open_boxes:
+            self.open_tops.append((body, obj, tuple(float(v) for v in rgba)))
         return body
 
     # ------------------------------------------------------------------ arm
