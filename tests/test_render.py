@@ -498,3 +498,29 @@ def test_plane_hits_match_a_direct_ray_plane_test():
             both = got & want
             assert np.allclose(depth[both], cam.depth(pt[both]), rtol=1e-6, atol=1e-6)
     assert checked >= 10
+
+
+def test_owner_masks_count_the_same_in_8_and_32_bits():
+    """Owner masks are 8-bit while the trail ids fit and 32-bit beyond: the same drawing gives the
+    same pixels per owner either way (the overlay's own id counted for nobody)."""
+    from PIL import Image
+
+    from vlmplan.render.overlay import OwnerDraw, draw_dots, owner_counts, owner_mask
+
+    rng = np.random.default_rng(2)
+    small, big = owner_mask((120, 90), 6), owner_mask((120, 90), 300)
+    assert small.mode == "L" and big.mode == "I"
+    wide = Image.new("I", (120, 90), 0)  # the reference: ids 1..6 drawn into a 32-bit mask
+    for mask in (small, big, wide):
+        d = OwnerDraw(None, mask)
+        for owner in range(1, 7):
+            d.owner = owner
+            xy = rng.uniform([0, 0], [120, 90], size=(15, 2))
+            draw_dots(d, xy, rng.random(15) < 0.3, (0, 0, 0), 4.0)  # type: ignore[arg-type]
+        d.owner = d.overlay
+        d.rectangle([10, 10, 40, 30], fill=(0, 0, 0))
+        rng = np.random.default_rng(2)  # the same dots in every mask
+    counts = [owner_counts(m, 6) for m in (small, big)]
+    ref = np.bincount(np.asarray(wide).ravel().clip(0, 7), minlength=8)[:7]
+    assert counts[0][1:].tolist() == counts[1][1:].tolist() == ref[1:].tolist()
+    assert counts[0][1:].sum() > 0 and d.overlay in (255, -1)

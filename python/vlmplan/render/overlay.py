@@ -331,20 +331,39 @@ def place_tag(
 
 
 # ---------------------------------------------------------------------------- owner masks
-#: Owner id of everything drawn on top that is not a trail (markers, legend, tags).
-OVERLAY_OWNER = -1
+def owner_mask(size: tuple[int, int], owners: int) -> Image.Image:
+    """An empty owner mask for trail ids ``1..owners``: 8-bit while the ids and
+    :func:`overlay_owner` fit (the drawn pixels are the same in either mode; an 8-bit mask is
+    counted in one pass, :func:`owner_counts`), 32-bit beyond."""
+    return Image.new("L" if owners < 255 else "I", size, 0)
+
+
+def overlay_owner(mask: Image.Image) -> int:
+    """The id everything drawn on top that is not a trail (markers, legend, tags) owns pixels
+    of ``mask`` with."""
+    return 255 if mask.mode == "L" else -1
+
+
+def owner_counts(mask: Image.Image, owners: int) -> np.ndarray:
+    """Pixels of ``mask`` per id ``0..owners`` (the overlay's own id not among them)."""
+    if mask.mode == "L":
+        return np.asarray(mask.histogram()[: owners + 1], dtype=np.int64)
+    return np.bincount(np.asarray(mask).ravel().clip(0, owners + 1), minlength=owners + 2)[: owners + 1]
 
 
 class OwnerDraw:
     """Draws what the overlay draws twice: in colour on the image (``draw``), and as the id of
-    its owner on an integer mask of the same size (``mask``), so that after drawing, every mask
-    pixel says who is on top there. Set :attr:`owner` before drawing a trail's dots; lines are
-    drawn under all dots and never own a pixel; text owns its bounding box."""
+    its owner on an integer mask of the same size (``mask``, :func:`owner_mask`), so that after
+    drawing, every mask pixel says who is on top there. Set :attr:`owner` before drawing a
+    trail's dots (:attr:`overlay` after them); lines are drawn under all dots and never own a
+    pixel; text owns its bounding box."""
 
     def __init__(self, draw: ImageDraw.ImageDraw | None, mask: Image.Image) -> None:
         self.draw = draw
         self.mask = ImageDraw.Draw(mask)
-        self.owner = OVERLAY_OWNER
+        #: the id of what is not a trail
+        self.overlay = overlay_owner(mask)
+        self.owner = self.overlay
         self._probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
 
     def textlength(self, *args: Any, **kwargs: Any) -> float:
@@ -394,8 +413,8 @@ def ink(xy: np.ndarray, hidden: np.ndarray, radius: float, size: tuple[int, int]
     y1 = min(size[1], int(math.ceil(float(np.max(xy[:, 1])))) + pad + 1)
     if x1 <= x0 or y1 <= y0:
         return 0
-    mask = Image.new("I", (x1 - x0, y1 - y0), 0)
+    mask = owner_mask((x1 - x0, y1 - y0), 1)
     d = OwnerDraw(None, mask)
     d.owner = 1
     draw_dots(d, xy - np.array([x0, y0], dtype=float), hidden, (0, 0, 0), radius)  # type: ignore[arg-type]
-    return int((np.asarray(mask) == 1).sum())
+    return int(owner_counts(mask, 1)[1])

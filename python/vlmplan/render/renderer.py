@@ -127,6 +127,8 @@ _CORNERS = ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0))
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 #: An open box's top face is filled in where TinyRenderer drew something farther than this
 #: behind it (metres; the depth buffer's float precision): what stands on the face stays.
 LID_DEPTH_SLACK = 1e-3
@@ -261,6 +263,7 @@ class Renderer:
         self._floor_maps: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
         self._seen: dict[str, float] | None = None  # what the last overlay left of each object
+        self._segs: OrderedDict[int, tuple[np.ndarray, np.ndarray, dict]] = OrderedDict()  # _seg_index
         self._cams: OrderedDict[tuple, dict[str, Camera]] = OrderedDict()
         self._cache_size = int(cache_size)
         self.pose_robot(None)
@@ -454,7 +457,7 @@ class Renderer:
         style = _ov.Style.for_size(cam.width, cam.height)
         img = Image.fromarray(frame.rgb) if frame.rgb is not None else None
         base = ImageDraw.Draw(img) if img is not None else None
-        mask = Image.new("I", (cam.width, cam.height), 0) if measure else None
+        mask = _ov.owner_mask((cam.width, cam.height), len(trails)) if measure else None
         draw: Any = _ov.OwnerDraw(base, mask) if mask is not None else base
         k = len(trails)
         z = list(range(k)) if order is None else [int(i) for i in order]
@@ -464,7 +467,8 @@ class Renderer:
         if not spare_robot and img is not None:  # lines own no pixel: nothing to measure
             for i in z:
                 _ov.draw_line(draw, screens[i], entries[i][1], style.line_width)
-        kept = _sc.place_dots([screens[i] for i in z], style.dot_spacing, style.dot_radius)
+        raw = _sc.trail_dots([screens[i] for i in z], style.dot_spacing)  # by rank in the z-order
+        kept = _sc.place_dots([screens[i] for i in z], style.dot_spacing, style.dot_radius, raw=raw)
         avoid = [np.zeros((0, 2))]
         for rank, i in enumerate(z):
             xy, w = kept[rank]
@@ -477,7 +481,7 @@ class Renderer:
             _ov.draw_dots(draw, xy, hidden, entries[i][1], style.dot_radius)
             avoid.append(xy)
         if mask is not None:
-            draw.owner = _ov.OVERLAY_OWNER
+            draw.owner = draw.overlay
         if ring is not None:
             p = cam.pixels(ring[0][None])[0]
             if np.all(np.isfinite(p)):
@@ -523,12 +527,10 @@ class Renderer:
             )
         if mask is None:
             return img, None
-        owners = np.bincount(np.asarray(mask).ravel().clip(0, k + 1), minlength=k + 2)
+        owners = _ov.owner_counts(mask, k)
         fractions = []
-        for i, screen in enumerate(screens):
-            raw_xy, raw_w = _sc.dots_along(
-                screen, style.dot_spacing, phase=(z.index(i) / max(k, 1)) * style.dot_spacing
-            )
+        for i in range(k):
+            raw_xy, raw_w = raw[z.index(i)]
             if not len(raw_xy):
                 fractions.append(0.0)
                 continue
@@ -541,38 +543,59 @@ class Renderer:
             fractions.append(min(1.0, owned / alone) * float(inside.mean()) if alone else 0.0)
         return img, fractions
 
-    def _object_mask(self, frame: Frame, oid: str, legend_box: tuple[float, float, float, float] | None) -> Any:
+    def _seg_index(self, seg: np.ndarray) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
+        """Of a segmentation (a background's, measured again for every draw order): its pixels
+        per body id (below the highest object body) and, filled in as asked, each body's pixel
+        coordinates (row-major). Kept while the segmentation is among the last few."""
+        key = id(seg)
+        hit = self._segs.get(key)
+        if hit is None or hit[0] is not seg:
+            top = max(self.world.object_to_body.values(), default=-1) + 1
+            ids = seg[(seg >= 0) & (seg < top)]
+            hit = self._segs[key] = (seg, np.bincount(ids.ravel(), minlength=top), {})
+            while len(self._segs) > 2 * self._cache_size:
+                self._segs.popitem(last=False)
+        else:
+            self._segs.move_to_end(key)
+        return hit[1], hit[2]
+
+    def _object_pixels(
+        self, frame: Frame, oid: str, legend_box: tuple[float, float, float, float] | None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """Where object ``oid`` shows in a rendered frame (not behind other objects, the robot or
-        the legend); None when the frame has no segmentation (a measure-only frame)."""
+        the legend): its pixels' rows and columns, row-major; None when the frame has no
+        segmentation (a measure-only frame)."""
         if frame.seg is None:
             return None
         body = self.world.object_to_body.get(oid)
-        mask = frame.seg == body if body is not None else np.zeros(frame.seg.shape, dtype=bool)
+        if body is None:
+            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+        _, pixels = self._seg_index(frame.seg)
+        if body not in pixels:
+            rows, cols = np.nonzero(frame.seg == body)
+            pixels[body] = (rows, cols)
+        ys, xs = pixels[body]
         if legend_box is not None:
-            x0, y0, x1, y1 = (int(round(v)) for v in legend_box)
-            mask = mask.copy()
-            mask[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)] = False
-        return mask
+            x0, y0, x1, y1 = (max(int(round(v)), 0) for v in legend_box)
+            keep = ~((xs >= x0) & (xs < x1) & (ys >= y0) & (ys < y1))
+            ys, xs = ys[keep], xs[keep]
+        return ys, xs
 
     def _objects_seen(
         self, frame: Frame, legend_box: tuple[float, float, float, float] | None
     ) -> dict[str, float] | None:
         """Each object's share of the image: its pixels in the segmentation, less those under
-        the legend (one count over the image, not one mask per object)."""
+        the legend (one count over the image per segmentation, not one mask per object)."""
         if frame.seg is None:
             return None
         seg = frame.seg
         bodies = self.world.object_to_body
         top = max(bodies.values(), default=-1) + 1
-
-        def counts(pixels: np.ndarray) -> np.ndarray:
-            ids = pixels[(pixels >= 0) & (pixels < top)]
-            return np.bincount(ids.ravel(), minlength=top)
-
-        seen = counts(seg)
+        seen, _ = self._seg_index(seg)
         if legend_box is not None:
             x0, y0, x1, y1 = (int(round(v)) for v in legend_box)
-            seen = seen - counts(seg[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)])
+            under = seg[max(y0, 0) : max(y1, 0), max(x0, 0) : max(x1, 0)]
+            seen = seen - np.bincount(under[(under >= 0) & (under < top)].ravel(), minlength=top)
         area = float(seg.size)
         return {oid: float(seen[body]) / area for oid, body in bodies.items()}
 
@@ -592,17 +615,16 @@ class Renderer:
             obj = self.problem.scene.object(oid)
             top = obj.z_range()[1]
             p = cam.pixels(np.array([[obj.center[0], obj.center[1], top]]))[0]
-            mask = self._object_mask(frame, str(obj.id), legend_box) if frame is not None else None
-            if mask is not None:
-                ys, xs = np.nonzero(mask)
+            where = self._object_pixels(frame, str(obj.id), legend_box) if frame is not None else None
+            if where is not None:
+                ys, xs = where
                 if not len(xs):
                     continue
                 px = p if np.all(np.isfinite(p)) else np.array([cam.width / 2, cam.height / 2])
                 i = int(np.argmin((xs - px[0]) ** 2 + (ys - px[1]) ** 2))
-                if (
-                    not (0 <= int(round(px[1])) < cam.height and 0 <= int(round(px[0])) < cam.width)
-                    or not mask[int(round(px[1])), int(round(px[0]))]
-                ):
+                row, col = int(round(px[1])), int(round(px[0]))
+                shown = 0 <= row < cam.height and 0 <= col < cam.width and bool(np.any((ys == row) & (xs == col)))
+                if not shown:
                     p = np.array([float(xs[i]), float(ys[i])])
                 out.append((obj.label.replace("_", " "), p))
             elif np.all(np.isfinite(p)) and 0 <= p[0] < cam.width and 0 <= p[1] < cam.height:

@@ -73,7 +73,19 @@ def dots_along(trail: ScreenTrail, spacing: float, phase: float = 0.0) -> tuple[
     return xy, ww
 
 
-def place_dots(trails: Sequence[ScreenTrail], spacing: float, radius: float) -> list[tuple[np.ndarray, np.ndarray]]:
+def trail_dots(trails: Sequence[ScreenTrail], spacing: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every dot of each of several trails before any is dropped (:func:`dots_along`, trail ``i``
+    phase-shifted by ``i / k`` of the spacing): what :func:`place_dots` chooses from."""
+    k = len(trails)
+    return [dots_along(t, spacing, phase=(i / max(k, 1)) * spacing) for i, t in enumerate(trails)]
+
+
+def place_dots(
+    trails: Sequence[ScreenTrail],
+    spacing: float,
+    radius: float,
+    raw: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Dots for several trails such that every colour stays visible where trails overlap.
 
     Each trail gets dots every ``spacing`` px (phase-shifted by ``i / k`` of the spacing). The dots
@@ -81,12 +93,14 @@ def place_dots(trails: Sequence[ScreenTrail], spacing: float, radius: float) -> 
     an admitted dot of *another* trail is dropped, and the trail that lost a dot goes first at the
     next index. On a stretch that several trails share, the colours therefore take turns (red,
     blue, green, red, ...) instead of the last one drawn covering the rest. Returns, per trail, the
-    kept dot positions and their depths.
+    kept dot positions and their depths. ``raw``: the trails' :func:`trail_dots`, when computed
+    already.
     """
     k = len(trails)
-    raw = [dots_along(t, spacing, phase=(i / max(k, 1)) * spacing) for i, t in enumerate(trails)]
+    if raw is None:
+        raw = trail_dots(trails, spacing)
     if k <= 1:
-        return raw
+        return list(raw)
     min_d = 1.8 * radius
     cell = max(min_d, 1.0)
     grid: dict[tuple[int, int], list[tuple[float, float, int]]] = {}
