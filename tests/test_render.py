@@ -524,3 +524,34 @@ def test_owner_masks_count_the_same_in_8_and_32_bits():
     ref = np.bincount(np.asarray(wide).ravel().clip(0, 7), minlength=8)[:7]
     assert counts[0][1:].tolist() == counts[1][1:].tolist() == ref[1:].tolist()
     assert counts[0][1:].sum() > 0 and d.overlay in (255, -1)
+
+
+def test_nav_perspective_is_the_view_the_full_scoring_would_choose(nav_problem, nav_shown):
+    """nav_perspective ray-tests the route only for eyes that pass the coverage and uniformity
+    thresholds: it still picks the eye the documented rule picks from every view's full score
+    (:func:`nav_views`): the first height with a passing eye, the best there, else the best
+    overall — for the fixture's route, and for one no eye sees (the fallback)."""
+    from vlmplan.render.camera import NAV_EYE_HEIGHTS, hull_points, nav_perspective, nav_views
+
+    with Renderer(nav_problem) as r:
+        trails = r._trails(nav_shown)
+        interests = [r.view.interest(trails)]
+        it = dict(interests[0])  # a "route" inside the obstacles: no eye sees it, the fallback decides
+        it["vis"] = np.array([[*o.center[:2], sum(o.z_range()) / 2] for o in nav_problem.scene.objects if o.obstacle])
+        interests.append(it)
+        fallbacks = 0
+        for it in interests:
+            args = (nav_problem.scene.bounds, it["region"], hull_points(it["fit"]), it["vis"], 640, 480)
+            kw = dict(client=r.world.client, ignore_bodies=[r.robot_body])
+            views = nav_views(*args, **kw)
+            want = None
+            for h in NAV_EYE_HEIGHTS:
+                level = [(s.value, -i, cam) for i, (hh, s, cam) in enumerate(views) if hh == h and s.ok]
+                if level:
+                    want = max(level, key=lambda t: (t[0], t[1]))[2]
+                    break
+            if want is None:
+                fallbacks += 1
+                want = max(((s.value, -i, cam) for i, (_, s, cam) in enumerate(views)), key=lambda t: (t[0], t[1]))[2]
+            assert nav_perspective(*args, **kw) == want
+        assert fallbacks == 1

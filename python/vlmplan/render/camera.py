@@ -396,6 +396,37 @@ def _orbit_eye(
     return eye_at(dist)
 
 
+def _nav_eyes(
+    bounds: tuple[tuple[float, float], tuple[float, float]],
+    region: np.ndarray,
+    fit_points: np.ndarray,
+    width: int,
+    height: int,
+    h: float,
+) -> list[tuple[np.ndarray, Camera, float, float]]:
+    """The candidate views of :func:`nav_perspective` at eye height ``h``, in the order tried:
+    ``(eye, camera, floor coverage, uniformity)`` (their route visibility is ray-tested apart,
+    only where it can matter)."""
+    (x0, y0), (x1, y1) = bounds
+    aspect = width / height
+    extent = math.hypot(x1 - x0, y1 - y0)
+    centre = (region.min(axis=0) + region.max(axis=0)) / 2
+    eyes = [_orbit_eye(centre, math.radians(a), h, fit_points, aspect, NAV_FOV) for a in range(-90, 270, 45)]
+    eyes += [
+        np.array([cx, cy, h])
+        for cx, cy in ((x0 + 0.3, y0 + 0.3), (x1 - 0.3, y0 + 0.3), (x1 - 0.3, y1 - 0.3), (x0 + 0.3, y1 - 0.3))
+    ]
+    out = []
+    for eye in eyes:
+        target, fov = fit_view(eye, fit_points, aspect)
+        if not (fov <= MAX_FOV):
+            continue
+        near, far = _clip_planes(eye, target, fit_points, extent)
+        cam = Camera(tuple(eye), tuple(target), (0, 0, 1), fov, near, far, width, height, name="perspective")
+        out.append((eye, cam, _floor_coverage(cam, region), _uniformity(cam, region)))
+    return out
+
+
 def nav_views(
     bounds: tuple[tuple[float, float], tuple[float, float]],
     region: np.ndarray,
@@ -409,31 +440,12 @@ def nav_views(
     heights: Sequence[float] = NAV_EYE_HEIGHTS,
 ) -> list[tuple[float, ViewScore, Camera]]:
     """Every candidate view of :func:`nav_perspective` with its score, in the order tried."""
-    (x0, y0), (x1, y1) = bounds
-    aspect = width / height
     ignore = set(ignore_bodies)
-    extent = math.hypot(x1 - x0, y1 - y0)
-    centre = (region.min(axis=0) + region.max(axis=0)) / 2
-    out = []
-    for h in heights:
-        eyes = [_orbit_eye(centre, math.radians(a), h, fit_points, aspect, NAV_FOV) for a in range(-90, 270, 45)]
-        eyes += [
-            np.array([cx, cy, h])
-            for cx, cy in ((x0 + 0.3, y0 + 0.3), (x1 - 0.3, y0 + 0.3), (x1 - 0.3, y1 - 0.3), (x0 + 0.3, y1 - 0.3))
-        ]
-        for eye in eyes:
-            target, fov = fit_view(eye, fit_points, aspect)
-            if not (fov <= MAX_FOV):
-                continue
-            near, far = _clip_planes(eye, target, fit_points, extent)
-            cam = Camera(tuple(eye), tuple(target), (0, 0, 1), fov, near, far, width, height, name="perspective")
-            score = ViewScore(
-                _visible_fraction(client, eye, vis_points, ignore),
-                _floor_coverage(cam, region),
-                _uniformity(cam, region),
-            )
-            out.append((h, score, cam))
-    return out
+    return [
+        (h, ViewScore(_visible_fraction(client, eye, vis_points, ignore), cov, uni), cam)
+        for h in heights
+        for eye, cam, cov, uni in _nav_eyes(bounds, region, fit_points, width, height, h)
+    ]
 
 
 def nav_perspective(
@@ -456,31 +468,32 @@ def nav_perspective(
     of view allows, and the 4 corners of ``bounds`` 0.3 m inside (wider fields of view, up to
     :data:`MAX_FOV`). The first height at which some eye passes all three thresholds of
     :class:`ViewScore` wins (the best-scoring eye there; ties keep the earlier one), else the
-    best-scoring eye overall.
+    best-scoring eye overall (:func:`nav_views` scores them all). The route's visibility, a ray
+    test per sample, is measured only for eyes that pass the other two thresholds, until no
+    height has a passing eye: the others' cannot make them pass.
     """
     fit_points = hull_points(fit_points)
-    views: list[tuple[float, ViewScore, Camera]] = []
+    ignore = set(ignore_bodies)
+    views: list[tuple[np.ndarray, Camera, float, float, ViewScore | None]] = []
     for h in NAV_EYE_HEIGHTS:
-        level = nav_views(
-            bounds,
-            region,
-            fit_points,
-            vis_points,
-            width,
-            height,
-            client=client,
-            ignore_bodies=ignore_bodies,
-            heights=(h,),
-        )
-        ok = [(s.value, i) for i, (_, s, _) in enumerate(level) if s.ok]
+        level = []
+        for eye, cam, cov, uni in _nav_eyes(bounds, region, fit_points, width, height, h):
+            could = cov >= NAV_MIN_COVERAGE and uni >= NAV_MIN_UNIFORMITY
+            score = ViewScore(_visible_fraction(client, eye, vis_points, ignore), cov, uni) if could else None
+            level.append((eye, cam, cov, uni, score))
+        ok = [(s.value, i) for i, (*_, s) in enumerate(level) if s is not None and s.ok]
         if ok:
             best = max(ok, key=lambda t: (t[0], -t[1]))[1]
-            return level[best][2]
+            return level[best][1]
         views += level
     if not views:  # nothing fits (degenerate input): look down from above
         return replace(top_camera(fit_points, width, height, fov=60.0), name="perspective")
-    best = max(range(len(views)), key=lambda i: (views[i][1].value, -i))
-    return views[best][2]
+    scores = [
+        s if s is not None else ViewScore(_visible_fraction(client, eye, vis_points, ignore), cov, uni)
+        for eye, _, cov, uni, s in views
+    ]
+    best = max(range(len(views)), key=lambda i: (scores[i].value, -i))
+    return views[best][1]
 
 
 def arm_perspective(

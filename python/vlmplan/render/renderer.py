@@ -90,7 +90,7 @@ def plane_hits(
     m = pv[:, [0, 1, 3]].copy()
     m[:, 2] += top * pv[:, 2]
     # q = K + x Kx + y Ky; a functional l of q has the coefficients l @ coef (constant, x, y)
-    coef = np.column_stack([_cross(m[0], m[1]), _cross(m[1], m[3]), _cross(m[3], m[0])])
+    coef = np.column_stack([np.cross(m[0], m[1]), np.cross(m[1], m[3]), np.cross(m[3], m[0])])
     x = 2.0 * (np.arange(c0, c1, dtype=float) - PIXEL_OFFSET[0]) / W - 1.0
     y = 1.0 - 2.0 * (np.arange(r0, r1, dtype=float) - PIXEL_OFFSET[1]) / H
     q2 = np.array([0.0, 0.0, 1.0])
@@ -123,10 +123,6 @@ def plane_hits(
 
 
 _CORNERS = ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0))
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 #: An open box's top face is filled in where TinyRenderer drew something farther than this
