@@ -555,3 +555,48 @@ def test_nav_perspective_is_the_view_the_full_scoring_would_choose(nav_problem, 
                 want = max(((s.value, -i, cam) for i, (_, s, cam) in enumerate(views)), key=lambda t: (t[0], t[1]))[2]
             assert nav_perspective(*args, **kw) == want
         assert fallbacks == 1
+
+
+def test_pooled_worlds_rebuilt_for_other_scenes_draw_what_fresh_ones_draw():
+    """shared_renderer keeps one world per worker and, for a problem of another scene, rebuilds it
+    in the same PyBullet client (a new client costs ~20 ms): every body removed and created again
+    with the same ids. Over problems of three scenes per task, in an order that revisits one, the
+    pooled world's backgrounds, segmentation and depth equal a fresh renderer's and its images are
+    byte-identical (what keeps images the same whatever a worker rendered before)."""
+    from vlmplan.render import renderer as R
+
+    names = [
+        "panda_desk/mug_to_book",
+        "panda_kitchen_table/can_to_bowl",
+        "panda_desk/laptop_to_book",
+        "panda_tabletop/ball_to_mug",
+        "two_room_flat/sofa_to_bed",
+        "l_shaped_flat/bed_to_fridge",
+        "two_room_flat/fridge_to_tv",
+    ]
+    R.clear_cache()
+    clients = set()
+    for name in names:
+        problem = vlmplan.scenes.problem(name)
+        path = np.vstack([np.asarray(problem.start, float), np.asarray(problem.goal, float)])
+        cands = [vlmplan.Candidate.from_path(problem, path, index=0)]
+        outs = []
+        with R.shared_renderer(problem) as pooled:
+            clients.add((problem.task, pooled.world.client))
+            outs.append(_world_render(pooled, cands))
+        with Renderer(problem) as fresh:
+            outs.append(_world_render(fresh, cands))
+        (fa, ia), (fb, ib) = outs
+        for a, b in zip(fa, fb):
+            assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.seg, b.seg), name
+            assert np.array_equal(a.occluder_depth, b.occluder_depth), name
+        assert ia == ib, name
+    assert len({c for t, c in clients if t == "manipulation"}) == 1  # one client, rebuilt
+    R.clear_cache()
+
+
+def _world_render(r, cands):
+    cams = r.cameras(320, 240, cands)
+    frames = [r.background(cams["perspective"]), r.background(cams["top"])]
+    images = [img.tobytes() for lay in ("single", "gallery") for img in r.render(cands, lay, width=320, height=240)]
+    return frames, images

@@ -27,7 +27,7 @@ from . import screen as _sc
 from .camera import PIXEL_OFFSET, Camera, top_camera
 from .layouts import DEFAULT_GALLERY_WIDTH, DEFAULT_SIZE, LAYOUTS, image_size
 from .palette import resolve_colors
-from .robots import RobotView, Trail, view_for
+from .robots import VIEWS, RobotView, Trail, view_for
 
 SKY = (205, 214, 226)
 GALLERY_BG = (244, 244, 244)
@@ -952,7 +952,8 @@ _WORLDS: OrderedDict[str, RobotView] = OrderedDict()
 #: How many worlds :func:`shared_renderer` keeps. One: a world is ~31 MiB (a home and the Husky) to
 #: ~35 MiB (a table and the light Panda; 130 MB with pybullet_data's full meshes), mostly the
 #: PyBullet client itself, and the default config's problems cycle through 25 scenes, so only a
-#: pool of all of them would hit (~0.8 GiB a worker for ~25 ms a problem).
+#: pool of all of them would hit (~0.8 GiB a worker for ~25 ms a problem). A problem of another
+#: scene rebuilds the kept world in its client (:func:`_pool_miss`) instead of starting a client.
 WORLD_POOL_SIZE = 1
 
 
@@ -980,7 +981,7 @@ def shared_renderer(problem: Any) -> Iterator[Renderer]:
     key = world_key(problem)
     view = _WORLDS.pop(key, None)
     if view is None or view.world.client < 0:
-        view = view_for(problem)  # owned by the pool, not by the renderer
+        view = _pool_miss(problem)  # owned by the pool, not by the renderer
     r = Renderer(problem, view=view)
     ok = False
     try:
@@ -996,6 +997,22 @@ def shared_renderer(problem: Any) -> Iterator[Renderer]:
                 old.world.close()
         else:
             r.view.world.close()
+
+
+def _pool_miss(problem: Any) -> RobotView:
+    """A view of ``problem`` the pool does not hold: while the pool is full, its least recently
+    used view of the same kind rebuilt for ``problem`` in its own PyBullet client (the world a
+    new view would build, :meth:`~vlmplan.render.robots.RobotView.rebuild`), else a new one."""
+    kind = VIEWS.get(str(getattr(problem, "task", "")))
+    if len(_WORLDS) >= WORLD_POOL_SIZE:
+        for key, old in _WORLDS.items():
+            if type(old) is kind and old.open_boxes == old.opens_boxes:
+                del _WORLDS[key]
+                if old.rebuild(problem):
+                    return old
+                old.world.close()
+                break
+    return view_for(problem)
 
 
 def _renderer(problem_or_renderer: Any) -> Renderer:

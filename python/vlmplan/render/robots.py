@@ -116,9 +116,27 @@ class RobotView:
         self.problem = problem
         self.pose = None
 
+    def rebuild(self, problem: Any) -> bool:
+        """Makes this view the one ``type(self)(problem)`` would be, in this view's PyBullet
+        client (:meth:`~vlmplan.sim.scene.PyBulletScene.rebuild`: the same bodies, ids and
+        pixels, without a new client). False when it cannot: the view is then to be closed."""
+        if self.world.client < 0:
+            return False
+        self.problem = problem
+        self.pose = None
+        if not self.world.rebuild(problem.scene, **self.world_args()):
+            return False
+        self.robot_body = self.load_robot()
+        return self.robot_body == len(problem.scene.objects)
+
     # -- set-up
-    def make_world(self) -> PyBulletScene:  # pragma: no cover - overridden
-        raise NotImplementedError
+    def world_args(self) -> dict[str, Any]:
+        """The :class:`~vlmplan.sim.scene.PyBulletScene` arguments of this view's problem beside
+        its scene (the arm's placement, if the world holds the robot)."""
+        return {}
+
+    def make_world(self) -> PyBulletScene:
+        return PyBulletScene(self.problem.scene, open_boxes=self.open_boxes, **self.world_args())
 
     def load_robot(self) -> int:  # pragma: no cover - overridden
         raise NotImplementedError
@@ -164,9 +182,6 @@ class RobotView:
 class NavigationView(RobotView):
     robot_colors = ((71, 74, 79), (199, 201, 204))
     gallery_camera = "follow"
-
-    def make_world(self) -> PyBulletScene:
-        return PyBulletScene(self.problem.scene, open_boxes=self.open_boxes)
 
     def load_robot(self) -> int:
         cid = self.world.client
@@ -299,15 +314,13 @@ class ArmView(RobotView):
     robot_colors = ((235, 235, 235),)
     opens_boxes = True
 
-    def make_world(self) -> PyBulletScene:
+    def world_args(self) -> dict[str, Any]:
         p = self.problem
-        return PyBulletScene(
-            p.scene,
+        return dict(
             arm_base=p.base,
             arm_base_yaw=float(p.base_yaw),
             finger_opening=float(p.finger_opening),
             arm_urdf=PANDA_LIGHT_URDF,  # images draw the Panda's decimated visual meshes
-            open_boxes=self.open_boxes,
         )
 
     def load_robot(self) -> int:

@@ -156,10 +156,7 @@ class PyBulletScene:
         #: order.
         self.open_tops: list[tuple[int, Box, tuple[float, ...]]] = []
         self._open_boxes = bool(open_boxes)
-        for obj in scene.objects:
-            body = self._create_object(obj)
-            self.body_to_object[body] = obj.id  # type: ignore[assignment]
-            self.object_to_body[obj.id] = body  # type: ignore[index]
+        self._create_objects(scene)
 
         self.arm: int | None = None
         if arm_base is not None:
@@ -196,7 +193,44 @@ class PyBulletScene:
             raise InvalidProblemError("this PyBullet world is closed")
         return self._client
 
+    def rebuild(
+        self,
+        scene: Scene,
+        *,
+        arm_base: Sequence[float] | None = None,
+        arm_base_yaw: float = 0.0,
+        finger_opening: float = 0.0,
+        arm_urdf: str = PANDA_URDF,
+    ) -> bool:
+        """Makes this world the one ``PyBulletScene(scene, ...)`` with these arguments (and this
+        world's ``open_boxes``) would build, in the same client: every body is removed and the
+        scene and the arm are created again in the same order, with the same body ids (PyBullet
+        hands freed ids out again), so TinyRenderer draws the same pixels; a new client would
+        cost ~20 ms more. Bodies added since (a robot of the renderer's) go too. False when the
+        ids come out otherwise (build a new world then)."""
+        if not isinstance(scene, Scene):
+            raise SceneError(f"PyBulletScene needs a vlmplan Scene, got {type(scene).__name__}")
+        cid = self._cid()
+        for i in reversed(range(pybullet.getNumBodies(physicsClientId=cid))):
+            pybullet.removeBody(pybullet.getBodyUniqueId(i, physicsClientId=cid), physicsClientId=cid)
+        self.body_to_object.clear()
+        self.object_to_body.clear()
+        self.open_tops.clear()
+        self.arm = None
+        self.scene = scene
+        self._create_objects(scene)
+        if arm_base is not None:
+            self._load_arm(arm_base, arm_base_yaw, finger_opening, arm_urdf)
+        n = len(scene.objects)
+        return sorted(self.body_to_object) == list(range(n)) and self.arm in (None, n)
+
     # ------------------------------------------------------------------ scene bodies
+    def _create_objects(self, scene: Scene) -> None:
+        for obj in scene.objects:
+            body = self._create_object(obj)
+            self.body_to_object[body] = obj.id  # type: ignore[assignment]
+            self.object_to_body[obj.id] = body  # type: ignore[index]
+
     def _create_object(self, obj: SceneObject) -> int:
         cid = self._client
         rgba = list(obj.color) if obj.color is not None else list(_GREY)
