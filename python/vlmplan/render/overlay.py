@@ -417,4 +417,4 @@ def ink(xy: np.ndarray, hidden: np.ndarray, radius: float, size: tuple[int, int]
     d = OwnerDraw(None, mask)
     d.owner = 1
     draw_dots(d, xy - np.array([x0, y0], dtype=float), hidden, (0, 0, 0), radius)  # type: ignore[arg-type]
-    return int(owner_counts(mask, 1)[1])
+    return int(np.count_nonzero(np.asarray(mask)))  # only ids 0 and 1: ~10x faster than a histogram
