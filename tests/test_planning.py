@@ -92,6 +92,31 @@ def test_candidates_api_arm(arm_problem, arm_candidates):
         assert np.all(path >= lo) and np.all(path <= hi), "waypoints must respect the joint limits"
 
 
+def test_densify_is_the_segment_by_segment_rule_bit_for_bit():
+    # densify builds every segment at once; the trails datasets store were made one segment at a
+    # time (n = ceil(|b - a| / step) points a + (k / n)(b - a)): the same floats, bit for bit
+    import math
+
+    def one_at_a_time(path, step):
+        out = [path[:1]]
+        for a, b in zip(path[:-1], path[1:]):
+            n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step)))
+            out.append(a + (np.arange(1, n + 1) / n)[:, None] * (b - a))
+        return np.vstack(out)
+
+    rng = np.random.default_rng(5)
+    for i in range(400):
+        shape = (int(rng.integers(2, 25)), [2, 3, 7][i % 3])
+        path = np.cumsum(rng.normal(size=shape), axis=0) * [0.05, 0.4, 2.0][i % 3]
+        if i % 4 == 0:
+            path[1] = path[0]  # a zero-length segment keeps its end point
+        step = [0.03, 0.01, 0.25][i % 3]
+        got, want = vlmplan.problems.densify(path, step), one_at_a_time(path, step)
+        assert got.shape == want.shape and got.tobytes() == want.tobytes(), i
+    one = np.array([[0.5, 1.0, 2.0]])
+    assert vlmplan.problems.densify(one, 0.1).tobytes() == one.tobytes()
+
+
 @pytest.mark.parametrize("batch", ["nav_candidates", "arm_candidates"])
 def test_default_mix_for_50(batch, request):
     names = run_names(request.getfixturevalue(batch))

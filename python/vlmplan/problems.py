@@ -54,12 +54,19 @@ def densify(path: np.ndarray, step: float) -> np.ndarray:
     """``path`` with points inserted so consecutive points are at most ``step`` apart (Euclidean,
     in the path's own space); the original points are kept."""
     path = np.asarray(path, dtype=float)
-    out = [path[:1]]
-    for a, b in zip(path[:-1], path[1:]):
-        n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step)))
-        t = (np.arange(1, n + 1) / n)[:, None]
-        out.append(a + t * (b - a))
-    return np.vstack(out)
+    if path.ndim == 1:  # points on a line
+        path = path[:, None]
+    if len(path) < 2:
+        return path.copy()
+    # Segment i gets n_i = ceil(|b - a| / step) points a + (k / n_i)(b - a), k = 1..n_i, built
+    # for all segments at once (the same float operations as one segment at a time: the lengths
+    # are each row's own dot product, as np.linalg.norm computes them).
+    d = path[1:] - path[:-1]
+    n = np.array([max(1, math.ceil(math.sqrt(float(r.dot(r))) / step)) for r in d], dtype=np.int64)
+    seg = np.repeat(np.arange(len(d)), n)
+    k = np.arange(1, len(seg) + 1) - np.repeat(np.cumsum(n) - n, n)
+    t = (k / n[seg])[:, None]
+    return np.concatenate([path[:1], path[:-1][seg] + t * d[seg]])
 
 
 class _Problem:

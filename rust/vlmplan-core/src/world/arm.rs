@@ -639,9 +639,16 @@ impl ArmWorld {
 
     /// Adds configuration `q` to the arena (its link poses; no bounds yet).
     fn push(&self, ar: &mut Arena, q: &[f64]) -> usize {
-        let (dof, nl, nc) = (q.len(), self.links, self.constraints());
         let k = ar.len;
         ar.len += 1;
+        self.fill(ar, k, q);
+        k
+    }
+
+    /// Makes arena slot `k` (below `ar.len`) configuration `q`: its link poses and axes, no
+    /// bounds yet.
+    fn fill(&self, ar: &mut Arena, k: usize, q: &[f64]) {
+        let (dof, nl, nc) = (q.len(), self.links, self.constraints());
         if ar.q.len() < ar.len * dof {
             ar.q.resize(ar.len * dof, 0.0);
             ar.poses.resize(ar.len * nl, Pose::IDENTITY);
@@ -670,7 +677,6 @@ impl ArmWorld {
         ar.plane_cap[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
         ar.exact_below[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
         ar.heuristic_at[k * nc..(k + 1) * nc].fill(f64::INFINITY);
-        k
     }
 
     /// Moves arena configuration `k` (its joints, poses, axes and what is known of its
@@ -791,18 +797,19 @@ impl ArmWorld {
         ar.queue.clear();
         let reuse = ar.last_world == self.id && ar.len >= 2 && ar.q[dof..2 * dof] == *a;
         ar.last_world = self.id;
-        let ia = if reuse {
+        if reuse {
             self.move_to_first(ar, 1);
-            ar.len = 1;
-            0
-        } else {
-            ar.len = 0;
-            self.push(ar, a)
-        };
-        let ib = self.push(ar, b);
+        }
+        // `a` in slot 0, `b` in slot 1, `b` checked first: most tree extensions fail at their
+        // end, and then nothing is computed at `a` (its link poses are filled in only after).
+        ar.len = 1;
+        let (ia, ib) = (0, self.push(ar, b));
         let all: u128 = if nc == 128 { u128::MAX } else { (1u128 << nc) - 1 };
         if !self.clear_all(ar, ib, all) {
             return false;
+        }
+        if !reuse {
+            self.fill(ar, ia, a);
         }
         ar.queue.push_back(Piece { a: ia as u32, b: ib as u32, pending: all, depth: 0 });
         let mut dq = [0.0; MAX_DOF];
@@ -1118,6 +1125,49 @@ mod tests {
         }
         assert!(accepted >= 300, "{accepted} accepted in {tries}");
         eprintln!("{accepted} certified, {refused_free} free at 2 mrad but refused");
+    }
+
+    /// What one thread's arena carries from a motion check to the next (the end configuration
+    /// kept for a motion from it, slots filled in the order the check needs them) must not change
+    /// an answer: chains of motions, each from the previous end (tree connects, taken up from the
+    /// kept end) or from an earlier configuration, with ends in collision among them (they fail
+    /// before the start is looked at), answer as each motion does on a fresh thread.
+    #[test]
+    fn chained_motion_checks_answer_as_fresh_ones() {
+        let w = world(&clutter(), 0.0);
+        let mut rng = Rng::new(23);
+        let (mut from_end, mut end_hits, mut accepted) = (0, 0, 0);
+        let mut prev: Option<Vec<f64>> = None;
+        let mut anchor = loop {
+            let q = random_q(&w, &mut rng);
+            if w.is_free(&q) {
+                break q;
+            }
+        };
+        for i in 0..1500 {
+            // From the previous end when it was free (that end is what the arena kept), else
+            // from the anchor.
+            let a = match &prev {
+                Some(p) if i % 3 != 0 && w.is_free(p) => {
+                    from_end += 1;
+                    p.clone()
+                }
+                _ => anchor.clone(),
+            };
+            let scale = [0.3, 0.6, 1.2][i % 3];
+            let b: Vec<f64> =
+                (0..7).map(|k| (a[k] + rng.range(-scale, scale)).clamp(w.lower()[k], w.upper()[k])).collect();
+            end_hits += usize::from(!w.is_free(&b));
+            let chained = w.is_free_motion(&a, &b);
+            let fresh = std::thread::scope(|s| s.spawn(|| w.is_free_motion(&a, &b)).join().expect("thread"));
+            assert_eq!(chained, fresh, "motion {i}: {a:?} -> {b:?}");
+            accepted += usize::from(chained);
+            if chained && i % 5 == 0 {
+                anchor = b.clone();
+            }
+            prev = Some(b);
+        }
+        assert!(from_end > 300 && end_hits > 200 && accepted > 200, "{from_end} {end_hits} {accepted}");
     }
 
     #[test]
