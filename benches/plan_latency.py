@@ -64,6 +64,7 @@ The OMPL wheel prints nanobind "leaked" warnings at interpreter exit; the script
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
 import math
@@ -74,7 +75,7 @@ import statistics
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -526,6 +527,17 @@ def _clearance(world: Any, q: Sequence[float]) -> float:
     return min((d for _, d in world.distances(list(q))), default=math.inf)
 
 
+@contextlib.contextmanager
+def _no_collections() -> Iterator[None]:
+    """One garbage collection now, none until the block ends (timed calls back to back)."""
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+
+
 def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
     """Per MBM family: endpoint validity, then on every problem whose endpoints are free: a single
     BiRRT plan (``--mbm-seeds`` seeds, 1 thread) and the default 50-candidate job on 1 and on
@@ -586,19 +598,23 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
                 f["near"].append(f"{p.index} ({clear * 1e3:.1f} mm)")
             f["planned"].append(p.index)
             mine = []
-            for s in range(args.mbm_seeds):
-                f["single_runs"] += 1
-                # smoothed (the default), then unsmoothed: like for like with OMPL's unsimplified solves
-                for key, smooth in (("single_ms", True), ("single_raw_ms", False)):
-                    gc.collect()
-                    t0 = time.perf_counter()
-                    c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1, birrt={"smooth": smooth})
-                    dt = time.perf_counter() - t0
-                    if len(c):
-                        f[key].append(dt * 1e3)
-                        f["single_solved"] += smooth
-                        if not smooth:
-                            mine.append(dt * 1e3)
+            # The single plans run back to back like OMPL's solves below (one collection first,
+            # none inside a timing): a collection before each plan would leave every one of them
+            # to start with cold caches (measured: ~2x a warm plan's time on the box problems),
+            # the peer's solves none.
+            with _no_collections():
+                for s in range(args.mbm_seeds):
+                    f["single_runs"] += 1
+                    # smoothed (the default), then unsmoothed: like for like with OMPL's unsimplified solves
+                    for key, smooth in (("single_ms", True), ("single_raw_ms", False)):
+                        t0 = time.perf_counter()
+                        c = vlmplan.sample(pr, 1, seed=s, planners=["birrt"], threads=1, birrt={"smooth": smooth})
+                        dt = time.perf_counter() - t0
+                        if len(c):
+                            f[key].append(dt * 1e3)
+                            f["single_solved"] += smooth
+                            if not smooth:
+                                mine.append(dt * 1e3)
             order = (1, cores) if len(f["planned"]) % 2 == 1 else (cores, 1)
             for threads in order:
                 gc.collect()
@@ -617,30 +633,33 @@ def run_mbm(args: argparse.Namespace, cores: int) -> dict[str, Any]:
             if len(f["planned"]) <= args.mbm_ompl:
                 birrt = DEFAULT_SETTINGS[pr.task].birrt
                 lower, upper = world.limits
-                res = ompl_peer.ompl_rrtconnect_panda(
-                    pr.scene,
-                    pr.base,
-                    pr.base_yaw,
-                    pr.start,
-                    pr.goal,
-                    n=args.mbm_seeds,
-                    time_limit=birrt.time_limit,
-                    resolution=float(pr.resolution) / ompl_extent(lower, upper),
-                    range_=birrt.step_size,
-                    seed=1 + 1000 * p.index,
-                    support_ids=tuple(world.support_ids),
-                    finger_opening=pr.finger_opening,
-                )
+                # the peer's solves likewise: one collection first, none inside a timing
+                with _no_collections():
+                    res = ompl_peer.ompl_rrtconnect_panda(
+                        pr.scene,
+                        pr.base,
+                        pr.base_yaw,
+                        pr.start,
+                        pr.goal,
+                        n=args.mbm_seeds,
+                        time_limit=birrt.time_limit,
+                        resolution=float(pr.resolution) / ompl_extent(lower, upper),
+                        range_=birrt.step_size,
+                        seed=1 + 1000 * p.index,
+                        support_ids=tuple(world.support_ids),
+                        finger_opening=pr.finger_opening,
+                    )
                 pb = [r["time"] * 1e3 for r in res if r["solved"]]
-                res = ompl_peer.ompl_rrtconnect_world(
-                    world,
-                    pr.start,
-                    pr.goal,
-                    n=args.mbm_seeds,
-                    time_limit=birrt.time_limit,
-                    range_=birrt.step_size,
-                    seed=1 + 1000 * p.index,
-                )
+                with _no_collections():
+                    res = ompl_peer.ompl_rrtconnect_world(
+                        world,
+                        pr.start,
+                        pr.goal,
+                        n=args.mbm_seeds,
+                        time_limit=birrt.time_limit,
+                        range_=birrt.step_size,
+                        seed=1 + 1000 * p.index,
+                    )
                 vc = [r["time"] * 1e3 for r in res if r["solved"]]
                 f["ompl_pb_ms"] += pb
                 f["ompl_vc_ms"] += vc
@@ -706,7 +725,8 @@ def print_mbm(res: dict[str, Any], cores: int) -> list[dict[str, Any]]:
         f"than {near_mm} mm to an obstacle (the old margin, under which they could not be planned) are counted "
         f"apart; solved = the default {n}-job ({cores} threads, seed 0) returned >= 1 path; times are medians over "
         f"the planned problems (1 BiRRT plan: {res['seeds']} seeds each, solved runs, 1 thread, wall around "
-        f"sample(), shortcut-smoothed, and the same unsmoothed); OMPL RRTConnect (range = our BiRRT step, "
+        f"sample(), shortcut-smoothed, and the same unsmoothed, back to back with no garbage collection in "
+        f"between, as the peer's solves); OMPL RRTConnect (range = our BiRRT step, "
         f"unsimplified; the ratios are against our unsmoothed plans, like for like): {res['seeds']} solves "
         f"on each of the first {res['ompl_problems']} planned problems per family, with PyBullet validity at the "
         f"0.02 rad resolution, and with vlmplan's is_free / certified is_free_motion as its state checker and "
