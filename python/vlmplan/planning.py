@@ -73,8 +73,11 @@ NAVIGATION_SETTINGS = PlannerSettings(
     prm=PrmSettings(samples=200, k_neighbors=10, max_samples=3200, time_limit=5.0, shortcut_iterations=80),
 )
 ARM_SETTINGS = PlannerSettings(
+    # No goal bias, as OMPL's RRTConnect: the connect step already heads for the other tree, and
+    # extensions towards the other root (in clutter on MotionBenchMaker) are mostly trapped
+    # (measured on 28 MBM problems x 40 seeds: 0.05 costs ~10% more time and iterations).
     birrt=BiRrtSettings(
-        step_size=0.6, goal_bias=0.05, max_iterations=200_000, time_limit=10.0, smooth=True, shortcut_iterations=20
+        step_size=0.6, goal_bias=0.0, max_iterations=200_000, time_limit=10.0, smooth=True, shortcut_iterations=20
     ),
     prm=PrmSettings(samples=100, k_neighbors=10, max_samples=1600, time_limit=10.0, shortcut_iterations=20),
 )
