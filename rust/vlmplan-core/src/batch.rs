@@ -119,6 +119,7 @@ pub fn run_batch<V: Validator>(
     let stop = Stop { deadline: time_limit.map(|l| Instant::now() + l), cancel };
     let run_one = |(index, spec): (usize, &RunSpec), roadmaps: &[(PrmSettings, Roadmap)]| {
         let run_seed = derive_seed(seed, index as u64);
+        v.forget(); // a run answers the same on whichever thread, after whatever ran there
         let outcome = if let Some(status) = stop.check() {
             PlanOutcome { status, path: Vec::new(), iterations: 0, cost: f64::NAN, seconds: 0.0 }
         } else {

@@ -24,6 +24,12 @@ pub trait Validator: Sync {
     fn cheap_motion_checks(&self) -> bool {
         false
     }
+    /// Drops whatever this validator carries on the calling thread from one check to the next
+    /// (the arm world's certified checks reuse the previous motion's end), so that the next
+    /// check answers as on a fresh thread: called before each run of a batch and each roadmap
+    /// edge (checked once, by whichever run reaches it first), whose answers must not depend on
+    /// what the thread ran before. Defaults to nothing.
+    fn forget(&self) {}
     /// Distance between two configurations (the metric planners use).
     fn distance(&self, a: &[f64], b: &[f64]) -> f64 {
         a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()

@@ -411,6 +411,7 @@ impl Level {
             BLOCKED => false,
             _ => {
                 let [a, b] = self.edges[e];
+                v.forget(); // the answer is every run's, whichever thread checks it first
                 let ok = v.is_free_motion(self.node(a as usize), self.node(b as usize));
                 self.states[e].store(if ok { FREE } else { BLOCKED }, AtomicOrdering::Relaxed);
                 ok

@@ -153,6 +153,12 @@ struct Arena {
     last_world: u64,
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Motion checks on this thread that took up the previous check's end (tests only).
+    static REUSES: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
 thread_local! {
     static ARENA: RefCell<Arena> = RefCell::new(Arena::default());
     static POSES: RefCell<Vec<Pose>> = const { RefCell::new(Vec::new()) };
@@ -797,6 +803,8 @@ impl ArmWorld {
         ar.queue.clear();
         let reuse = ar.last_world == self.id && ar.len >= 2 && ar.q[dof..2 * dof] == *a;
         ar.last_world = self.id;
+        #[cfg(test)]
+        REUSES.with(|n| n.set(n.get() + usize::from(reuse)));
         if reuse {
             self.move_to_first(ar, 1);
         }
@@ -975,6 +983,11 @@ impl Validator for ArmWorld {
         }
         ARENA.with(|cell| self.certified_motion(&mut cell.borrow_mut(), a, b))
     }
+    /// The next motion check starts from nothing kept: a certified check that takes up the
+    /// previous end's refined bounds can settle a motion a fresh one refuses at its piece limit.
+    fn forget(&self) {
+        ARENA.with(|cell| cell.borrow_mut().last_world = 0);
+    }
 }
 
 #[cfg(test)]
@@ -1132,6 +1145,33 @@ mod tests {
     /// an answer: chains of motions, each from the previous end (tree connects, taken up from the
     /// kept end) or from an earlier configuration, with ends in collision among them (they fail
     /// before the start is looked at), answer as each motion does on a fresh thread.
+    /// `forget` (called before every run of a batch and every roadmap edge) drops the kept end:
+    /// the next motion from it is checked from nothing, and answers the same.
+    #[test]
+    fn forget_drops_the_kept_end() {
+        let w = world(&clutter(), 0.0);
+        let mut rng = Rng::new(7);
+        let mut checked = 0;
+        for _ in 0..400 {
+            let a = random_q(&w, &mut rng);
+            let b: Vec<f64> = (0..7).map(|k| (a[k] + rng.range(-0.2, 0.2)).clamp(w.lower()[k], w.upper()[k])).collect();
+            let c: Vec<f64> = (0..7).map(|k| (b[k] + rng.range(-0.2, 0.2)).clamp(w.lower()[k], w.upper()[k])).collect();
+            if !(w.is_free(&a) && w.is_free_motion(&a, &b)) {
+                continue;
+            }
+            let before = REUSES.with(|n| n.get());
+            let chained = w.is_free_motion(&b, &c);
+            assert_eq!(REUSES.with(|n| n.get()), before + 1, "a motion from the kept end takes it up");
+            assert!(w.is_free_motion(&a, &b));
+            w.forget();
+            let fresh = w.is_free_motion(&b, &c);
+            assert_eq!(REUSES.with(|n| n.get()), before + 1, "after forget nothing is taken up");
+            assert_eq!(chained, fresh);
+            checked += 1;
+        }
+        assert!(checked > 50, "{checked}");
+    }
+
     #[test]
     fn chained_motion_checks_answer_as_fresh_ones() {
         let w = world(&clutter(), 0.0);
