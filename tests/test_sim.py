@@ -504,3 +504,32 @@ def test_an_open_box_has_its_sides_and_bottom_wound_outward_and_no_top():
         aabb = pybullet.getAABB(body, -1, physicsClientId=w.client)
         ref = pybullet.getAABB(whole.object_to_body["table"], -1, physicsClientId=whole.client)
         assert np.allclose(aabb, ref)
+
+
+def test_a_world_is_rebuilt_in_its_client_a_bounded_number_of_times():
+    """PyBulletScene.rebuild gives a world the ids a new one would have (the renderer's pixels
+    depend on them) and refuses after MAX_REBUILDS rebuilds: a client keeps memory of every robot
+    loaded in it until it disconnects."""
+    from vlmplan import Box, Cylinder, Scene
+    from vlmplan.sim.scene import MAX_REBUILDS, PANDA_LIGHT_URDF, PyBulletScene
+
+    scenes = [
+        Scene("a", ((-2.0, -2.0), (2.0, 2.0)), [Box("table", (0.5, 0.0, 0.375), size=(1.4, 0.9, 0.75))]),
+        Scene(
+            "b",
+            ((-2.0, -2.0), (2.0, 2.0)),
+            [
+                Box("table", (0.5, 0.0, 0.375), size=(1.2, 0.8, 0.75)),
+                Cylinder("can", (0.6, 0.2, 0.8), radius=0.03, height=0.1),
+            ],
+        ),
+    ]
+    arm = dict(arm_base=(0.0, 0.0, 0.75), arm_urdf=PANDA_LIGHT_URDF)
+    with PyBulletScene(scenes[0], open_boxes=True, **arm) as w:
+        for i in range(MAX_REBUILDS):
+            scene = scenes[(i + 1) % 2]
+            assert w.rebuild(scene, **arm), i
+            with PyBulletScene(scene, open_boxes=True, **arm) as fresh:
+                assert w.object_to_body == fresh.object_to_body and w.arm == fresh.arm
+                assert [b for b, _, _ in w.open_tops] == [b for b, _, _ in fresh.open_tops]
+        assert not w.rebuild(scenes[0], **arm)  # the next one builds a new world

@@ -33,6 +33,10 @@ PANDA_FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
 PANDA_FINGER_MAX = 0.04
 
 _GREY = (0.6, 0.6, 0.6, 1.0)
+#: How many times :meth:`PyBulletScene.rebuild` reuses a client: PyBullet keeps ~0.4 MiB of every
+#: robot loaded in a client until it disconnects (a worker rebuilding its world for every problem
+#: grew ~300 MiB over a default build); 32 bounds that to ~13 MiB and keeps ~97 % of the saving.
+MAX_REBUILDS = 32
 _AABB_SLACK = 0.005  # extra metres around AABBs before the narrow phase (AABBs are conservative)
 
 
@@ -156,6 +160,8 @@ class PyBulletScene:
         #: order.
         self.open_tops: list[tuple[int, Box, tuple[float, ...]]] = []
         self._open_boxes = bool(open_boxes)
+        #: times :meth:`rebuild` has made this client another world
+        self.rebuilds = 0
         self._create_objects(scene)
 
         self.arm: int | None = None
@@ -207,10 +213,14 @@ class PyBulletScene:
         scene and the arm are created again in the same order, with the same body ids (PyBullet
         hands freed ids out again), so TinyRenderer draws the same pixels; a new client would
         cost ~20 ms more. Bodies added since (a robot of the renderer's) go too. False when the
-        ids come out otherwise (build a new world then)."""
+        ids come out otherwise, or after :data:`MAX_REBUILDS` rebuilds (a client keeps ~0.4 MiB
+        of every robot loaded in it, freed only when it disconnects): build a new world then."""
         if not isinstance(scene, Scene):
             raise SceneError(f"PyBulletScene needs a vlmplan Scene, got {type(scene).__name__}")
         cid = self._cid()
+        if self.rebuilds >= MAX_REBUILDS:
+            return False
+        self.rebuilds += 1
         for i in reversed(range(pybullet.getNumBodies(physicsClientId=cid))):
             pybullet.removeBody(pybullet.getBodyUniqueId(i, physicsClientId=cid), physicsClientId=cid)
         self.body_to_object.clear()
