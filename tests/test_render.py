@@ -460,9 +460,9 @@ def test_plane_hits_match_a_direct_ray_plane_test():
     from vlmplan.render.renderer import plane_hits
 
     rng = np.random.default_rng(5)
-    checked = 0
-    for _ in range(40):
-        eye = rng.uniform([-3, -3, 0.5], [3, 3, 4])
+    checked = below = 0
+    for _ in range(60):
+        eye = rng.uniform([-3, -3, 0.2], [3, 3, 4])
         target = rng.uniform([-1, -1, 0], [1, 1, 0.5])
         cam = Camera(tuple(eye), tuple(target), (0.0, 0.0, 1.0), float(rng.uniform(40, 80)), 0.05, 20.0, 160, 120)
         half = rng.uniform([0.05, 0.05, 0.05], [2.0, 1.5, 0.6])
@@ -473,7 +473,7 @@ def test_plane_hits_match_a_direct_ray_plane_test():
         u = np.arange(W) - PIXEL_OFFSET[0]
         v = np.arange(H) - PIXEL_OFFSET[1]
         x, y = np.meshgrid(2.0 * u / W - 1.0, 1.0 - 2.0 * v / H)
-        inv = np.linalg.inv(cam._pv)
+        inv = np.linalg.inv(cam.pv)
         ends = []
         for zn in (-1.0, 1.0):
             p = np.stack([x, y, np.full_like(x, zn), np.ones_like(x)], axis=-1) @ inv.T
@@ -492,12 +492,15 @@ def test_plane_hits_match_a_direct_ray_plane_test():
             rows, cols, hit, dist = hits
             got[rows, cols] = hit
             depth[rows, cols] = np.where(hit, dist, np.nan)
+        if cam.eye[2] <= centre[2] + half[2]:  # from below: TinyRenderer draws no top, nor do we
+            want[:] = False
         assert int((got != want).sum()) <= 2 + 0.01 * want.sum()
+        below += int(cam.eye[2] <= centre[2] + half[2])
         if want.any():
             checked += 1
             both = got & want
             assert np.allclose(depth[both], cam.depth(pt[both]), rtol=1e-6, atol=1e-6)
-    assert checked >= 10
+    assert checked >= 10 and below >= 3
 
 
 def test_owner_masks_count_the_same_in_8_and_32_bits():
@@ -575,15 +578,18 @@ def test_pooled_worlds_rebuilt_for_other_scenes_draw_what_fresh_ones_draw():
         "two_room_flat/fridge_to_tv",
     ]
     R.clear_cache()
-    clients = set()
+    views: dict[str, list] = {"navigation": [], "manipulation": []}  # kept alive: compared by identity
     for name in names:
         problem = vlmplan.scenes.problem(name)
         path = np.vstack([np.asarray(problem.start, float), np.asarray(problem.goal, float)])
         cands = [vlmplan.Candidate.from_path(problem, path, index=0)]
         outs = []
         with R.shared_renderer(problem) as pooled:
-            clients.add((problem.task, pooled.world.client))
+            views[problem.task].append(pooled.view)
             outs.append(_world_render(pooled, cands))
+        assert pooled.closed  # a closed renderer draws no more, though its pooled world lives on
+        with pytest.raises(vlmplan.RenderError):
+            pooled.background(pooled.cameras(320, 240, cands)["top"].resized(64, 48))
         with Renderer(problem) as fresh:
             outs.append(_world_render(fresh, cands))
         (fa, ia), (fb, ib) = outs
@@ -591,7 +597,8 @@ def test_pooled_worlds_rebuilt_for_other_scenes_draw_what_fresh_ones_draw():
             assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.seg, b.seg), name
             assert np.array_equal(a.occluder_depth, b.occluder_depth), name
         assert ia == ib, name
-    assert len({c for t, c in clients if t == "manipulation"}) == 1  # one client, rebuilt
+    # one view per task, its world rebuilt (a new view per scene would be a new object each)
+    assert all(v is seen[0] for seen in views.values() for v in seen) and all(views.values())
     R.clear_cache()
 
 

@@ -533,3 +533,17 @@ def test_a_world_is_rebuilt_in_its_client_a_bounded_number_of_times():
                 assert w.object_to_body == fresh.object_to_body and w.arm == fresh.arm
                 assert [b for b, _, _ in w.open_tops] == [b for b, _, _ in fresh.open_tops]
         assert not w.rebuild(scenes[0], **arm)  # the next one builds a new world
+
+
+def test_a_checker_world_is_not_rebuilt_for_another_scene():
+    """PyBulletWorld (the independent checker) keeps obstacle tables and probes for its scene:
+    rebuild refuses (False) and leaves it answering for its own scene."""
+    from vlmplan import Box, Scene
+    from vlmplan.sim.check import PyBulletWorld
+
+    a = Scene("a", ((-3.0, -3.0), (3.0, 3.0)), [Box("crate", (-1.0, 0.0, 0.25), size=(0.5, 0.5, 0.5))])
+    b = Scene("b", ((-3.0, -3.0), (3.0, 3.0)), [Box("crate", (1.0, 0.0, 0.25), size=(0.5, 0.5, 0.5))])
+    with PyBulletWorld(a, nav_robot_radius=0.2) as w:
+        assert w.disc_collisions((-1.0, 0.0)) == ["crate"]
+        assert not w.rebuild(b)
+        assert w.disc_collisions((-1.0, 0.0)) == ["crate"] and w.disc_collisions((1.0, 0.0)) == []

@@ -130,7 +130,8 @@ class Camera:
         )
 
     @cached_property
-    def _pv(self) -> np.ndarray:
+    def pv(self) -> np.ndarray:
+        """The 4 x 4 projection-times-view matrix (row-major): clip coordinates of ``(x, y, z, 1)``."""
         v = np.array(self.view, dtype=float).reshape(4, 4).T
         p = np.array(self.projection, dtype=float).reshape(4, 4).T
         return p @ v
@@ -148,7 +149,7 @@ class Camera:
         """Clip coordinates ``P·V·[x, y, z, 1]`` of ``(n, 3)`` points, shape ``(n, 4)``."""
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         h = np.hstack([pts, np.ones((len(pts), 1))])
-        return h @ self._pv.T
+        return h @ self.pv.T
 
     def project(self, points: Any) -> np.ndarray:
         """``(n, 2)`` image coordinates ``(u, v)`` of world points (see module docstring). Points
@@ -478,7 +479,7 @@ def nav_perspective(
     for h in NAV_EYE_HEIGHTS:
         level = []
         for eye, cam, cov, uni in _nav_eyes(bounds, region, fit_points, width, height, h):
-            could = cov >= NAV_MIN_COVERAGE and uni >= NAV_MIN_UNIFORMITY
+            could = ViewScore(1.0, cov, uni).ok  # passes unless its route visibility fails
             score = ViewScore(_visible_fraction(client, eye, vis_points, ignore), cov, uni) if could else None
             level.append((eye, cam, cov, uni, score))
         ok = [(s.value, i) for i, (*_, s) in enumerate(level) if s is not None and s.ok]

@@ -345,7 +345,8 @@ def overlay_owner(mask: Image.Image) -> int:
 
 
 def owner_counts(mask: Image.Image, owners: int) -> np.ndarray:
-    """Pixels of ``mask`` per id ``0..owners`` (the overlay's own id not among them)."""
+    """Pixels of ``mask`` per id ``0..owners``: the trails' ids ``1..owners`` (and 0, which in a
+    32-bit mask also counts the overlay's own pixels)."""
     if mask.mode == "L":
         return np.asarray(mask.histogram()[: owners + 1], dtype=np.int64)
     return np.bincount(np.asarray(mask).ravel().clip(0, owners + 1), minlength=owners + 2)[: owners + 1]

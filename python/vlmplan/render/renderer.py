@@ -60,7 +60,8 @@ def plane_hits(
     z): ``(rows, cols, hit, depth)`` — a window of the image, which of its pixels' rays meet the
     face within the clip range, and (with ``depth``) the face's distance along the viewing axis
     there (metres, like :meth:`~vlmplan.render.camera.Camera.depth`) — or None when no pixel
-    can. Pixel ``(col, row)`` samples the image point ``(col, row)`` minus
+    can, or when the eye is not above the face (TinyRenderer draws no face turned away from it).
+    Pixel ``(col, row)`` samples the image point ``(col, row)`` minus
     :data:`~vlmplan.render.camera.PIXEL_OFFSET`, where TinyRenderer samples it: the face covers
     the pixels TinyRenderer's own face would but for a few along its edges.
 
@@ -73,8 +74,10 @@ def plane_hits(
     hx, hy, hz = (float(v) for v in half)
     cx, cy, cz = (float(v) for v in centre)
     top = cz + hz
+    if float(camera.eye[2]) <= top:  # seen from below (or edge-on): TinyRenderer culls such a face
+        return None
     c, s = math.cos(float(yaw)), math.sin(float(yaw))
-    pv = camera._pv
+    pv = camera.pv
     # the window: the face's projected corners (the whole image when one is behind the eye)
     corners = np.array([[cx + c * a * hx - s * b * hy, cy + s * a * hx + c * b * hy, top, 1.0] for a, b in _CORNERS])
     clip = corners @ pv.T
@@ -225,6 +228,7 @@ class Renderer:
         :func:`shared_renderer`); the renderer then does not close it."""
         self.problem = problem
         self.task = problem.task
+        self._closed = False
         self._owns_view = view is None
         if view is None:
             view = view_for(problem)
@@ -267,15 +271,19 @@ class Renderer:
     # ------------------------------------------------------------------ lifecycle
     @property
     def closed(self) -> bool:
-        return self.world.client < 0
+        return self._closed or self.world.client < 0
 
     def close(self) -> None:
         """Disconnect the PyBullet client (idempotent); a borrowed view (``view=``) stays open
-        for its owner."""
+        for its owner, but this renderer draws no more (a pooled world may by then show
+        another problem's scene)."""
+        self._closed = True
         if self._owns_view:
             self.world.close()
         self._bg.clear()
         self._cams.clear()
+        self._segs.clear()
+        self._floor_maps.clear()
 
     def __enter__(self) -> Renderer:
         return self
@@ -344,7 +352,7 @@ class Renderer:
     # ------------------------------------------------------------------ rendering
     def _render(self, camera: Camera) -> Frame:
         cid = self.world.client
-        if cid < 0:
+        if cid < 0 or self._closed:
             raise RenderError("this Renderer is closed")
         w, h = camera.width, camera.height
         _, _, rgba, depth, seg = pybullet.getCameraImage(
@@ -1008,7 +1016,12 @@ def _pool_miss(problem: Any) -> RobotView:
         for key, old in _WORLDS.items():
             if type(old) is kind and old.open_boxes == old.opens_boxes:
                 del _WORLDS[key]
-                if old.rebuild(problem):
+                try:
+                    rebuilt = old.rebuild(problem)
+                except BaseException:  # half built: not to be kept
+                    old.world.close()
+                    raise
+                if rebuilt:
                     return old
                 old.world.close()
                 break

@@ -117,9 +117,10 @@ class RobotView:
         self.pose = None
 
     def rebuild(self, problem: Any) -> bool:
-        """Makes this view the one ``type(self)(problem)`` would be, in this view's PyBullet
-        client (:meth:`~vlmplan.sim.scene.PyBulletScene.rebuild`: the same bodies, ids and
-        pixels, without a new client). False when it cannot: the view is then to be closed."""
+        """Makes this view the one ``type(self)(problem, open_boxes=self.open_boxes)`` would be,
+        in this view's PyBullet client (:meth:`~vlmplan.sim.scene.PyBulletScene.rebuild`: the same
+        bodies, ids and pixels, without a new client). False when it cannot: the view is then to
+        be closed."""
         if self.world.client < 0:
             return False
         self.problem = problem

@@ -98,6 +98,11 @@ class PyBulletWorld(PyBulletScene):
             self.nav_robot_radius = self._check_radius(nav_robot_radius)
             self._probe(self.nav_robot_radius)
 
+    def rebuild(self, scene: Scene, **kwargs: Any) -> bool:
+        """Not for a checker (its obstacle tables and probes are built for its scene): False,
+        and the world is unchanged; build a new :class:`PyBulletWorld`."""
+        return False
+
     def non_adjacent_link_pairs(self) -> list[tuple[str, str]]:
         """Pairs of collision links to check for self-collision.
 

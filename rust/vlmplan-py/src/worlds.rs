@@ -63,6 +63,7 @@ fn query_q<V: Validator, T>(w: &V, q: &[f64], f: impl FnOnce(&[f64]) -> T) -> Py
 fn free_motion<V: Validator>(w: &V, a: &[f64], b: &[f64]) -> PyResult<bool> {
     check_q(w, a, "a")?;
     check_q(w, b, "b")?;
+    w.forget(); // an answer of its own, whatever this thread checked before
     Ok(w.is_free(a) && w.is_free_motion(a, b))
 }
 

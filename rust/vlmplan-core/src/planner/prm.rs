@@ -413,6 +413,7 @@ impl Level {
                 let [a, b] = self.edges[e];
                 v.forget(); // the answer is every run's, whichever thread checks it first
                 let ok = v.is_free_motion(self.node(a as usize), self.node(b as usize));
+                v.forget(); // nor does the run that checked it keep its end for later checks
                 self.states[e].store(if ok { FREE } else { BLOCKED }, AtomicOrdering::Relaxed);
                 ok
             }
@@ -606,7 +607,9 @@ impl Roadmap {
                     let step_size = ROADMAP_RRT_STEP * dist2(v.lower(), v.upper()).sqrt();
                     let settings =
                         BiRrtSettings { step_size, smooth: false, time_limit: self.time_limit, ..Default::default() };
+                    v.forget(); // the shared level is the same whichever run's thread builds it
                     let r = birrt::plan(v, &self.start, &self.goal, &settings, derive_seed(self.seed, u64::MAX), *stop);
+                    v.forget();
                     if let Some(s) = stop.check() {
                         return Err(s);
                     }
