@@ -149,6 +149,22 @@ def floor_map(camera: Camera, floors: Sequence[tuple[Sequence[float], Sequence[f
     return out
 
 
+def _recall(cache: OrderedDict, key: Any) -> Any:
+    """``cache[key]`` (now the most recently used) or None."""
+    hit = cache.get(key)
+    if hit is not None:
+        cache.move_to_end(key)
+    return hit
+
+
+def _keep(cache: OrderedDict, key: Any, value: Any, size: int) -> Any:
+    """Stores ``value`` as ``cache[key]``, dropping the least recently used beyond ``size``."""
+    cache[key] = value
+    while len(cache) > size:
+        cache.popitem(last=False)
+    return value
+
+
 def _words(colours: Sequence[Sequence[int]]) -> np.ndarray:
     """RGB colours as opaque RGBA pixel words (the layout of TinyRenderer's buffer)."""
     rgba = np.array([[*c[:3], 255] for c in colours], dtype=np.uint8).reshape(-1, 4)
@@ -260,7 +276,7 @@ class Renderer:
             )
             for body, box, rgba in self.world.open_tops
         ]
-        self._floor_maps: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._sky: OrderedDict[tuple, np.ndarray] = OrderedDict()  # _sky_words per camera
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
         self._seen: dict[str, float] | None = None  # what the last overlay left of each object
         self._segs: OrderedDict[int, tuple[np.ndarray, np.ndarray, dict]] = OrderedDict()  # _seg_index
@@ -283,7 +299,7 @@ class Renderer:
         self._bg.clear()
         self._cams.clear()
         self._segs.clear()
-        self._floor_maps.clear()
+        self._sky.clear()
 
     def __enter__(self) -> Renderer:
         return self
@@ -327,17 +343,13 @@ class Renderer:
             digest.update(b"|")
         # the fit depends on the aspect ratio only: other sizes of one aspect reuse it
         key = (round(width / height, 2), digest.hexdigest())
-        hit = self._cams.get(key)
+        hit = _recall(self._cams, key)
         if hit is not None:
-            self._cams.move_to_end(key)
             return {n: c if c.size == (width, height) else c.resized(width, height) for n, c in hit.items()}
         it = self.view.interest(trails)
         persp = self.view.perspective(it, width, height)
         top = top_camera(it["top"], width, height, up=it["up"], scene_top=self._scene_top)
-        cams = {"perspective": persp, "top": top}
-        self._cams[key] = cams
-        while len(self._cams) > 4 * self._cache_size:
-            self._cams.popitem(last=False)
+        cams = _keep(self._cams, key, {"perspective": persp, "top": top}, 4 * self._cache_size)
         return dict(cams)
 
     def camera(self, camera: str | Camera, width: int, height: int, candidates: Iterable[Any] | None = None) -> Camera:
@@ -392,30 +404,19 @@ class Renderer:
         """Per pixel, the colour (an RGBA word) a pixel where TinyRenderer drew nothing gets:
         the first floor whose top face the camera sees there (:func:`floor_map`), else the sky;
         cached per camera."""
-        key = camera.key
-        hit = self._floor_maps.get(key)
+        hit = _recall(self._sky, camera.key)
         if hit is None:
             fmap = floor_map(camera, [(half, centre) for half, centre, _ in self._floors])
-            hit = self._floor_maps[key] = self._sky_fill[fmap.astype(np.intp) + 1]
-            while len(self._floor_maps) > self._cache_size:
-                self._floor_maps.popitem(last=False)
-        else:
-            self._floor_maps.move_to_end(key)
+            hit = _keep(self._sky, camera.key, self._sky_fill[fmap.astype(np.intp) + 1], self._cache_size)
         return hit
 
     def background(self, camera: Camera) -> Frame:
         """The scene with the robot at its start pose, seen by ``camera`` (rendered once, cached)."""
-        key = camera.key
-        hit = self._bg.get(key)
+        hit = _recall(self._bg, camera.key)
         if hit is not None:
-            self._bg.move_to_end(key)
             return hit
         self.pose_robot(None)
-        frame = self._render(camera)
-        self._bg[key] = frame
-        while len(self._bg) > self._cache_size:
-            self._bg.popitem(last=False)
-        return frame
+        return _keep(self._bg, camera.key, self._render(camera), self._cache_size)
 
     def adopt_background(self, camera: Camera, frame: Frame) -> None:
         """Takes ``frame`` as :meth:`background` of ``camera``: a background this problem's scene
@@ -424,9 +425,7 @@ class Renderer:
         if frame.rgb is None or frame.rgb.shape[:2] != (camera.height, camera.width):
             got = None if frame.rgb is None else frame.rgb.shape[:2][::-1]
             raise RenderError(f"a background for a {camera.width}x{camera.height} camera, got {got}")
-        self._bg[camera.key] = replace(frame, camera=camera)
-        while len(self._bg) > self._cache_size:
-            self._bg.popitem(last=False)
+        _keep(self._bg, camera.key, replace(frame, camera=camera), self._cache_size)
 
     def frame(self, camera: Camera, config: Sequence[float]) -> Frame:
         """A fresh render with the robot at ``config`` (not cached)."""
@@ -551,16 +550,11 @@ class Renderer:
         """Of a segmentation (a background's, measured again for every draw order): its pixels
         per body id (below the highest object body) and, filled in as asked, each body's pixel
         coordinates (row-major). Kept while the segmentation is among the last few."""
-        key = id(seg)
-        hit = self._segs.get(key)
-        if hit is None or hit[0] is not seg:
+        hit = _recall(self._segs, id(seg))
+        if hit is None or hit[0] is not seg:  # an id outlives its array: check it is this one
             top = max(self.world.object_to_body.values(), default=-1) + 1
             ids = seg[(seg >= 0) & (seg < top)]
-            hit = self._segs[key] = (seg, np.bincount(ids.ravel(), minlength=top), {})
-            while len(self._segs) > 2 * self._cache_size:
-                self._segs.popitem(last=False)
-        else:
-            self._segs.move_to_end(key)
+            hit = _keep(self._segs, id(seg), (seg, np.bincount(ids.ravel(), minlength=top), {}), 2 * self._cache_size)
         return hit[1], hit[2]
 
     def _object_pixels(
