@@ -162,11 +162,8 @@ class PyBulletScene:
         self._open_boxes = bool(open_boxes)
         #: times :meth:`rebuild` has made this client another world
         self.rebuilds = 0
-        self._create_objects(scene)
-
         self.arm: int | None = None
-        if arm_base is not None:
-            self._load_arm(arm_base, arm_base_yaw, finger_opening, arm_urdf)
+        self._populate(scene, arm_base, arm_base_yaw, finger_opening, arm_urdf)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -228,18 +225,21 @@ class PyBulletScene:
         self.open_tops.clear()
         self.arm = None
         self.scene = scene
-        self._create_objects(scene)
-        if arm_base is not None:
-            self._load_arm(arm_base, arm_base_yaw, finger_opening, arm_urdf)
+        self._populate(scene, arm_base, arm_base_yaw, finger_opening, arm_urdf)
         n = len(scene.objects)
         return sorted(self.body_to_object) == list(range(n)) and self.arm in (None, n)
 
     # ------------------------------------------------------------------ scene bodies
-    def _create_objects(self, scene: Scene) -> None:
+    def _populate(
+        self, scene: Scene, arm_base: Sequence[float] | None, yaw: float, finger_opening: float, urdf: str
+    ) -> None:
+        """The bodies of a world, in their order: the scene's objects, then the arm (if any)."""
         for obj in scene.objects:
             body = self._create_object(obj)
             self.body_to_object[body] = obj.id  # type: ignore[assignment]
             self.object_to_body[obj.id] = body  # type: ignore[index]
+        if arm_base is not None:
+            self._load_arm(arm_base, yaw, finger_opening, urdf)
 
     def _create_object(self, obj: SceneObject) -> int:
         cid = self._client
