@@ -93,14 +93,18 @@ def test_candidates_api_arm(arm_problem, arm_candidates):
 
 
 def test_densify_is_the_segment_by_segment_rule_bit_for_bit():
-    # densify builds every segment at once; the trails datasets store were made one segment at a
-    # time (n = ceil(|b - a| / step) points a + (k / n)(b - a)): the same floats, bit for bit
+    # one rule, written out here segment by segment: n = max(1, ceil(|b - a| / step)) points
+    # a + (k / n)(b - a), the length's squares summed over the coordinates in order (the Rust
+    # core's densify, which the planning threads use for arm trails): the same floats, bit for bit
     import math
 
     def one_at_a_time(path, step):
         out = [path[:1]]
         for a, b in zip(path[:-1], path[1:]):
-            n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step)))
+            squares = 0.0
+            for x, y in zip(a, b):
+                squares += (float(x) - float(y)) * (float(x) - float(y))
+            n = max(1, int(math.ceil(math.sqrt(squares) / step)))
             out.append(a + (np.arange(1, n + 1) / n)[:, None] * (b - a))
         return np.vstack(out)
 
@@ -115,6 +119,35 @@ def test_densify_is_the_segment_by_segment_rule_bit_for_bit():
         assert got.shape == want.shape and got.tobytes() == want.tobytes(), i
     one = np.array([[0.5, 1.0, 2.0]])
     assert vlmplan.problems.densify(one, 0.1).tobytes() == one.tobytes()
+    # a segment exactly 20 steps long (a BiRRT step of 0.6 rad at the 0.03 trail step) is cut
+    # into 20 pieces or 21 depending on the order its squares are summed in: the rule fixes it
+    a = np.zeros(7)
+    for _ in range(200):
+        u = rng.normal(size=7)
+        b = a + 0.6 * u / np.linalg.norm(u)
+        want = one_at_a_time(np.array([a, b]), 0.03)
+        assert vlmplan.problems.densify(np.array([a, b]), 0.03).tobytes() == want.tobytes()
+    with pytest.raises(vlmplan.errors.SettingsError, match="positive"):
+        vlmplan.problems.densify(np.zeros((3, 2)), 0.0)
+    with pytest.raises(vlmplan.errors.SettingsError, match="larger step"):
+        vlmplan.problems.densify(np.array([[0.0, 0.0], [1000.0, 0.0]]), 1e-6)
+
+
+def test_arm_trails_from_the_planning_threads_are_problem_trail(arm_problem, arm_candidates, nav_problem):
+    # sample() takes each arm trail from the thread that planned it; it must be problem.trail(path)
+    for cand in arm_candidates:
+        assert cand.trail.tobytes() == arm_problem.trail(cand.path).tobytes()
+    with pytest.raises(vlmplan.errors.SettingsError, match="trail step"):
+        arm_problem.world.trail(arm_candidates[0].path, 0.0)
+    from vlmplan._core import plan
+
+    with pytest.raises(vlmplan.errors.SettingsError, match="ArmWorld"):
+        plan(nav_problem.world, list(nav_problem.start), list(nav_problem.goal), ["birrt"], trail_step=0.03)
+    with pytest.raises(vlmplan.errors.SettingsError, match="trail step"):
+        plan(arm_problem.world, list(arm_problem.start), list(arm_problem.goal), ["birrt"], trail_step=float("nan"))
+    # without trail_step the runs carry none (the Python side computes it)
+    (r,) = plan(arm_problem.world, list(arm_problem.start), list(arm_problem.goal), ["birrt"])
+    assert r.trail is None and len(r.path) >= 2
 
 
 @pytest.mark.parametrize("batch", ["nav_candidates", "arm_candidates"])

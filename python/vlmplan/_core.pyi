@@ -97,6 +97,8 @@ class ArmWorld:
         the end-effector trail and the share of the trail above the object."""
     def end_effector(self, q: Sequence[float]) -> tuple[float, float, float]: ...
     def end_effector_path(self, path: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def trail(self, path: npt.ArrayLike, step: float) -> npt.NDArray[np.float64]:
+        """The tool point (m', 3) along the joint path densified to ``step`` rad."""
     def link_frames(self, q: Sequence[float]) -> dict[str, npt.NDArray[np.float64]]: ...
     def check_path(self, path: npt.NDArray[np.float64], resolution: float) -> tuple[int, list[int]]: ...
 
@@ -114,6 +116,7 @@ class BiRrtSettings:
         time_limit: float | None = 5.0,
         smooth: bool = True,
         shortcut_iterations: int = 60,
+        reduce_vertices: bool = False,
     ) -> BiRrtSettings: ...
     def replace(
         self,
@@ -124,6 +127,7 @@ class BiRrtSettings:
         time_limit: float | None = ...,
         smooth: bool = ...,
         shortcut_iterations: int = ...,
+        reduce_vertices: bool = ...,
     ) -> BiRrtSettings:
         """A copy with the given fields changed (validated like the constructor)."""
     def to_dict(self) -> dict[str, Any]: ...
@@ -140,6 +144,9 @@ class BiRrtSettings:
     def smooth(self) -> bool: ...
     @property
     def shortcut_iterations(self) -> int: ...
+    @property
+    def reduce_vertices(self) -> bool:
+        """When smoothing, first connect each waypoint to the farthest later one a free motion reaches."""
     def __eq__(self, other: object, /) -> bool: ...
     def __hash__(self) -> int: ...
     def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...
@@ -234,6 +241,9 @@ class RunResult:
     @property
     def iterations(self) -> int:
         """BiRRT iterations, or PRM roadmap samples."""
+    @property
+    def trail(self) -> npt.NDArray[np.float64] | None:
+        """(m', 3) tool-point trail (``plan`` with ``trail_step`` on an ArmWorld, solved runs)."""
 
 def plan(
     world: NavWorld | ArmWorld,
@@ -246,9 +256,14 @@ def plan(
     time_limit: float | None = None,
     birrt: BiRrtSettings | None = None,
     prm: PrmSettings | None = None,
+    trail_step: float | None = None,
 ) -> list[RunResult]:
     """One ``RunResult`` per run, in run order. ``birrt`` / ``prm`` default to
-    ``BiRrtSettings()`` / ``PrmSettings()``; ``time_limit`` bounds the whole batch."""
+    ``BiRrtSettings()`` / ``PrmSettings()``; ``time_limit`` bounds the whole batch;
+    ``trail_step`` (ArmWorld only) also computes each solved run's ``trail``."""
+
+def densify(path: npt.ArrayLike, step: float) -> npt.NDArray[np.float64]:
+    """``path`` (m, d) with each segment cut into ``max(1, ceil(|b - a| / step))`` equal pieces."""
 
 def trail_features(trail: npt.ArrayLike) -> dict[str, float]:
     """length, chord, total_turning, net_turning, max_turn (radians, in xy) and turn_sign_changes."""

@@ -76,8 +76,18 @@ ARM_SETTINGS = PlannerSettings(
     # No goal bias, as OMPL's RRTConnect: the connect step already heads for the other tree, and
     # extensions towards the other root (in clutter on MotionBenchMaker) are mostly trapped
     # (measured on 28 MBM problems x 40 seeds: 0.05 costs ~10% more time and iterations).
+    # Smoothing is the greedy vertex reduction alone: on 222 MBM problems x 3 seeds it leaves
+    # paths shorter than 20 random shortcuts did (median 4.93 rad against 5.06, mean 5.36
+    # against 5.72) for a fifth less plan time (2.04 ms against 2.55); 20 shortcuts after it
+    # cost 0.75 ms more for 3 % shorter paths.
     birrt=BiRrtSettings(
-        step_size=0.6, goal_bias=0.0, max_iterations=200_000, time_limit=10.0, smooth=True, shortcut_iterations=20
+        step_size=0.6,
+        goal_bias=0.0,
+        max_iterations=200_000,
+        time_limit=10.0,
+        smooth=True,
+        shortcut_iterations=0,
+        reduce_vertices=True,
     ),
     prm=PrmSettings(samples=100, k_neighbors=10, max_samples=1600, time_limit=10.0, shortcut_iterations=20),
 )
@@ -306,6 +316,7 @@ def sample(
         time_limit=time_limit,
         birrt=settings.birrt,
         prm=settings.prm,
+        trail_step=problem.trail_step,
     )
     wall = time.perf_counter() - t0
     candidates, failed = [], []
@@ -324,7 +335,7 @@ def sample(
                 r.seconds,
                 r.iterations,
                 r.cost,
-                problem.trail(r.path),
+                problem.trail(r.path) if r.trail is None else r.trail,
             )
         )
     return Candidates(problem, candidates, failed, wall)

@@ -29,6 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._core import ArmWorld, NavWorld
+from ._core import densify as _densify
 from .errors import InvalidProblemError, RobotModelError, SettingsError
 from .scene import Scene
 
@@ -52,21 +53,15 @@ def _finite_vector(value: Any, n: int | None, what: str) -> tuple[float, ...]:
 
 def densify(path: np.ndarray, step: float) -> np.ndarray:
     """``path`` with points inserted so consecutive points are at most ``step`` apart (Euclidean,
-    in the path's own space); the original points are kept."""
+    in the path's own space); the original points are kept. Segment a→b becomes the ``n = max(1,
+    ceil(|b - a| / step))`` points ``a + (k / n)(b - a)``, ``k = 1..n`` — the Rust core's rule
+    (``vlmplan._core.densify``), the one the planning threads use for the arm's trails."""
     path = np.asarray(path, dtype=float)
     if path.ndim == 1:  # points on a line
         path = path[:, None]
-    if len(path) < 2:
+    if len(path) < 2 or path.shape[1] == 0:
         return path.copy()
-    # Segment i gets n_i = ceil(|b - a| / step) points a + (k / n_i)(b - a), k = 1..n_i, built
-    # for all segments at once (the same float operations as one segment at a time: the lengths
-    # are each row's own dot product, as np.linalg.norm computes them).
-    d = path[1:] - path[:-1]
-    n = np.array([max(1, math.ceil(math.sqrt(float(r.dot(r))) / step)) for r in d], dtype=np.int64)
-    seg = np.repeat(np.arange(len(d)), n)
-    k = np.arange(1, len(seg) + 1) - np.repeat(np.cumsum(n) - n, n)
-    t = (k / n[seg])[:, None]
-    return np.concatenate([path[:1], path[:-1][seg] + t * d[seg]])
+    return np.asarray(_densify(np.ascontiguousarray(path), float(step)))
 
 
 class _Problem:
@@ -143,6 +138,8 @@ class NavigationProblem(_Problem):
     length_unit: ClassVar[str] = "m"
     jitter_key: ClassVar[str] = "position"
     dof: ClassVar[int] = 2
+    #: The step a path is densified to for its trail (None: a base path is its own trail).
+    trail_step: ClassVar[float | None] = None
     #: Exact swept-disc motion checks; paths are re-checked at this resolution (metres).
     check_resolution: ClassVar[float] = 0.001
 
@@ -206,6 +203,7 @@ class ArmProblem(_Problem):
     length_unit: ClassVar[str] = "rad"
     jitter_key: ClassVar[str] = "angle"
     dof: ClassVar[int] = 7
+    trail_step: ClassVar[float] = ARM_TRAIL_STEP
 
     def __post_init__(self) -> None:
         if self.robot != "panda":
@@ -239,9 +237,9 @@ class ArmProblem(_Problem):
         return self.resolution / 10.0
 
     def trail(self, path: np.ndarray) -> np.ndarray:
-        """The tool point along the joint path densified to :data:`ARM_TRAIL_STEP`, ``(m, 3)``."""
-        dense = densify(np.asarray(path, dtype=float), ARM_TRAIL_STEP)
-        return np.asarray(self.world.end_effector_path(np.ascontiguousarray(dense)), dtype=float)
+        """The tool point along the joint path densified to :data:`ARM_TRAIL_STEP`, ``(m, 3)``
+        (the Rust core's ``ArmWorld.trail``: what ``sample`` computes on its planning threads)."""
+        return np.asarray(self.world.trail(np.ascontiguousarray(path, dtype=float), self.trail_step), dtype=float)
 
     def workspace_point(self, q: Sequence[float]) -> np.ndarray:
         return np.asarray(self.world.end_effector([float(v) for v in q]), dtype=float)

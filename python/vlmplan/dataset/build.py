@@ -31,8 +31,9 @@ BUILD_STATS = "build_stats.json"
 #: Version of the records' layout: a directory written with another one is not resumed
 #: (5: plan records carry objects_visible and were judged by the stricter rules; 6: the arm's
 #: top-view check is strict and independent of the trails' order; 7: smooth ignores the trails'
-#: ends, a goal over another object is the marked goal).
-RECORDS_FORMAT = 7
+#: ends, a goal over another object is the marked goal; 8: arm trails densified by the core's
+#: rule, the length summed in coordinate order, which cuts some segments one piece finer).
+RECORDS_FORMAT = 8
 #: Who writes the tasks' files: the workers themselves, or the driver from what they return.
 WRITE_FROM = ("workers", "driver")
 

@@ -88,11 +88,12 @@ fn main() {
     let data = std::env::var("PYBULLET_DATA").expect("PYBULLET_DATA");
     let urdf = std::path::Path::new(&data).join("franka_panda").join("panda.urdf");
     let birrt_settings = BiRrtSettings {
-        goal_bias: 0.05,
+        goal_bias: 0.0,
         max_iterations: std::env::var("ITERS").ok().map_or(20_000, |s| s.parse().expect("iterations")),
         time_limit: Some(Duration::from_secs(10)),
         smooth: std::env::var("SMOOTH").map_or(true, |s| s != "0"),
-        shortcut_iterations: 20,
+        shortcut_iterations: 0,
+        reduce_vertices: true,
         step_size: std::env::var("STEP").ok().map_or(0.6, |s| s.parse().expect("step")),
     };
     let prm_settings = PrmSettings {

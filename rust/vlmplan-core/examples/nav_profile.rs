@@ -55,6 +55,7 @@ fn main() {
         time_limit: Some(Duration::from_secs(5)),
         smooth: true,
         shortcut_iterations: 60,
+        reduce_vertices: false,
     };
     let prm = PrmSettings {
         samples: 200,

@@ -2,8 +2,9 @@
 //! [`crate::rng::derive_seed`]`(seed, i)` and results come back in run order, so the same seed
 //! gives the same candidates whatever the thread count (unless a time limit cuts runs short).
 //! The BiRRT runs go first; the PRM runs with equal settings then share one [`prm::Roadmap`]
-//! seeded from the batch seed, with the first paths the BiRRT runs found as seed paths (so the
-//! PRM runs deliver whenever a BiRRT run did); its first level is built (in parallel) before the
+//! seeded from the batch seed, with the first paths the BiRRT runs found (as their trees found
+//! them, before smoothing) as seed paths (so the PRM runs deliver whenever a BiRRT run did); its
+//! first level is built (in parallel) before the
 //! PRM runs start.
 
 use std::sync::atomic::AtomicBool;
@@ -46,7 +47,13 @@ pub struct RunResult {
     pub index: usize,
     pub seed: u64,
     pub outcome: PlanOutcome,
+    /// The path's trail, when [`run_batch_with`] was given a trail function and the run solved.
+    pub trail: Option<Vec<f64>>,
 }
+
+/// What [`run_batch_with`] computes from each solved path on the thread that planned it (a
+/// robot's workspace trail): flat values.
+pub type TrailFn<'a> = &'a (dyn Fn(&[f64]) -> Vec<f64> + Sync);
 
 /// Checks a configuration's dimension, finiteness and bounds (for start and goal).
 pub fn check_configuration<V: Validator>(v: &V, what: &str, q: &[f64], hint: &str) -> Result<()> {
@@ -115,13 +122,30 @@ pub fn run_batch<V: Validator>(
     time_limit: Option<Duration>,
     cancel: Option<&AtomicBool>,
 ) -> Result<Vec<RunResult>> {
+    run_batch_with(v, start, goal, specs, seed, threads, time_limit, cancel, None)
+}
+
+/// [`run_batch`], and `trail` of every solved path computed by the worker that planned it (in
+/// parallel, outside the run's `seconds`), in [`RunResult::trail`].
+#[allow(clippy::too_many_arguments)]
+pub fn run_batch_with<V: Validator>(
+    v: &V,
+    start: &[f64],
+    goal: &[f64],
+    specs: &[RunSpec],
+    seed: u64,
+    threads: Option<usize>,
+    time_limit: Option<Duration>,
+    cancel: Option<&AtomicBool>,
+    trail: Option<TrailFn<'_>>,
+) -> Result<Vec<RunResult>> {
     let threads = resolve_threads(threads)?;
     let stop = Stop { deadline: time_limit.map(|l| Instant::now() + l), cancel };
     let run_one = |(index, spec): (usize, &RunSpec), roadmaps: &[(PrmSettings, Roadmap)]| {
         let run_seed = derive_seed(seed, index as u64);
         v.forget(); // a run answers the same on whichever thread, after whatever ran there
         let outcome = if let Some(status) = stop.check() {
-            PlanOutcome { status, path: Vec::new(), iterations: 0, cost: f64::NAN, seconds: 0.0 }
+            PlanOutcome { status, path: Vec::new(), iterations: 0, cost: f64::NAN, seconds: 0.0, unsmoothed: Vec::new() }
         } else {
             match spec {
                 RunSpec::BiRrt(s) => birrt::plan(v, start, goal, s, run_seed, stop),
@@ -131,7 +155,11 @@ pub fn run_batch<V: Validator>(
                 },
             }
         };
-        RunResult { index, seed: run_seed, outcome }
+        let trail = match trail {
+            Some(f) if outcome.status == PlanStatus::Solved => Some(f(&outcome.path)),
+            _ => None,
+        };
+        RunResult { index, seed: run_seed, outcome, trail }
     };
     let in_order = |pick: &dyn Fn(&RunSpec) -> bool| -> Vec<(usize, &RunSpec)> {
         specs.iter().enumerate().filter(|(_, s)| pick(s)).collect()
@@ -150,7 +178,7 @@ pub fn run_batch<V: Validator>(
         .iter()
         .filter(|r| r.outcome.status == PlanStatus::Solved)
         .take(prm::MAX_SEED_PATHS)
-        .map(|r| r.outcome.path.clone())
+        .map(|r| if r.outcome.unsmoothed.is_empty() { &r.outcome.path } else { &r.outcome.unsmoothed }.clone())
         .collect();
     // One roadmap per distinct PRM settings, in order of first use, its first level built (in
     // parallel) before the PRM runs (its outcome is theirs to report).

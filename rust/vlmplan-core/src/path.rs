@@ -13,7 +13,26 @@ pub fn length(path: &[f64], dim: usize) -> f64 {
         .sum()
 }
 
-/// Interpolates every segment so no step exceeds `resolution` (both ends kept).
+/// How many pieces [`densify`] cuts segment a→b into: `max(1, ceil(|b − a| / resolution))`,
+/// the length summed over the coordinates in order.
+#[inline]
+fn pieces(a: &[f64], b: &[f64], resolution: f64) -> usize {
+    let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+    ((d / resolution).ceil() as usize).max(1)
+}
+
+/// The number of waypoints [`densify`] returns.
+pub fn densified_len(path: &[f64], dim: usize, resolution: f64) -> usize {
+    let n = path.len() / dim;
+    if n == 0 {
+        return 0;
+    }
+    1 + (1..n).map(|w| pieces(&path[(w - 1) * dim..w * dim], &path[w * dim..(w + 1) * dim], resolution)).sum::<usize>()
+}
+
+/// Interpolates every segment so no step exceeds `resolution` (both ends kept): segment a→b
+/// becomes the `n` points `a + (k / n)·(b − a)`, `k = 1..n`, `n` as [`densified_len`] counts.
+/// The one rule for trails (`vlmplan.problems.densify` is this function).
 pub fn densify(path: &[f64], dim: usize, resolution: f64) -> Vec<f64> {
     let mut out = Vec::new();
     let n = path.len() / dim;
@@ -24,8 +43,7 @@ pub fn densify(path: &[f64], dim: usize, resolution: f64) -> Vec<f64> {
     for w in 1..n {
         let a = &path[(w - 1) * dim..w * dim];
         let b = &path[w * dim..(w + 1) * dim];
-        let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
-        let steps = ((d / resolution).ceil() as usize).max(1);
+        let steps = pieces(a, b, resolution);
         for s in 1..=steps {
             let t = s as f64 / steps as f64;
             out.extend(a.iter().zip(b).map(|(x, y)| x + t * (y - x)));

@@ -298,6 +298,10 @@ mod arm {
         BiRrtSettings { step_size: 0.4, shortcut_iterations: 20, ..Default::default() }
     }
 
+    fn reduced_settings() -> BiRrtSettings {
+        BiRrtSettings { reduce_vertices: true, shortcut_iterations: 0, ..birrt_settings() }
+    }
+
     fn prm_settings() -> PrmSettings {
         PrmSettings { samples: 100, max_samples: 1600, shortcut_iterations: 20, ..Default::default() }
     }
@@ -333,6 +337,18 @@ mod arm {
                 assert_eq!(raw.status, PlanStatus::Solved, "raw birrt on {name}");
                 assert!(path::length(&raw.path, 7) >= b.cost - 1e-9, "smoothing never lengthens");
                 recheck(name, &world, &raw.path, &start, &goal);
+                // vertex reduction (the arm's default smoothing): the raw path's waypoints, some
+                // left out, in order; never longer; free everywhere
+                let reduced = birrt::plan(&world, &start, &goal, &reduced_settings(), seed, Stop::never());
+                assert_eq!(reduced.status, PlanStatus::Solved, "reduced birrt on {name}");
+                recheck(name, &world, &reduced.path, &start, &goal);
+                assert!(reduced.cost <= path::length(&raw.path, 7) + 1e-9, "{name}: reduction lengthened the path");
+                let raw_points: Vec<&[f64]> = raw.path.chunks_exact(7).collect();
+                let mut at = 0;
+                for q in reduced.path.chunks_exact(7) {
+                    at += raw_points[at..].iter().position(|r| *r == q).expect("a reduced waypoint is a raw waypoint");
+                }
+                assert!(reduced.path.len() <= raw.path.len());
                 for cost in PrmCost::ALL {
                     let r = prm::plan(&world, &start, &goal, cost, &prm_settings(), seed, Stop::never());
                     assert_eq!(r.status, PlanStatus::Solved, "prm {cost:?} on {name}");
@@ -345,7 +361,8 @@ mod arm {
     #[test]
     fn a_batch_delivers_every_candidate_deterministically() {
         for (name, world, start, goal) in fixtures() {
-            let mut specs = vec![RunSpec::BiRrt(birrt_settings()); 8];
+            let mut specs = vec![RunSpec::BiRrt(birrt_settings()); 4];
+            specs.extend(vec![RunSpec::BiRrt(reduced_settings()); 4]);
             for i in 0..9 {
                 specs.push(RunSpec::Prm(prm_settings(), PrmCost::ALL[i % 3]));
             }

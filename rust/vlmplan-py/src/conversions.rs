@@ -142,6 +142,17 @@ pub(crate) fn check_resolution(resolution: f64) -> PyResult<()> {
     }
 }
 
+/// Smallest trail step (rad) accepted: finer trails would only cost memory.
+pub(crate) const MIN_TRAIL_STEP: f64 = 1e-4;
+
+pub(crate) fn check_step(step: f64) -> PyResult<()> {
+    if step.is_finite() && step >= MIN_TRAIL_STEP {
+        Ok(())
+    } else {
+        Err(settings_error(format!("trail step must be a finite number >= {MIN_TRAIL_STEP} rad, got {step}")))
+    }
+}
+
 /// {object id: {"min", "mean", "over"}}.
 pub(crate) fn clearances_to_py(py: Python<'_>, items: Vec<ObjectClearance>) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);

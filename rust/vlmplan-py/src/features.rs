@@ -1,11 +1,38 @@
 //! Trail features measured in the core: length and turning, sides, crossings.
 
+use numpy::PyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use vlmplan_core::features;
+use vlmplan_core::{features, path};
 
-use crate::conversions::trail_from_any;
+use crate::conversions::{path_from_any, to_array2, trail_from_any};
+use crate::errors::settings_error;
+
+/// Most points `densify` returns (a smaller step is an error, not an allocation of gigabytes).
+const MAX_DENSE_POINTS: usize = 20_000_000;
+
+/// `path` (m, d), m >= 1, d >= 1, with every segment cut into `max(1, ceil(|b - a| / step))`
+/// equal pieces (the original points kept): the core's one densify rule.
+#[pyfunction]
+pub(crate) fn densify<'py>(py: Python<'py>, path: &Bound<'py, PyAny>, step: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    if !(step.is_finite() && step > 0.0) {
+        return Err(settings_error(format!("densify step must be a positive number, got {step}")));
+    }
+    let shape: Vec<usize> = path.getattr("shape").and_then(|s| s.extract()).unwrap_or_default();
+    let dim = match shape.as_slice() {
+        [_, d] if *d >= 1 => *d,
+        _ => return Err(settings_error(format!("densify needs an array of shape (m, d), got shape {shape:?}"))),
+    };
+    let flat = path_from_any(path, dim, "path")?;
+    let n = path::densified_len(&flat, dim, step);
+    if n > MAX_DENSE_POINTS {
+        return Err(settings_error(format!(
+            "densify would make {n} points (more than {MAX_DENSE_POINTS}): use a larger step than {step}"
+        )));
+    }
+    to_array2(py, path::densify(&flat, dim, step), dim)
+}
 
 /// Length, chord, turning and turn-direction changes of a trail (m, 2) or (m, 3).
 #[pyfunction]

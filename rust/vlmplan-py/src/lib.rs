@@ -29,6 +29,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<planning::PyRunResult>()?;
     m.add_function(wrap_pyfunction!(planning::plan, m)?)?;
     m.add_function(wrap_pyfunction!(features::trail_features, m)?)?;
+    m.add_function(wrap_pyfunction!(features::densify, m)?)?;
     m.add_function(wrap_pyfunction!(features::side_of, m)?)?;
     m.add_function(wrap_pyfunction!(features::segment_crossings, m)?)?;
     m.add("PLANNERS", PyTuple::new(py, planning::planner_names())?)?;

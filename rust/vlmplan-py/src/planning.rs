@@ -9,14 +9,14 @@ use numpy::{PyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use vlmplan_core::batch::{check_configuration, run_batch, RunResult, RunSpec};
+use vlmplan_core::batch::{check_configuration, run_batch_with, RunResult, RunSpec, TrailFn};
 use vlmplan_core::planner::birrt::BiRrtSettings;
 use vlmplan_core::planner::prm::{PrmCost, PrmSettings};
 use vlmplan_core::planner::PlanStatus;
 use vlmplan_core::validity::Validator;
 use vlmplan_core::{path, PlanError};
 
-use crate::conversions::{to_array2, BatchTimeLimit, Seed, Threads};
+use crate::conversions::{check_step, to_array2, BatchTimeLimit, Seed, Threads};
 use crate::errors::{plan_error, settings_error, PyPlanError};
 use crate::settings::{PyBiRrtSettings, PyPrmSettings};
 use crate::worlds::{AnyWorld, World};
@@ -145,6 +145,10 @@ pub(crate) struct PyRunResult {
     /// BiRRT iterations, or PRM roadmap samples.
     #[pyo3(get)]
     iterations: usize,
+    /// float64 (m', 3): the tool point along the path densified to `trail_step` (`plan` with
+    /// `trail_step` on an ArmWorld, solved runs); else None.
+    #[pyo3(get)]
+    trail: Option<Py<PyArray2<f64>>>,
 }
 
 #[pymethods]
@@ -176,7 +180,12 @@ fn run_result(
     dim: usize,
 ) -> PyResult<PyRunResult> {
     let o = r.outcome;
+    let trail = match r.trail {
+        Some(t) => Some(to_array2(py, t, 3)?.unbind()),
+        None => None,
+    };
     Ok(PyRunResult {
+        trail,
         index: r.index,
         run,
         planner,
@@ -234,6 +243,8 @@ struct Batch {
     seed: u64,
     threads: Option<usize>,
     time_limit: Option<Duration>,
+    /// Compute each solved path's trail at this step ([`World::trail`]).
+    trail_step: Option<f64>,
 }
 
 impl Batch {
@@ -249,7 +260,10 @@ impl Batch {
             // A panic in the planners ends this thread without sending: reported as Internal below.
             let worker = std::thread::Builder::new().name("vlmplan-batch".into()).spawn(move || {
                 let b = self;
-                let r = run_batch(&*world, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, Some(&flag));
+                let w = &*world;
+                let trail = |p: &[f64]| w.trail(p, b.trail_step.unwrap_or(1.0)).unwrap_or_default();
+                let hook: Option<TrailFn<'_>> = if b.trail_step.is_some() { Some(&trail) } else { None };
+                let r = run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, Some(&flag), hook);
                 let _ = tx.send(r);
             });
             let worker = match worker {
@@ -309,10 +323,12 @@ fn validate_endpoints<W: World>(w: &W, start: &[f64], goal: &[f64]) -> PyResult<
 
 /// Plans `runs` (run names) from start to goal in `world` (a NavWorld or ArmWorld); one
 /// `RunResult` per run, in run order. Settings default to `BiRrtSettings()` / `PrmSettings()`.
+/// `trail_step` (ArmWorld only): also compute each solved path's trail, `ArmWorld.trail(path,
+/// trail_step)`, on the thread that planned it.
 #[pyfunction]
 #[pyo3(
-    signature = (world, start, goal, runs, *, seed=Seed(0), threads=None, time_limit=None, birrt=None, prm=None),
-    text_signature = "(world, start, goal, runs, *, seed=0, threads=None, time_limit=None, birrt=None, prm=None)"
+    signature = (world, start, goal, runs, *, seed=Seed(0), threads=None, time_limit=None, birrt=None, prm=None, trail_step=None),
+    text_signature = "(world, start, goal, runs, *, seed=0, threads=None, time_limit=None, birrt=None, prm=None, trail_step=None)"
 )]
 #[allow(clippy::too_many_arguments)] // the Python signature: keyword arguments of one call
 pub(crate) fn plan(
@@ -326,7 +342,11 @@ pub(crate) fn plan(
     time_limit: Option<BatchTimeLimit>,
     birrt: Option<PyRef<'_, PyBiRrtSettings>>,
     prm: Option<PyRef<'_, PyPrmSettings>>,
+    trail_step: Option<f64>,
 ) -> PyResult<Vec<PyRunResult>> {
+    if let Some(step) = trail_step {
+        check_step(step)?;
+    }
     let birrt = birrt.map_or_else(BiRrtSettings::default, |s| s.inner.clone());
     let prm = prm.map_or_else(PrmSettings::default, |s| s.inner.clone());
     let specs = run_specs(&runs, &birrt, &prm)?;
@@ -338,8 +358,12 @@ pub(crate) fn plan(
         seed: seed.0,
         threads: threads.map(|t| t.0),
         time_limit: time_limit.and_then(|t| t.0),
+        trail_step,
     };
     let (dim, results) = match AnyWorld::from_py(world)? {
+        AnyWorld::Nav(_) if trail_step.is_some() => {
+            return Err(settings_error("trail_step applies to an ArmWorld (a navigation path is its own trail)"))
+        }
         AnyWorld::Nav(w) => (w.dim(), batch.run(py, w)?),
         AnyWorld::Arm(w) => (w.dim(), batch.run(py, w)?),
     };

@@ -169,13 +169,14 @@ impl Hash for PyBiRrtSettings {
         s.time_limit.hash(state);
         s.smooth.hash(state);
         s.shortcut_iterations.hash(state);
+        s.reduce_vertices.hash(state);
     }
 }
 
 impl Settings for PyBiRrtSettings {
     const OWNER: &'static str = "birrt";
     const FIELDS: &'static [&'static str] =
-        &["step_size", "goal_bias", "max_iterations", "time_limit", "smooth", "shortcut_iterations"];
+        &["step_size", "goal_bias", "max_iterations", "time_limit", "smooth", "shortcut_iterations", "reduce_vertices"];
     fn set(&mut self, f: &Field<'_, '_>) -> PyResult<()> {
         let s = &mut self.inner;
         match f.name {
@@ -191,6 +192,7 @@ impl Settings for PyBiRrtSettings {
             "time_limit" => s.time_limit = f.time_limit()?,
             "smooth" => s.smooth = f.flag()?,
             "shortcut_iterations" => s.shortcut_iterations = f.shortcut_iterations()?,
+            "reduce_vertices" => s.reduce_vertices = f.flag()?,
             _ => return Err(unknown::<Self>(f.name)),
         }
         Ok(())
@@ -204,6 +206,7 @@ impl Settings for PyBiRrtSettings {
             time_limit_value(s.time_limit).into_pyobject(py)?.into_any(),
             s.smooth.into_pyobject(py)?.to_owned().into_any(),
             s.shortcut_iterations.into_pyobject(py)?.into_any(),
+            s.reduce_vertices.into_pyobject(py)?.to_owned().into_any(),
         ])
     }
 }
@@ -213,7 +216,7 @@ impl PyBiRrtSettings {
     #[new]
     #[pyo3(
         signature = (**fields),
-        text_signature = "(*, step_size=0.3, goal_bias=0.05, max_iterations=20000, time_limit=5.0, smooth=True, shortcut_iterations=60)"
+        text_signature = "(*, step_size=0.3, goal_bias=0.05, max_iterations=20000, time_limit=5.0, smooth=True, shortcut_iterations=60, reduce_vertices=False)"
     )]
     fn new(fields: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         updated(&PyBiRrtSettings { inner: BiRrtSettings::default() }, fields)
@@ -246,7 +249,7 @@ impl PyBiRrtSettings {
     fn time_limit(&self) -> Option<f64> {
         time_limit_value(self.inner.time_limit)
     }
-    /// Shortcut-smooth the found path.
+    /// Smooth the found path (vertex reduction if `reduce_vertices`, then random shortcuts).
     #[getter]
     fn smooth(&self) -> bool {
         self.inner.smooth
@@ -255,6 +258,11 @@ impl PyBiRrtSettings {
     #[getter]
     fn shortcut_iterations(&self) -> usize {
         self.inner.shortcut_iterations
+    }
+    /// When smoothing, first connect each waypoint to the farthest later one a free motion reaches.
+    #[getter]
+    fn reduce_vertices(&self) -> bool {
+        self.inner.reduce_vertices
     }
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
         repr(self, py, "BiRrtSettings")

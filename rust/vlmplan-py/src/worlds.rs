@@ -15,7 +15,7 @@ use vlmplan_core::world::{ArmWorld, NavWorld};
 use vlmplan_core::PlanError;
 
 use crate::conversions::{
-    check_q, check_resolution, clearances_to_py, object_specs, path_from_any, to_array2, ObjectTuple,
+    check_q, check_resolution, check_step, clearances_to_py, object_specs, path_from_any, to_array2, ObjectTuple,
 };
 use crate::errors::{invalid_problem, plan_error, settings_error, PyPlanError};
 
@@ -27,6 +27,10 @@ pub(crate) trait World: Validator + Send + Sync + 'static {
     /// For a free `q` that motions cannot leave (closer to something than the clearance they
     /// keep): what is too close, how far it is, and that clearance (m).
     fn margin_violation(&self, _q: &[f64]) -> Option<(String, f64, f64)> {
+        None
+    }
+    /// The workspace trail of a path (flat), `None` when the world has none but the path itself.
+    fn trail(&self, _path: &[f64], _step: f64) -> Option<Vec<f64>> {
         None
     }
 }
@@ -49,6 +53,9 @@ impl World for ArmWorld {
     }
     fn margin_violation(&self, q: &[f64]) -> Option<(String, f64, f64)> {
         ArmWorld::margin_violation(self, q).map(|(name, d)| (name, d, self.margin()))
+    }
+    fn trail(&self, path: &[f64], step: f64) -> Option<Vec<f64>> {
+        Some(ArmWorld::trail(self, path, step))
     }
 }
 
@@ -251,6 +258,13 @@ impl PyArmWorld {
     }
     fn end_effector(&self, q: Vec<f64>) -> PyResult<[f64; 3]> {
         query_q(&*self.inner, &q, |q| self.inner.end_effector(q))
+    }
+    /// The tool point (m', 3) along the joint path `path` (m, 7) densified so consecutive
+    /// configurations are at most `step` rad apart (the candidates' trail).
+    fn trail<'py>(&self, py: Python<'py>, path: &Bound<'py, PyAny>, step: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        check_step(step)?;
+        let flat = path_from_any(path, self.inner.dim(), "path")?;
+        to_array2(py, self.inner.trail(&flat, step), 3)
     }
     /// End-effector positions (m, 3) along a joint path (m, 7).
     fn end_effector_path<'py>(&self, py: Python<'py>, path: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {

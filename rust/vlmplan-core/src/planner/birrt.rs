@@ -20,10 +20,14 @@ pub struct BiRrtSettings {
     pub goal_bias: f64,
     pub max_iterations: usize,
     pub time_limit: Option<Duration>,
-    /// Shortcut-smooth the found path.
+    /// Smooth the found path: vertex reduction (if `reduce_vertices`), then `shortcut_iterations`
+    /// random shortcuts.
     pub smooth: bool,
     /// Shortcut attempts when smoothing.
     pub shortcut_iterations: usize,
+    /// When smoothing, first connect each waypoint straight to the farthest later one the
+    /// motion check accepts ([`smooth::reduce`]).
+    pub reduce_vertices: bool,
 }
 
 impl Default for BiRrtSettings {
@@ -35,6 +39,7 @@ impl Default for BiRrtSettings {
             time_limit: Some(Duration::from_secs(5)),
             smooth: true,
             shortcut_iterations: 60,
+            reduce_vertices: false,
         }
     }
 }
@@ -240,7 +245,12 @@ fn finish<V: Validator>(
     goal: &[f64],
 ) -> PlanOutcome {
     let dim = v.dim();
+    let mut unsmoothed = Vec::new();
     if settings.smooth {
+        unsmoothed = p.clone();
+        if settings.reduce_vertices {
+            p = smooth::reduce(v, p, stop);
+        }
         p = smooth::shortcut(v, p, settings.shortcut_iterations, rng, stop, smooth::segment_length);
     }
     // Exact end points (they are by construction; this guards against any float drift).
@@ -248,7 +258,12 @@ fn finish<V: Validator>(
     let n = p.len();
     p[n - dim..].copy_from_slice(goal);
     let cost = path::length(&p, dim);
-    PlanOutcome { status: PlanStatus::Solved, path: p, iterations, cost, seconds: started.elapsed().as_secs_f64() }
+    if !unsmoothed.is_empty() {
+        unsmoothed[..dim].copy_from_slice(start);
+        let n = unsmoothed.len();
+        unsmoothed[n - dim..].copy_from_slice(goal);
+    }
+    PlanOutcome { status: PlanStatus::Solved, path: p, iterations, cost, seconds: started.elapsed().as_secs_f64(), unsmoothed }
 }
 
 pub(crate) fn reverse_waypoints(p: &mut [f64], dim: usize) {

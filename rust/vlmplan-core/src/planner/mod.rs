@@ -46,11 +46,21 @@ pub struct PlanOutcome {
     /// The planner's cost of the path (its length for BiRRT and PRM `shortest`).
     pub cost: f64,
     pub seconds: f64,
+    /// BiRRT with smoothing: the path as the trees found it, before smoothing (the batch seeds
+    /// its PRM roadmaps with these: they keep the trees' waypoints). Empty otherwise.
+    pub unsmoothed: Vec<f64>,
 }
 
 impl PlanOutcome {
     pub fn failed(status: PlanStatus, iterations: usize, started: Instant) -> Self {
-        PlanOutcome { status, path: Vec::new(), iterations, cost: f64::NAN, seconds: started.elapsed().as_secs_f64() }
+        PlanOutcome {
+            status,
+            path: Vec::new(),
+            iterations,
+            cost: f64::NAN,
+            seconds: started.elapsed().as_secs_f64(),
+            unsmoothed: Vec::new(),
+        }
     }
 }
 

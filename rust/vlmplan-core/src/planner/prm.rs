@@ -889,6 +889,7 @@ pub fn plan_on<V: Validator>(
                     iterations: level.samples,
                     cost: total,
                     seconds: started.elapsed().as_secs_f64(),
+                    unsmoothed: Vec::new(),
                 };
             }
         }

@@ -1,4 +1,5 @@
-//! Seeded shortcut smoothing: pick two random points along the path (uniform by arc length);
+//! Smoothing. [`reduce`]: greedy vertex reduction (no randomness). [`shortcut`]: seeded
+//! shortcut smoothing: pick two random points along the path (uniform by arc length);
 //! if the straight motion between them is free and costs less than the stretch of path it would
 //! replace, replace that stretch by it. The end points never move. With the path length as cost
 //! (BiRRT) every free shortcut is taken; with a PRM's shaped cost the shortcuts remove the
@@ -31,6 +32,38 @@ fn locate(p: &[f64], dim: usize, cumulative: &[f64], s: f64, out: &mut Vec<f64>)
     out.clear();
     out.extend(a.iter().zip(b).map(|(x, y)| x + t * (y - x)));
     i
+}
+
+/// Most later waypoints [`reduce`] tries to connect one waypoint to (farthest first).
+pub const REDUCE_TRIES: usize = 32;
+
+/// Greedy vertex reduction: from the first waypoint, connect straight to the farthest later
+/// waypoint the motion check accepts (trying at most [`REDUCE_TRIES`] of them, farthest first;
+/// none: the next waypoint), and go on from there. A tree's path of many short, kinked steps
+/// becomes a few long ones for a handful of checks, with no random numbers drawn; the end
+/// points never move.
+pub fn reduce<V: Validator>(v: &V, path: Vec<f64>, stop: Stop) -> Vec<f64> {
+    let dim = v.dim();
+    let n = path.len() / dim;
+    if n < 3 {
+        return path;
+    }
+    let waypoint = |k: usize| &path[k * dim..(k + 1) * dim];
+    let mut out = Vec::with_capacity(path.len());
+    out.extend_from_slice(waypoint(0));
+    let mut i = 0;
+    while i < n - 1 {
+        let mut next = i + 1;
+        if stop.check().is_none() {
+            let lowest = (i + 2).max(n.saturating_sub(REDUCE_TRIES));
+            if let Some(j) = (lowest..n).rev().find(|&j| v.is_free_motion(waypoint(i), waypoint(j))) {
+                next = j;
+            }
+        }
+        out.extend_from_slice(waypoint(next));
+        i = next;
+    }
+    out
 }
 
 /// Euclidean length of the straight segment a→b.

@@ -954,6 +954,13 @@ impl ArmWorld {
     pub fn end_effector(&self, q: &[f64]) -> [f64; 3] {
         self.model().end_effector(&self.base, q)
     }
+
+    /// The tool point (flat xyz) along the joint path `path` (flat, `dim()` per waypoint)
+    /// densified so consecutive configurations are at most `step` apart ([`crate::path::densify`]).
+    pub fn trail(&self, path: &[f64], step: f64) -> Vec<f64> {
+        let dof = self.dim();
+        crate::path::densify(path, dof, step).chunks_exact(dof).flat_map(|q| self.end_effector(q)).collect()
+    }
 }
 
 impl Validator for ArmWorld {
