@@ -76,7 +76,7 @@ ARM_SETTINGS = PlannerSettings(
     # No goal bias, as OMPL's RRTConnect: the connect step already heads for the other tree, and
     # extensions towards the other root (in clutter on MotionBenchMaker) are mostly trapped
     # (measured on 28 MBM problems x 40 seeds: 0.05 costs ~10% more time and iterations).
-    # Smoothing is the greedy vertex reduction alone: on 222 MBM problems x 3 seeds it leaves
+    # Smoothing is the greedy vertex reduction alone: on 159 MBM problems x 3 seeds it leaves
     # paths shorter than 20 random shortcuts did (median 4.93 rad against 5.06, mean 5.36
     # against 5.72) for a fifth less plan time (2.04 ms against 2.55); 20 shortcuts after it
     # cost 0.75 ms more for 3 % shorter paths.
