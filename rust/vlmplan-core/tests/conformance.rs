@@ -382,6 +382,47 @@ mod arm {
         }
     }
 
+    /// Largest distance of a waypoint of `p` from the straight start–goal line (joint space).
+    fn bulge(p: &[f64], start: &[f64], goal: &[f64]) -> f64 {
+        let u: Vec<f64> = goal.iter().zip(start).map(|(g, s)| g - s).collect();
+        let l2: f64 = u.iter().map(|x| x * x).sum();
+        p.chunks_exact(7)
+            .map(|q| {
+                let t = q.iter().zip(start).zip(&u).map(|((x, s), d)| (x - s) * d).sum::<f64>() / l2;
+                q.iter().zip(start).zip(&u).map(|((x, s), d)| (x - s - t * d).powi(2)).sum::<f64>().sqrt()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn shaped_prm_costs_bend_the_arm_where_the_straight_motion_is_free() {
+        // Over a bare table the straight motion LEFT -> RIGHT is free and a sparse roadmap's
+        // cheapest path under any cost is that one edge; the shaped runs take their guide (the
+        // curve as a polyline) instead: wavy and arched paths, free when re-checked densely.
+        let table = cuboid("table", [1.2, 1.0, 0.7], [0.4, 0.0, 0.35], 0.0);
+        let world = ArmWorld::new(robot(), &[table], [0.0, 0.0, 0.7], 0.0, 0.02, 0.0).expect("bare world");
+        let (start, goal) = (LEFT.to_vec(), RIGHT.to_vec());
+        assert!(world.is_free_motion(&start, &goal));
+        let length = path::length(&[start.clone(), goal.clone()].concat(), 7);
+        let mut bent = Vec::new();
+        for seed in 0..8 {
+            let s = prm::plan(&world, &start, &goal, PrmCost::Shortest, &prm_settings(), seed, Stop::never());
+            assert_eq!(s.path.len(), 14, "shortest: the straight motion");
+            for cost in [PrmCost::Sinusoidal, PrmCost::Circular] {
+                let r = prm::plan(&world, &start, &goal, cost, &prm_settings(), seed, Stop::never());
+                assert_eq!(r.status, PlanStatus::Solved, "{cost:?}");
+                recheck("bare", &world, &r.path, &start, &goal);
+                bent.push((cost, bulge(&r.path, &start, &goal) > 0.05 * length));
+            }
+        }
+        // A guide through the table (a random bend direction in 7-D may lower the arm) or the
+        // joint limits is refused: most are not.
+        for cost in [PrmCost::Sinusoidal, PrmCost::Circular] {
+            let n = bent.iter().filter(|(c, b)| *c == cost && *b).count();
+            assert!(n >= 5, "{cost:?}: only {n} of 8 runs bend: {bent:?}");
+        }
+    }
+
     #[test]
     fn certified_motions_hold_under_dense_rechecks_at_random() {
         let (_, world, _, _) = fixtures().remove(1);

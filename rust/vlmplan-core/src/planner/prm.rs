@@ -23,7 +23,10 @@
 //! [`Validator::cheap_motion_checks`]) the one search checks edges as it reaches them instead
 //! (Lazy Weighted A*), which ends with the same path. When the level holds no free path the run
 //! moves to the next level, up to `max_samples`. Edge costs are computed per run when its search
-//! first reaches an edge; the found path is shortcut-smoothed under the same cost.
+//! first reaches an edge. A run with a shaped cost (below) then compares the path with its
+//! *guide*, the polyline through the start, [`GUIDE_POINTS`] points of its reference curve
+//! (clamped to the bounds) and the goal: if the guide costs less and is free (points and
+//! motions checked), the run takes it. The path is then shortcut-smoothed under the same cost.
 //!
 //! ## Edge costs
 //! Let S be the start, G the goal, L = |G − S|, u = (G − S)/L, and n a unit vector orthogonal to
@@ -68,6 +71,8 @@ pub const SHAPE_WIDTH: f64 = 0.05;
 
 /// Relative edge-length noise of the `shortest` cost (see `EdgeCost::edge_cost`).
 pub const SHORTEST_NOISE: f64 = 0.3;
+/// Interior points of a shaped run's guide (its reference curve at s = k / (GUIDE_POINTS + 1)).
+pub const GUIDE_POINTS: usize = 12;
 
 /// Configuration dimensions up to this compute edge costs without allocating.
 pub const MAX_DIM: usize = 16;
@@ -237,6 +242,25 @@ impl EdgeCost {
     fn segment_cost(&self, a: &[f64], b: &[f64]) -> f64 {
         let pieces = (dist2(a, b).sqrt() / (SHAPE_WIDTH * self.length)).ceil() as usize;
         self.cost_in_pieces(a, b, pieces.max(1))
+    }
+
+    /// The run's guide: the start, [`GUIDE_POINTS`] points of the reference curve (clamped to
+    /// `lower`/`upper`) and the goal, flat; `None` for a cost without a curve.
+    fn guide(&self, goal: &[f64], lower: &[f64], upper: &[f64]) -> Option<Vec<f64>> {
+        if matches!(self.profile, Profile::None) || self.length == 0.0 {
+            return None;
+        }
+        let mut p = self.start.clone();
+        for k in 1..=GUIDE_POINTS {
+            let s = k as f64 / (GUIDE_POINTS + 1) as f64;
+            let t = self.offset(s);
+            for (i, (lo, hi)) in lower.iter().zip(upper).enumerate() {
+                let c = self.start[i] + s * self.length * self.unit[i] + t * self.normal[i];
+                p.push(c.clamp(*lo, *hi));
+            }
+        }
+        p.extend_from_slice(goal);
+        Some(p)
     }
 
     /// The edge cost of the module docs, evaluated at the edge's midpoint.
@@ -808,6 +832,14 @@ fn search<V: Validator>(
     Ok(Some((nodes, edges, total)))
 }
 
+/// Are the interior waypoints of `g` free and every motion between consecutive ones? (Points
+/// first: a point inside an obstacle settles it for a state check.)
+fn guide_free<V: Validator>(v: &V, g: &[f64], dim: usize) -> bool {
+    let n = g.len() / dim;
+    (1..n - 1).all(|k| v.is_free(&g[k * dim..(k + 1) * dim]))
+        && (0..n - 1).all(|k| v.is_free_motion(&g[k * dim..(k + 1) * dim], &g[(k + 1) * dim..(k + 2) * dim]))
+}
+
 /// Roadmap seeds are derived from a run's or batch's seed with this stream index (run seeds
 /// use the run indices).
 pub const ROADMAP_STREAM: u64 = u64::MAX - 1;
@@ -873,6 +905,20 @@ pub fn plan_on<V: Validator>(
                     p.extend_from_slice(level.node(i));
                 }
                 let mut total = total;
+                // A shaped run whose guide (its curve, as a polyline) is free and cheaper than the
+                // roadmap's path takes the guide: a sparse roadmap (100 samples in 7-D) may hold
+                // nothing near the curve, and its cheapest path is then the straight start–goal
+                // edge whatever the shape.
+                if let Some(g) = costs.guide(&map.goal, v.lower(), v.upper()) {
+                    let path_cost = |q: &[f64]| -> f64 {
+                        q.chunks_exact(dim).zip(q.chunks_exact(dim).skip(1)).map(|(a, b)| costs.segment_cost(a, b)).sum()
+                    };
+                    let guide_cost = path_cost(&g);
+                    if guide_cost < path_cost(&p) && guide_free(v, &g, dim) {
+                        p = g;
+                        total = guide_cost;
+                    }
+                }
                 if settings.shortcut_iterations > 0 {
                     p = smooth::shortcut(v, p, settings.shortcut_iterations, &mut rng, stop, |a, b| {
                         costs.segment_cost(a, b)
