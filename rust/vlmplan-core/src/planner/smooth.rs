@@ -34,14 +34,14 @@ fn locate(p: &[f64], dim: usize, cumulative: &[f64], s: f64, out: &mut Vec<f64>)
     i
 }
 
-/// Most later waypoints [`reduce`] tries to connect one waypoint to (farthest first).
+/// How many waypoints ahead [`reduce`] looks from each waypoint.
 pub const REDUCE_TRIES: usize = 32;
 
-/// Greedy vertex reduction: from the first waypoint, connect straight to the farthest later
-/// waypoint the motion check accepts (trying at most [`REDUCE_TRIES`] of them, farthest first;
-/// none: the next waypoint), and go on from there. A tree's path of many short, kinked steps
-/// becomes a few long ones for a handful of checks, with no random numbers drawn; the end
-/// points never move.
+/// Greedy vertex reduction: from the first waypoint, connect straight to the farthest of the
+/// next [`REDUCE_TRIES`] waypoints the motion check accepts (farthest first; none: the next
+/// waypoint), and go on from there. A tree's path of many short, kinked steps becomes a few long
+/// ones for a handful of checks (at most `REDUCE_TRIES` per waypoint kept), with no random
+/// numbers drawn; the end points never move.
 pub fn reduce<V: Validator>(v: &V, path: Vec<f64>, stop: Stop) -> Vec<f64> {
     let dim = v.dim();
     let n = path.len() / dim;
@@ -55,8 +55,8 @@ pub fn reduce<V: Validator>(v: &V, path: Vec<f64>, stop: Stop) -> Vec<f64> {
     while i < n - 1 {
         let mut next = i + 1;
         if stop.check().is_none() {
-            let lowest = (i + 2).max(n.saturating_sub(REDUCE_TRIES));
-            if let Some(j) = (lowest..n).rev().find(|&j| v.is_free_motion(waypoint(i), waypoint(j))) {
+            let farthest = (i + REDUCE_TRIES).min(n - 1);
+            if let Some(j) = (i + 2..=farthest).rev().find(|&j| v.is_free_motion(waypoint(i), waypoint(j))) {
                 next = j;
             }
         }
