@@ -131,22 +131,46 @@ def test_densify_is_the_segment_by_segment_rule_bit_for_bit():
         vlmplan.problems.densify(np.zeros((3, 2)), 0.0)
     with pytest.raises(vlmplan.errors.SettingsError, match="larger step"):
         vlmplan.problems.densify(np.array([[0.0, 0.0], [1000.0, 0.0]]), 1e-6)
+    # one segment whose piece count does not fit an integer: an error, not an allocation
+    with pytest.raises(vlmplan.errors.SettingsError, match="larger step"):
+        vlmplan.problems.densify(np.array([[0.0, 0.0], [1e300, 0.0]]), 0.03)
+    with pytest.raises(vlmplan.errors.SettingsError, match="positive finite"):
+        vlmplan.problems.densify(np.zeros((1, 2)), -1.0)
+    # lists are paths too
+    assert vlmplan.problems.densify([[0.0, 0.0], [1.0, 0.0]], 0.5).tolist() == [[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]]
 
 
 def test_arm_trails_from_the_planning_threads_are_problem_trail(arm_problem, arm_candidates, nav_problem):
-    # sample() takes each arm trail from the thread that planned it; it must be problem.trail(path)
+    from vlmplan._core import plan
+
+    w, step = arm_problem.world, vlmplan.problems.ARM_TRAIL_STEP
+    # plan(trail_step=) computes every solved run's trail on the planning threads: the same floats
+    # as world.trail(path) (what problem.trail gives), whatever the thread count
+    runs = ["birrt"] * 4 + ["prm:shortest", "prm:sinusoidal", "prm:circular"]
+    by_threads = {}
+    for threads in (1, 2):
+        results = plan(
+            w, list(arm_problem.start), list(arm_problem.goal), runs, seed=3, threads=threads, trail_step=step
+        )
+        assert all(r.status.value == "solved" for r in results)
+        for r in results:
+            assert r.trail is not None and r.trail.shape[1] == 3
+            assert r.trail.tobytes() == w.trail(r.path, step).tobytes() == arm_problem.trail(r.path).tobytes()
+        by_threads[threads] = [r.trail.tobytes() for r in results]
+    assert by_threads[1] == by_threads[2]
+    # sample() hands them on
     for cand in arm_candidates:
         assert cand.trail.tobytes() == arm_problem.trail(cand.path).tobytes()
     with pytest.raises(vlmplan.errors.SettingsError, match="trail step"):
-        arm_problem.world.trail(arm_candidates[0].path, 0.0)
-    from vlmplan._core import plan
-
+        w.trail(arm_candidates[0].path, 0.0)
+    with pytest.raises(vlmplan.errors.SettingsError, match="larger step"):
+        w.trail(np.array([[0.0] * 7, [1e300] * 7]), step)
     with pytest.raises(vlmplan.errors.SettingsError, match="ArmWorld"):
         plan(nav_problem.world, list(nav_problem.start), list(nav_problem.goal), ["birrt"], trail_step=0.03)
     with pytest.raises(vlmplan.errors.SettingsError, match="trail step"):
-        plan(arm_problem.world, list(arm_problem.start), list(arm_problem.goal), ["birrt"], trail_step=float("nan"))
+        plan(w, list(arm_problem.start), list(arm_problem.goal), ["birrt"], trail_step=float("nan"))
     # without trail_step the runs carry none (the Python side computes it)
-    (r,) = plan(arm_problem.world, list(arm_problem.start), list(arm_problem.goal), ["birrt"])
+    (r,) = plan(w, list(arm_problem.start), list(arm_problem.goal), ["birrt"])
     assert r.trail is None and len(r.path) >= 2
 
 

@@ -18,6 +18,7 @@ __all__ = [
     "PrmSettings",
     "RunResult",
     "__version__",
+    "densify",
     "plan",
     "segment_crossings",
     "side_of",
@@ -146,7 +147,7 @@ class BiRrtSettings:
     def shortcut_iterations(self) -> int: ...
     @property
     def reduce_vertices(self) -> bool:
-        """When smoothing, first connect each waypoint to the farthest later one a free motion reaches."""
+        """When smoothing, first join each waypoint to the farthest of the next 32 a free motion reaches."""
     def __eq__(self, other: object, /) -> bool: ...
     def __hash__(self) -> int: ...
     def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...

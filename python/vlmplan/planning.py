@@ -1,7 +1,8 @@
 """Stage 1 of the pipeline: diverse collision-free candidate paths.
 
 :func:`sample` runs many seeded planner runs in parallel in the Rust core (the GIL released,
-Ctrl-C interrupts): by default half BiRRT (RRT-Connect, shortcut-smoothed) and half PRM, each PRM
+Ctrl-C interrupts): by default half BiRRT (RRT-Connect, smoothed: shortcuts for navigation, a greedy vertex
+reduction for the arm) and half PRM, each PRM
 searching one roadmap shared by the batch's PRM runs (built from the batch seed, edges checked
 lazily and shared) with one of three seeded edge costs (``shortest``, ``sinusoidal``, ``circular``;
 the formulas are in the README). The same seed gives the same candidates whatever ``threads`` is.

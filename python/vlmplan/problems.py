@@ -60,6 +60,8 @@ def densify(path: np.ndarray, step: float) -> np.ndarray:
     if path.ndim == 1:  # points on a line
         path = path[:, None]
     if len(path) < 2 or path.shape[1] == 0:
+        if not (math.isfinite(step) and step > 0):
+            raise SettingsError(f"densify step must be a positive finite number, got {step}")
         return path.copy()
     return np.asarray(_densify(np.ascontiguousarray(path), float(step)))
 

@@ -32,7 +32,9 @@ BUILD_STATS = "build_stats.json"
 #: (5: plan records carry objects_visible and were judged by the stricter rules; 6: the arm's
 #: top-view check is strict and independent of the trails' order; 7: smooth ignores the trails'
 #: ends, a goal over another object is the marked goal; 8: arm trails densified by the core's
-#: rule, the length summed in coordinate order, which cuts some segments one piece finer).
+#: rule, the length summed in coordinate order, which cuts some segments one piece finer; the
+#: candidates changed too: the arm's BiRRT vertex reduction, the PRM's guides, PRM roadmaps seeded
+#: with unsmoothed BiRRT paths, for both tasks).
 RECORDS_FORMAT = 8
 #: Who writes the tasks' files: the workers themselves, or the driver from what they return.
 WRITE_FROM = ("workers", "driver")

@@ -145,7 +145,14 @@ pub fn run_batch_with<V: Validator>(
         let run_seed = derive_seed(seed, index as u64);
         v.forget(); // a run answers the same on whichever thread, after whatever ran there
         let outcome = if let Some(status) = stop.check() {
-            PlanOutcome { status, path: Vec::new(), iterations: 0, cost: f64::NAN, seconds: 0.0, unsmoothed: Vec::new() }
+            PlanOutcome {
+                status,
+                path: Vec::new(),
+                iterations: 0,
+                cost: f64::NAN,
+                seconds: 0.0,
+                unsmoothed: Vec::new(),
+            }
         } else {
             match spec {
                 RunSpec::BiRrt(s) => birrt::plan(v, start, goal, s, run_seed, stop),

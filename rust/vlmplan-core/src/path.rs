@@ -21,17 +21,23 @@ fn pieces(a: &[f64], b: &[f64], resolution: f64) -> usize {
     ((d / resolution).ceil() as usize).max(1)
 }
 
-/// The number of waypoints [`densify`] returns.
-pub fn densified_len(path: &[f64], dim: usize, resolution: f64) -> usize {
+/// The number of waypoints [`densify`] returns, as a float (so a huge count is a large number,
+/// not an overflow: check it before densifying a path from outside).
+pub fn densified_len(path: &[f64], dim: usize, resolution: f64) -> f64 {
     let n = path.len() / dim;
     if n == 0 {
-        return 0;
+        return 0.0;
     }
-    1 + (1..n).map(|w| pieces(&path[(w - 1) * dim..w * dim], &path[w * dim..(w + 1) * dim], resolution)).sum::<usize>()
+    let pieces = |a: &[f64], b: &[f64]| {
+        let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+        (d / resolution).ceil().max(1.0)
+    };
+    1.0 + (1..n).map(|w| pieces(&path[(w - 1) * dim..w * dim], &path[w * dim..(w + 1) * dim])).sum::<f64>()
 }
 
 /// Interpolates every segment so no step exceeds `resolution` (both ends kept): segment a→b
-/// becomes the `n` points `a + (k / n)·(b − a)`, `k = 1..n`, `n` as [`densified_len`] counts.
+/// becomes the `n` points `a + (k / n)·(b − a)`, `k = 1..n`, `n` as [`densified_len`] counts
+/// (callers with paths from outside check that count first).
 /// The one rule for trails (`vlmplan.problems.densify` is this function).
 pub fn densify(path: &[f64], dim: usize, resolution: f64) -> Vec<f64> {
     let mut out = Vec::new();

@@ -93,7 +93,7 @@ pub(crate) fn trail_from_any(obj: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, usiz
     }
 }
 
-fn contiguous_f64<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+pub(crate) fn contiguous_f64<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     obj.py().import("numpy")?.call_method1("ascontiguousarray", (obj, "float64"))
 }
 

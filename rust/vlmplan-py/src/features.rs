@@ -6,7 +6,7 @@ use pyo3::types::PyDict;
 
 use vlmplan_core::{features, path};
 
-use crate::conversions::{path_from_any, to_array2, trail_from_any};
+use crate::conversions::{contiguous_f64, path_from_any, to_array2, trail_from_any};
 use crate::errors::settings_error;
 
 /// Most points `densify` returns (a smaller step is an error, not an allocation of gigabytes).
@@ -15,23 +15,35 @@ const MAX_DENSE_POINTS: usize = 20_000_000;
 /// `path` (m, d), m >= 1, d >= 1, with every segment cut into `max(1, ceil(|b - a| / step))`
 /// equal pieces (the original points kept): the core's one densify rule.
 #[pyfunction]
-pub(crate) fn densify<'py>(py: Python<'py>, path: &Bound<'py, PyAny>, step: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub(crate) fn densify<'py>(
+    py: Python<'py>,
+    path: &Bound<'py, PyAny>,
+    step: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     if !(step.is_finite() && step > 0.0) {
-        return Err(settings_error(format!("densify step must be a positive number, got {step}")));
+        return Err(settings_error(format!("densify step must be a positive finite number, got {step}")));
     }
-    let shape: Vec<usize> = path.getattr("shape").and_then(|s| s.extract()).unwrap_or_default();
+    let array = contiguous_f64(path)?;
+    let shape: Vec<usize> = array.getattr("shape").and_then(|s| s.extract()).unwrap_or_default();
     let dim = match shape.as_slice() {
         [_, d] if *d >= 1 => *d,
         _ => return Err(settings_error(format!("densify needs an array of shape (m, d), got shape {shape:?}"))),
     };
-    let flat = path_from_any(path, dim, "path")?;
-    let n = path::densified_len(&flat, dim, step);
-    if n > MAX_DENSE_POINTS {
+    let flat = path_from_any(&array, dim, "path")?;
+    check_dense_len(&flat, dim, step)?;
+    to_array2(py, path::densify(&flat, dim, step), dim)
+}
+
+/// A `SettingsError` when densifying `flat` (`dim` per point) at `step` would make more than
+/// [`MAX_DENSE_POINTS`] points.
+pub(crate) fn check_dense_len(flat: &[f64], dim: usize, step: f64) -> PyResult<()> {
+    let n = path::densified_len(flat, dim, step);
+    if n > MAX_DENSE_POINTS as f64 {
         return Err(settings_error(format!(
-            "densify would make {n} points (more than {MAX_DENSE_POINTS}): use a larger step than {step}"
+            "densifying at step {step} would make {n:.3e} points (more than {MAX_DENSE_POINTS}): use a larger step"
         )));
     }
-    to_array2(py, path::densify(&flat, dim, step), dim)
+    Ok(())
 }
 
 /// Length, chord, turning and turn-direction changes of a trail (m, 2) or (m, 3).

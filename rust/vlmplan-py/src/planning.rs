@@ -263,7 +263,8 @@ impl Batch {
                 let w = &*world;
                 let trail = |p: &[f64]| w.trail(p, b.trail_step.unwrap_or(1.0)).unwrap_or_default();
                 let hook: Option<TrailFn<'_>> = if b.trail_step.is_some() { Some(&trail) } else { None };
-                let r = run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, Some(&flag), hook);
+                let r =
+                    run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, Some(&flag), hook);
                 let _ = tx.send(r);
             });
             let worker = match worker {

@@ -259,7 +259,7 @@ impl PyBiRrtSettings {
     fn shortcut_iterations(&self) -> usize {
         self.inner.shortcut_iterations
     }
-    /// When smoothing, first connect each waypoint to the farthest later one a free motion reaches.
+    /// When smoothing, first join each waypoint to the farthest of the next 32 a free motion reaches.
     #[getter]
     fn reduce_vertices(&self) -> bool {
         self.inner.reduce_vertices

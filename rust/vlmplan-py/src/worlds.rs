@@ -264,6 +264,7 @@ impl PyArmWorld {
     fn trail<'py>(&self, py: Python<'py>, path: &Bound<'py, PyAny>, step: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_step(step)?;
         let flat = path_from_any(path, self.inner.dim(), "path")?;
+        crate::features::check_dense_len(&flat, self.inner.dim(), step)?;
         to_array2(py, self.inner.trail(&flat, step), 3)
     }
     /// End-effector positions (m, 3) along a joint path (m, 7).

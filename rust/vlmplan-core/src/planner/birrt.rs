@@ -25,8 +25,8 @@ pub struct BiRrtSettings {
     pub smooth: bool,
     /// Shortcut attempts when smoothing.
     pub shortcut_iterations: usize,
-    /// When smoothing, first connect each waypoint straight to the farthest later one the
-    /// motion check accepts ([`smooth::reduce`]).
+    /// When smoothing, first join each waypoint straight to the farthest of the next
+    /// [`smooth::REDUCE_TRIES`] waypoints the motion check accepts ([`smooth::reduce`]).
     pub reduce_vertices: bool,
 }
 
@@ -263,7 +263,14 @@ fn finish<V: Validator>(
         let n = unsmoothed.len();
         unsmoothed[n - dim..].copy_from_slice(goal);
     }
-    PlanOutcome { status: PlanStatus::Solved, path: p, iterations, cost, seconds: started.elapsed().as_secs_f64(), unsmoothed }
+    PlanOutcome {
+        status: PlanStatus::Solved,
+        path: p,
+        iterations,
+        cost,
+        seconds: started.elapsed().as_secs_f64(),
+        unsmoothed,
+    }
 }
 
 pub(crate) fn reverse_waypoints(p: &mut [f64], dim: usize) {

@@ -887,7 +887,7 @@ pub fn plan_on<V: Validator>(
             if let Some(status) = stop.check() {
                 return PlanOutcome::failed(status, level.samples, started);
             }
-            let (nodes, edges, total) = match search(v, &level, &costs, &mut cost_of, &mut buf, check_on_reach, &stop) {
+            let (nodes, edges, _) = match search(v, &level, &costs, &mut cost_of, &mut buf, check_on_reach, &stop) {
                 Err(status) => return PlanOutcome::failed(status, level.samples, started),
                 Ok(None) => break,
                 Ok(Some(found)) => found,
@@ -904,31 +904,25 @@ pub fn plan_on<V: Validator>(
                 for &i in &nodes {
                     p.extend_from_slice(level.node(i));
                 }
-                let mut total = total;
+                let path_cost = |q: &[f64]| -> f64 {
+                    q.chunks_exact(dim).zip(q.chunks_exact(dim).skip(1)).map(|(a, b)| costs.segment_cost(a, b)).sum()
+                };
                 // A shaped run whose guide (its curve, as a polyline) is free and cheaper than the
                 // roadmap's path takes the guide: a sparse roadmap (100 samples in 7-D) may hold
                 // nothing near the curve, and its cheapest path is then the straight start–goal
                 // edge whatever the shape.
                 if let Some(g) = costs.guide(&map.goal, v.lower(), v.upper()) {
-                    let path_cost = |q: &[f64]| -> f64 {
-                        q.chunks_exact(dim).zip(q.chunks_exact(dim).skip(1)).map(|(a, b)| costs.segment_cost(a, b)).sum()
-                    };
-                    let guide_cost = path_cost(&g);
-                    if guide_cost < path_cost(&p) && guide_free(v, &g, dim) {
+                    if path_cost(&g) < path_cost(&p) && guide_free(v, &g, dim) {
                         p = g;
-                        total = guide_cost;
                     }
                 }
                 if settings.shortcut_iterations > 0 {
                     p = smooth::shortcut(v, p, settings.shortcut_iterations, &mut rng, stop, |a, b| {
                         costs.segment_cost(a, b)
                     });
-                    total = p
-                        .chunks_exact(dim)
-                        .zip(p.chunks_exact(dim).skip(1))
-                        .map(|(a, b)| costs.segment_cost(a, b))
-                        .sum();
                 }
+                // The cost reported: the path's under the segment cost, however it was found.
+                let total = path_cost(&p);
                 return PlanOutcome {
                     status: PlanStatus::Solved,
                     path: p,
