@@ -135,6 +135,8 @@ struct Arena {
     len: usize,
     q: Vec<f64>,
     poses: Vec<Pose>,
+    /// Per configuration and link: the world centre of its enclosing sphere.
+    centres: Vec<Vector>,
     /// Each planned joint's world axis (a point, the direction) per configuration.
     axes: Vec<(Vector, Vector)>,
     /// Per configuration and link: its enclosing sphere's distance from each joint axis plus
@@ -191,6 +193,36 @@ impl<'a> Cover<'a> {
             .zip(&self.centres)
             .map(|((_, r), c)| o.point_distance(*c) - r)
             .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// A squared distance `x` beyond which `sqrt(x) - r > v` holds in floating point (rounding
+/// included: the 1e-12 relative slack is far above it), so an obstacle whose squared box
+/// distance exceeds it can neither lower a minimum `v` nor fail a test `sqrt(x) - r >= w` with
+/// `w <= v`: the obstacle loops skip it without taking the root. Infinite (no skip) when
+/// `v + r` is not a positive finite number.
+#[inline]
+fn beyond_squared(v: f64, r: f64) -> f64 {
+    let s = v + r;
+    if s > 0.0 && s < f64::INFINITY {
+        let t = s * (1.0 + 1e-12);
+        t * t
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// A squared distance `x` beyond which `sqrt(x) >= u` holds in floating point (see
+/// [`beyond_squared`]): below zero when `u <= 0` (always), infinite when `u` is.
+#[inline]
+fn at_least_squared(u: f64) -> f64 {
+    if u <= 0.0 {
+        -1.0
+    } else if u < f64::INFINITY {
+        let t = u * (1.0 + 1e-12);
+        t * t
+    } else {
+        f64::INFINITY
     }
 }
 
@@ -352,30 +384,39 @@ impl ArmWorld {
     /// bound; the others their exact distance (GJK), unless `exact` is false and a cheap upper
     /// bound shows the distance is below `t` anyway (then the lower bound). So a result below `t`
     /// from an `exact` call is the exact distance.
-    fn link_bound(&self, l: usize, pose: &Pose, t: f64, exact: bool) -> f64 {
+    fn link_bound(&self, l: usize, pose: &Pose, centre: Vector, t: f64, exact: bool) -> f64 {
         let geom = &self.robot.links()[l];
-        let (sc, sr) = geom.sphere;
-        let centre = pose.transform_point(sc);
+        let sr = geom.sphere.1;
         let mut cover = Cover::new(geom, pose);
         let mut best = f64::INFINITY;
+        // Obstacles whose squared box distance exceeds `far` are skipped and leave `best` as
+        // it is (see [`beyond_squared`]): the root is taken only for the near ones.
+        let mut far = f64::INFINITY;
         for (o, &support) in self.obstacles.iter().zip(&self.support) {
             if support && l == self.base_link {
                 continue;
             }
-            let boxed = o.aabb_distance(centre);
+            let offset = o.aabb_offset(centre);
+            if offset.length_squared() > far {
+                continue;
+            }
+            let boxed = offset.length();
             if boxed - sr >= t {
                 best = best.min(boxed - sr);
+                far = beyond_squared(best.max(t), sr);
                 continue;
             }
             let sphere = (o.point_distance(centre).max(boxed) - sr).max(cover.lower(o));
             if sphere >= t {
                 best = best.min(sphere);
+                far = beyond_squared(best.max(t), sr);
                 continue;
             }
             let (gap, upper) = o.gap_bounds(&geom.hull, pose, centre);
             let lower = gap.max(sphere);
             if lower >= t {
                 best = best.min(lower);
+                far = beyond_squared(best.max(t), sr);
                 continue;
             }
             if upper <= 0.0 {
@@ -383,12 +424,14 @@ impl ArmWorld {
             }
             if upper - lower <= 1e-9 || (!exact && upper < t) {
                 best = best.min(lower);
+                far = beyond_squared(best.max(t), sr);
                 continue;
             }
             best = best.min(o.distance(&geom.hull, pose).max(lower));
             if best <= 0.0 {
                 return 0.0;
             }
+            far = beyond_squared(best.max(t), sr);
         }
         best
     }
@@ -396,26 +439,34 @@ impl ArmWorld {
     /// Cheap bounds `(lower, upper)` on the distance of check `c` at link poses `poses`, from
     /// the links' enclosing spheres and core points, for parts nearer than `cap` (farther ones
     /// contribute a lower bound of at least `cap`, from their boxes).
-    fn cheap_bounds(&self, poses: &[Pose], c: usize, cap: f64) -> (f64, f64) {
+    fn cheap_bounds(&self, poses: &[Pose], centres: &[Vector], c: usize, cap: f64) -> (f64, f64) {
         let links = self.robot.links();
         if c >= self.links {
             let (i, j) = self.pairs[c - self.links];
             let (gi, gj) = (&links[i], &links[j]);
-            let centres = (poses[i].transform_point(gi.sphere.0) - poses[j].transform_point(gj.sphere.0)).length();
+            let between = (centres[i] - centres[j]).length();
             let cores = (poses[i].transform_point(gi.core) - poses[j].transform_point(gj.core)).length();
-            return (centres - gi.sphere.1 - gj.sphere.1, cores);
+            return (between - gi.sphere.1 - gj.sphere.1, cores);
         }
         let g = &links[c];
-        let (centre, r) = (poses[c].transform_point(g.sphere.0), g.sphere.1);
+        let (centre, r) = (centres[c], g.sphere.1);
         let core = if g.core == g.sphere.0 { None } else { Some(poses[c].transform_point(g.core)) };
         let (mut lower, mut upper) = (f64::INFINITY, f64::INFINITY);
+        // Obstacles whose squared box distance exceeds `far` would take the first branch and
+        // change nothing (see [`beyond_squared`]).
+        let mut far = f64::INFINITY;
         for (o, &support) in self.obstacles.iter().zip(&self.support) {
             if support && c == self.base_link {
                 continue;
             }
-            let boxed = o.aabb_distance(centre);
+            let offset = o.aabb_offset(centre);
+            if offset.length_squared() > far {
+                continue;
+            }
+            let boxed = offset.length();
             if boxed - r >= cap.min(lower) && boxed >= upper {
                 lower = lower.min(boxed - r);
+                far = beyond_squared(lower, r).max(at_least_squared(upper));
                 continue;
             }
             let d = o.point_distance(centre).max(boxed);
@@ -426,6 +477,7 @@ impl ArmWorld {
                     Some(p) => o.point_distance(p),
                 });
             }
+            far = beyond_squared(lower, r).max(at_least_squared(upper));
         }
         (lower, upper)
     }
@@ -433,12 +485,12 @@ impl ArmWorld {
     /// Bounds `(lower, upper)` on the distance of check `c` at link poses `poses` from
     /// separating planes and support points (no GJK), for parts nearer than `cap` by the cheap
     /// bounds (farther parts contribute their cheap lower bound only).
-    fn plane_bounds(&self, poses: &[Pose], c: usize, cap: f64) -> (f64, f64) {
+    fn plane_bounds(&self, poses: &[Pose], centres: &[Vector], c: usize, cap: f64) -> (f64, f64) {
         let links = self.robot.links();
         if c >= self.links {
             let (i, j) = self.pairs[c - self.links];
             let (gi, gj) = (&links[i], &links[j]);
-            let (ci, cj) = (poses[i].transform_point(gi.sphere.0), poses[j].transform_point(gj.sphere.0));
+            let (ci, cj) = (centres[i], centres[j]);
             let sphere = (ci - cj).length() - gi.sphere.1 - gj.sphere.1;
             if sphere >= cap {
                 return (sphere, f64::INFINITY);
@@ -452,28 +504,38 @@ impl ArmWorld {
             };
         }
         let g = &links[c];
-        let (centre, r) = (poses[c].transform_point(g.sphere.0), g.sphere.1);
+        let (centre, r) = (centres[c], g.sphere.1);
         let mut cover = Cover::new(g, &poses[c]);
         let (mut lower, mut upper) = (f64::INFINITY, f64::INFINITY);
+        // Obstacles whose squared box distance exceeds `far` would take the first branch and
+        // leave `lower` as it is (see [`beyond_squared`]).
+        let mut far = f64::INFINITY;
         for (o, &support) in self.obstacles.iter().zip(&self.support) {
             if support && c == self.base_link {
                 continue;
             }
             // An obstacle a cheap bound puts at least as far as the nearest one so far cannot
             // lower the result: refining it could only tighten `upper`.
-            let boxed = o.aabb_distance(centre);
+            let offset = o.aabb_offset(centre);
+            if offset.length_squared() > far {
+                continue;
+            }
+            let boxed = offset.length();
             if boxed - r >= cap.min(lower) {
                 lower = lower.min(boxed - r);
+                far = beyond_squared(lower, r);
                 continue;
             }
             let sphere = (o.point_distance(centre).max(boxed) - r).max(cover.lower(o));
             if sphere >= cap.min(lower) {
                 lower = lower.min(sphere);
+                far = beyond_squared(lower, r);
                 continue;
             }
             let (gap, up) = o.gap_bounds_to(&g.hull, &poses[c], centre, cap);
             lower = lower.min(gap.max(sphere));
             upper = upper.min(up.max(0.0));
+            far = beyond_squared(lower, r);
         }
         (lower, upper)
     }
@@ -483,6 +545,14 @@ impl ArmWorld {
         let (i, j) = self.pairs[p];
         let (gi, gj) = (&self.robot.links()[i], &self.robot.links()[j]);
         let (ci, cj) = (pi.transform_point(gi.sphere.0), pj.transform_point(gj.sphere.0));
+        self.pair_bound_at(p, pi, pj, ci, cj, t, exact)
+    }
+
+    /// [`Self::pair_bound`] with the links' sphere centres `ci` and `cj` (world) given.
+    #[allow(clippy::too_many_arguments)]
+    fn pair_bound_at(&self, p: usize, pi: &Pose, pj: &Pose, ci: Vector, cj: Vector, t: f64, exact: bool) -> f64 {
+        let (i, j) = self.pairs[p];
+        let (gi, gj) = (&self.robot.links()[i], &self.robot.links()[j]);
         let sphere = (ci - cj).length() - gi.sphere.1 - gj.sphere.1;
         if sphere >= t {
             return sphere;
@@ -503,10 +573,21 @@ impl ArmWorld {
     /// [`Self::link_bound`] or [`Self::pair_bound`] of check `c` with the link poses `poses`.
     fn bound(&self, poses: &[Pose], c: usize, t: f64, exact: bool) -> f64 {
         if c < self.links {
-            self.link_bound(c, &poses[c], t, exact)
+            let centre = poses[c].transform_point(self.robot.links()[c].sphere.0);
+            self.link_bound(c, &poses[c], centre, t, exact)
         } else {
             let (i, j) = self.pairs[c - self.links];
             self.pair_bound(c - self.links, &poses[i], &poses[j], t, exact)
+        }
+    }
+
+    /// [`Self::bound`] with the links' sphere centres `centres` (world) given.
+    fn bound_at(&self, poses: &[Pose], centres: &[Vector], c: usize, t: f64, exact: bool) -> f64 {
+        if c < self.links {
+            self.link_bound(c, &poses[c], centres[c], t, exact)
+        } else {
+            let (i, j) = self.pairs[c - self.links];
+            self.pair_bound_at(c - self.links, &poses[i], &poses[j], centres[i], centres[j], t, exact)
         }
     }
 
@@ -599,8 +680,9 @@ impl ArmWorld {
         if b >= t || b < ar.exact_below[idx] || (!exact && t >= ar.heuristic_at[idx]) {
             return b;
         }
-        let poses = &ar.poses[k * self.links..(k + 1) * self.links];
-        let b = self.bound(poses, c, t, exact).max(b);
+        let (poses, centres) =
+            (&ar.poses[k * self.links..(k + 1) * self.links], &ar.centres[k * self.links..(k + 1) * self.links]);
+        let b = self.bound_at(poses, centres, c, t, exact).max(b);
         ar.bound[idx] = b;
         if exact {
             ar.exact_below[idx] = ar.exact_below[idx].max(t);
@@ -630,7 +712,8 @@ impl ArmWorld {
                 continue;
             }
             let cap = m + 1e-9;
-            let (lo, up) = self.plane_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, cap);
+            let range = k * self.links..(k + 1) * self.links;
+            let (lo, up) = self.plane_bounds(&ar.poses[range.clone()], &ar.centres[range], c, cap);
             ar.bound[idx] = ar.bound[idx].max(lo);
             ar.plane_cap[idx] = ar.plane_cap[idx].max(cap);
             if c < self.links && up <= m {
@@ -658,6 +741,7 @@ impl ArmWorld {
         if ar.q.len() < ar.len * dof {
             ar.q.resize(ar.len * dof, 0.0);
             ar.poses.resize(ar.len * nl, Pose::IDENTITY);
+            ar.centres.resize(ar.len * nl, Vector::ZERO);
             ar.bound.resize(ar.len * nc, 0.0);
             ar.upper.resize(ar.len * nc, 0.0);
             ar.plane_cap.resize(ar.len * nc, 0.0);
@@ -676,6 +760,11 @@ impl ArmWorld {
             &mut ar.poses[k * nl..(k + 1) * nl],
             &mut ar.axes[k * dof..(k + 1) * dof],
         );
+        for ((c, p), g) in
+            ar.centres[k * nl..(k + 1) * nl].iter_mut().zip(&ar.poses[k * nl..(k + 1) * nl]).zip(self.robot.links())
+        {
+            *c = p.transform_point(g.sphere.0);
+        }
         ar.rho[k * nl * dof..(k + 1) * nl * dof].fill(f64::NAN);
         ar.bound[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
         ar.upper[k * nc..(k + 1) * nc].fill(f64::INFINITY);
@@ -691,6 +780,7 @@ impl ArmWorld {
         let (dof, nl, nc) = (self.dim(), self.links, self.constraints());
         ar.q.copy_within(k * dof..(k + 1) * dof, 0);
         ar.poses.copy_within(k * nl..(k + 1) * nl, 0);
+        ar.centres.copy_within(k * nl..(k + 1) * nl, 0);
         ar.axes.copy_within(k * dof..(k + 1) * dof, 0);
         ar.rho.copy_within(k * nl * dof..(k + 1) * nl * dof, 0);
         for v in [
@@ -721,8 +811,7 @@ impl ArmWorld {
         let nl = self.links;
         let rho = &mut ar.rho[(i * nl + l) * dof..(i * nl + l + 1) * dof];
         if rho[0].is_nan() {
-            let (sc, r) = self.robot.links()[l].sphere;
-            let centre = ar.poses[i * nl + l].transform_point(sc);
+            let (centre, r) = (ar.centres[i * nl + l], self.robot.links()[l].sphere.1);
             for (k, (o, u)) in ar.axes[i * dof..(i + 1) * dof].iter().enumerate() {
                 let d = centre - *o;
                 rho[k] = (d - u * d.dot(*u)).length() + r;
@@ -731,7 +820,9 @@ impl ArmWorld {
         let (mut tail, mut total) = (0.0, 0.0);
         for k in (0..dof).rev() {
             if reach[k] > 0.0 {
-                total += dq[k] * reach[k].min(rho[k] + tail);
+                // `reach[k].min(near)` without the NaN handling (neither is NaN)
+                let near = rho[k] + tail;
+                total += dq[k] * if near < reach[k] { near } else { reach[k] };
                 tail += reach[k] * dq[k];
             }
         }
@@ -754,7 +845,8 @@ impl ArmWorld {
         for k in ends {
             let idx = k * nc + c;
             if ar.cheap_cap[idx] < need {
-                let (lo, up) = self.cheap_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, need);
+                let range = k * self.links..(k + 1) * self.links;
+                let (lo, up) = self.cheap_bounds(&ar.poses[range.clone()], &ar.centres[range], c, need);
                 ar.bound[idx] = ar.bound[idx].max(lo);
                 ar.upper[idx] = ar.upper[idx].min(up);
                 ar.cheap_cap[idx] = need;
@@ -773,7 +865,8 @@ impl ArmWorld {
             let idx = k * nc + c;
             let cap = need - ar.bound[other * nc + c].max(0.0);
             if ar.plane_cap[idx] < cap {
-                let (lo, up) = self.plane_bounds(&ar.poses[k * self.links..(k + 1) * self.links], c, cap);
+                let range = k * self.links..(k + 1) * self.links;
+                let (lo, up) = self.plane_bounds(&ar.poses[range.clone()], &ar.centres[range], c, cap);
                 ar.bound[idx] = ar.bound[idx].max(lo);
                 ar.upper[idx] = ar.upper[idx].min(up);
                 ar.plane_cap[idx] = cap;

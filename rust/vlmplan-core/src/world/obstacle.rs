@@ -126,7 +126,14 @@ impl ObstacleGeom {
     /// [`Self::point_distance`].
     #[inline]
     pub fn aabb_distance(&self, p: Vector) -> f64 {
-        (p.clamp(self.aabb.mins, self.aabb.maxs) - p).length()
+        self.aabb_offset(p).length()
+    }
+
+    /// The vector from `p` to the nearest point of the obstacle's bounding box (zero inside):
+    /// its length is [`Self::aabb_distance`], its squared length a test that needs no root.
+    #[inline]
+    pub fn aabb_offset(&self, p: Vector) -> Vector {
+        p.clamp(self.aabb.mins, self.aabb.maxs) - p
     }
 
     /// A lower bound on the distance from `p` to the obstacle (negative or zero inside it): exact
