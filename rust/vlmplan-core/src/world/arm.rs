@@ -765,7 +765,11 @@ impl ArmWorld {
         {
             *c = p.transform_point(g.sphere.0);
         }
-        ar.rho[k * nl * dof..(k + 1) * nl * dof].fill(f64::NAN);
+        // A link's axis distances are computed together on first use ([`Self::lambda`]): a NaN
+        // first entry marks them missing.
+        for l in 0..nl {
+            ar.rho[(k * nl + l) * dof] = f64::NAN;
+        }
         ar.bound[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
         ar.upper[k * nc..(k + 1) * nc].fill(f64::INFINITY);
         ar.cheap_cap[k * nc..(k + 1) * nc].fill(f64::NEG_INFINITY);
