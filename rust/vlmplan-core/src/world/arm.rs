@@ -799,17 +799,25 @@ impl ArmWorld {
         }
     }
 
+    /// The global reach bound `Σ_k R[k]·|Δq_k|` of check `c` for joint changes `dq` (at least
+    /// [`Self::lambda`]).
+    #[inline]
+    fn global_lambda(&self, c: usize, dq: &[f64]) -> f64 {
+        let reach = self.reach(c);
+        (0..dq.len()).map(|k| reach[k] * dq[k]).sum()
+    }
+
     /// The reach bound λ of check `c` over the piece from arena configuration `i` with joint
     /// changes `dq`: no point of the link (of the moving link of a pair, relative to the other)
     /// moves farther. The global bound is `Σ_k R[k]·|Δq_k|`; with the joints' axes at `i`, a
     /// rotation about axis k moves a point at most `|Δq_k|` times its distance from the axis,
     /// which is at most the link sphere's distance from it plus its radius, plus how far the
     /// joints after k (the only ones that change that distance) move the point:
-    /// `Σ_k |Δq_k| · min(R[k], ρ_k + Σ_{m>k} R[m]·|Δq_m|)`.
-    fn lambda(&self, ar: &mut Arena, i: usize, c: usize, dq: &[f64]) -> f64 {
+    /// `Σ_k |Δq_k| · min(R[k], ρ_k + Σ_{m>k} R[m]·|Δq_m|)`. `global` is the global bound
+    /// ([`Self::global_lambda`]).
+    fn lambda(&self, ar: &mut Arena, i: usize, c: usize, dq: &[f64], global: f64) -> f64 {
         let dof = dq.len();
         let reach = self.reach(c);
-        let global: f64 = (0..dof).map(|k| reach[k] * dq[k]).sum();
         let moving = if c < self.links { Some(c) } else { self.robot.pair_moving()[c - self.links] };
         let Some(l) = moving.filter(|_| self.robot.axis_bounds()) else { return global };
         let nl = self.links;
@@ -928,7 +936,14 @@ impl ArmWorld {
             }
             let mut split = false;
             for c in bits(pending) {
-                let lambda = self.lambda(ar, i, c, &dq[..dof]);
+                // The global bound is at least λ: when the ends' bounds already beat it, the
+                // piece is certified (as `piece_certified` would find at once) without λ.
+                let global = self.global_lambda(c, &dq[..dof]);
+                if ar.bound[i * nc + c] + ar.bound[j * nc + c] > global + 2.0 * self.required(c) {
+                    pending &= !(1u128 << c);
+                    continue;
+                }
+                let lambda = self.lambda(ar, i, c, &dq[..dof], global);
                 lambdas[c] = lambda;
                 if self.piece_certified(ar, i, j, c, lambda, !split) {
                     pending &= !(1u128 << c);
