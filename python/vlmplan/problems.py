@@ -59,7 +59,7 @@ def densify(path: np.ndarray, step: float) -> np.ndarray:
     path = np.asarray(path, dtype=float)
     if path.ndim == 1:  # points on a line
         path = path[:, None]
-    if len(path) < 2 or path.shape[1] == 0:
+    if path.size == 0:  # no points, or points of no coordinates
         if not (math.isfinite(step) and step > 0):
             raise SettingsError(f"densify step must be a positive finite number, got {step}")
         return path.copy()

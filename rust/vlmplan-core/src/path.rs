@@ -14,25 +14,22 @@ pub fn length(path: &[f64], dim: usize) -> f64 {
 }
 
 /// How many pieces [`densify`] cuts segment a→b into: `max(1, ceil(|b − a| / resolution))`,
-/// the length summed over the coordinates in order.
+/// the length summed over the coordinates in order; a float, so a huge count is a large number
+/// and not an overflow.
 #[inline]
-fn pieces(a: &[f64], b: &[f64], resolution: f64) -> usize {
+fn pieces(a: &[f64], b: &[f64], resolution: f64) -> f64 {
     let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
-    ((d / resolution).ceil() as usize).max(1)
+    (d / resolution).ceil().max(1.0)
 }
 
-/// The number of waypoints [`densify`] returns, as a float (so a huge count is a large number,
-/// not an overflow: check it before densifying a path from outside).
+/// The number of waypoints [`densify`] returns, as a float (check it before densifying a path
+/// from outside).
 pub fn densified_len(path: &[f64], dim: usize, resolution: f64) -> f64 {
     let n = path.len() / dim;
     if n == 0 {
         return 0.0;
     }
-    let pieces = |a: &[f64], b: &[f64]| {
-        let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
-        (d / resolution).ceil().max(1.0)
-    };
-    1.0 + (1..n).map(|w| pieces(&path[(w - 1) * dim..w * dim], &path[w * dim..(w + 1) * dim])).sum::<f64>()
+    1.0 + (1..n).map(|w| pieces(&path[(w - 1) * dim..w * dim], &path[w * dim..(w + 1) * dim], resolution)).sum::<f64>()
 }
 
 /// Interpolates every segment so no step exceeds `resolution` (both ends kept): segment a→b
@@ -49,7 +46,7 @@ pub fn densify(path: &[f64], dim: usize, resolution: f64) -> Vec<f64> {
     for w in 1..n {
         let a = &path[(w - 1) * dim..w * dim];
         let b = &path[w * dim..(w + 1) * dim];
-        let steps = pieces(a, b, resolution);
+        let steps = pieces(a, b, resolution) as usize;
         for s in 1..=steps {
             let t = s as f64 / steps as f64;
             out.extend(a.iter().zip(b).map(|(x, y)| x + t * (y - x)));

@@ -153,6 +153,22 @@ pub(crate) fn check_step(step: f64) -> PyResult<()> {
     }
 }
 
+/// Most points a densified path (`densify`, `ArmWorld.trail`) may have: a smaller step is an
+/// error, not an allocation of gigabytes.
+const MAX_DENSE_POINTS: usize = 20_000_000;
+
+/// A `SettingsError` when densifying `flat` (`dim` per point) at `step` would make more than
+/// [`MAX_DENSE_POINTS`] points.
+pub(crate) fn check_dense_len(flat: &[f64], dim: usize, step: f64) -> PyResult<()> {
+    let n = vlmplan_core::path::densified_len(flat, dim, step);
+    if n > MAX_DENSE_POINTS as f64 {
+        return Err(settings_error(format!(
+            "densifying at step {step} would make {n:.3e} points (more than {MAX_DENSE_POINTS}): use a larger step"
+        )));
+    }
+    Ok(())
+}
+
 /// {object id: {"min", "mean", "over"}}.
 pub(crate) fn clearances_to_py(py: Python<'_>, items: Vec<ObjectClearance>) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);

@@ -6,11 +6,8 @@ use pyo3::types::PyDict;
 
 use vlmplan_core::{features, path};
 
-use crate::conversions::{contiguous_f64, path_from_any, to_array2, trail_from_any};
+use crate::conversions::{check_dense_len, contiguous_f64, path_from_any, to_array2, trail_from_any};
 use crate::errors::settings_error;
-
-/// Most points `densify` returns (a smaller step is an error, not an allocation of gigabytes).
-const MAX_DENSE_POINTS: usize = 20_000_000;
 
 /// `path` (m, d), m >= 1, d >= 1, with every segment cut into `max(1, ceil(|b - a| / step))`
 /// equal pieces (the original points kept): the core's one densify rule.
@@ -32,18 +29,6 @@ pub(crate) fn densify<'py>(
     let flat = path_from_any(&array, dim, "path")?;
     check_dense_len(&flat, dim, step)?;
     to_array2(py, path::densify(&flat, dim, step), dim)
-}
-
-/// A `SettingsError` when densifying `flat` (`dim` per point) at `step` would make more than
-/// [`MAX_DENSE_POINTS`] points.
-pub(crate) fn check_dense_len(flat: &[f64], dim: usize, step: f64) -> PyResult<()> {
-    let n = path::densified_len(flat, dim, step);
-    if n > MAX_DENSE_POINTS as f64 {
-        return Err(settings_error(format!(
-            "densifying at step {step} would make {n:.3e} points (more than {MAX_DENSE_POINTS}): use a larger step"
-        )));
-    }
-    Ok(())
 }
 
 /// Length, chord, turning and turn-direction changes of a trail (m, 2) or (m, 3).

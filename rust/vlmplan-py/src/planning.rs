@@ -261,8 +261,8 @@ impl Batch {
             let worker = std::thread::Builder::new().name("vlmplan-batch".into()).spawn(move || {
                 let b = self;
                 let w = &*world;
-                let trail = |p: &[f64]| w.trail(p, b.trail_step.unwrap_or(1.0)).unwrap_or_default();
-                let hook: Option<TrailFn<'_>> = if b.trail_step.is_some() { Some(&trail) } else { None };
+                let trail = b.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
+                let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
                 let r =
                     run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, Some(&flag), hook);
                 let _ = tx.send(r);

@@ -15,7 +15,8 @@ use vlmplan_core::world::{ArmWorld, NavWorld};
 use vlmplan_core::PlanError;
 
 use crate::conversions::{
-    check_q, check_resolution, check_step, clearances_to_py, object_specs, path_from_any, to_array2, ObjectTuple,
+    check_dense_len, check_q, check_resolution, check_step, clearances_to_py, object_specs, path_from_any, to_array2,
+    ObjectTuple,
 };
 use crate::errors::{invalid_problem, plan_error, settings_error, PyPlanError};
 
@@ -264,7 +265,7 @@ impl PyArmWorld {
     fn trail<'py>(&self, py: Python<'py>, path: &Bound<'py, PyAny>, step: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_step(step)?;
         let flat = path_from_any(path, self.inner.dim(), "path")?;
-        crate::features::check_dense_len(&flat, self.inner.dim(), step)?;
+        check_dense_len(&flat, self.inner.dim(), step)?;
         to_array2(py, self.inner.trail(&flat, step), 3)
     }
     /// End-effector positions (m, 3) along a joint path (m, 7).

@@ -245,6 +245,11 @@ fn finish<V: Validator>(
     goal: &[f64],
 ) -> PlanOutcome {
     let dim = v.dim();
+    // Exact end points (they are by construction; this guards against any float drift).
+    // Smoothing never moves them.
+    p[..dim].copy_from_slice(start);
+    let n = p.len();
+    p[n - dim..].copy_from_slice(goal);
     let mut unsmoothed = Vec::new();
     if settings.smooth {
         unsmoothed = p.clone();
@@ -253,16 +258,7 @@ fn finish<V: Validator>(
         }
         p = smooth::shortcut(v, p, settings.shortcut_iterations, rng, stop, smooth::segment_length);
     }
-    // Exact end points (they are by construction; this guards against any float drift).
-    p[..dim].copy_from_slice(start);
-    let n = p.len();
-    p[n - dim..].copy_from_slice(goal);
     let cost = path::length(&p, dim);
-    if !unsmoothed.is_empty() {
-        unsmoothed[..dim].copy_from_slice(start);
-        let n = unsmoothed.len();
-        unsmoothed[n - dim..].copy_from_slice(goal);
-    }
     PlanOutcome {
         status: PlanStatus::Solved,
         path: p,

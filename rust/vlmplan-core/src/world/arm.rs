@@ -572,22 +572,23 @@ impl ArmWorld {
 
     /// [`Self::link_bound`] or [`Self::pair_bound`] of check `c` with the link poses `poses`.
     fn bound(&self, poses: &[Pose], c: usize, t: f64, exact: bool) -> f64 {
-        if c < self.links {
-            let centre = poses[c].transform_point(self.robot.links()[c].sphere.0);
-            self.link_bound(c, &poses[c], centre, t, exact)
-        } else {
-            let (i, j) = self.pairs[c - self.links];
-            self.pair_bound(c - self.links, &poses[i], &poses[j], t, exact)
-        }
+        let links = self.robot.links();
+        self.bound_with(poses, |l| poses[l].transform_point(links[l].sphere.0), c, t, exact)
     }
 
     /// [`Self::bound`] with the links' sphere centres `centres` (world) given.
     fn bound_at(&self, poses: &[Pose], centres: &[Vector], c: usize, t: f64, exact: bool) -> f64 {
+        self.bound_with(poses, |l| centres[l], c, t, exact)
+    }
+
+    /// [`Self::bound`] with link `l`'s sphere centre (world) from `centre(l)`.
+    #[inline]
+    fn bound_with(&self, poses: &[Pose], centre: impl Fn(usize) -> Vector, c: usize, t: f64, exact: bool) -> f64 {
         if c < self.links {
-            self.link_bound(c, &poses[c], centres[c], t, exact)
+            self.link_bound(c, &poses[c], centre(c), t, exact)
         } else {
             let (i, j) = self.pairs[c - self.links];
-            self.pair_bound_at(c - self.links, &poses[i], &poses[j], centres[i], centres[j], t, exact)
+            self.pair_bound_at(c - self.links, &poses[i], &poses[j], centre(i), centre(j), t, exact)
         }
     }
 
