@@ -629,3 +629,40 @@ def test_images_drawn_on_the_plan_steps_backgrounds_equal_fresh_renders(tiny, tm
         again = {p.relative_to(fresh).as_posix(): p.read_bytes() for p in sorted((fresh / "images" / key).iterdir())}
         assert built == again, key
         assert (fresh / "records" / "items" / path.name).read_bytes() == path.read_bytes()
+
+
+def _records(root: Path) -> dict[str, dict]:
+    return {p.stem: json.loads(p.read_text()) for p in sorted((root / "records" / "plan").glob("*.json"))}
+
+
+def test_problems_of_filled_quotas_are_not_shown_and_the_items_stay_the_same(tmp_path, monkeypatch):
+    """A problem whose accepted preferences are all of types whose quota earlier problems filled
+    is planned and judged but not shown (no cameras, no visibility; its truths rejected as
+    'closed'); the manifest and images equal those of a build that shows every such problem.
+    The lag is set to 0 here (the default, 64 positions, needs a longer build to matter)."""
+    from vlmplan.dataset import stream
+
+    cfg = dict(TINY, quotas={"navigation": {"proximity": 6, "style": 1}})
+    builds = {}
+    for lag in (10**6, 0):
+        monkeypatch.setattr(stream, "CLOSED_LAG", lag)
+        out = tmp_path / f"lag{lag}"
+        builds[lag] = (out, build(cfg, out, executor="serial", progress=False))
+    (never, never_m), (gated, gated_m) = builds[10**6], builds[0]
+    assert gated_m.read_bytes() == never_m.read_bytes()
+    assert _files(gated) == _files(never)
+    old, new = _records(never), _records(gated)
+    # a build keeps a window of plans ahead of its selection, which the lag limits: the problems
+    # planned by both are compared
+    assert set(new) <= set(old)
+    closed = [k for k, r in new.items() if any(why.startswith("closed:") for _, why in r["rejected"])]
+    assert closed, "no problem came after its only accepted type's quota was filled"
+    for key in closed:
+        r = new[key]
+        assert r["cameras"] == {} and r["visibility"] == {} and r["truths"] == []
+        assert all(why.startswith("closed: the style quota") for _, why in r["rejected"] if why.startswith("closed"))
+        assert old[key]["cameras"], "the same problem was shown when no quota was known to be closed"
+    # every other problem's record is the same
+    assert {k: r for k, r in new.items() if k not in closed} == {k: old[k] for k in new if k not in closed}
+    stats = json.loads((gated / "build_stats.json").read_text())
+    assert any(k.startswith("closed (") for k in stats["rejections"]["navigation"])

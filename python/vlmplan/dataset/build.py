@@ -227,6 +227,8 @@ def build(
             for s in streams:
                 while s.active and n_plan < window and s.next_submit < cfg.max_problems:
                     j = s.next_submit
+                    if not s.can_submit(j):
+                        break  # its closed quotas are not known yet: select first
                     raw = storage.read_json(plan_rel(s.key(j)))
                     if raw is None and progressed:
                         break  # select the reused plans first: they may fill the quotas
@@ -236,7 +238,8 @@ def build(
                         counts["reused_plans"] += 1
                         progressed = True
                     else:
-                        pending[ex.submit(plan_task, cfg_dict, s.task, j, s.key(j), sink)] = ("plan", s)
+                        args = (cfg_dict, s.task, j, s.key(j), sink, s.closed_before(j))
+                        pending[ex.submit(plan_task, *args)] = ("plan", s)
                         n_plan += 1
             if progressed:
                 continue

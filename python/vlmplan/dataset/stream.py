@@ -8,6 +8,12 @@ the palette positions least used so far by the task's items, the other candidate
 positions in a seeded order — so true colour positions stay balanced over the dataset
 (max − min count ≤ 1 per task). Both depend only on earlier problems of the stream, so
 the build is deterministic whatever the executor, number of workers or completion order.
+
+A quota, once filled, stays filled: the driver tells each plan task which preference types were
+closed :data:`CLOSED_LAG` positions before it (:meth:`Stream.closed_before`, known once the stream
+has selected that far), and a problem whose accepted preferences are all of those types is not shown
+(no render, no visibility: it could give no item). Fixed lag, so what a plan record holds does not
+depend on the executor or the timing either.
 """
 
 from __future__ import annotations
@@ -21,6 +27,11 @@ from ..problems import PROBLEM_CLASSES
 from ..records import PlanRecord
 from .config import DatasetConfig
 from .variants import bases, stream_seed
+
+#: A plan task at stream position ``j`` is told the types whose quota was filled by positions
+#: ``< j - CLOSED_LAG``; the driver submits it once the stream has selected that far (so at most
+#: ``CLOSED_LAG`` plan tasks of a stream are ahead of its selection).
+CLOSED_LAG = 64
 
 
 class Stream:
@@ -37,6 +48,8 @@ class Stream:
         #: the background renders a plan step measured on, by stream position, until selected
         self.backgrounds: dict[int, dict] = {}
         self.selected: list[str] = []  # keys with items, in order
+        #: type -> the stream position whose selection filled its quota (-1: asked for none)
+        self.closed_at: dict[str, int] = {t: -1 for t, v in self.remaining.items() if v == 0}
         self.active = sum(self.remaining.values()) > 0 and bool(bases(cfg, task))
         if sum(self.remaining.values()) > 0 and not bases(cfg, task):
             raise DatasetConfigError(f"config asks for {task} items but field 'problems' has no {task} problem")
@@ -44,6 +57,16 @@ class Stream:
     @property
     def filled(self) -> bool:
         return all(v == 0 for v in self.remaining.values())
+
+    def can_submit(self, j: int) -> bool:
+        """Whether position ``j``'s closed types (:meth:`closed_before`) are known yet."""
+        return self.next_select >= j - CLOSED_LAG
+
+    def closed_before(self, j: int) -> tuple[str, ...]:
+        """The preference types whose quota positions ``< j - CLOSED_LAG`` filled (sorted)."""
+        if not self.can_submit(j):
+            raise RuntimeError(f"position {j}: stream selected only {self.next_select} problems")
+        return tuple(sorted(t for t, m in self.closed_at.items() if m < j - CLOSED_LAG))
 
     def key(self, j: int) -> str:
         """The problem key of stream position ``j`` (``nav_0007``)."""
@@ -62,6 +85,8 @@ class Stream:
             # positions, which keeps the positions balanced to max - min <= 1 over the dataset
             if self.remaining.get(g.type, 0) > 0 and g.truth not in truths:
                 self.remaining[g.type] -= 1
+                if self.remaining[g.type] == 0:
+                    self.closed_at[g.type] = rec.index
                 chosen.append(i)
                 truths.add(g.truth)
         if not chosen:

@@ -160,10 +160,13 @@ def items_path(out: Path, key: str) -> Path:
     return out / items_rel(key)
 
 
-def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> dict:
+def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None, closed: tuple[str, ...] = ()) -> dict:
     """Step 1 of a problem: plan, cluster, judge every preference, choose how the candidates are
     shown (:mod:`.showing`), annotate; ``records/plan/<key>.json`` (see the module docs for
-    ``sink``)."""
+    ``sink``). ``closed``: the preference types whose quota earlier problems of the stream filled
+    (:meth:`.stream.Stream.closed_before`): when every accepted preference is of one of them, the
+    problem can give no item and is not shown (its accepted preferences are rejected as
+    ``closed``)."""
     init_worker()
     from ..annotate import annotate, judge_all
     from ..cluster import cluster
@@ -201,7 +204,7 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
             rejected = [(pref.describe(), jd.reason) for pref, jd in judged if jd.truth is None]
             # how the candidates would be shown: only worth deciding (a renderer, cameras, the
             # trails' visibility) when some preference was accepted and an item may come of it
-            if any(jd.truth is not None for _, jd in judged):
+            if any(jd.truth is not None and pref.type not in closed for pref, jd in judged):
                 showing = plan_showing(
                     problem,
                     shown.candidates,
@@ -217,7 +220,9 @@ def plan_task(cfg_dict: dict, task: str, j: int, key: str, sink: str | None) -> 
             for pref, jd in judged:
                 if jd.truth is None:
                     continue
-                assert showing is not None
+                if showing is None:  # every accepted preference's quota is filled
+                    rejected.append((pref.describe(), f"closed: the {pref.type} quota was filled by earlier problems"))
+                    continue
                 named = [str(problem.scene.object(o).id) for o in pref.objects]
                 why = hidden_reason(jd, showing, cfg.min_visible["truth"], cfg.min_visible["rival"], named)
                 if why is None:
