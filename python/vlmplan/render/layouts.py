@@ -125,8 +125,9 @@ def _clean(img: Image.Image) -> Image.Image:
     return Image.frombytes(img.mode, img.size, img.tobytes())  # drop any info/metadata
 
 
-#: zlib level of every PNG written (Pillow's default, 6).
-PNG_COMPRESS_LEVEL = 6
+#: zlib level of every PNG written: 4 encodes a built dataset's images 23 % faster than Pillow's
+#: default 6 (9.9 against 12.8 ms per image) for files 3 % larger (level 1: 8.0 ms, +23 %).
+PNG_COMPRESS_LEVEL = 4
 
 
 def png_bytes(img: Image.Image) -> bytes:
