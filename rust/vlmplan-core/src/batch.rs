@@ -179,32 +179,41 @@ pub fn run_batch_with<V: Validator>(
             None => runs.iter().map(|&r| run_one(r, roadmaps)).collect(),
         }
     };
-    // The BiRRT runs first: the first paths they find seed the PRM roadmaps.
-    let mut results = run_all(&birrts, &[]);
+    // One roadmap per distinct PRM settings, in order of first use. Its first level (which no
+    // seed path enters) is built on one thread while the BiRRT runs go on the others (its outcome
+    // is the PRM runs' to report); the first paths the BiRRT runs find then seed its later levels.
+    let mut roadmaps: Vec<(PrmSettings, Roadmap)> = Vec::new();
+    for (_, spec) in &prms {
+        if let RunSpec::Prm(s, _) = spec {
+            if !roadmaps.iter().any(|(t, _)| t == s) {
+                let map_seed = derive_seed(seed, ROADMAP_STREAM - roadmaps.len() as u64);
+                roadmaps.push((s.clone(), Roadmap::new(start, goal, s, map_seed)));
+            }
+        }
+    }
+    let first_levels = || {
+        for (s, map) in &roadmaps {
+            v.forget(); // the level is the same whichever thread builds it, after whatever ran there
+            let _ = map.level(v, 0, &stop.with_limit(s.time_limit), false);
+            v.forget();
+        }
+    };
+    let mut results = match &p {
+        Some(p) => p.install(|| rayon::join(first_levels, || run_all(&birrts, &[])).1),
+        None => {
+            let r = run_all(&birrts, &[]);
+            first_levels();
+            r
+        }
+    };
     let seed_paths: Vec<Vec<f64>> = results
         .iter()
         .filter(|r| r.outcome.status == PlanStatus::Solved)
         .take(prm::MAX_SEED_PATHS)
         .map(|r| if r.outcome.unsmoothed.is_empty() { &r.outcome.path } else { &r.outcome.unsmoothed }.clone())
         .collect();
-    // One roadmap per distinct PRM settings, in order of first use, its first level built (in
-    // parallel) before the PRM runs (its outcome is theirs to report).
-    let mut roadmaps: Vec<(PrmSettings, Roadmap)> = Vec::new();
-    for (_, spec) in &prms {
-        if let RunSpec::Prm(s, _) = spec {
-            if !roadmaps.iter().any(|(t, _)| t == s) {
-                let map_seed = derive_seed(seed, ROADMAP_STREAM - roadmaps.len() as u64);
-                let map = Roadmap::new(start, goal, s, map_seed).with_seed_paths(seed_paths.clone());
-                roadmaps.push((s.clone(), map));
-            }
-        }
-    }
-    for (s, map) in &roadmaps {
-        let limit = stop.with_limit(s.time_limit);
-        let _ = match &p {
-            Some(p) => p.install(|| map.level(v, 0, &limit, true)),
-            None => map.level(v, 0, &limit, false),
-        };
+    for (_, map) in &mut roadmaps {
+        map.set_seed_paths(seed_paths.clone());
     }
     results.extend(run_all(&prms, &roadmaps));
     results.sort_by_key(|r| r.index);

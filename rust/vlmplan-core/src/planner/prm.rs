@@ -263,23 +263,32 @@ impl EdgeCost {
         Some(p)
     }
 
-    /// The edge cost of the module docs, evaluated at the edge's midpoint.
-    fn cost(&self, a: &[f64], b: &[f64]) -> f64 {
-        self.cost_in_pieces(a, b, 1)
-    }
-
-    /// The cost of roadmap edge `e` (from `a` to `b`) in a search: [`Self::cost`], and for the
+    /// The cost of roadmap edge `e` (length `len`, midpoint `mid`) in a search: [`Self::cost_at`], and for the
     /// `shortest` cost its length times `1 + SHORTEST_NOISE · h`, `h` in [0, 1) a hash of the
     /// edge and the run's seed, so that the runs sharing a roadmap take different near-shortest
     /// routes (their paths are then shortcut by length alone).
-    fn edge_cost(&self, e: usize, a: &[f64], b: &[f64]) -> f64 {
-        let c = self.cost(a, b);
+    fn edge_cost(&self, e: usize, len: f64, mid: &[f64]) -> f64 {
+        let c = self.cost_at(len, mid);
         if !matches!(self.profile, Profile::None) {
             return c;
         }
         let mut h = self.noise_seed ^ (e as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let u = (crate::rng::splitmix64(&mut h) >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
         c * (1.0 + SHORTEST_NOISE * u)
+    }
+
+    /// The edge cost of the module docs, evaluated at the edge's midpoint: that of a segment a→b
+    /// of length `len` (`dist2(a, b).sqrt()`) and midpoint `mid` (`a + 0.5 (b − a)`), the same
+    /// operations as [`Self::cost_in_pieces`] with one piece, so the same bits.
+    #[inline]
+    fn cost_at(&self, len: f64, mid: &[f64]) -> f64 {
+        if matches!(self.profile, Profile::None) || self.length == 0.0 {
+            return len;
+        }
+        let w = SHAPE_WIDTH * self.length;
+        let d = if let [m0, m1] = mid { self.deviation2([*m0, *m1]) } else { self.deviation(mid) };
+        let dev = d / w;
+        len * (1.0 + SHAPE_WEIGHT * dev * dev)
     }
 
     /// Σ over `pieces` equal pieces of a→b of |piece| · (1 + λ · (deviation of its midpoint / w)²).
@@ -338,6 +347,12 @@ pub struct Level {
     /// `adjacency[adjacency_start[i]..adjacency_start[i + 1]]`, in the order the edges were made.
     adjacency: Vec<(u32, u32)>,
     adjacency_start: Vec<u32>,
+    /// Per edge its length and its midpoint (`dim` numbers), and per node its distance to the
+    /// goal: what every run's search needs, computed once with the adjacency (the same
+    /// operations a search would do, so the same bits).
+    edge_len: Vec<f64>,
+    edge_mid: Vec<f64>,
+    to_goal: Vec<f64>,
     /// Free samples drawn (nodes other than the start and goal).
     samples: usize,
 }
@@ -425,6 +440,16 @@ impl Level {
             }
         }
         self.adjacency_start = start;
+        let dim = self.dim;
+        self.edge_len.clear();
+        self.edge_mid.clear();
+        for e in &self.edges {
+            let (a, b) = (&self.nodes[e[0] as usize * dim..][..dim], &self.nodes[e[1] as usize * dim..][..dim]);
+            self.edge_len.push(dist2(a, b).sqrt());
+            self.edge_mid.extend(a.iter().zip(b).map(|(x, y)| x + 0.5 * (y - x)));
+        }
+        let goal = &self.nodes[dim..2 * dim];
+        self.to_goal = self.nodes.chunks_exact(dim).map(|q| dist2(q, goal).sqrt()).collect();
     }
 
     /// Is edge `e` free? Checked on first use, always from its first node to its second, and
@@ -490,8 +515,14 @@ impl Roadmap {
     /// waypoints with consecutive waypoints joined by free motions) to add, with their edges
     /// known free, to its first further level instead of an RRT-Connect run of its own.
     pub fn with_seed_paths(mut self, paths: Vec<Vec<f64>>) -> Roadmap {
-        self.seed_paths = paths.into_iter().take(MAX_SEED_PATHS).collect();
+        self.set_seed_paths(paths);
         self
+    }
+
+    /// [`Self::with_seed_paths`] in place. The first level never uses them, so it may be built
+    /// before they are known (a batch builds it while its BiRRT runs find them).
+    pub fn set_seed_paths(&mut self, paths: Vec<Vec<f64>>) {
+        self.seed_paths = paths.into_iter().take(MAX_SEED_PATHS).collect();
     }
 
     /// Level `index`, built (with the levels before it) if it does not exist yet; `parallel`
@@ -590,6 +621,9 @@ impl Roadmap {
                 near_start: p.near_start.clone(),
                 adjacency: Vec::new(),
                 adjacency_start: Vec::new(),
+                edge_len: Vec::new(),
+                edge_mid: Vec::new(),
+                to_goal: Vec::new(),
                 samples: p.samples,
             },
             None => {
@@ -605,6 +639,9 @@ impl Roadmap {
                     near_start: Vec::new(),
                     adjacency: Vec::new(),
                     adjacency_start: Vec::new(),
+                    edge_len: Vec::new(),
+                    edge_mid: Vec::new(),
+                    to_goal: Vec::new(),
                     samples: 0,
                 }
             }
@@ -750,8 +787,7 @@ fn search<V: Validator>(
 ) -> Result<Option<FoundPath>, PlanStatus> {
     let n = map.len();
     let dim = map.dim;
-    let goal = map.node(1).to_vec();
-    let heuristic = |v: usize| dist2(&map.nodes[v * dim..(v + 1) * dim], &goal).sqrt();
+    let heuristic = |v: usize| map.to_goal[v];
     buf.best.clear();
     buf.best.resize(n, f64::INFINITY);
     buf.closed.clear();
@@ -793,12 +829,11 @@ fn search<V: Validator>(
             }
             // Every edge costs at least its length: skip computing the cost of an edge that
             // cannot improve on the best entry queued for its node.
-            if g + dist2(&map.nodes[u * dim..][..dim], &map.nodes[w * dim..][..dim]).sqrt() >= buf.best[w] {
+            if g + map.edge_len[e] >= buf.best[w] {
                 continue;
             }
             if cost_of[e].is_nan() {
-                let [a, b] = map.edges[e];
-                cost_of[e] = costs.edge_cost(e, map.node(a as usize), map.node(b as usize));
+                cost_of[e] = costs.edge_cost(e, map.edge_len[e], &map.edge_mid[e * dim..][..dim]);
             }
             let nd = g + cost_of[e];
             if nd < buf.best[w] {
