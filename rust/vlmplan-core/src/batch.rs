@@ -1,16 +1,14 @@
-//! Many seeded planner runs in parallel on rayon. Run `i` of a batch seeded with `seed` uses
-//! [`crate::rng::derive_seed`]`(seed, i)` and results come back in run order, so the same seed
-//! gives the same candidates whatever the thread count (unless a time limit cuts runs short).
-//! The BiRRT runs go first; the PRM runs with equal settings then share one [`prm::Roadmap`]
-//! seeded from the batch seed, with the first paths the BiRRT runs found (as their trees found
-//! them, before smoothing) as seed paths (so the PRM runs deliver whenever a BiRRT run did); its
-//! first level is built (in parallel) before the
-//! PRM runs start.
+//! Many seeded planner runs in parallel on a few threads. Run `i` of a batch seeded with `seed`
+//! uses [`crate::rng::derive_seed`]`(seed, i)` and results come back in run order, so the same
+//! seed gives the same candidates whatever the thread count (unless a time limit cuts runs
+//! short). The PRM runs with equal settings share one [`prm::Roadmap`] seeded from the batch
+//! seed, with the first paths the BiRRT runs found (as their trees found them, before
+//! smoothing) as seed paths (so the PRM runs deliver whenever a BiRRT run did). The threads take
+//! the batch's items from one queue: the roadmaps' first levels, the BiRRT runs, the PRM runs.
 
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering as AtomicOrdering};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
-
-use rayon::prelude::*;
 
 use crate::error::{PlanError, Result};
 use crate::planner::birrt::{self, BiRrtSettings};
@@ -69,19 +67,6 @@ pub fn check_configuration<V: Validator>(v: &V, what: &str, q: &[f64], hint: &st
         }
     }
     Ok(())
-}
-
-/// A thread pool for one batch. Fresh threads each call, on purpose: on Linux a sleeping pool
-/// worker woken by the thread that queued work tends to be woken on that busy CPU and only
-/// migrates milliseconds later (measured here: the second of two workers of a kept pool started
-/// 2 ms late, i.e. after the first had finished), while a new thread starts on an idle CPU in
-/// ~30 µs. For batches of a few milliseconds the spawn is the cheaper price.
-fn pool(threads: usize) -> Result<rayon::ThreadPool> {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("vlmplan-{i}"))
-        .build()
-        .map_err(|e| PlanError::InvalidSettings(format!("cannot start {threads} threads: {e}")))
 }
 
 /// Most worker threads a batch may ask for.
@@ -168,54 +153,91 @@ pub fn run_batch_with<V: Validator>(
         };
         RunResult { index, seed: run_seed, outcome, trail }
     };
-    let in_order = |pick: &dyn Fn(&RunSpec) -> bool| -> Vec<(usize, &RunSpec)> {
-        specs.iter().enumerate().filter(|(_, s)| pick(s)).collect()
-    };
-    let (birrts, prms) = (in_order(&|s| matches!(s, RunSpec::BiRrt(_))), in_order(&|s| matches!(s, RunSpec::Prm(..))));
-    let p = if threads > 1 { Some(pool(threads)?) } else { None };
-    let run_all = |runs: &[(usize, &RunSpec)], roadmaps: &[(PrmSettings, Roadmap)]| -> Vec<RunResult> {
-        match &p {
-            Some(p) => p.install(|| runs.par_iter().map(|&r| run_one(r, roadmaps)).collect()),
-            None => runs.iter().map(|&r| run_one(r, roadmaps)).collect(),
-        }
-    };
-    // One roadmap per distinct PRM settings, in order of first use. Its first level (which no
-    // seed path enters) is built on one thread while the BiRRT runs go on the others (its outcome
-    // is the PRM runs' to report); the first paths the BiRRT runs find then seed its later levels.
+    // One roadmap per distinct PRM settings, in order of first use, seeded with the first
+    // MAX_SEED_PATHS paths the BiRRT runs found in run order (as their trees found them).
+    let birrts: Vec<usize> = (0..specs.len()).filter(|&i| matches!(specs[i], RunSpec::BiRrt(_))).collect();
     let mut roadmaps: Vec<(PrmSettings, Roadmap)> = Vec::new();
-    for (_, spec) in &prms {
+    for spec in specs {
         if let RunSpec::Prm(s, _) = spec {
             if !roadmaps.iter().any(|(t, _)| t == s) {
                 let map_seed = derive_seed(seed, ROADMAP_STREAM - roadmaps.len() as u64);
-                roadmaps.push((s.clone(), Roadmap::new(start, goal, s, map_seed)));
+                let map = Roadmap::new(start, goal, s, map_seed);
+                roadmaps.push((s.clone(), if birrts.is_empty() { map } else { map.expecting_seed_paths() }));
             }
         }
     }
-    let first_levels = || {
-        for (s, map) in &roadmaps {
-            v.forget(); // the level is the same whichever thread builds it, after whatever ran there
-            let _ = map.level(v, 0, &stop.with_limit(s.time_limit), false);
-            v.forget();
-        }
-    };
-    let mut results = match &p {
-        Some(p) => p.install(|| rayon::join(first_levels, || run_all(&birrts, &[])).1),
-        None => {
-            let r = run_all(&birrts, &[]);
-            first_levels();
-            r
-        }
-    };
-    let seed_paths: Vec<Vec<f64>> = results
-        .iter()
-        .filter(|r| r.outcome.status == PlanStatus::Solved)
-        .take(prm::MAX_SEED_PATHS)
-        .map(|r| if r.outcome.unsmoothed.is_empty() { &r.outcome.path } else { &r.outcome.unsmoothed }.clone())
+    // The queue every thread takes its next item from: each roadmap's first level (which no seed
+    // path enters; its outcome is the PRM runs' to report), the BiRRT runs, then the PRM runs, each
+    // in run order. A PRM run starts as soon as a thread is free: only a roadmap level beyond the
+    // first waits, for the seed paths, which are known once the BiRRT runs before the fifth
+    // solved one (in run order) have finished. One thread takes the items in queue order.
+    let queue: Vec<Option<usize>> = (0..roadmaps.len())
+        .map(|_| None)
+        .chain(birrts.iter().map(|&i| Some(i)))
+        .chain((0..specs.len()).filter(|&i| matches!(specs[i], RunSpec::Prm(..))).map(Some))
         .collect();
-    for (_, map) in &mut roadmaps {
-        map.set_seed_paths(seed_paths.clone());
+    let slots: Vec<OnceLock<RunResult>> = specs.iter().map(|_| OnceLock::new()).collect();
+    let next = AtomicUsize::new(0);
+    // Offers the seed paths once they are determined by the finished BiRRT runs.
+    let offer_seeds = || {
+        if roadmaps.iter().all(|(_, m)| m.has_seed_paths()) {
+            return;
+        }
+        let mut paths = Vec::new();
+        for &i in &birrts {
+            let Some(r) = slots[i].get() else { return };
+            if r.outcome.status == PlanStatus::Solved {
+                let o = &r.outcome;
+                paths.push(if o.unsmoothed.is_empty() { &o.path } else { &o.unsmoothed }.clone());
+                if paths.len() == prm::MAX_SEED_PATHS {
+                    break;
+                }
+            }
+        }
+        for (_, map) in &roadmaps {
+            map.offer_seed_paths(paths.clone());
+        }
+    };
+    let work = || loop {
+        let k = next.fetch_add(1, AtomicOrdering::Relaxed);
+        let Some(&item) = queue.get(k) else { break };
+        match item {
+            None => {
+                let (s, map) = &roadmaps[k];
+                v.forget(); // the level is the same whichever thread builds it, after whatever ran there
+                let _ = map.level(v, 0, &stop.with_limit(s.time_limit), false);
+                v.forget();
+            }
+            Some(i) => {
+                let _ = slots[i].set(run_one((i, &specs[i]), &roadmaps));
+                if matches!(specs[i], RunSpec::BiRrt(_)) {
+                    offer_seeds();
+                }
+            }
+        }
+    };
+    // Fresh threads each batch: on Linux a sleeping pool worker woken by the thread that queued
+    // work tends to be woken on that busy CPU and only migrates milliseconds later (measured here:
+    // the second of two workers of a kept pool started 2 ms late, i.e. after the first had
+    // finished), while a new thread starts on an idle CPU in ~30 µs. This thread only waits:
+    // working on it too, the new threads shared its CPU (2.6 -> 3.7 ms for 50 PRM runs on 2).
+    // And no thread sleeps within a batch: with one queue for all its items none waits for a
+    // phase to end (with rayon, a worker that ran out of BiRRT runs slept until the PRM runs
+    // began, and waking it took ~1 ms in one batch of ten on this VM).
+    if threads == 1 {
+        work();
+    } else {
+        std::thread::scope(|scope| -> Result<()> {
+            for t in 0..threads.min(queue.len().max(1)) {
+                std::thread::Builder::new()
+                    .name(format!("vlmplan-{t}"))
+                    .spawn_scoped(scope, work)
+                    .map_err(|e| PlanError::InvalidSettings(format!("cannot start {threads} threads: {e}")))?;
+            }
+            Ok(())
+        })?;
     }
-    results.extend(run_all(&prms, &roadmaps));
+    let mut results: Vec<RunResult> = slots.into_iter().filter_map(OnceLock::into_inner).collect();
     results.sort_by_key(|r| r.index);
     Ok(results)
 }

@@ -4,7 +4,7 @@
 //! collision world on parry ([`world::NavWorld`] for a disc robot on the floor plane,
 //! [`world::ArmWorld`] for a serial arm such as the Franka Panda); the planners
 //! ([`planner::birrt`], [`planner::prm`]) run against any [`validity::Validator`], and
-//! [`batch`] runs many seeded planner runs in parallel on rayon, deterministically.
+//! [`batch`] runs many seeded planner runs in parallel, deterministically.
 //!
 //! Nothing here knows about Python: the `vlmplan-py` crate converts and releases the GIL.
 

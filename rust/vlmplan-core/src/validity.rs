@@ -1,6 +1,6 @@
 //! The interface between planners and collision worlds (OMPL's split of state validity checker
 //! and motion validator, in one trait). Implementations must be `Sync`: one world serves every
-//! rayon thread.
+//! thread of a batch.
 
 /// A configuration space with bounds, a state validity check and a motion check.
 pub trait Validator: Sync {

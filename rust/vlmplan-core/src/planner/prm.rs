@@ -53,7 +53,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use std::sync::atomic::{AtomicU8, Ordering as AtomicOrdering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
@@ -480,7 +480,10 @@ pub struct Roadmap {
     seed: u64,
     /// Paths known free (flat waypoints, start to goal) added to the first further level; when
     /// there are none, that level seeds itself with an RRT-Connect run.
-    seed_paths: Vec<Vec<f64>>,
+    seed_paths: OnceLock<Vec<Vec<f64>>>,
+    /// Whether seed paths are still to come ([`Self::expecting_seed_paths`]): the first further
+    /// level then waits for them.
+    awaits_seed_paths: bool,
     levels: Mutex<Vec<Arc<Level>>>,
 }
 
@@ -506,7 +509,8 @@ impl Roadmap {
             k_neighbors: settings.k_neighbors,
             time_limit: settings.time_limit,
             seed,
-            seed_paths: Vec::new(),
+            seed_paths: OnceLock::new(),
+            awaits_seed_paths: false,
             levels: Mutex::new(Vec::new()),
         }
     }
@@ -514,15 +518,51 @@ impl Roadmap {
     /// The same roadmap with free paths from start to goal (at most [`MAX_SEED_PATHS`], flat
     /// waypoints with consecutive waypoints joined by free motions) to add, with their edges
     /// known free, to its first further level instead of an RRT-Connect run of its own.
-    pub fn with_seed_paths(mut self, paths: Vec<Vec<f64>>) -> Roadmap {
-        self.set_seed_paths(paths);
+    pub fn with_seed_paths(self, paths: Vec<Vec<f64>>) -> Roadmap {
+        self.offer_seed_paths(paths);
         self
     }
 
-    /// [`Self::with_seed_paths`] in place. The first level never uses them, so it may be built
-    /// before they are known (a batch builds it while its BiRRT runs find them).
-    pub fn set_seed_paths(&mut self, paths: Vec<Vec<f64>>) {
-        self.seed_paths = paths.into_iter().take(MAX_SEED_PATHS).collect();
+    /// The same roadmap, its seed paths to be given later ([`Self::offer_seed_paths`]): the
+    /// first level never uses them and is built at once when asked for; building a further one
+    /// waits for them (a batch's PRM runs start while its BiRRT runs are still finding them).
+    pub fn expecting_seed_paths(mut self) -> Roadmap {
+        self.awaits_seed_paths = true;
+        self
+    }
+
+    /// Gives the seed paths (see [`Self::with_seed_paths`]; at most [`MAX_SEED_PATHS`] are kept);
+    /// only the first offer counts.
+    pub fn offer_seed_paths(&self, paths: Vec<Vec<f64>>) {
+        let _ = self.seed_paths.set(paths.into_iter().take(MAX_SEED_PATHS).collect());
+    }
+
+    /// Whether the seed paths are known.
+    pub fn has_seed_paths(&self) -> bool {
+        self.seed_paths.get().is_some()
+    }
+
+    /// The seed paths, waiting for them when they are still to come; `Err` when `stop` says so
+    /// first.
+    fn wait_seed_paths(&self, stop: &Stop) -> Result<Vec<Vec<f64>>, PlanStatus> {
+        let mut spins = 0u32;
+        loop {
+            if let Some(paths) = self.seed_paths.get() {
+                return Ok(paths.clone());
+            }
+            if !self.awaits_seed_paths {
+                return Ok(Vec::new());
+            }
+            spins += 1;
+            if spins % 64 == 0 {
+                if let Some(status) = stop.check() {
+                    return Err(status);
+                }
+                std::thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
+        }
     }
 
     /// Level `index`, built (with the levels before it) if it does not exist yet; `parallel`
@@ -661,7 +701,7 @@ impl Roadmap {
             if index == 1 {
                 // Free paths (the batch's, or one RRT-Connect run's): their waypoints as nodes,
                 // their edges known free.
-                let mut paths = self.seed_paths.clone();
+                let mut paths = self.wait_seed_paths(stop)?;
                 if paths.is_empty() {
                     // Its step: a twentieth of the space's diagonal (0.5 rad for the Panda, 0.6 m
                     // on a 10 m x 8 m floor).
