@@ -6,8 +6,9 @@
 //! smoothing) as seed paths (so the PRM runs deliver whenever a BiRRT run did). The threads take
 //! the batch's items from one queue: the roadmaps' first levels, the BiRRT runs, the PRM runs.
 
+use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering as AtomicOrdering};
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use crate::error::{PlanError, Result};
@@ -168,9 +169,10 @@ pub fn run_batch_with<V: Validator>(
     }
     // The queue every thread takes its next item from: each roadmap's first level (which no seed
     // path enters; its outcome is the PRM runs' to report), the BiRRT runs, then the PRM runs, each
-    // in run order. A PRM run starts as soon as a thread is free: only a roadmap level beyond the
-    // first waits, for the seed paths, which are known once the BiRRT runs before the fifth
-    // solved one (in run order) have finished. One thread takes the items in queue order.
+    // in run order. A PRM run starts as soon as a thread is free; one that needs a level beyond
+    // the first waits for the seed paths (outside the roadmap's lock, and not on its own clock),
+    // which are known once the BiRRT runs before the fifth solved one (in run order) have
+    // finished. One thread takes the items in queue order.
     let queue: Vec<Option<usize>> = (0..roadmaps.len())
         .map(|_| None)
         .chain(birrts.iter().map(|&i| Some(i)))
@@ -178,19 +180,25 @@ pub fn run_batch_with<V: Validator>(
         .collect();
     let slots: Vec<OnceLock<RunResult>> = specs.iter().map(|_| OnceLock::new()).collect();
     let next = AtomicUsize::new(0);
-    // Offers the seed paths once they are determined by the finished BiRRT runs.
-    let offer_seeds = || {
+    // Offers the seed paths once the finished BiRRT runs determine them (or none, `give_up`: a
+    // run panicked and the batch fails, but no run may wait for them forever). Under a lock, so
+    // that the last BiRRT run to finish sees every other one's result.
+    let offering = Mutex::new(());
+    let offer_seeds = |give_up: bool| {
+        let _guard = offering.lock().unwrap_or_else(|e| e.into_inner());
         if roadmaps.iter().all(|(_, m)| m.has_seed_paths()) {
             return;
         }
         let mut paths = Vec::new();
-        for &i in &birrts {
-            let Some(r) = slots[i].get() else { return };
-            if r.outcome.status == PlanStatus::Solved {
-                let o = &r.outcome;
-                paths.push(if o.unsmoothed.is_empty() { &o.path } else { &o.unsmoothed }.clone());
-                if paths.len() == prm::MAX_SEED_PATHS {
-                    break;
+        if !give_up {
+            for &i in &birrts {
+                let Some(r) = slots[i].get() else { return };
+                if r.outcome.status == PlanStatus::Solved {
+                    let o = &r.outcome;
+                    paths.push(if o.unsmoothed.is_empty() { &o.path } else { &o.unsmoothed }.clone());
+                    if paths.len() == prm::MAX_SEED_PATHS {
+                        break;
+                    }
                 }
             }
         }
@@ -198,22 +206,28 @@ pub fn run_batch_with<V: Validator>(
             map.offer_seed_paths(paths.clone());
         }
     };
+    // The first panic of a run (raised again once every thread has stopped).
+    let panicked: Mutex<Option<Box<dyn std::any::Any + Send>>> = Mutex::new(None);
     let work = || loop {
         let k = next.fetch_add(1, AtomicOrdering::Relaxed);
         let Some(&item) = queue.get(k) else { break };
-        match item {
+        let done = std::panic::catch_unwind(AssertUnwindSafe(|| match item {
             None => {
                 let (s, map) = &roadmaps[k];
                 v.forget(); // the level is the same whichever thread builds it, after whatever ran there
-                let _ = map.level(v, 0, &stop.with_limit(s.time_limit), false);
+                let _ = map.level(v, 0, &stop.with_limit(s.time_limit));
                 v.forget();
             }
             Some(i) => {
                 let _ = slots[i].set(run_one((i, &specs[i]), &roadmaps));
                 if matches!(specs[i], RunSpec::BiRrt(_)) {
-                    offer_seeds();
+                    offer_seeds(false);
                 }
             }
+        }));
+        if let Err(payload) = done {
+            panicked.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(payload);
+            offer_seeds(true);
         }
     };
     // Fresh threads each batch: on Linux a sleeping pool worker woken by the thread that queued
@@ -223,21 +237,34 @@ pub fn run_batch_with<V: Validator>(
     // working on it too, the new threads shared its CPU (2.6 -> 3.7 ms for 50 PRM runs on 2).
     // And no thread sleeps within a batch: with one queue for all its items none waits for a
     // phase to end (with rayon, a worker that ran out of BiRRT runs slept until the PRM runs
-    // began, and waking it took ~1 ms in one batch of ten on this VM).
-    if threads == 1 {
-        work();
+    // began, and waking it took ~1 ms in one batch of ten on this VM). A thread the system will
+    // not start is done without (fewer threads give the same results); with none, this one works.
+    let started = if threads == 1 {
+        0
     } else {
-        std::thread::scope(|scope| -> Result<()> {
-            for t in 0..threads.min(queue.len().max(1)) {
-                std::thread::Builder::new()
-                    .name(format!("vlmplan-{t}"))
-                    .spawn_scoped(scope, work)
-                    .map_err(|e| PlanError::InvalidSettings(format!("cannot start {threads} threads: {e}")))?;
+        std::thread::scope(|scope| {
+            let mut started = 0;
+            for t in 0..threads.min(queue.len()) {
+                match std::thread::Builder::new().name(format!("vlmplan-{t}")).spawn_scoped(scope, work) {
+                    Ok(_) => started += 1,
+                    Err(_) => break,
+                }
             }
-            Ok(())
-        })?;
+            started
+        })
+    };
+    if started == 0 {
+        work();
     }
-    let mut results: Vec<RunResult> = slots.into_iter().filter_map(OnceLock::into_inner).collect();
+    if let Some(payload) = panicked.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        std::panic::resume_unwind(payload);
+    }
+    let mut results = Vec::with_capacity(specs.len());
+    for (i, slot) in slots.into_iter().enumerate() {
+        results.push(
+            slot.into_inner().ok_or_else(|| PlanError::Internal(format!("run {i} of the batch gave no result")))?,
+        );
+    }
     results.sort_by_key(|r| r.index);
     Ok(results)
 }

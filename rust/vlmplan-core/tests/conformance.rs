@@ -448,3 +448,59 @@ mod arm {
         assert!(refused > 20, "the shelf should block some motions ({refused})");
     }
 }
+
+#[test]
+fn a_prm_run_waits_for_the_batchs_seed_paths_off_its_own_clock() {
+    // A roadmap whose first level (2 samples) cannot join the two rooms: the run needs the next
+    // level, which waits for the seed paths. They come 150 ms later; the run's own 50 ms limit
+    // does not count the wait, and it returns what it returns with the seeds known from the start.
+    let (_, world, start, goal) = fixtures().remove(1);
+    let settings = PrmSettings { samples: 2, time_limit: Some(Duration::from_millis(50)), ..Default::default() };
+    let seed_path = birrt::plan(&world, &start, &goal, &BiRrtSettings::default(), 7, Stop::never());
+    assert_eq!(seed_path.status, PlanStatus::Solved);
+    let known = prm::Roadmap::new(&start, &goal, &settings, 3);
+    known.offer_seed_paths(vec![seed_path.path.clone()]);
+    let reference = prm::plan_on(&world, &known, PrmCost::Shortest, &settings, 11, Stop::never());
+    assert_eq!(reference.status, PlanStatus::Solved);
+    assert!(reference.iterations > 2, "the first level solved it: {} samples", reference.iterations);
+    let later = prm::Roadmap::new(&start, &goal, &settings, 3).expecting_seed_paths();
+    let waited = std::thread::scope(|s| {
+        let run = s.spawn(|| prm::plan_on(&world, &later, PrmCost::Shortest, &settings, 11, Stop::never()));
+        std::thread::sleep(Duration::from_millis(150));
+        later.offer_seed_paths(vec![seed_path.path.clone()]);
+        run.join().expect("run")
+    });
+    assert_eq!(waited.status, PlanStatus::Solved);
+    assert_eq!(waited.path, reference.path);
+    assert!(waited.seconds < 0.1, "the wait was counted: {} s", waited.seconds);
+}
+
+#[test]
+fn a_panicking_run_fails_its_batch_without_hanging() {
+    // The trail hook panics on every solved run. PRM runs that need a further level wait for the
+    // seed paths the BiRRT runs give, with no time limit anywhere: they must not wait for the
+    // runs that panicked for ever.
+    let (_, world, start, goal) = fixtures().remove(1);
+    let mut specs = vec![RunSpec::BiRrt(BiRrtSettings::default()); 3];
+    let prm = PrmSettings { samples: 2, time_limit: None, ..Default::default() };
+    specs.extend([RunSpec::Prm(prm.clone(), PrmCost::Shortest), RunSpec::Prm(prm, PrmCost::Circular)]);
+    let hook = |_: &[f64]| -> Vec<f64> { panic!("a trail hook failed") };
+    for threads in [1, 2, 3] {
+        let t = std::time::Instant::now();
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            vlmplan_core::batch::run_batch_with(
+                &world,
+                &start,
+                &goal,
+                &specs,
+                5,
+                Some(threads),
+                None,
+                None,
+                Some(&hook),
+            )
+        }));
+        assert!(r.is_err(), "{threads} threads: the panic was lost");
+        assert!(t.elapsed() < Duration::from_secs(20), "{threads} threads: {:?}", t.elapsed());
+    }
+}

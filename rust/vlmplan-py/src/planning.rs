@@ -1,4 +1,4 @@
-//! `plan`: a batch of planner runs on the core's rayon batch with the GIL released, Ctrl-C
+//! `plan`: a batch of planner runs on the core's batch threads with the GIL released, Ctrl-C
 //! checked every 50 ms; its results as frozen `RunResult`s with a `PlanStatus`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -248,7 +248,7 @@ struct Batch {
 }
 
 impl Batch {
-    /// Checks the endpoints, then runs the batch on rayon with the GIL released; every 50 ms the
+    /// Checks the endpoints, then runs the batch on its threads with the GIL released; every 50 ms the
     /// waiting thread checks for Ctrl-C and, if pressed, cancels the runs and raises
     /// KeyboardInterrupt.
     fn run<W: World>(self, py: Python<'_>, world: Arc<W>) -> PyResult<Vec<RunResult>> {

@@ -22,7 +22,9 @@
 //! cheapest free path of the roadmap under its cost); where motion checks are cheap (see
 //! [`Validator::cheap_motion_checks`]) the one search checks edges as it reaches them instead
 //! (Lazy Weighted A*), which ends with the same path. When the level holds no free path the run
-//! moves to the next level, up to `max_samples`. Edge costs are computed per run when its search
+//! moves to the next level, up to `max_samples` (in a batch, a run that needs a level beyond the
+//! first first waits for the batch's seed paths; the wait is not counted in its time limit, as
+//! when the PRM runs began after the BiRRT runs). Edge costs are computed per run when its search
 //! first reaches an edge. A run with a shaped cost (below) then compares the path with its
 //! *guide*, the polyline through the start, [`GUIDE_POINTS`] points of its reference curve
 //! (clamped to the bounds) and the goal: if the guide costs less and is free (points and
@@ -55,8 +57,6 @@ use std::collections::BinaryHeap;
 use std::sync::atomic::{AtomicU8, Ordering as AtomicOrdering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
-
-use rayon::prelude::*;
 
 use super::birrt::{self, BiRrtSettings};
 use super::nn::{self, Grid2, KdTree};
@@ -378,8 +378,8 @@ impl Level {
     }
 
     /// Connects nodes `from..len` to their k nearest neighbours among all nodes (older nodes
-    /// keep their edges), then rebuilds the adjacency.
-    fn connect(&mut self, from: usize, k: usize, parallel: bool) {
+    /// keep their edges); the caller rebuilds the adjacency.
+    fn connect(&mut self, from: usize, k: usize) {
         let n = self.len();
         let k = k.min(n.saturating_sub(1));
         if self.near_start.is_empty() {
@@ -398,8 +398,7 @@ impl Level {
             }
             near
         };
-        let found: Vec<Vec<(f64, u32)>> =
-            if parallel { (from..n).into_par_iter().map(nearest).collect() } else { (from..n).map(nearest).collect() };
+        let found: Vec<Vec<(f64, u32)>> = (from..n).map(nearest).collect();
         self.edges.reserve((n - from) * k);
         self.near.reserve((n - from) * k);
         for (i, near) in (from..n).zip(found) {
@@ -416,10 +415,10 @@ impl Level {
             self.near.extend(near.iter().map(|&(_, j)| j));
             self.near_start.push(self.near.len() as u32);
         }
-        self.rebuild_adjacency();
     }
 
-    /// The adjacency over all edges (counting sort by node).
+    /// The adjacency over all edges (counting sort by node), and what every search needs of the
+    /// level (edge lengths and midpoints, distances to the goal).
     fn rebuild_adjacency(&mut self) {
         let n = self.len();
         let mut start = vec![0u32; n + 1];
@@ -491,7 +490,7 @@ pub struct Roadmap {
 pub const MAX_SEED_PATHS: usize = 5;
 
 /// Candidate configurations drawn (and checked) together when sampling a level: the first free
-/// ones in draw order are kept, so checking a chunk in parallel changes nothing.
+/// ones in draw order are kept.
 const SAMPLE_CHUNK: usize = 64;
 /// Step of the RRT-Connect run that seeds a roadmap, as a fraction of the space's diagonal.
 const ROADMAP_RRT_STEP: f64 = 0.05;
@@ -515,24 +514,19 @@ impl Roadmap {
         }
     }
 
-    /// The same roadmap with free paths from start to goal (at most [`MAX_SEED_PATHS`], flat
-    /// waypoints with consecutive waypoints joined by free motions) to add, with their edges
-    /// known free, to its first further level instead of an RRT-Connect run of its own.
-    pub fn with_seed_paths(self, paths: Vec<Vec<f64>>) -> Roadmap {
-        self.offer_seed_paths(paths);
-        self
-    }
-
-    /// The same roadmap, its seed paths to be given later ([`Self::offer_seed_paths`]): the
-    /// first level never uses them and is built at once when asked for; building a further one
-    /// waits for them (a batch's PRM runs start while its BiRRT runs are still finding them).
+    /// The same roadmap, its seed paths to be given ([`Self::offer_seed_paths`]) while it is in
+    /// use: the first level never uses them and is built at once when asked for; building a
+    /// further one waits for them (a batch's PRM runs start while its BiRRT runs are still
+    /// finding them).
     pub fn expecting_seed_paths(mut self) -> Roadmap {
         self.awaits_seed_paths = true;
         self
     }
 
-    /// Gives the seed paths (see [`Self::with_seed_paths`]; at most [`MAX_SEED_PATHS`] are kept);
-    /// only the first offer counts.
+    /// Gives the seed paths: free paths from start to goal (flat waypoints, consecutive ones
+    /// joined by free motions; at most [`MAX_SEED_PATHS`] are kept) that the first further level
+    /// adds with their edges known free, instead of an RRT-Connect run of its own. Only the first
+    /// offer counts.
     pub fn offer_seed_paths(&self, paths: Vec<Vec<f64>>) {
         let _ = self.seed_paths.set(paths.into_iter().take(MAX_SEED_PATHS).collect());
     }
@@ -553,7 +547,7 @@ impl Roadmap {
             if !self.awaits_seed_paths {
                 return Ok(Vec::new());
             }
-            spins += 1;
+            spins = spins.wrapping_add(1);
             if spins % 64 == 0 {
                 if let Some(status) = stop.check() {
                     return Err(status);
@@ -565,20 +559,12 @@ impl Roadmap {
         }
     }
 
-    /// Level `index`, built (with the levels before it) if it does not exist yet; `parallel`
-    /// checks samples and finds neighbours on the current rayon pool (never from inside a
-    /// batch's runs: a worker could then wait on this roadmap's lock from a nested task).
-    /// `Err(status)` when `stop` says so first (nothing half-built is kept).
-    pub fn level<V: Validator>(
-        &self,
-        v: &V,
-        index: usize,
-        stop: &Stop,
-        parallel: bool,
-    ) -> Result<Arc<Level>, PlanStatus> {
+    /// Level `index`, built (with the levels before it) if it does not exist yet. `Err(status)`
+    /// when `stop` says so first (nothing half-built is kept).
+    pub fn level<V: Validator>(&self, v: &V, index: usize, stop: &Stop) -> Result<Arc<Level>, PlanStatus> {
         let mut levels = self.levels.lock().map_err(|_| PlanStatus::Cancelled)?;
         while levels.len() <= index {
-            let next = self.build(v, levels.last().map(|l| &**l), levels.len(), stop, parallel)?;
+            let next = self.build(v, levels.last().map(|l| &**l), levels.len(), stop)?;
             levels.push(Arc::new(next));
         }
         Ok(levels[index].clone())
@@ -593,7 +579,6 @@ impl Roadmap {
         count: usize,
         gaussian: bool,
         stop: &Stop,
-        parallel: bool,
     ) -> Result<Vec<f64>, PlanStatus> {
         let dim = v.dim();
         let (lower, upper) = (v.lower(), v.upper());
@@ -620,12 +605,7 @@ impl Roadmap {
                 }
             }
             drawn += SAMPLE_CHUNK;
-            let check = |q: &[f64]| v.is_free_sample(q);
-            let free: Vec<bool> = if parallel {
-                cand.par_chunks_exact(dim).map(check).collect()
-            } else {
-                cand.chunks_exact(dim).map(check).collect()
-            };
+            let free: Vec<bool> = cand.chunks_exact(dim).map(|q| v.is_free_sample(q)).collect();
             for (i, q) in cand.chunks_exact(dim * per).enumerate() {
                 if out.len() >= count * dim {
                     break;
@@ -642,14 +622,7 @@ impl Roadmap {
         Ok(out)
     }
 
-    fn build<V: Validator>(
-        &self,
-        v: &V,
-        prev: Option<&Level>,
-        index: usize,
-        stop: &Stop,
-        parallel: bool,
-    ) -> Result<Level, PlanStatus> {
+    fn build<V: Validator>(&self, v: &V, prev: Option<&Level>, index: usize, stop: &Stop) -> Result<Level, PlanStatus> {
         let dim = v.dim();
         let mut level = match prev {
             Some(p) => Level {
@@ -691,11 +664,11 @@ impl Roadmap {
         let mut rng = Rng::new(derive_seed(self.seed, index as u64));
         let mut path_edges = Vec::new();
         if index == 0 {
-            let s = self.sample(v, &mut rng, self.samples, false, stop, parallel)?;
+            let s = self.sample(v, &mut rng, self.samples, false, stop)?;
             level.nodes.extend_from_slice(&s);
         } else {
-            let uniform = self.sample(v, &mut rng, self.samples.div_ceil(2), false, stop, parallel)?;
-            let gaussian = self.sample(v, &mut rng, self.samples / 2, true, stop, parallel)?;
+            let uniform = self.sample(v, &mut rng, self.samples.div_ceil(2), false, stop)?;
+            let gaussian = self.sample(v, &mut rng, self.samples / 2, true, stop)?;
             level.nodes.extend_from_slice(&uniform);
             level.nodes.extend_from_slice(&gaussian);
             if index == 1 {
@@ -731,7 +704,7 @@ impl Roadmap {
             }
         }
         level.samples = level.len() - 2;
-        level.connect(first_new, self.k_neighbors, parallel);
+        level.connect(first_new, self.k_neighbors);
         for e in path_edges {
             level.edges.push(e);
             level.states.push(AtomicU8::new(FREE));
@@ -944,8 +917,17 @@ pub fn plan_on<V: Validator>(
     seed: u64,
     stop: Stop,
 ) -> PlanOutcome {
-    let started = Instant::now();
-    let stop = stop.with_limit(settings.time_limit);
+    let batch_stop = stop;
+    let mut started = Instant::now();
+    let mut own_deadline = settings.time_limit.map(|l| started + l);
+    let run_stop = |own: Option<Instant>| Stop {
+        deadline: match (batch_stop.deadline, own) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        },
+        cancel: batch_stop.cancel,
+    };
+    let mut stop = run_stop(own_deadline);
     let dim = v.dim();
     let mut rng = Rng::new(seed);
     let costs = EdgeCost::new(cost, &map.start, &map.goal, &mut rng);
@@ -953,7 +935,20 @@ pub fn plan_on<V: Validator>(
     let mut buf = Search::default();
     let mut index = 0;
     loop {
-        let level = match map.level(v, index, &stop, false) {
+        if index > 0 && map.awaits_seed_paths && !map.has_seed_paths() {
+            // The seed paths the batch's BiRRT runs are still finding: waited for under the
+            // batch's stop alone, outside the roadmap's lock (the runs on the levels built go on),
+            // and not counted as this run's time (as when the PRM runs began after the BiRRT runs).
+            let t = Instant::now();
+            if let Err(status) = map.wait_seed_paths(&batch_stop) {
+                return PlanOutcome::failed(status, 0, started);
+            }
+            let waited = t.elapsed();
+            started += waited;
+            own_deadline = own_deadline.map(|d| d + waited);
+            stop = run_stop(own_deadline);
+        }
+        let level = match map.level(v, index, &stop) {
             Ok(l) => l,
             Err(status) => return PlanOutcome::failed(status, 0, started),
         };
