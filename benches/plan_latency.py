@@ -986,7 +986,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-n", type=int, default=50, help="paths per job (default 50)")
     ap.add_argument("--repeats", type=int, default=None, help="repetitions of every vlmplan configuration (both tasks)")
-    ap.add_argument("--nav-repeats", type=int, default=101, help="a navigation job is ~2 ms: many repetitions for a steady median")
+    ap.add_argument("--nav-repeats", type=int, default=101, help="a nav job is ~2 ms: many repetitions")
     ap.add_argument("--panda-repeats", type=int, default=31)
     ap.add_argument("--ompl-repeats", type=int, default=5)
     ap.add_argument(
