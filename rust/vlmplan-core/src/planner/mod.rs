@@ -77,7 +77,10 @@ impl<'a> Stop<'a> {
     }
     /// The tighter of this stop and a time limit from now.
     pub fn with_limit(self, limit: Option<Duration>) -> Self {
-        let own = limit.map(|l| Instant::now() + l);
+        self.with_deadline(limit.map(|l| Instant::now() + l))
+    }
+    /// The tighter of this stop and a deadline of its own.
+    pub fn with_deadline(self, own: Option<Instant>) -> Self {
         let deadline = match (self.deadline, own) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),

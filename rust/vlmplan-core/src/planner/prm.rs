@@ -277,9 +277,9 @@ impl EdgeCost {
         c * (1.0 + SHORTEST_NOISE * u)
     }
 
-    /// The edge cost of the module docs, evaluated at the edge's midpoint: that of a segment a→b
-    /// of length `len` (`dist2(a, b).sqrt()`) and midpoint `mid` (`a + 0.5 (b − a)`), the same
-    /// operations as [`Self::cost_in_pieces`] with one piece, so the same bits.
+    /// The edge cost of the module docs of a segment of length `len` whose midpoint is `mid`:
+    /// `len · (1 + λ · (deviation of mid / w)²)`, what [`Self::cost_in_pieces`] sums over pieces
+    /// (a roadmap edge is one piece: its length and midpoint, `a + 0.5 (b − a)`, are its level's).
     #[inline]
     fn cost_at(&self, len: f64, mid: &[f64]) -> f64 {
         if matches!(self.profile, Profile::None) || self.length == 0.0 {
@@ -298,13 +298,11 @@ impl EdgeCost {
             return len;
         }
         let piece_len = len / pieces as f64;
-        let w = SHAPE_WIDTH * self.length;
         if let ([a0, a1], [b0, b1]) = (a, b) {
             let mut total = 0.0;
             for k in 0..pieces {
                 let t = (k as f64 + 0.5) / pieces as f64;
-                let dev = self.deviation2([a0 + t * (b0 - a0), a1 + t * (b1 - a1)]) / w;
-                total += piece_len * (1.0 + SHAPE_WEIGHT * dev * dev);
+                total += self.cost_at(piece_len, &[a0 + t * (b0 - a0), a1 + t * (b1 - a1)]);
             }
             return total;
         }
@@ -320,8 +318,7 @@ impl EdgeCost {
         for k in 0..pieces {
             let t = (k as f64 + 0.5) / pieces as f64;
             m.iter_mut().zip(a.iter().zip(b)).for_each(|(o, (x, y))| *o = x + t * (y - x));
-            let dev = self.deviation(m) / w;
-            total += piece_len * (1.0 + SHAPE_WEIGHT * dev * dev);
+            total += self.cost_at(piece_len, m);
         }
         total
     }
@@ -920,14 +917,7 @@ pub fn plan_on<V: Validator>(
     let batch_stop = stop;
     let mut started = Instant::now();
     let mut own_deadline = settings.time_limit.map(|l| started + l);
-    let run_stop = |own: Option<Instant>| Stop {
-        deadline: match (batch_stop.deadline, own) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        },
-        cancel: batch_stop.cancel,
-    };
-    let mut stop = run_stop(own_deadline);
+    let mut stop = batch_stop.with_deadline(own_deadline);
     let dim = v.dim();
     let mut rng = Rng::new(seed);
     let costs = EdgeCost::new(cost, &map.start, &map.goal, &mut rng);
@@ -946,7 +936,7 @@ pub fn plan_on<V: Validator>(
             let waited = t.elapsed();
             started += waited;
             own_deadline = own_deadline.map(|d| d + waited);
-            stop = run_stop(own_deadline);
+            stop = batch_stop.with_deadline(own_deadline);
         }
         let level = match map.level(v, index, &stop) {
             Ok(l) => l,
