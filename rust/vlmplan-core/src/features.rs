@@ -71,7 +71,7 @@ pub fn resample(trail: &[f64], dim: usize, segments: usize) -> Vec<f64> {
     let seg_len = |i: usize| {
         let a = &trail[i * dim..(i + 1) * dim];
         let b = &trail[(i + 1) * dim..(i + 2) * dim];
-        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+        crate::planner::dist2(a, b).sqrt()
     };
     let mut len = seg_len(0);
     for k in 0..=segments {
@@ -96,7 +96,7 @@ pub fn trail_features(trail: &[f64], dim: usize) -> TrailFeatures {
     let chord = if n >= 2 {
         let a = &trail[..dim];
         let b = &trail[(n - 1) * dim..];
-        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+        crate::planner::dist2(a, b).sqrt()
     } else {
         0.0
     };

@@ -1,5 +1,7 @@
 //! Paths as flat `Vec<f64>` of `dim`-sized waypoints, and their basic features.
 
+use crate::planner::dist2;
+
 /// Number of waypoints of a flat path.
 pub fn waypoint_count(path: &[f64], dim: usize) -> usize {
     path.len() / dim
@@ -7,10 +9,7 @@ pub fn waypoint_count(path: &[f64], dim: usize) -> usize {
 
 /// Euclidean length of a flat path.
 pub fn length(path: &[f64], dim: usize) -> f64 {
-    path.chunks_exact(dim)
-        .zip(path.chunks_exact(dim).skip(1))
-        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt())
-        .sum()
+    path.chunks_exact(dim).zip(path.chunks_exact(dim).skip(1)).map(|(a, b)| dist2(a, b).sqrt()).sum()
 }
 
 /// How many pieces [`densify`] cuts segment a→b into: `max(1, ceil(|b − a| / resolution))`,
@@ -18,8 +17,7 @@ pub fn length(path: &[f64], dim: usize) -> f64 {
 /// and not an overflow.
 #[inline]
 fn pieces(a: &[f64], b: &[f64], resolution: f64) -> f64 {
-    let d = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
-    (d / resolution).ceil().max(1.0)
+    (dist2(a, b).sqrt() / resolution).ceil().max(1.0)
 }
 
 /// The number of waypoints [`densify`] returns, as a float (check it before densifying a path

@@ -32,7 +32,7 @@ pub trait Validator: Sync {
     fn forget(&self) {}
     /// Distance between two configurations (the metric planners use).
     fn distance(&self, a: &[f64], b: &[f64]) -> f64 {
-        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+        crate::planner::dist2(a, b).sqrt()
     }
 }
 
@@ -47,7 +47,7 @@ pub fn discretized_motion_free<F: Fn(&[f64]) -> bool, G: Fn(&[f64]) -> bool>(
     is_free: F,
     is_free_interior: G,
 ) -> bool {
-    let len = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+    let len = crate::planner::dist2(a, b).sqrt();
     if !is_free(b) {
         return false;
     }
