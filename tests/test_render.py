@@ -266,6 +266,28 @@ def test_save_images_naming(tmp_path, nav_renderer, nav_shown):
     assert many[0].name == "m_00.png" and many[-1].name == "m_10.png"
 
 
+
+def test_png_bytes_decode_to_the_same_pixels_in_every_mode(nav_renderer, nav_shown):
+    import io
+
+    from PIL import Image
+
+    from vlmplan.render import png_bytes
+
+    (img,) = nav_renderer.render(nav_shown, width=64, height=48)
+    rng = np.random.default_rng(0)
+    noise = Image.fromarray(rng.integers(0, 256, (37, 53, 4), dtype=np.uint8), "RGBA")  # odd sizes, alpha
+    for src in (img, noise):
+        for mode in ("RGB", "RGBA", "L", "LA", "P", "1", "I;16"):
+            x = src.convert(mode)
+            data = png_bytes(x)
+            assert data.startswith(b"\x89PNG\r\n\x1a\n") and png_bytes(x) == data  # deterministic
+            back = Image.open(io.BytesIO(data))
+            back.load()
+            assert back.size == x.size and not back.info.get("dpi")
+            want = "RGBA" if mode == "P" else mode
+            assert back.mode == want, mode
+            assert back.tobytes() == x.convert(want).tobytes(), mode
 # ------------------------------------------------------------------------------------ overlay bits
 
 
