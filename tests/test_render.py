@@ -266,7 +266,6 @@ def test_save_images_naming(tmp_path, nav_renderer, nav_shown):
     assert many[0].name == "m_00.png" and many[-1].name == "m_10.png"
 
 
-
 def test_png_bytes_decode_to_the_same_pixels_in_every_mode(nav_renderer, nav_shown):
     import io
 
@@ -288,6 +287,8 @@ def test_png_bytes_decode_to_the_same_pixels_in_every_mode(nav_renderer, nav_sho
             want = "RGBA" if mode == "P" else mode
             assert back.mode == want, mode
             assert back.tobytes() == x.convert(want).tobytes(), mode
+
+
 # ------------------------------------------------------------------------------------ overlay bits
 
 
