@@ -277,6 +277,7 @@ class Renderer:
             for body, box, rgba in self.world.open_tops
         ]
         self._sky: OrderedDict[tuple, np.ndarray] = OrderedDict()  # _sky_words per camera
+        self._lid_cache: OrderedDict[tuple, list] = OrderedDict()  # _lid_hits per camera
         self._bg: OrderedDict[tuple, Frame] = OrderedDict()
         self._seen: dict[str, float] | None = None  # what the last overlay left of each object
         self._segs: OrderedDict[int, tuple[np.ndarray, np.ndarray, dict]] = OrderedDict()  # _seg_index
@@ -300,6 +301,7 @@ class Renderer:
         self._cams.clear()
         self._segs.clear()
         self._sky.clear()
+        self._lid_cache.clear()
 
     def __enter__(self) -> Renderer:
         return self
@@ -380,8 +382,7 @@ class Renderer:
         words = np.array(rgba, dtype=np.uint8).reshape(h, w, 4).view(np.uint32)[:, :, 0]
         seg = np.array(seg).reshape(h, w)
         depth = camera.linear_depth(np.asarray(depth, dtype=np.float32).reshape(h, w))
-        for half, centre, yaw, colour, body in self._lids:
-            hits = plane_hits(camera, half, centre, yaw)
+        for hits, (_, _, _, colour, body) in zip(self._lid_hits(camera), self._lids):
             if hits is None:
                 continue
             rows, cols, hit, dist = hits
@@ -399,6 +400,15 @@ class Renderer:
         np.copyto(depth, np.float32(np.inf), where=sky | robot)
         rgb = words.view(np.uint8).reshape(h, w, 4)[:, :, :3].copy()
         return Frame(rgb, depth, camera, robot, seg)
+
+    def _lid_hits(self, camera: Camera) -> list[tuple[slice, slice, np.ndarray, np.ndarray | None] | None]:
+        """:func:`plane_hits` of every open box's top face seen by ``camera``, cached per camera
+        (a gallery renders many robot poses from one camera)."""
+        hit = _recall(self._lid_cache, camera.key)
+        if hit is None:
+            hits = [plane_hits(camera, half, centre, yaw) for half, centre, yaw, _, _ in self._lids]
+            hit = _keep(self._lid_cache, camera.key, hits, self._cache_size)
+        return hit
 
     def _sky_words(self, camera: Camera) -> np.ndarray:
         """Per pixel, the colour (an RGBA word) a pixel where TinyRenderer drew nothing gets:
