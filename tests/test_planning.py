@@ -3,6 +3,7 @@ limits, Ctrl-C and the shapes of the three PRM costs."""
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import subprocess
 import sys
@@ -64,6 +65,13 @@ def test_candidates_api_navigation(nav_problem, nav_candidates):
         assert cand.ee_path is None and cand.ee_length is None
     # per-run seeds are distinct
     assert len({cand.seed for cand in c}) == 50
+    # a sampled candidate is the frozen dataclass its constructor makes, field for field
+    first = c[0]
+    made = vlmplan.Candidate(*(getattr(first, f.name) for f in dataclasses.fields(first)))
+    assert repr(made) == repr(first) and vars(made).keys() == vars(first).keys()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        first.seed = 1  # type: ignore[misc]
+    assert dataclasses.replace(first, seed=1).seed == 1 and first.seed != 1
     with pytest.raises(AttributeError, match="arm problems only"):
         c.ee_paths  # noqa: B018
 

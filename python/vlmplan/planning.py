@@ -156,6 +156,38 @@ class Candidate:
             problem.trail(arr),
         )
 
+    @classmethod
+    def _of_run(
+        cls,
+        index: int,
+        path: np.ndarray,
+        planner: str,
+        cost_name: str,
+        seed: int,
+        length: float,
+        planning_time: float,
+        iterations: int,
+        planner_cost: float,
+        trail: np.ndarray,
+    ) -> Candidate:
+        """A candidate of a run the core solved: its fields as the binding gives them (checked
+        types, a trail always), set without the frozen dataclass's per-field ``__init__`` (1.4 against
+        0.5 µs a candidate: ~50 µs of a 2 ms 50-candidate navigation job)."""
+        c = object.__new__(cls)
+        c.__dict__.update(
+            index=index,
+            path=path,
+            planner=planner,
+            cost_name=cost_name,
+            seed=seed,
+            length=length,
+            planning_time=planning_time,
+            iterations=iterations,
+            planner_cost=planner_cost,
+            trail=trail,
+        )
+        return c
+
     @property
     def ee_path(self) -> np.ndarray | None:
         """The end-effector trail of an arm candidate (None for navigation)."""
@@ -325,10 +357,11 @@ def sample(
         if r.status is not PlanStatus.SOLVED:
             failed.append(FailedRun(r.index, r.planner, r.cost_name, r.seed, r.status.value, r.seconds, r.iterations))
             continue
+        path, trail = r.path, r.trail
         candidates.append(
-            Candidate(
+            Candidate._of_run(
                 r.index,
-                r.path,
+                path,
                 r.planner,
                 r.cost_name,
                 r.seed,
@@ -336,7 +369,7 @@ def sample(
                 r.seconds,
                 r.iterations,
                 r.cost,
-                problem.trail(r.path) if r.trail is None else r.trail,
+                problem.trail(path) if trail is None else trail,
             )
         )
     return Candidates(problem, candidates, failed, wall)
