@@ -289,6 +289,21 @@ def test_png_bytes_decode_to_the_same_pixels_in_every_mode(nav_renderer, nav_sho
             assert back.tobytes() == x.convert(want).tobytes(), mode
 
 
+def test_png_encode_rejects_what_it_cannot_write():
+    from vlmplan import _core
+    from vlmplan.errors import SettingsError
+
+    assert _core.png_encode(bytes(12), 2, 2, 3, 3).startswith(b"\x89PNG")
+    for args, message in (
+        ((bytes(11), 2, 2, 3, 3), "has 12 bytes, got 11"),
+        ((bytes(10), 2, 1, 5, 3), "1 to 4 channels, got 5"),
+        ((b"", 0, 2, 3, 3), "positive size, got 0x2"),
+        ((bytes(12), 2, 2, 3, 0), "level must be 1 to 9, got 0"),
+    ):
+        with pytest.raises(SettingsError, match=message):
+            _core.png_encode(*args)
+
+
 # ------------------------------------------------------------------------------------ overlay bits
 
 

@@ -20,6 +20,7 @@ __all__ = [
     "__version__",
     "densify",
     "plan",
+    "png_encode",
     "segment_crossings",
     "side_of",
     "trail_features",
@@ -274,3 +275,7 @@ def side_of(trail: npt.ArrayLike, point: Sequence[float]) -> float:
 
 def segment_crossings(trail: npt.ArrayLike, a: Sequence[float], b: Sequence[float]) -> int:
     """How many times the trail (xy) crosses the segment a-b."""
+
+def png_encode(pixels: bytes, width: int, height: int, channels: int, level: int) -> bytes:
+    """An 8-bit image (1 to 4 channels, rows top first) as PNG bytes: filter "none", deflate
+    level 1..9, no metadata; ``SettingsError`` for a size, channel count or level out of range."""

@@ -7,10 +7,12 @@
 //! - [`settings`]: `BiRrtSettings` and `PrmSettings`, validated once.
 //! - [`planning`]: `plan`, `RunResult` and `PlanStatus`.
 //! - [`features`]: trail features.
+//! - [`images`]: PNG encoding of rendered images.
 
 mod conversions;
 mod errors;
 mod features;
+mod images;
 mod planning;
 mod settings;
 mod worlds;
@@ -32,6 +34,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(features::densify, m)?)?;
     m.add_function(wrap_pyfunction!(features::side_of, m)?)?;
     m.add_function(wrap_pyfunction!(features::segment_crossings, m)?)?;
+    m.add_function(wrap_pyfunction!(images::png_encode, m)?)?;
     m.add("PLANNERS", PyTuple::new(py, planning::planner_names())?)?;
     m.add("PRM_COSTS", PyTuple::new(py, planning::prm_cost_names())?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
