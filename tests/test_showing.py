@@ -237,6 +237,43 @@ def test_away_from_must_also_hold_in_the_top_view():
     assert j.truth == 0 and j.reason == ""
 
 
+def test_between_must_be_the_only_crossing_seen_from_above():
+    """Only the low trail passes through the box-vase gap, but one high over the gap crosses it
+    just as much in the top view: a person cannot tell them apart there (arm_0362_0)."""
+    problem = vlmplan.scenes.problem("panda_tabletop/left_to_right")
+    low = _arm_trail(problem, (0.70, 0.2, 0.85), (0.67, -0.02, 0.85), (0.70, -0.25, 0.85))
+    high = _arm_trail(problem, (0.70, 0.2, 1.40), (0.67, -0.02, 1.45), (0.70, -0.25, 1.40))
+    around = _arm_trail(problem, (0.25, 0.2, 0.95), (0.25, 0.0, 0.95), (0.25, -0.2, 0.95))
+    pref = Preference("between", ("box", "vase"))
+    ctxs = [context(problem, c) for c in (low, high, around)]
+    assert pref.value(ctxs[0]) is not None and pref.value(ctxs[1]) is None  # the 3-D rule: low only
+    j = judge(pref, ctxs)
+    assert j.truth is None and "top view" in j.reason, j
+    j = judge(pref, [ctxs[0], ctxs[2]])
+    assert j.truth == 0 and j.reason == ""
+
+
+def test_a_zigzag_weaves_across_the_chord_and_keeps_going():
+    """arm_0059_0 / arm_0072_0: an overshoot of the goal and a hook back, or a detour that
+    wobbles on one side, were counted as zigzags; neither weaves from side to side."""
+    x = np.linspace(1, 11, 201)
+    weave = np.column_stack([x, 4.0 + 1.0 * np.sin(2 * np.pi * (x - 1) / 4)])  # left, right, left...
+    s_curve = np.column_stack([x, 4.0 + 1.0 * np.sin(2 * np.pi * (x - 1) / 10)])  # left, then right
+    wobble = np.column_stack([x, 5.5 + 0.6 * np.sin(3 * x) * (np.abs(x - 6) < 4.5) * (1 - np.abs(x - 6) / 5)])
+    overshoot = np.vstack(
+        [np.column_stack([np.linspace(1, 12.5, 60), 4 + 1.2 * np.sin(np.linspace(0, 3, 60))]), [[11.0, 4.0]]]
+    )
+    # arm_0153_0: left of the chord, right in a hook just before the goal, then into it
+    hook = np.array([[1.0, 4.0], [4.0, 5.2], [8.0, 5.2], [10.0, 4.8], [10.4, 2.6], [10.8, 3.2], [11.0, 4.0]])
+    pref = Preference("zigzag")
+    paths = [weave, s_curve, wobble, overshoot, hook]
+    ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate(paths)]
+    values = [pref.value(c) for c in ctxs]
+    assert values[0] >= 4 and values[1] == 2 and values[2] <= 1 and values[3] == 0 and values[4] == 1, values
+    assert judge(pref, ctxs).truth == 0
+    assert judge(pref, ctxs[1:]).reason.startswith("moot")
+
+
 def test_two_trails_level_from_above_leave_the_top_view_undecided():
     """Two trails both pass right over the box, one just above it and one high: "pass close to
     the box" picks the low one in 3-D, but from above they look the same, so no item — whatever

@@ -34,7 +34,9 @@ preference        rule (value of a trail; when it is moot)
 ``between`` X, Y  value 1 + how centred the crossing of the X–Y gap is (1 in the middle). A trail
                   counts only when it crosses the gap once — and for the arm, no higher than
                   :data:`BETWEEN_ABOVE` over the lower object's top. The truth must be the only
-                  trail that crosses.
+                  trail that crosses; for the arm also the only one whose trail crosses the gap
+                  in the top view at any height (a trail passing high over the gap looks as
+                  much "between" there as the truth).
 ``not_over`` X    value −share of the hand's trail over X (arm). Moot unless some trail passes
                   over X; the truth stays off it (share ≤ 2 %).
 ``straight``      value chord / length (3-D for the arm). Moot if the straightest is below 0.85.
@@ -43,8 +45,13 @@ preference        rule (value of a trail; when it is moot)
                   back), no self-crossings, one bulge to one side, no turn sharper than
                   :data:`ARC_MAX_TURN`. Moot below 0.15, or when a trail that is no arc bulges
                   :data:`ARC_WIDER` more.
-``zigzag``        value number of side-to-side swings of at least :data:`SWING_AMPLITUDE`
-                  (0.25 m / 0.025 m) across the chord. Moot below 3 swings.
+``zigzag``        value how many sides of the start-goal chord the trail visits in turn (left,
+                  right, left: 3), a side counting once the trail is :data:`SWING_AMPLITUDE`
+                  (0.25 m / 0.025 m) or :data:`ZIGZAG_SHARE` of the chord from it, whichever is
+                  more, counted over the middle of the way (:data:`ZIGZAG_ENDS`) and each
+                  :data:`ZIGZAG_STEP` of the chord after the last; 0 for a trail that doubles
+                  back along the chord (a loop, an overshoot and return: no weave). Moot below
+                  3 sides; every other trail at least 2 fewer.
 ``smooth``        value −sharpest turn, measured over :data:`TURN_SCALE` (0.25 m / 0.03 m)
                   steps, away from the ends (:data:`SMOOTH_ENDS`, 0.3 m / 0.04 m: under the
                   markers). Moot if even the smoothest turns more than 60° at once.
@@ -87,8 +94,19 @@ ALONGSIDE_SPAN = (0.15, 0.85)
 SIDE_MIN_OFFSET = {NAV: 0.15, ARM: 0.02}
 #: between (arm): the tool may cross the gap at most this high over the lower object's top.
 BETWEEN_ABOVE = 0.05
-#: zigzag: a swing counts when the trail moves this far across the chord and back.
+#: zigzag: a trail is on a side of the chord once it is this far from it (m) ...
 SWING_AMPLITUDE = {NAV: 0.25, ARM: 0.025}
+#: ... or this share of the chord's planar length, if more (a 5 cm wobble on a 1 m reach is no
+#: weave).
+ZIGZAG_SHARE = 0.06
+#: zigzag: a weaving trail keeps going; one that goes back along the chord by more than this
+#: share of it (a loop, an overshoot and return) does not weave.
+ZIGZAG_BACK = 0.05
+#: zigzag: the sides are counted between this share of the chord from either end (a hook into the
+#: goal, a swerve off the start is no swing) ...
+ZIGZAG_ENDS = 0.1
+#: ... and each only this share of the chord after the last (a weave spreads along the way).
+ZIGZAG_STEP = 0.15
 #: smooth: turns are measured between steps of this length along the trail.
 TURN_SCALE = {NAV: 0.25, ARM: 0.03}
 #: smooth: turns this near the start or the goal (m of trail) do not count; they sit under the
@@ -346,7 +364,10 @@ def _side(sign: float) -> Callable[[TrailContext, Sequence[str]], float | None]:
     return value
 
 
-def _between(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+def gap_crossings(ctx: TrailContext, objs: Sequence[str]) -> list[tuple[float, float]]:
+    """Where the trail crosses the segment between the centres of ``objs[0]`` and ``objs[1]`` as
+    seen from above: per crossing, how far along the gap (0 at the first) and the trail's height
+    there (0 for navigation)."""
     a, b = np.array(ctx.center(objs[0])), np.array(ctx.center(objs[1]))
     pts = resample_by_step(ctx.trail, TURN_SCALE[ctx.task] / 4)
     gap = b - a
@@ -359,6 +380,11 @@ def _between(ctx: TrailContext, objs: Sequence[str]) -> float | None:
         u = _cross2(a - p, d) / den if den != 0 else 0.5
         z = float(pts[i, 2] + s * (pts[i + 1, 2] - pts[i, 2])) if pts.shape[1] == 3 else 0.0
         hits.append((u, z))
+    return hits
+
+
+def _between(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    hits = gap_crossings(ctx, objs)
     if len(hits) != 1:
         return None
     u, z = hits[0]
@@ -407,26 +433,30 @@ def _curved(ctx: TrailContext, objs: Sequence[str]) -> float | None:
     return float(dev[k] / chord)
 
 
-def swings(values: np.ndarray, amplitude: float) -> int:
-    """How many times a signal turns back after moving at least ``amplitude`` away from its last
-    turning point (a hysteresis count: small wiggles never count, one bulge out and back is 1)."""
-    if len(values) < 2:
-        return 0
-    count, direction, extreme = 0, 0, float(values[0])
-    for v in map(float, values[1:]):
-        if direction == 0:
-            if abs(v - extreme) >= amplitude:
-                direction, extreme = (1 if v > extreme else -1), v
-        elif direction * (v - extreme) > 0:
-            extreme = v
-        elif direction * (extreme - v) >= amplitude:
-            count += 1
-            direction, extreme = -direction, v
+def sides_visited(offsets: np.ndarray, amplitude: float, progress: np.ndarray | None = None, step: float = 0.0) -> int:
+    """How many sides of a line a signed offset visits in turn: a side counts when the offset
+    reaches ``amplitude`` on it, and again only after the other side was reached (wiggles on one
+    side count once; left, right, left is 3) — and, given each point's ``progress`` along the
+    line, only at least ``step`` of progress after the last side counted (a hook is no swing)."""
+    count, last, at = 0, 0, -math.inf
+    for i, v in enumerate(map(float, offsets)):
+        side = 1 if v >= amplitude else -1 if v <= -amplitude else 0
+        if side == 0 or side == last:
+            continue
+        t = float(progress[i]) if progress is not None else 0.0
+        if last != 0 and t - at < step:
+            continue
+        count, last, at = count + 1, side, t
     return count
 
 
 def _zigzag(ctx: TrailContext, objs: Sequence[str]) -> float | None:
-    return float(swings(ctx.lateral(), SWING_AMPLITUDE[ctx.task]))
+    t, _ = ctx.along()
+    if np.any(np.maximum.accumulate(t) - t > ZIGZAG_BACK):
+        return 0.0  # back along the chord: a loop or an overshoot, not a weave
+    amplitude = max(SWING_AMPLITUDE[ctx.task], ZIGZAG_SHARE * float(np.linalg.norm(ctx.chord[:2])))
+    inner = (t >= ZIGZAG_ENDS) & (t <= 1.0 - ZIGZAG_ENDS)  # a turn into the goal is no swing
+    return float(sides_visited(ctx.lateral()[inner], amplitude, t[inner], ZIGZAG_STEP))
 
 
 def sharpest_turn(pts: np.ndarray, step: float) -> float:
@@ -560,6 +590,16 @@ def _between_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: 
     return None
 
 
+def _between_seen_from_above(ctxs: Sequence[TrailContext], objs: Sequence[str], truth: int) -> str | None:
+    """between (arm): in the top view no other trail crosses the gap, at any height."""
+    if ctxs[0].task != ARM:
+        return None
+    others = [i for i, c in enumerate(ctxs) if i != truth and gap_crossings(c, objs)]
+    if others:
+        return f"the top view disagrees: trail {others[0]} crosses the gap too (higher up)"
+    return None
+
+
 def _not_over_applies(ctxs: Sequence[TrailContext], objs: Sequence[str], values: list[float | None]) -> str | None:
     shares = [-v for v in values if v is not None]
     if max(shares) < 0.1:
@@ -660,6 +700,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             (r"between the {x} and the {y}",),
             margin={NAV: 0.25, ARM: 0.25},
             applies=_between_applies,
+            agrees=_between_seen_from_above,
         ),
         PreferenceKind(
             "left_of",
@@ -721,7 +762,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             ("{go} in a zigzag", "{go} along a wavy path", "{go}, weaving from side to side"),
             (r"zig-?zag", r"wav(?:y|e)", r"weav"),
             margin={NAV: 2.0, ARM: 2.0},
-            applies=_at_least(3.0, "a zigzag (swings)"),
+            applies=_at_least(3.0, "a zigzag (sides visited in turn)"),
         ),
         PreferenceKind(
             "shortest",

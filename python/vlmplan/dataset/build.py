@@ -34,8 +34,9 @@ BUILD_STATS = "build_stats.json"
 #: ends, a goal over another object is the marked goal; 8: arm trails densified by the core's
 #: rule, the length summed in coordinate order, which cuts some segments one piece finer; the
 #: candidates changed too: the arm's BiRRT vertex reduction, the PRM's guides, PRM roadmaps seeded
-#: with unsmoothed BiRRT paths, for both tasks).
-RECORDS_FORMAT = 8
+#: with unsmoothed BiRRT paths, for both tasks; 9: a zigzag must weave across the chord without
+#: doubling back, and the arm's between must be the only crossing of the gap seen from above).
+RECORDS_FORMAT = 9
 #: Who writes the tasks' files: the workers themselves, or the driver from what they return.
 WRITE_FROM = ("workers", "driver")
 
