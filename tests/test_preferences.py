@@ -103,6 +103,36 @@ def test_goal_is_named_by_its_nearest_object_only_when_it_is_near():
     assert "marked goal" in text and not any(w in text for w in ("lamp", "shelf", "sofa"))
 
 
+@pytest.mark.parametrize(
+    "text",
+    [
+        "Go to the shelf but don't go near the lamp",
+        "go to the shelf, do not pass close to the lamp",
+        "go to the shelf without going near the lamp",
+        "never get close to the lamp on the way",
+        "go to the shelf, not near the lamp",
+        "go to the shelf and avoid going near the lamp",
+    ],
+)
+def test_a_negated_close_to_is_read_as_away_from(text):
+    """An independent user's "Go to the oven but don't go near the table" was read as
+    close_to(table), and the trail closest to the table chosen."""
+    assert parse(text, SCENE) == [Preference("away_from", ("lamp",))]
+
+
+def test_negations_without_a_meaning_are_errors_and_mentions_all_count():
+    for text in ("go to the shelf, not in a zigzag", "go avoiding zigzags", "Don't go in a straight line"):
+        with pytest.raises(InstructionError, match="negates"):
+            parse(text, SCENE)
+    with pytest.raises(InstructionError, match="negates 'between the lamp and the shelf'"):
+        parse("go but don't pass between the lamp and the shelf", SCENE)
+    both = parse("go, passing close to the lamp and not near the sofa", SCENE)
+    assert both == [Preference("close_to", ("lamp",)), Preference("away_from", ("sofa",))]
+    with pytest.raises(InstructionError, match="both close to and away from the lamp"):
+        parse("go near the lamp, but stay away from the lamp", SCENE)
+    assert parse("go without moving the hand over the sofa", SCENE) == [Preference("not_over", ("sofa",))]
+
+
 def test_unknown_instruction_and_object_are_clear_errors():
     with pytest.raises(InstructionError, match="no known preference"):
         parse("do a little dance", SCENE)

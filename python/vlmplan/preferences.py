@@ -885,20 +885,51 @@ def _label_pattern(scene: Scene) -> str:
     )
 
 
+#: Words that negate the phrase they come before (within :data:`NEGATION_WINDOW` words, not across
+#: a "but", "and", "while", "then" or "so").
+_NEGATION = re.compile(r"\b(?:not|never|no|without|avoid|avoiding|don'?t|doesn'?t|do not)\b")
+_CLAUSE = re.compile(r"\b(?:but|and|while|then|so)\b")
+NEGATION_WINDOW = 4
+#: The kinds whose own patterns carry their negation ("without ... over the X", "avoid the X").
+_NEGATED_BY_PATTERN = ("not_over", "away_from")
+#: What a negated phrase of a kind means, where it has one meaning ("don't go near X" = away).
+_NEGATED_MEANS = {"close_to": "away_from"}
+
+
+def _negated(text: str, start: int) -> bool:
+    """Whether the phrase at ``text[start:]`` is negated by the words just before it."""
+    words = text[:start].split()[-NEGATION_WINDOW:]
+    before = " ".join(words)
+    clause = list(_CLAUSE.finditer(before))
+    if clause:
+        before = before[clause[-1].end() :]
+    return _NEGATION.search(before) is not None
+
+
 def parse(instruction: str, scene: Scene) -> list[Preference]:
     """The preferences an instruction states, read with the vocabulary's patterns and the scene's
-    labels. Raises :class:`InstructionError` when it names none."""
+    labels. A negated phrase is read as what it means where that is one preference ("don't go
+    near the X", "without getting close to the X": away from X); other negations ("not in a
+    zigzag", "don't pass between ...") have no preference that means them. Raises
+    :class:`InstructionError` when the instruction names none, or a negation the vocabulary
+    cannot state."""
     text = " ".join(instruction.lower().replace(",", " ").split())
     labels = _label_pattern(scene)
     found: list[tuple[int, Preference]] = []
     for kind in VOCABULARY.values():
         for pattern in kind.patterns:
             regex = pattern.replace("{x}", labels).replace("{y}", labels)
-            m = re.search(regex, text)
-            if m:
+            for m in re.finditer(regex, text):  # every mention ("near the X ... not near the Y")
                 objs = tuple(_resolve(g, scene) for g in m.groups() if g is not None)[: kind.objects]
-                found.append((m.start(), Preference(kind.name, objs)))
-                break
+                name = kind.name
+                if name not in _NEGATED_BY_PATTERN and _negated(text, m.start()):
+                    if name not in _NEGATED_MEANS:
+                        raise InstructionError(
+                            f"{instruction!r} negates '{m.group(0)}', and no preference of the vocabulary "
+                            f"means that; say what the motion should do (the vocabulary: {', '.join(VOCABULARY)})"
+                        )
+                    name = _NEGATED_MEANS[name]
+                found.append((m.start(), Preference(name, objs)))
     if not found:
         raise InstructionError(
             f"no known preference in {instruction!r}; the vocabulary: {', '.join(VOCABULARY)} "
@@ -909,6 +940,11 @@ def parse(instruction: str, scene: Scene) -> list[Preference]:
     for _, p in found:
         if p not in out:
             out.append(p)
+    for p in out:
+        if p.kind == "close_to" and Preference("away_from", p.objects) in out:
+            raise InstructionError(
+                f"{instruction!r} asks to pass both close to and away from the {p.objects[0]}; say which"
+            )
     return out
 
 
