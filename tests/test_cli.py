@@ -104,6 +104,23 @@ def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys, argv, says):
     assert says in _one_line_error(capsys, argv)
 
 
+def test_a_goal_at_the_start_and_a_shape_without_its_size_are_errors(tmp_path, capsys):
+    """An independent user's probe: both ran and exited 0 (50 candidates of length 0; a box with
+    no size became a 1 m cube)."""
+    import vlmplan
+
+    scene = vlmplan.scenes.two_room_flat().to_dict()
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    argv = ["plan", "--scene-file", str(path), "--out", str(tmp_path / "out"), "--no-images"]
+    says = _one_line_error(capsys, argv + ["--start", "1.0", "3.6", "--goal", "1.0", "3.6"])
+    assert "is the start: nothing to plan" in says
+    del scene["objects"][3]["size" if "size" in scene["objects"][3] else "radius"]
+    path.write_text(json.dumps(scene))
+    says = _one_line_error(capsys, argv + ["--start", "1", "3.6", "--goal", "8.5", "5"])
+    assert "objects[3]" in says and "needs '" in says
+
+
 def test_an_output_that_cannot_be_written_is_one_line(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -21,7 +21,7 @@ from ._core import PLANNERS as _PLANNERS
 from ._core import PRM_COSTS as _PRM_COSTS
 from ._core import BiRrtSettings, PlanStatus, PrmSettings
 from ._core import plan as _plan
-from .errors import SettingsError
+from .errors import InvalidProblemError, SettingsError
 from .problems import ArmProblem, NavigationProblem, Problem
 
 #: Run names the planners accept. "prm" alone spreads runs over the three costs.
@@ -330,10 +330,12 @@ def sample(
 
     Raises :class:`~vlmplan.errors.CollisionError` when the start or goal is in collision (the
     message names the object), :class:`~vlmplan.errors.InvalidProblemError` for out-of-bounds or
-    malformed configurations, :class:`~vlmplan.errors.SettingsError` for bad settings.
+    malformed configurations (and a goal equal to the start), :class:`~vlmplan.errors.SettingsError` for bad settings.
     """
     import time
 
+    if tuple(problem.start) == tuple(problem.goal):
+        raise InvalidProblemError(f"the goal {list(problem.goal)} is the start: nothing to plan; give a goal elsewhere")
     names = run_names(n, planners)
     settings = DEFAULT_SETTINGS[problem.task].updated(birrt=birrt, prm=prm)
     world = problem.world

@@ -220,6 +220,14 @@ class Mesh(SceneObject):
 
 ObjectType = Box | Cylinder | Sphere | Mesh
 _KINDS: dict[str, type[SceneObject]] = {c.kind: c for c in (Box, Cylinder, Sphere, Mesh)}
+#: The fields a scene file must give for each kind (the Python classes have defaults; a file
+#: missing one is a mistake).
+_SHAPE_FIELDS: dict[str, tuple[str, ...]] = {
+    "box": ("size",),
+    "cylinder": ("radius", "height"),
+    "sphere": ("radius",),
+    "mesh": ("vertices",),
+}
 
 
 @dataclass
@@ -355,6 +363,9 @@ class Scene:
                 raise SceneError(f"{where} ({kind}) has unknown fields {sorted(unknown)}; allowed: {sorted(known)}")
             if "label" not in raw or "center" not in raw:
                 raise SceneError(f"{where} needs 'label' and 'center'")
+            missing = [f for f in _SHAPE_FIELDS[kind] if f not in raw]
+            if missing:  # a file states its shapes: no default size a typo would silently give
+                raise SceneError(f"{where} ({kind}) needs {', '.join(repr(f) for f in missing)}")
             kwargs = {k: v for k, v in raw.items() if k != "kind"}
             objects.append(obj_cls(**kwargs))
         return cls(name=data["name"], bounds=data["bounds"], objects=objects)
