@@ -666,3 +666,30 @@ def test_problems_of_filled_quotas_are_not_shown_and_the_items_stay_the_same(tmp
     assert {k: r for k, r in new.items() if k not in closed} == {k: old[k] for k in new if k not in closed}
     stats = json.loads((gated / "build_stats.json").read_text())
     assert any(k.startswith("closed (") for k in stats["rejections"]["navigation"])
+
+
+def test_a_stream_of_unsolvable_problems_stops_the_build_with_the_reason():
+    """An independent user's dataset of one unreachable goal planned on for ~30 minutes (every
+    problem failing) before saying only that the quotas were not met."""
+    from vlmplan.dataset import stream as st
+    from vlmplan.records import PlanRecord
+
+    cfg = DatasetConfig.from_dict(dict(DEFAULT_CONFIG))
+    s = st.Stream(cfg, "navigation")
+
+    def failed(j, status):
+        s.next_select = j + 1
+        assert s.select(cfg, PlanRecord(s.key(j), "navigation", j, f"p@{j}", "p", status)) is None
+
+    for j in range(st.UNSOLVED_STOP - 1):
+        failed(j, "only 3 candidates" if j % 2 else "no collision-free jitter")
+        assert s.unsolvable() is None  # not yet: the first few may fail by chance
+    failed(st.UNSOLVED_STOP - 1, "only 0 candidates")
+    why = s.unsolvable()
+    assert why is not None and f"none of the first {st.UNSOLVED_STOP} problems could be planned" in why
+    assert "10 no collision-free jitter, 10 with too few candidates" in why and "reachable" in why
+    # one problem that planned is enough to go on
+    s2 = st.Stream(cfg, "navigation")
+    s2.next_select = st.UNSOLVED_STOP + 5
+    s2.unsolved = {"no collision-free jitter": st.UNSOLVED_STOP + 4}
+    assert s2.unsolvable() is None

@@ -214,8 +214,11 @@ def build(
                                 "render",
                                 s,
                             )
+                    stuck = s.unsolvable()
                     if s.filled:
                         s.active = False
+                    elif stuck is not None:
+                        raise DatasetError(stuck)
                     elif s.next_select >= cfg.max_problems:
                         raise DatasetError(
                             f"{s.task}: quotas not met after max_problems={cfg.max_problems} problems "

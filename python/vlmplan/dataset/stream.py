@@ -32,6 +32,9 @@ from .variants import bases, stream_seed
 #: ``< j - CLOSED_LAG``; the driver submits it once the stream has selected that far (so at most
 #: ``CLOSED_LAG`` plan tasks of a stream are ahead of its selection).
 CLOSED_LAG = 64
+#: A stream whose first this many problems all failed to plan (fewer candidates than shown, or no
+#: collision-free jitter) stops the build: its problems are unsolvable as given.
+UNSOLVED_STOP = 20
 
 
 class Stream:
@@ -48,6 +51,8 @@ class Stream:
         #: the background renders a plan step measured on, by stream position, until selected
         self.backgrounds: dict[int, dict] = {}
         self.selected: list[str] = []  # keys with items, in order
+        #: of the problems selected so far, those that failed to plan, by status
+        self.unsolved: dict[str, int] = {}
         #: type -> the stream position whose selection filled its quota (-1: asked for none)
         self.closed_at: dict[str, int] = {t: -1 for t, v in self.remaining.items() if v == 0}
         self.active = sum(self.remaining.values()) > 0 and bool(bases(cfg, task))
@@ -72,9 +77,23 @@ class Stream:
         """The problem key of stream position ``j`` (``nav_0007``)."""
         return f"{self.key_prefix}_{j:04d}"
 
+    def unsolvable(self) -> str | None:
+        """Why the stream's problems look unsolvable (its first :data:`UNSOLVED_STOP` all failed
+        to plan), or None."""
+        failed = sum(self.unsolved.values())
+        if self.next_select < UNSOLVED_STOP or failed < self.next_select:
+            return None
+        why = ", ".join(f"{n} {status}" for status, n in sorted(self.unsolved.items(), key=lambda kv: -kv[1]))
+        return (
+            f"{self.task}: none of the first {self.next_select} problems could be planned ({why}); "
+            "check that their goals are reachable (`vlmplan plan` on one of them says why)"
+        )
+
     def select(self, cfg: DatasetConfig, rec: PlanRecord) -> tuple[list[int], list[int]] | None:
         """(colour order, chosen truth indices) of the next problem, or None if it gives no items."""
         if not rec.ok:
+            status = "with too few candidates" if rec.status.startswith("only ") else rec.status
+            self.unsolved[status] = self.unsolved.get(status, 0) + 1
             return None
         chosen: list[int] = []
         truths: set[int] = set()
