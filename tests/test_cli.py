@@ -121,6 +121,21 @@ def test_a_goal_at_the_start_and_a_shape_without_its_size_are_errors(tmp_path, c
     assert "objects[3]" in says and "needs '" in says
 
 
+def test_an_unreachable_goal_says_so(tmp_path, capsys):
+    """A wall across the whole floor: every run ends at its limit, and the one line says the goal
+    may be unreachable (it said "no candidates to cluster (every planner run failed?)")."""
+    scene = {
+        "name": "closed",
+        "bounds": [[0, 0], [6, 4]],
+        "objects": [{"kind": "box", "label": "wall", "center": [3.0, 2.0, 0.5], "size": [0.2, 4.0, 1.0]}],
+    }
+    path = tmp_path / "closed.json"
+    path.write_text(json.dumps(scene))
+    argv = ["plan", "--scene-file", str(path), "--start", "1", "2", "--goal", "5", "2", "--no-images"]
+    says = _one_line_error(capsys, argv + ["--out", str(tmp_path / "o"), "--time-limit", "0.5", "-n", "4"])
+    assert "no planner run reached the goal (4 of 4: 4 limit_reached)" in says and "unreachable" in says
+
+
 def test_an_output_that_cannot_be_written_is_one_line(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SettingsError
+from .errors import InvalidProblemError, SettingsError
 from .planning import Candidate, Candidates
 
 #: Default number of clusters (candidate paths shown to the VLM).
@@ -80,7 +80,18 @@ def cluster(
     items = list(candidates)
     source = candidates if isinstance(candidates, Candidates) else None
     if not items:
-        raise SettingsError("there are no candidates to cluster (every planner run failed?)")
+        failed = list(source.failed) if source is not None else []
+        if failed:
+            counts: dict[str, int] = {}
+            for f in failed:
+                counts[f.status] = counts.get(f.status, 0) + 1
+            how = ", ".join(f"{n} {status}" for status, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+            raise InvalidProblemError(
+                f"no planner run reached the goal ({len(failed)} of {len(failed)}: {how}): the goal may be "
+                "unreachable from the start (a closed room, a doorway narrower than the robot), or give "
+                "the runs more time (--time-limit)"
+            )
+        raise SettingsError("there are no candidates to cluster")
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise SettingsError(f"k must be a positive integer, got {k!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
