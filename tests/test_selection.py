@@ -38,6 +38,20 @@ def test_select_among_ompl_paths(problem):
     assert set(result.collisions) == set(range(8))
 
 
+def test_ties_and_a_colliding_choice_are_said(problem):
+    """An independent user's probe: four trails 100/100 for "stay away from the window" gave a
+    choice with no notice, and a path through the sofa could be chosen with no warning."""
+    planned = [c.path for c in vlmplan.sample(problem, 3, seed=0)]
+    # every path ends at the bed, 1.5 m from the window, as close as any gets: a tie
+    clear, same = planned[0], planned[1]
+    through_sofa = np.vstack([planned[2][:1], [[1.0, 2.0]], planned[2]])  # into the sofa and back
+    result = vlmplan.select(problem, [clear, same], "Go to the bed, staying away from the window", k=2, render=False)
+    assert "2 trails tie at" in result.answer.message and result.answer.best is not None
+    with pytest.warns(UserWarning, match="collides"):
+        result = vlmplan.select(problem, [through_sofa], "Go to the bed, passing close to the sofa", k=1, render=False)
+    assert result.collisions[0] > 0
+
+
 def test_bad_paths_are_clear_errors(problem):
     with pytest.raises(vlmplan.InvalidProblemError, match="shape"):
         vlmplan.select(problem, [np.zeros((5, 3))], "go straight")

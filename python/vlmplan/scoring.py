@@ -114,9 +114,17 @@ class GeometricScorer:
             return Answer({c: 0.0 for c in colours}, None, understood=False, message=str(e))
         scores = score_candidates(shown.problem, shown.candidates, prefs)
         best = colours[int(np.argmax(scores))]
+        tied = [c for c, v in zip(colours, scores) if v == scores.max()]
+        note = (
+            f"{len(tied)} trails tie at {scores.max():.0f}/100 ({', '.join(tied)}): the instruction does "
+            f"not decide between them; {best}, the first, is chosen"
+            if len(tied) > 1
+            else ""
+        )
         return Answer(
             {c: float(round(s, 1)) for c, s in zip(colours, scores)},
             best,
+            message=note,
             preferences=tuple(p.describe() for p in prefs),
         )
 

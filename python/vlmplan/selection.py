@@ -14,6 +14,7 @@ once and handed to the scorer with the candidates (:class:`vlmplan.scoring.Shown
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -100,4 +101,10 @@ def select(
         if made:
             close_scorer(the_scorer)
     chosen = shown[colours.index(answer.best)] if answer.best in colours else None
+    if chosen is not None and collisions.get(chosen.index):
+        warnings.warn(
+            f"the chosen path (run {chosen.index}) collides at {collisions[chosen.index]} of its checked points; "
+            "Selection.collisions has every path's count",
+            stacklevel=2,
+        )
     return Selection(chosen, answer, shown, colours, pictures, collisions)

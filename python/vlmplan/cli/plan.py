@@ -178,6 +178,8 @@ def cmd_select(args: argparse.Namespace) -> int:
         print(f"instruction: {args.instruction}")
         print(f"scorer {scorer.name}" + (f" read: {', '.join(answer.preferences)}" if answer.preferences else ""))
         print(answer.text)
+        if answer.best is not None and answer.message:
+            print(f"note: {answer.message}")
         if answer.best is None:
             for path in written:
                 print(f"wrote {path}")
