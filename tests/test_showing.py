@@ -185,6 +185,16 @@ def test_a_hook_is_not_an_arc():
     assert judge(pref, [ctxs[0], ctxs[2]]).truth is None  # no trail is an arc: moot
 
 
+def test_a_home_trail_with_corners_is_no_arc():
+    """nav_0038_1 / nav_0040_0: polylines with 45-60 degree corners were accepted as curved."""
+    x = np.linspace(1, 11, 81)
+    arc = np.column_stack([x, 4.0 + 2.0 * np.sin(np.pi * (x - 1) / 10)])
+    cornered = np.array([[1.0, 4.0], [2.6, 6.2], [9.4, 6.2], [11.0, 4.0]])  # two 54-degree corners
+    ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate([arc, cornered])]
+    pref = Preference("curved")
+    assert pref.value(ctxs[0]) is not None and pref.value(ctxs[1]) is None
+
+
 def test_zigzag_needs_real_swings():
     x = np.linspace(1, 11, 41)
     wiggle = np.column_stack([x, 4.0 + 0.05 * np.sin(8 * x)])  # 5 cm wiggles: not a zigzag

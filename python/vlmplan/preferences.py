@@ -118,8 +118,10 @@ CLEARANCE_RESOLUTION = {NAV: 0.05, ARM: 0.01}
 #: trail begins or ends next to it ("stay away from the ball" from above the ball).
 ENDPOINT_NEAR = {NAV: 1.0, ARM: 0.15}
 #: curved: an arc turns at most this much at once (over TURN_SCALE steps): a boxy detour with
-#: corners is no arc.
-ARC_MAX_TURN = math.radians(60)
+#: corners is no arc. A home's trails are the base's own polylines, whose corners show as corners
+#: (an independent look at built items disputed curved trails with 45-60 degree corners); the
+#: hand's are 3-D and bend down into the goal out of the top view's sight.
+ARC_MAX_TURN = {NAV: math.radians(40), ARM: math.radians(60)}
 #: curved: a trail that is no arc but swings out this much wider (bulge / chord) than the truth
 #: makes the item ambiguous.
 ARC_WIDER = 0.08
@@ -415,7 +417,7 @@ def _curved(ctx: TrailContext, objs: Sequence[str]) -> float | None:
     chord = float(np.linalg.norm(ctx.chord))
     if chord <= 0:
         return None
-    if sharpest_turn(ctx.trail, TURN_SCALE[ctx.task]) > ARC_MAX_TURN:
+    if sharpest_turn(ctx.trail, TURN_SCALE[ctx.task]) > ARC_MAX_TURN[ctx.task]:
         return None  # corners: a detour, not an arc
     # steady progress along the chord: never back by more than 3 % of it
     if np.any(np.maximum.accumulate(t) - t > 0.03):

@@ -35,7 +35,8 @@ BUILD_STATS = "build_stats.json"
 #: rule, the length summed in coordinate order, which cuts some segments one piece finer; the
 #: candidates changed too: the arm's BiRRT vertex reduction, the PRM's guides, PRM roadmaps seeded
 #: with unsmoothed BiRRT paths, for both tasks; 9: a zigzag must weave across the chord without
-#: doubling back, and the arm's between must be the only crossing of the gap seen from above).
+#: doubling back, the arm's between must be the only crossing of the gap seen from above, and a
+#: home's curved trail turns at most 40 degrees at once).
 RECORDS_FORMAT = 9
 #: Who writes the tasks' files: the workers themselves, or the driver from what they return.
 WRITE_FROM = ("workers", "driver")
