@@ -728,3 +728,156 @@ def test_bad_options_are_one_line(dataset, tmp_path, capsys):
             err = capsys.readouterr().err
             assert err.count("\n") == 1 and message in err and "Traceback" not in err, (argv, err)
         assert srv.chat_count == 0
+
+
+# ------------------------------------------------------------------ answers that are not picks, bad replies
+
+
+def test_truncated_answers_choose_nothing_and_are_counted_apart(dataset, tmp_path, capsys):
+    out = tmp_path / "len.jsonl"
+    cut = Ok("Red: 90/100\nBlue: 80/100\nThe color with the highest score is red.", finish_reason="length")
+    with VLMTestServer(default=cut) as srv:
+        cli = ["eval", "--dataset", str(dataset), "--out", str(out), "--scorer", "openai", "--no-progress"]
+        assert main([*cli, "--base-url", srv.base_url, "--model", srv.model, "--limit", "4"]) == 0
+    rows = _rows(out)
+    assert len(rows) == 4 and all(r["error"] is None for r in rows)  # answered (a model's fault, not the server's)
+    assert all(r["best"] is None and not r["correct"] and not r["understood"] for r in rows)  # never a pick
+    s = summarize(out)
+    assert (s["answered"], s["truncated"], s["accuracy"]) == (4, 4, 0.0)
+    assert "truncated: 4" in capsys.readouterr().out
+    with VLMTestServer() as srv:  # a full answer: no truncated figure
+        ok = evaluate(
+            dataset,
+            tmp_path / "ok.jsonl",
+            scorer="openai",
+            base_url=srv.base_url,
+            model=srv.model,
+            progress=False,
+            limit=2,
+        )
+    assert "truncated" not in summarize(ok)
+
+
+def test_several_best_colours_and_scores_out_of_range_are_not_picks(dataset, tmp_path):
+    for text in ("Red: 90/100\nBlue: 90/100\nThe best are red and blue.", "Red: -50\nBlue: -10"):
+        with VLMTestServer(default=Ok(text)) as srv:
+            out = evaluate(
+                dataset,
+                tmp_path / "x.jsonl",
+                scorer="openai",
+                base_url=srv.base_url,
+                model=srv.model,
+                progress=False,
+                cache=tmp_path / f"{len(text)}.sqlite",
+            )
+        rows = _rows(out)
+        assert len(rows) == 8 and all(r["best"] is None and not r["correct"] for r in rows), text
+        if "-50" in text:
+            assert all(r["parse_failure"] for r in rows) and all(r["scores"].get("red", -50) == -50 for r in rows)
+        out.unlink()
+
+
+def test_empty_answers_are_errors_not_cached_and_asked_again(dataset, tmp_path, capsys):
+    out = tmp_path / "empty.jsonl"
+    cli = ["eval", "--dataset", str(dataset), "--out", str(out), "--scorer", "openai", "--no-progress"]
+    with VLMTestServer(default=Ok("   \n  ")) as srv:
+        assert main([*cli, "--base-url", srv.base_url, "--model", srv.model, "--limit", "3"]) == 1
+        assert srv.chat_count == 3
+    captured = capsys.readouterr()
+    assert "3 items ended in error (bad_response x3)" in captured.err and "answered: 0" in captured.out
+    assert all(r["error"]["kind"] == "bad_response" and "empty" in r["error"]["message"] for r in _rows(out))
+    with VLMTestServer() as srv:  # nothing was cached: every item is asked again
+        assert main([*cli, "--base-url", srv.base_url, "--model", srv.model, "--limit", "3"]) == 0
+        assert srv.chat_count == 3
+    assert summarize(out)["errors"] == 0 and summarize(out)["answered"] == 3
+
+
+@pytest.mark.parametrize(
+    "bad, options",
+    [
+        ({"body": b"\x1f\x8b\x08\x00garbagegarbage", "headers": {"Content-Encoding": "gzip"}}, {}),  # bad gzip
+        ({"body": b"[" * 200000 + b"]" * 200000}, {}),  # nested too deep for json
+        ({"body": b"x" * 5000}, {"max_response_bytes": 4096}),  # larger than the cap
+    ],
+)
+def test_malformed_replies_are_item_errors_and_the_run_goes_on(dataset, tmp_path, bad, options):
+    from vlm_server import Raw
+    from vlmplan.evaluate import run_eval
+
+    def respond(n, body):
+        return Raw(**bad) if n == 2 else Ok("The color with the highest score is red.")
+
+    with VLMTestServer(respond=respond) as srv:
+        run = run_eval(
+            dataset,
+            tmp_path / "bad.jsonl",
+            scorer="openai",
+            base_url=srv.base_url,
+            model=srv.model,
+            progress=False,
+            concurrency=1,
+            limit=4,
+            **options,
+        )
+    assert (run.recorded, run.errors, dict(run.error_kinds)) == (4, 1, {"bad_response": 1})
+    rows = _rows(tmp_path / "bad.jsonl")
+    assert sum(r["error"] is None for r in rows) == 3
+
+
+def test_usage_that_is_not_a_count_keeps_the_answer(dataset, tmp_path):
+    from vlm_server import Raw
+
+    body = (
+        b'{"choices": [{"message": {"content": "The color with the highest score is red."}, "finish_reason": "stop"}],'
+        b' "usage": {"prompt_tokens": %s, "completion_tokens": -3}}'
+    )
+    for value in (b"NaN", b"1e400", b"-5"):
+        with VLMTestServer(default=Raw(body % value)) as srv:
+            out = evaluate(
+                dataset,
+                tmp_path / "u.jsonl",
+                scorer="openai",
+                base_url=srv.base_url,
+                model=srv.model,
+                progress=False,
+                limit=2,
+                cache=tmp_path / f"{value.decode()}.sqlite",
+            )
+        rows = _rows(out)
+        assert all(r["error"] is None and r["usage_known"] is False for r in rows), value
+        assert all(c["prompt_tokens"] is None and c["completion_tokens"] is None for r in rows for c in r["calls"])
+        assert summarize(out)["usage_unknown"] == 2
+        out.unlink()
+
+
+def test_a_smaller_limit_summarises_only_its_own_items(dataset, tmp_path, capsys):
+    out = tmp_path / "lim.jsonl"
+    with VLMTestServer() as srv:
+        cli = ["eval", "--dataset", str(dataset), "--out", str(out), "--scorer", "openai", "--no-progress"]
+        cli += ["--base-url", srv.base_url, "--model", srv.model]
+        assert main(cli) == 0
+        assert "items: 8" in capsys.readouterr().out
+        assert main([*cli, "--limit", "3"]) == 0
+        assert srv.chat_count == 8  # nothing new to ask
+        printed = capsys.readouterr().out
+    assert "items: 3" in printed and "answered: 3" in printed
+    assert len(_rows(out)) == 8  # the other records stay in the file
+    from vlmplan.dataset import Dataset
+    from vlmplan.evaluate import stratified_subset
+
+    three = {i.id for i in stratified_subset(Dataset(dataset).items, 3, 0)}
+    s = summarize(out)
+    rows = {r["id"]: r for r in _rows(out)}
+    assert s["items"] == 3 and s["accuracy"] == pytest.approx(sum(rows[i]["correct"] for i in three) / 3)
+    with VLMTestServer() as srv:
+        evaluate(dataset, out, scorer="openai", base_url=srv.base_url, model=srv.model, progress=False)
+        assert srv.chat_count == 0
+    assert summarize(out)["items"] == 8  # all of them again
+
+
+def test_bad_base_urls_are_one_line(dataset, tmp_path, capsys):
+    argv = ["eval", "--dataset", str(dataset), "--out", str(tmp_path / "u.jsonl"), "--scorer", "openai"]
+    for base, message in (("http://127.0.0.1:99999/v1", "port 99999"), ("http://[::1", "not a valid URL")):
+        assert main([*argv, "--base-url", base, "--model", "m", "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err and "Traceback" not in err, err

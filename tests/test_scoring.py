@@ -22,6 +22,7 @@ def shown_sets():
         "panda_tabletop/left_to_right",
         "l_shaped_flat/bed_to_fridge",
         "panda_desk/mug_to_book",
+        "panda_kitchen_table/can_to_bowl",
     ]:
         p = vlmplan.scenes.problem(name)
         out.append((p, list(vlmplan.cluster(vlmplan.sample(p, 50, seed=0), k=6, seed=0))))

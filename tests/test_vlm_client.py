@@ -7,6 +7,7 @@ import asyncio
 import base64
 import email.utils
 import io
+import json
 import random
 import time
 
@@ -27,6 +28,7 @@ from vlmplan.vlm.client import (
     VLMError,
     VLMHTTPError,
     VLMTimeout,
+    cache_key,
     retry_after_seconds,
 )
 from vlmplan.vlm.parse import parse_answer
@@ -346,3 +348,103 @@ def test_cache_key():
     assert a != key_for("m", "other", "p", [b"img"], {"t": 0, "n": 1})
     assert a != key_for("m", "chat", "p", [b"img"], {"t": 0, "n": 2})
     assert len(a) == 64
+
+
+def _completion_body(text: str = "Best: red", usage: str = '{"prompt_tokens": 100, "completion_tokens": 10}') -> bytes:
+    return (
+        '{"id": "c", "object": "chat.completion", "model": "test-vlm", "choices": [{"index": 0, '
+        f'"message": {{"role": "assistant", "content": {json.dumps(text)}}}, "finish_reason": "stop"}}], '
+        f'"usage": {usage}}}'
+    ).encode()
+
+
+@pytest.mark.parametrize(
+    "behaviour, message",
+    [
+        (Raw(b"\x1f\x8b\x08\x00garbagegarbage", headers={"Content-Encoding": "gzip"}), "cannot be decoded"),
+        (Raw(b"[" * 200000 + b"]" * 200000), "nested too deep"),
+        (Raw(b'{"choices": ' + b"[" * 200000 + b"]" * 200000 + b"}"), "nested too deep"),
+        (Ok(text=""), "empty"),
+        (Ok(text="   \n  "), "empty"),
+    ],
+)
+def test_unreadable_bodies_and_empty_answers_are_bad_responses(server, tmp_path, behaviour, message):
+    server.push(behaviour)
+    with ResponseCache(tmp_path / "c.sqlite") as cache:
+        with pytest.raises(VLMBadResponse, match=message):
+            run(one(cfg(server), Query("q"), cache=cache))
+        assert len(cache) == 0  # an error is never cached: a rerun asks again
+    assert server.chat_count == 1  # not retried
+
+
+def test_an_empty_answer_an_older_cache_kept_is_asked_again(server, tmp_path):
+    config = cfg(server)
+    q = Query("q")
+    with ResponseCache(tmp_path / "c.sqlite") as cache:
+        cache.put(cache_key(config, q), Completion("  ", 1, 1, 0.0, 1, False, "test-vlm"))
+        assert cache.get(cache_key(config, q)) is None and cache_key(config, q) not in cache
+        server.push(Ok(text="Best: blue"))
+        assert run(one(config, q, cache=cache)).text == "Best: blue" and server.chat_count == 1
+        assert cache.get(cache_key(config, q)).text == "Best: blue"
+
+
+@pytest.mark.parametrize(
+    "usage, prompt_tokens",
+    [
+        ('{"prompt_tokens": NaN, "completion_tokens": 10}', None),
+        ('{"prompt_tokens": 1e400, "completion_tokens": 10}', None),  # infinity
+        ('{"prompt_tokens": -5, "completion_tokens": 10}', None),
+        ('{"prompt_tokens": 12.5, "completion_tokens": 10}', None),
+        ('{"prompt_tokens": "100", "completion_tokens": 10}', None),
+        ('{"prompt_tokens": 100.0, "completion_tokens": 10}', 100),
+    ],
+)
+def test_usage_that_is_not_a_count_is_unknown_and_the_answer_is_kept(server, usage, prompt_tokens):
+    server.push(Raw(_completion_body(usage=usage)))
+
+    async def go():
+        async with AsyncVLMClient(cfg(server)) as c:
+            return await c.complete(Query("q")), c.usage
+
+    comp, totals = run(go())
+    assert comp.text == "Best: red" and comp.prompt_tokens == prompt_tokens and comp.completion_tokens == 10
+    assert totals.usage_unknown == (prompt_tokens is None) and totals.prompt_tokens == (prompt_tokens or 0)
+
+
+def test_response_bodies_are_capped(server):
+    import gzip
+
+    assert ClientConfig(base_url=server.base_url, model="m").max_response_bytes == 8 * 1024 * 1024
+    small = cfg(server, max_response_bytes=4096)
+    server.push(Ok(text="Best: red " + "pad " * 5000))  # Content-Length says so: not read at all
+    with pytest.raises(VLMBadResponse, match="larger than max_response_bytes"):
+        run(one(small, Query("q")))
+    bomb = gzip.compress(_completion_body("Best: red" + " pad" * 100000))  # small on the wire, 400 kB decoded
+    assert len(bomb) < 4096
+    server.push(Raw(bomb, headers={"Content-Encoding": "gzip"}))
+    with pytest.raises(VLMBadResponse, match="larger than max_response_bytes"):
+        run(one(small, Query("q2")))
+    server.push(Raw(gzip.compress(_completion_body("Best: green")), headers={"Content-Encoding": "gzip"}))
+    assert run(one(small, Query("q3"))).text == "Best: green"  # within the cap: read as usual
+    server.push(Status(500, body="x" * 100000), Ok(text="Best: blue"))  # an error's body: an excerpt, retried
+    assert run(one(small, Query("q4"))).text == "Best: blue"
+    assert server.chat_count == 5
+    with pytest.raises(VlmplanError, match="max_response_bytes"):
+        cfg(server, max_response_bytes=0)
+
+
+@pytest.mark.parametrize(
+    "url, message",
+    [
+        ("http://127.0.0.1:99999/v1", "port 99999"),
+        ("http://[::1", "not a valid URL"),
+        ("127.0.0.1:8000/v1", "http:// or https://"),
+        ("ftp://127.0.0.1/v1", "http:// or https://"),
+        ("http:///v1", "no host"),
+    ],
+)
+def test_bad_base_urls_are_settings_errors(url, message):
+    from vlmplan.errors import SettingsError
+
+    with pytest.raises(SettingsError, match=message):
+        ClientConfig(base_url=url, model="m")

@@ -97,3 +97,12 @@ def test_an_instruction_ending_in_a_full_stop_reads_once_in_every_prompt(name):
     run_method(QueryMethod(name), INSTR + ".", COLOURS, IMAGES, send, features=feats)
     prompts = [r.prompt for batch in sent for r in batch if "User instruction" in r.prompt]
     assert prompts and all(f"User instruction: {INSTR}. Give" in p and ".." not in p for p in prompts)
+
+
+def test_single_score_keeps_the_sign_and_the_range():
+    assert single_score("Score: -20/100") is None  # not 20
+    assert single_score("It gets \u221220 out of 100") is None
+    assert single_score("Score: 150/100") is None
+    send, _ = _fake_vlm(lambda r: "Score: -90/100" if r.colour == "red" else "Score: 40/100")
+    answer, _ = run_method(QueryMethod("multi"), INSTR, COLOURS, IMAGES, send)
+    assert "red" not in answer.scores  # an out-of-range score never decides

@@ -122,3 +122,66 @@ def test_non_strings_are_a_type_error():
         parse_answer(None, SHOWN)
     with pytest.raises(TypeError):
         parse_answer(b"red: 80", SHOWN)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "Red: 90/100\nBlue: 90/100\nThe best are red and blue.",
+        "Red: 90/100\nBlue: 90/100\nThe best are blue and red.",
+        "Red: 90/100\nBlue: 80/100\nRed and blue are the best.",
+        "Either blue or red is the best.",
+        "The colors with the highest score are red, green and blue.",
+        "Red and blue tie for the highest score.",
+        "Blue ties with red for the best.",
+        "Best: red/blue",
+        '{"scores": {"red": 90, "blue": 90}, "best": "red and blue"}',
+        '{"scores": {"red": 95, "blue": 90}, "best": ["blue", "red"]}',
+        "The best is red. On reflection, the best are red and blue.",
+    ],
+)
+def test_several_colours_named_as_best_choose_nothing(text):
+    p = parse_answer(text, SHOWN)
+    assert p.best is None and {"red", "blue"} <= set(p.several), p
+    assert not p.parse_failure and not p.hallucination
+    a = p.to_answer()
+    assert not a.understood and a.best is None and "several colours" in a.message
+
+
+def test_a_choice_after_a_list_or_a_tie_is_still_a_choice():
+    for text, best in [
+        ("The best is red and blue is the worst.", "red"),  # the list goes on as a new clause
+        ("The best is red, then blue.", "red"),  # a ranking, not a list
+        ("The best are red and blue. On reflection, the best is blue.", "blue"),  # the last statement
+        ("Red: 90/100\nBlue: 90/100\nThe color with the highest score is red.", "red"),  # the model broke its tie
+        ("Best: the red one, left of the white and grey ring.", "red"),
+    ]:
+        p = parse_answer(text, SHOWN)
+        assert p.best == best and not p.several, (text, p)
+    # naming an unshown colour among the best is a hallucination too
+    p = parse_answer("The best are red and violet.", SHOWN)
+    assert p.best is None and p.several == ("red", "violet") and p.hallucination
+
+
+def test_scores_keep_their_sign_and_scores_out_of_range_are_parse_failures():
+    p = parse_answer("Red: 40\nBlue: 60\nGreen: 20", SHOWN)
+    assert p.scores == {"red": 40, "blue": 60, "green": 20} and p.best == "blue" and not p.out_of_range
+    assert parse_answer("**Blue** - 70 out of 100", SHOWN).scores == {"blue": 70}  # a dash, not a sign
+    for text, scores, bad in [
+        ("Red: -50\nBlue: -10", {"red": -50, "blue": -10}, {"red": -50, "blue": -10}),
+        ("Red: \u221250\nBlue: 20", {"red": -50, "blue": 20}, {"red": -50}),  # U+2212 minus
+        ("| red | -5 |\n| blue | 60 |", {"red": -5, "blue": 60}, {"red": -5}),
+        ("Red: 250/100\nBlue: 95/100", {"red": 250, "blue": 95}, {"red": 250}),
+        ("Red: 12/10\nBlue: 9/10\nThe best is red.", {"red": 120, "blue": 90}, {"red": 120}),
+        ('{"scores": {"red": 100000, "blue": 95}}', {"red": 100000, "blue": 95}, {"red": 100000}),
+        ('{"scores": {"red": -50, "blue": -90}, "best": "red"}', {"red": -50, "blue": -90}, {"red": -50, "blue": -90}),
+        ('{"scores": {"red": "-50", "blue": "20/100"}}', {"red": -50, "blue": 20}, {"red": -50}),
+    ]:
+        p = parse_answer(text, SHOWN)
+        assert p.scores == pytest.approx(scores), text
+        assert dict(p.out_of_range) == pytest.approx(bad), text
+        assert p.parse_failure and p.best is None, text  # never a choice, even with a final statement
+        a = p.to_answer()
+        assert not a.understood and a.best is None and "score out of range" in a.message
+    edge = parse_answer("Red: 0/100\nBlue: 100/100", SHOWN)
+    assert edge.best == "blue" and not edge.parse_failure  # 0 and 100 are on the scale

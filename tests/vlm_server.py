@@ -8,7 +8,8 @@ OS-assigned port. Each ``POST /v1/chat/completions`` takes the next behaviour fr
 * :class:`Ok` — a chat completion with ``text`` and the given usage (``usage=False``: none), after
   ``delay`` seconds;
 * :class:`Status` — an HTTP error status, with an optional ``Retry-After`` header (and any others);
-* :class:`Raw` — a 200 with an arbitrary body (malformed JSON, truncated JSON, no choices...);
+* :class:`Raw` — a 200 with an arbitrary body (malformed JSON, truncated JSON, no choices...) and
+  any headers (``Content-Encoding: gzip`` over bytes that are not gzip...);
 * :class:`Drop` — a 200 whose body is cut off: the connection closes before Content-Length bytes.
 
 :attr:`VLMTestServer.respond`, when set, decides instead: ``respond(n, body)`` (``n`` counts chat
@@ -62,6 +63,7 @@ class Raw:
     body: bytes
     status: int = 200
     delay: float = 0.0
+    headers: dict[str, str] | None = None
 
 
 @dataclass
@@ -218,7 +220,9 @@ class VLMTestServer:
                     headers["Retry-After"] = beh.retry_after
                 return web.Response(status=beh.status, text=beh.body, headers=headers, content_type="application/json")
             if isinstance(beh, Raw):
-                return web.Response(status=beh.status, body=beh.body, content_type="application/json")
+                return web.Response(
+                    status=beh.status, body=beh.body, content_type="application/json", headers=beh.headers
+                )
             if isinstance(beh, Drop):
                 resp = web.StreamResponse(
                     status=200, headers={"Content-Type": "application/json", "Content-Length": str(beh.claimed)}

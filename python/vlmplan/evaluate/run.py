@@ -395,13 +395,20 @@ def run_eval(
     read_batch: Sequence[str | Path] = (),
     progress: bool = True,
     limit: int | None = None,
+    max_response_bytes: int | None = None,
 ) -> EvalRun:
     """Evaluates the items of a built dataset (``limit``: a seeded subset stratified by task ×
     preference type, :func:`~vlmplan.evaluate.subset.stratified_subset`) into the records file
     ``out``, resuming it when it holds a run of the same configuration (another configuration is
     a :class:`RecordsError`). ``seed`` seeds the ``random`` scorer and the subset, and is sent as
     the request's ``seed`` to a VLM when given. ``max_errors``: stop once that many items ended in
-    error. ``write_batch``/``read_batch``: batch files instead of HTTP (:mod:`vlmplan.vlm.batch`)."""
+    error. ``write_batch``/``read_batch``: batch files instead of HTTP (:mod:`vlmplan.vlm.batch`).
+    ``max_response_bytes``: the largest response body read (default 8 MiB).
+
+    The file's manifest records this invocation's selection (``info.selection``: the ``limit``,
+    the seed and the selected item ids), and :func:`~vlmplan.evaluate.summary.summarize` counts
+    exactly those items: records of other items (a larger ``--limit`` before) stay in the file,
+    uncounted, and count again when a later invocation selects them."""
     if max_errors is not None and max_errors < 1:
         raise SettingsError(f"max_errors must be >= 1, got {max_errors}")
     ds = Dataset(dataset)
@@ -432,6 +439,7 @@ def run_eval(
         health_check=False,  # checked on the run's own loop, below
         read_batch=list(read_batch) or None,
         write_batch=write_batch,
+        max_response_bytes=max_response_bytes,
     )
     backend = getattr(the_scorer, "backend", None)
     try:
@@ -449,6 +457,8 @@ def run_eval(
         keep, dropped, theirs = _existing(records, manifest, {i.id: i.truth_colour for i in ds.items})
         if theirs is not None:  # the file's own manifest line stays (its start, the server's models then)
             manifest = theirs
+        # what this invocation grades: the summary counts these items and no others
+        manifest.info["selection"] = {"limit": limit, "seed": int(seed or 0), "items": [i.id for i in items]}
         done = {r.id for r in keep}
         todo = [i for i in items if i.id not in done]
         run = EvalRun(records, manifest, selected=len(items), resumed=len(items) - len(todo), dropped=dropped)

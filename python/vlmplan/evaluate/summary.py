@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SettingsError
-from ..records import EvalRecord, read_eval_records
+from ..records import EvalRecord, read_eval_run
 from .run import EvalRun, run_eval
 
 
@@ -16,13 +16,34 @@ def _rate(n: int, of: int) -> float:
     return n / of if of else float("nan")
 
 
+def selected_records(records: str | Path) -> list[EvalRecord]:
+    """The records of the items the file's last ``vlmplan eval`` selected (its manifest's
+    ``info.selection``, e.g. ``--limit 3`` after a run of 8: those 3); every record of a file
+    written before selections were recorded."""
+    runs, rows = read_eval_run(records)
+    for m in runs.values():
+        sel = m.info.get("selection")
+        if isinstance(sel, dict) and isinstance(sel.get("items"), list):
+            ids = {str(i) for i in sel["items"]}
+            return [r for r in rows if r.id in ids]
+    return rows
+
+
+def truncated(rec: EvalRecord) -> bool:
+    """Whether an answered record's answer was cut off at ``max_tokens`` (a rating call ended with
+    ``finish_reason`` ``length``): it chooses nothing."""
+    return rec.answered and any(c.role == "rate" and c.error is None and c.finish_reason == "length" for c in rec.calls)
+
+
 def summarize(records: str | Path) -> dict[str, Any]:
     """Accuracy overall (with its Wilson and image-set bootstrap 95 % intervals) and by task and
     preference type, hallucination and parse-failure rates, tokens per item, over the *answered*
-    records; items that ended in error are counted apart (``errors``) and graded nowhere."""
+    records of the items the last run selected (:func:`selected_records`); items that ended in
+    error are counted apart (``errors``) and graded nowhere. ``truncated`` (when any) counts the
+    answers cut off at ``max_tokens``: answered, graded as no choice (wrong)."""
     from ..report import bootstrap_interval, wilson
 
-    rows = read_eval_records(records)
+    rows = selected_records(records)
     answered = [r for r in rows if r.answered]
     known = [r for r in answered if r.usage_known]
 
@@ -45,6 +66,9 @@ def summarize(records: str | Path) -> dict[str, Any]:
     }
     if len(known) < len(answered):
         out["usage_unknown"] = len(answered) - len(known)
+    cut = sum(truncated(r) for r in answered)
+    if cut:
+        out["truncated"] = cut
     for key in ("task", "preference_type"):
         for v in sorted({getattr(r, key) for r in answered}):
             out[f"accuracy[{key}={v}]"] = acc([r for r in answered if getattr(r, key) == v])
@@ -56,7 +80,7 @@ def sweep_point(budget: int, run: EvalRun) -> dict[str, Any]:
     answered records (``accuracy`` None when none was answered), prompt tokens per query."""
     from ..report import bootstrap_interval, wilson
 
-    rows = read_eval_records(run.records)
+    rows = selected_records(run.records)
     answered = [r for r in rows if r.answered]
     known = [r for r in answered if r.usage_known]
     n = len(answered)

@@ -117,7 +117,8 @@ class ResponseCache:
         return self._conn
 
     def get(self, key: str) -> CachedResponse | None:
-        """The stored answer for ``key``, or None."""
+        """The stored answer for ``key``, or None (also for an empty answer an older version
+        stored: it is asked again)."""
         with self._lock:
             row = (
                 self._connection()
@@ -131,6 +132,8 @@ class ResponseCache:
         if row is None:
             return None
         model, text, pt, ct, created, finish = row
+        if not str(text).strip():  # an empty answer is an error, not an answer (older caches kept some)
+            return None
         return CachedResponse(model, text, _count(pt), _count(ct), created, finish)
 
     def put(self, key: str, completion: Any) -> None:
@@ -153,7 +156,8 @@ class ResponseCache:
 
     def __contains__(self, key: object) -> bool:
         with self._lock:
-            return self._connection().execute("SELECT 1 FROM responses WHERE key = ?", (key,)).fetchone() is not None
+            row = self._connection().execute("SELECT text FROM responses WHERE key = ?", (key,)).fetchone()
+        return row is not None and bool(str(row[0]).strip())  # as :meth:`get`: an empty answer is none
 
     def __len__(self) -> int:
         with self._lock:

@@ -22,7 +22,15 @@ SGLang, Ollama, LM Studio and OpenAI serve.
 * Identical queries in flight at once are sent once: the later ones wait for the first one's answer
   (``Completion.shared``), so an answer several items need (``context``'s description of an image
   set) is paid for once.
-* A response without ``usage`` gives ``prompt_tokens``/``completion_tokens`` of None (unknown), not 0.
+* A response without ``usage`` gives ``prompt_tokens``/``completion_tokens`` of None (unknown), not 0;
+  so does a count that is not one (NaN, infinite, negative, fractional, a string): the answer is kept.
+* Bad bodies are :class:`VLMBadResponse` errors (not retried), never answers and never crashes: not
+  JSON (malformed, truncated, nested too deep, bad gzip/deflate bytes), not a chat completion, an
+  empty or whitespace-only answer (so it is not cached and a rerun asks again), or a body larger
+  than ``max_response_bytes`` (default :data:`DEFAULT_MAX_RESPONSE_BYTES`, 8 MiB, counted after
+  decompression; reading stops there).
+* ``base_url`` is checked when the configuration is made: it must be an ``http(s)://`` URL with a
+  host and a port in 1..65535 (:class:`~vlmplan.errors.SettingsError` otherwise).
 * The API key is read from the environment variable ``api_key_env`` when the client is built and is
   sent as ``Authorization: Bearer``; it is never logged, shown in a repr, or part of a cache key.
 """
@@ -70,6 +78,8 @@ DEFAULT_BACKOFF_CAP_S = 20.0
 DEFAULT_CONCURRENCY = 16
 DEFAULT_MAX_TOKENS = 512
 DEFAULT_TEMPERATURE = 0.0
+#: The largest response body read (bytes, after decompression); a larger one is a bad response.
+DEFAULT_MAX_RESPONSE_BYTES = 8 * 1024 * 1024
 #: Timeout of :meth:`AsyncVLMClient.health` (one attempt, no retries).
 HEALTH_TIMEOUT_S = 10.0
 #: HTTP statuses that are retried (besides every 5xx).
@@ -103,10 +113,14 @@ class ClientConfig:
     temperature: float = DEFAULT_TEMPERATURE
     #: Sent as the request's ``seed`` when set (servers that support it sample reproducibly).
     seed: int | None = None
+    #: The largest response body read (bytes, after decompression): a larger one is a
+    #: :class:`VLMBadResponse` (a runaway answer must not exhaust memory).
+    max_response_bytes: int = DEFAULT_MAX_RESPONSE_BYTES
 
     def __post_init__(self) -> None:
         if not self.base_url:
             raise SettingsError("base_url is empty")
+        _check_base_url(self.base_url, self.api_root)
         if not self.model:
             raise SettingsError("model is empty")
         if not (self.timeout > 0 and math.isfinite(self.timeout)):
@@ -121,6 +135,10 @@ class ClientConfig:
             raise SettingsError(f"max_tokens must be >= 1, got {self.max_tokens}")
         if not (self.temperature >= 0 and math.isfinite(self.temperature)):
             raise SettingsError(f"temperature must be a number >= 0, got {self.temperature}")
+        if isinstance(self.max_response_bytes, bool) or not (
+            isinstance(self.max_response_bytes, int) and self.max_response_bytes >= 1
+        ):
+            raise SettingsError(f"max_response_bytes must be a positive integer, got {self.max_response_bytes!r}")
 
     @property
     def api_root(self) -> str:
@@ -132,6 +150,26 @@ class ClientConfig:
     def host(self) -> str:
         """The server's ``host[:port]`` (no scheme, path, user or password), for run manifests."""
         return httpx.URL(self.api_root).netloc.decode("ascii", "replace").rpartition("@")[2]
+
+
+#: URL schemes ``base_url`` may have (``batch``: the placeholder of a run over batch files).
+_URL_SCHEMES = ("http", "https", "batch")
+
+
+def _check_base_url(base_url: str, api_root: str) -> None:
+    """A :class:`SettingsError` naming ``base_url`` unless it is a URL requests can be sent to."""
+    try:
+        url = httpx.URL(api_root)
+    except (httpx.InvalidURL, ValueError, TypeError) as e:
+        raise SettingsError(f"base_url {base_url!r} is not a valid URL ({e})") from None
+    if url.scheme not in _URL_SCHEMES:
+        raise SettingsError(
+            f"base_url {base_url!r} must start with http:// or https:// (e.g. http://127.0.0.1:8000/v1)"
+        )
+    if not url.host:
+        raise SettingsError(f"base_url {base_url!r} has no host (e.g. http://127.0.0.1:8000/v1)")
+    if url.port is not None and not 1 <= url.port <= 65535:
+        raise SettingsError(f"base_url {base_url!r} has port {url.port}; a port is 1..65535")
 
 
 def image_mime(data: bytes) -> str:
@@ -323,6 +361,10 @@ def retry_delay(headers: Any) -> float | None:
 _SSL_REPR = re.compile(r"\s*ssl:<[^>]*>")
 
 
+def _too_large(limit: int, detail: str) -> str:
+    return f"the response body is larger than max_response_bytes ({limit} bytes; {detail})"
+
+
 def _transport_message(e: BaseException) -> str:
     """A connection error as one short line (aiohttp's messages carry an SSLContext repr)."""
     text = _SSL_REPR.sub("", str(e)).strip() or type(e).__name__
@@ -364,16 +406,27 @@ def cache_key(config: ClientConfig, query: Query) -> str:
     return key_for(config.model, query.method, query.prompt, query.images, query_params(config, query))
 
 
+def _token_count(v: Any) -> int | None:
+    """A ``usage`` count as the server sent it, or None (unknown) when it is not a count: absent,
+    not a number, NaN or infinite, negative or fractional."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    if isinstance(v, float) and not (math.isfinite(v) and v.is_integer()):
+        return None
+    return int(v) if v >= 0 else None
+
+
 def parse_completion(raw: bytes | Any, default_model: str, latency_s: float = 0.0) -> Completion:
     """A chat-completion body (bytes, or the parsed JSON object) as a :class:`Completion`
-    (``attempts`` 0, to be filled in); :class:`VLMBadResponse` when it is not one."""
+    (``attempts`` 0, to be filled in); :class:`VLMBadResponse` when it is not one, or when its
+    answer is empty (whitespace only): an empty answer is an error, not an answer."""
     if isinstance(raw, (bytes, bytearray)):
         try:
             doc = json.loads(raw)
-        except ValueError as e:
+        except (ValueError, RecursionError) as e:
+            why = "nested too deep" if isinstance(e, RecursionError) else "malformed or truncated"
             raise VLMBadResponse(
-                f"the response body is not JSON (malformed or truncated): "
-                f"{bytes(raw[:_BODY_EXCERPT]).decode('utf-8', 'replace')!r}"
+                f"the response body is not JSON ({why}): {bytes(raw[:_BODY_EXCERPT]).decode('utf-8', 'replace')!r}"
             ) from e
     else:
         doc = raw
@@ -384,19 +437,20 @@ def parse_completion(raw: bytes | Any, default_model: str, latency_s: float = 0.
         choice = choices[0]
         text = choice["message"]["content"]
         if not isinstance(text, str):
-            raise VLMBadResponse(f"the message content is not a string: {text!r}")
+            raise VLMBadResponse(f"the message content is not a string: {str(text)[:_BODY_EXCERPT]!r}")
         usage = doc.get("usage")
         pt = ct = None
         if isinstance(usage, dict):
-            if isinstance(usage.get("prompt_tokens"), (int, float)):
-                pt = int(usage["prompt_tokens"])
-            if isinstance(usage.get("completion_tokens"), (int, float)):
-                ct = int(usage["completion_tokens"])
+            pt = _token_count(usage.get("prompt_tokens"))
+            ct = _token_count(usage.get("completion_tokens"))
         finish = choice.get("finish_reason")
         model = str(doc.get("model") or default_model)
+        if not text.strip():
+            hint = " (max_tokens was spent before any answer)" if finish == "length" else ""
+            raise VLMBadResponse(f"the answer is empty: {text[:40]!r}, finish_reason {finish!r}{hint}")
     except VLMBadResponse:
         raise
-    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as e:
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError, RecursionError) as e:
         excerpt = raw[:_BODY_EXCERPT] if isinstance(raw, (bytes, bytearray)) else str(raw)[:_BODY_EXCERPT]
         raise VLMBadResponse(f"not a chat completion: {excerpt!r}") from e
     return Completion(
@@ -487,6 +541,10 @@ class AsyncVLMClient:
             raise VLMTimeout(f"health check: {url} did not answer within {timeout:g} s") from e
         except httpx.TransportError as e:
             raise VLMConnectionError(f"health check: cannot reach {url}: {_transport_message(e)}") from e
+        except httpx.DecodingError as e:
+            raise VLMBadResponse(f"health check: GET {url}: the body cannot be decoded: {e}") from e
+        except httpx.HTTPError as e:
+            raise VLMConnectionError(f"health check: GET {url} failed: {_transport_message(e)}") from e
         if resp.status_code != 200:
             hint = ""
             if resp.status_code in (401, 403):
@@ -499,7 +557,7 @@ class AsyncVLMClient:
             )
         try:
             ids = [str(m["id"]) for m in resp.json()["data"]]
-        except (ValueError, KeyError, TypeError) as e:
+        except (ValueError, KeyError, TypeError, RecursionError) as e:
             raise VLMBadResponse(
                 f"health check: GET {url} is not an OpenAI model list: {resp.text[:_BODY_EXCERPT]!r}"
             ) from e
@@ -526,10 +584,24 @@ class AsyncVLMClient:
         """One HTTP attempt; raises a VLMError. ``attempts`` is filled in by the caller."""
         t0 = time.perf_counter()
         timeout = self.config.timeout
+        limit = self.config.max_response_bytes
 
         async def go() -> tuple[httpx.Response, bytes]:
-            r = await self._http.post(self._chat_url, content=body, headers=_JSON_HEADERS)
-            return r, r.content
+            async with self._http.stream("POST", self._chat_url, content=body, headers=_JSON_HEADERS) as r:
+                failed = r.status_code >= 300  # only an excerpt of an error's body is needed
+                cap = min(limit, 4 * _BODY_EXCERPT) if failed else limit
+                declared = r.headers.get("content-length", "")
+                if not failed and declared.isdigit() and int(declared) > limit:
+                    raise VLMBadResponse(_too_large(limit, f"Content-Length {declared}"))
+                chunks, size = [], 0
+                async for chunk in r.aiter_bytes():  # decoded: a gzip bomb is capped too
+                    chunks.append(chunk)
+                    size += len(chunk)
+                    if size > cap:
+                        if failed:
+                            break
+                        raise VLMBadResponse(_too_large(limit, "reading stopped there"))
+                return r, b"".join(chunks)
 
         self.usage.in_flight += 1
         try:
@@ -538,6 +610,10 @@ class AsyncVLMClient:
             raise VLMTimeout(f"no complete answer within {timeout:g} s") from e
         except httpx.TransportError as e:
             raise VLMConnectionError(f"connection failed: {_transport_message(e)}") from e
+        except httpx.DecodingError as e:  # bad gzip/deflate/brotli bytes: the body is unreadable
+            raise VLMBadResponse(f"the response body cannot be decoded (its Content-Encoding): {e}") from e
+        except httpx.HTTPError as e:
+            raise VLMConnectionError(f"request failed: {_transport_message(e)}") from e
         finally:
             self.usage.in_flight -= 1
         latency = time.perf_counter() - t0

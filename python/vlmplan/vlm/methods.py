@@ -95,16 +95,18 @@ def features_table(rows: Sequence[tuple[str, dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
-_SCORE = re.compile(r"score\s*[:=]?\s*(\d+(?:\.\d+)?)\s*(?:/\s*100|out of 100|%)?", re.I)
-_ANY = re.compile(r"(\d+(?:\.\d+)?)\s*(?:/\s*100|out of 100)", re.I)
+# a minus sign (ASCII or U+2212) is kept: "Score: -20" is -20, out of range, not 20
+_SCORE = re.compile(r"score\s*[:=]?\s*([-\u2212]?\d+(?:\.\d+)?)\s*(?:/\s*100|out of 100|%)?", re.I)
+_ANY = re.compile(r"((?:(?<![\w.\-\u2212])[-\u2212])?\d+(?:\.\d+)?)\s*(?:/\s*100|out of 100)", re.I)
 
 
 def single_score(text: str) -> float | None:
-    """The score of a one-trail answer ("Score: 85/100", "85 out of 100"); None when absent."""
+    """The score of a one-trail answer ("Score: 85/100", "85 out of 100"); None when absent or
+    outside 0..100 (a negative score keeps its sign, so it is out of range too)."""
     m = list(_SCORE.finditer(text)) or list(_ANY.finditer(text))
     if not m:
         return None
-    v = float(m[-1].group(1))
+    v = float(m[-1].group(1).replace("\u2212", "-"))
     return v if 0.0 <= v <= 100.0 else None
 
 
@@ -209,6 +211,8 @@ def trail_score(text: str, colour: str | None = None) -> float | None:
     v = single_score(text)
     if v is None and colour is not None and "{" in text:
         v = parse_answer(text, [colour]).scores.get(colour)
+        if v is not None and not 0.0 <= v <= 100.0:
+            return None  # out of the scale asked for: unreadable, never a deciding score
     return v
 
 

@@ -12,6 +12,9 @@ This is the one place that turns query-method requests into client queries; ``vl
   ``concurrency`` bounds the requests in flight across all of them.
 * :meth:`VLMScorer.answer` (the scorer interface) runs it to completion and **raises** the
   :class:`~vlmplan.errors.VLMError` of a failed request: an error is never an answer.
+* An answer the server cut off at ``max_tokens`` (``finish_reason`` ``"length"``, any answer of the
+  method's final step) is *truncated*: it chooses nothing (``best`` None, not understood, whatever
+  it had said so far), and :attr:`Scored.truncated` says so.
 """
 
 from __future__ import annotations
@@ -71,11 +74,16 @@ def budget_png(
     return buf.getvalue()
 
 
+#: The message of a truncated answer (:attr:`Scored.truncated`).
+TRUNCATED = "the answer was cut off at max_tokens (finish_reason length): it chooses nothing"
+
+
 @dataclass(frozen=True)
 class Scored:
     """One item's outcome: ``answer`` (None when a request failed: then ``error`` says why),
-    ``calls`` (every request, in the order sent), and the answer's ``hallucination`` and
-    ``parse_failure`` flags (over every trail's answer for ``multi``)."""
+    ``calls`` (every request, in the order sent), the answer's ``hallucination`` and
+    ``parse_failure`` flags (over every trail's answer for ``multi``), and ``truncated``: an answer
+    of the final step was cut off at ``max_tokens`` (then ``answer`` chooses nothing)."""
 
     answer: Answer | None
     calls: tuple[Call, ...]
@@ -84,6 +92,7 @@ class Scored:
     parse_failure: bool = False
     texts: tuple[str, ...] = ()
     exception: BaseException | None = dataclasses.field(default=None, compare=False, repr=False)
+    truncated: bool = False
 
 
 def _call(request: Request, res: Completion | BaseException) -> Call:
@@ -180,6 +189,7 @@ class VLMScorer:
         health_check: bool = True,
         read_batch: Sequence[str | Path] = (),
         write_batch: str | Path | None = None,
+        max_response_bytes: int | None = None,
     ) -> VLMScorer:
         """A scorer with its own client (and SQLite answer cache at ``cache``), closed by
         :meth:`close` / :meth:`aclose`. The client is made on first use: :meth:`answer` makes a
@@ -187,7 +197,9 @@ class VLMScorer:
         loop that awaits it. ``health_check`` checks the server first (synchronously).
 
         ``read_batch`` (batch output files) and ``write_batch`` (a request file) make it answer from
-        batch files instead of HTTP (:class:`~vlmplan.vlm.batch.BatchBackend`; no server needed)."""
+        batch files instead of HTTP (:class:`~vlmplan.vlm.batch.BatchBackend`; no server needed).
+        ``max_response_bytes``: the largest response body read (default 8 MiB; a larger one is a
+        ``bad_response`` error)."""
         batch = bool(read_batch) or write_batch is not None
         base_url = base_url or os.environ.get("OPENAI_BASE_URL") or None
         if batch and not base_url:
@@ -199,7 +211,12 @@ class VLMScorer:
             )
         extra = {
             k: v
-            for k, v in (("max_retries", max_retries), ("max_tokens", max_tokens), ("temperature", temperature))
+            for k, v in (
+                ("max_retries", max_retries),
+                ("max_tokens", max_tokens),
+                ("temperature", temperature),
+                ("max_response_bytes", max_response_bytes),
+            )
             if v is not None
         }
         config = ClientConfig(
@@ -393,6 +410,7 @@ class VLMScorer:
         colours = tuple(shown.colours)
         calls: list[Call] = []
         all_texts: list[str] = []
+        finish: list[str | None] = []  # the finish reasons of the last step's answers
 
         async def send(requests: list[Request]) -> list[str]:
             results = await asyncio.gather(
@@ -417,6 +435,7 @@ class VLMScorer:
             if pending is not None:
                 raise pending
             all_texts.extend(texts)
+            finish[:] = [res.finish_reason for res in results if isinstance(res, Completion)]
             return texts
 
         try:
@@ -426,6 +445,9 @@ class VLMScorer:
         except _Failed as f:
             return Scored(None, tuple(calls), ErrorInfo.of(f.error), texts=tuple(all_texts), exception=f.error)
         hallucination, parse_failure = self.method.flags(colours, requests, texts)
+        truncated = "length" in finish
+        if truncated:  # a cut-off answer is not a full one: whatever it said so far is no choice
+            answer = dataclasses.replace(answer, best=None, understood=False, message=TRUNCATED)
         answered = [c for c in calls if c.error is None]
         answer = dataclasses.replace(
             answer,
@@ -434,7 +456,7 @@ class VLMScorer:
             completion_tokens=sum(c.completion_tokens or 0 for c in answered),
             requests=sum(c.attempts for c in calls),
         )
-        return Scored(answer, tuple(calls), None, hallucination, parse_failure, tuple(all_texts))
+        return Scored(answer, tuple(calls), None, hallucination, parse_failure, tuple(all_texts), truncated=truncated)
 
     def answer(self, shown: Shown, instruction: str) -> Answer:
         """The scorer interface: the answer to one instruction; a failed request raises its
