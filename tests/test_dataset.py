@@ -422,7 +422,8 @@ def test_a_dataset_on_the_users_own_scene(tmp_path):
     assert stored["problems"][0]["scene"]["name"] == "corridor"  # the scene itself, not a path to it
     # the same problem, given badly, is one clear error naming the entry
     bad = [
-        (dict(spec, start=[4.0, 2.5]), "start .* is in collision"),
+        (dict(spec, start=[4.0, 2.5]), "start .* is in collision with table"),
+        (dict(spec, goal=[9.0, 4.0]), "goal .* is out of bounds"),
         ({k: v for k, v in spec.items() if k != "goal"}, "needs 'goal'"),
         (dict(spec, colour="red"), "unknown fields \\['colour'\\]"),
         (dict(spec, scene_file="nowhere.json"), "cannot read scene file"),

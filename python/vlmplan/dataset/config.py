@@ -264,7 +264,9 @@ def resolve_problem_spec(spec: Any, index: int, base_dir: str | None) -> Any:
         for key in ("start", "goal"):
             q = getattr(problem, key)
             if not problem.is_free(q):
-                raise DatasetConfigError(f"{where}: the {key} {list(q)} is in collision or out of bounds")
+                hit = problem.world.collisions(list(q))
+                what = f"is in collision with {', '.join(hit)}" if hit else "is out of bounds"
+                raise DatasetConfigError(f"{where}: the {key} {list(q)} {what}")
     except DatasetConfigError:
         raise
     except VlmplanError as e:
