@@ -177,12 +177,17 @@ def test_a_hook_is_not_an_arc():
         ]
     )  # loops before the goal
     straightish = _bulge(0.2)
-    ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate([hook, arc, straightish])]
+    small_hook = hook.copy()
+    small_hook[-4:, 1] = 4.0 + (hook[-4:, 1] - 4.0) * 0.4  # the same loop, narrower than the arc
+    ctxs = [context(PROBLEM, _cand(i, p)) for i, p in enumerate([small_hook, arc, straightish])]
     pref = Preference("curved")
     assert pref.value(ctxs[0]) is None  # doubles back: not arc-like
     j = judge(pref, ctxs)
     assert j.truth == 1 and j.reason == ""
     assert judge(pref, [ctxs[0], ctxs[2]]).truth is None  # no trail is an arc: moot
+    # a home's hook that swings out as wide as the arc looks as curved (nav_0019_1): no item
+    j = judge(pref, [context(PROBLEM, _cand(i, p)) for i, p in enumerate([hook, arc, straightish])])
+    assert j.truth is None and "about as wide" in j.reason
 
 
 def test_a_home_trail_with_corners_is_no_arc():
@@ -371,12 +376,16 @@ def test_a_trail_over_the_object_is_on_neither_side():
 
 
 def test_a_boxy_detour_is_not_an_arc():
-    boxy = _cand(0, [(1, 4), (2, 4), (2, 6.5), (10, 6.5), (10, 4), (11, 4)])  # wide, with right angles
+    boxy = _cand(0, [(1, 4), (2, 4), (2, 4.8), (10, 4.8), (10, 4), (11, 4)])  # right angles, narrow
     arc = _cand(1, _bulge(2.0))
     flat = _cand(2, _bulge(0.3))
     ctxs = [context(PROBLEM, c) for c in (boxy, arc, flat)]
     assert Preference("curved").value(ctxs[0]) is None
     assert judge(Preference("curved"), ctxs).truth == 1
+    # in a home, a detour with corners as wide as the arc is as curved to the eye (nav_0043_0)
+    as_wide = _cand(0, [(1, 4), (2, 4), (2, 6.0), (10, 6.0), (10, 4), (11, 4)])
+    j = judge(Preference("curved"), [context(PROBLEM, c) for c in (as_wide, arc, flat)])
+    assert j.truth is None and "about as wide" in j.reason
     wide_hook = _cand(0, [(1, 4), (2, 4), (2, 7.5), (10, 7.5), (10, 4), (11, 4)])  # far wider than the arc
     j = judge(Preference("curved"), [context(PROBLEM, c) for c in (wide_hook, arc, flat)])
     assert j.truth is None and "wider without being an arc" in j.reason

@@ -44,7 +44,8 @@ preference        rule (value of a trail; when it is moot)
                   arc-like trails only: steady progress along the chord (no loops, no doubling
                   back), no self-crossings, one bulge to one side, no turn sharper than
                   :data:`ARC_MAX_TURN`. Moot below 0.15, or when a trail that is no arc bulges
-                  :data:`ARC_WIDER` more.
+                  :data:`ARC_WIDER` more (in a home: when any other trail bulges within
+                  :data:`ARC_ALONE` of the truth).
 ``zigzag``        value how many sides of the start-goal chord the trail visits in turn (left,
                   right, left: 3), a side counting once the trail is :data:`SWING_AMPLITUDE`
                   (0.25 m / 0.025 m) or :data:`ZIGZAG_SHARE` of the chord from it, whichever is
@@ -123,8 +124,13 @@ ENDPOINT_NEAR = {NAV: 1.0, ARM: 0.15}
 #: hand's are 3-D and bend down into the goal out of the top view's sight.
 ARC_MAX_TURN = {NAV: math.radians(40), ARM: math.radians(60)}
 #: curved: a trail that is no arc but swings out this much wider (bulge / chord) than the truth
-#: makes the item ambiguous.
+#: makes the item ambiguous ...
 ARC_WIDER = 0.08
+#: ... and in a home any other trail that swings out within this of the truth, arc or not: a
+#: home's trails are all polylines, and two independent looks at built items found that the ones
+#: the rule rejects (a corner, an S-bend, a hook at the goal) look as curved as the truth when they
+#: swing out as wide.
+ARC_ALONE = {NAV: 0.08}
 #: The arm's top-view check: a trail within this (metres of clearance or length) of the truth
 #: as seen from above looks the same as it there (two trails both passing over X).
 TOP_VIEW_EQUAL = 0.005
@@ -632,10 +638,18 @@ def _top_view(
 
 def _widest_bulge(ctxs: Sequence[TrailContext], objs: Sequence[str], truth: int) -> str | None:
     """curved: no trail that is not an arc (a hook, a boxy detour) swings out clearly wider than
-    the truth (by the rule's margin, :data:`ARC_WIDER`): a person would call that one curved."""
+    the truth (by the rule's margin, :data:`ARC_WIDER`): a person would call that one curved; in
+    a home no other trail swings out about as wide (:data:`ARC_ALONE`)."""
     widths = [bulge(c) for c in ctxs]
     wider = [i for i, w in enumerate(widths) if i != truth and w > widths[truth] + ARC_WIDER]
-    return f"trail {wider[0]} swings out wider without being an arc" if wider else None
+    if wider:
+        return f"trail {wider[0]} swings out wider without being an arc"
+    alone = ARC_ALONE.get(ctxs[0].task)
+    if alone is not None:
+        alike = [i for i, w in enumerate(widths) if i != truth and w > widths[truth] - alone]
+        if alike:
+            return f"trail {alike[0]} swings out about as wide (in a home every trail is a polyline)"
+    return None
 
 
 def _at_least(limit: float, what: str) -> Callable[..., str | None]:
