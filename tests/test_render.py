@@ -289,6 +289,18 @@ def test_png_bytes_decode_to_the_same_pixels_in_every_mode(nav_renderer, nav_sho
             assert back.tobytes() == x.convert(want).tobytes(), mode
 
 
+def test_the_legend_keeps_off_a_named_object():
+    """A second independent look at built items: a named wardrobe or painting under the top view's
+    legend could not be read there. With the object tagged, the legend takes another corner."""
+    p = vlmplan.scenes.problem("two_room_flat/sofa_to_bed")
+    shown = list(vlmplan.cluster(vlmplan.sample(p, 12, seed=0), k=4, seed=0))
+    with Renderer(p) as r:
+        untagged = r.object_visibility(shown, "single_top", width=320, height=240, tags=[])
+        tagged = r.object_visibility(shown, "single_top", width=320, height=240, tags=["painting"])
+    assert untagged["painting"] == 0.0  # the legend's usual corner covers the painting ...
+    assert tagged["painting"] > 0.001  # ... and keeps off it once it is named
+
+
 def test_png_encode_rejects_what_it_cannot_write():
     from vlmplan import _core
     from vlmplan.errors import SettingsError
