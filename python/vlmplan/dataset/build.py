@@ -36,8 +36,10 @@ BUILD_STATS = "build_stats.json"
 #: candidates changed too: the arm's BiRRT vertex reduction, the PRM's guides, PRM roadmaps seeded
 #: with unsmoothed BiRRT paths, for both tasks; 9: a zigzag must weave across the chord without
 #: doubling back, the arm's between must be the only crossing of the gap seen from above, and a
-#: home's curved trail turns at most 40 degrees at once and swings out clearly wider than any other).
-RECORDS_FORMAT = 9
+#: home's curved trail turns at most 40 degrees at once and swings out clearly wider than any other;
+#: 10: the legend keeps off the tagged objects, which moves it, and so the measured shares, in
+#: some images).
+RECORDS_FORMAT = 10
 #: Who writes the tasks' files: the workers themselves, or the driver from what they return.
 WRITE_FROM = ("workers", "driver")
 
