@@ -213,9 +213,12 @@ def draw_legend(
     return (x0, y0, x0 + bw - 1, y0 + bh - 1)
 
 
-def best_corner(size: tuple[int, int], box: tuple[int, int], avoid: np.ndarray, margin: int) -> tuple[int, int]:
+def best_corner(
+    size: tuple[int, int], box: tuple[int, int], avoid: np.ndarray, margin: int, keep_clear: np.ndarray | None = None
+) -> tuple[int, int]:
     """The image corner (top-left, top-right, bottom-left, bottom-right, in that order of
-    preference) where a ``box`` covers the fewest of the ``avoid`` points."""
+    preference) where a ``box`` covers the fewest of the ``keep_clear`` points (a named object's
+    label point), and of those the fewest of the ``avoid`` points."""
     W, H = size
     bw, bh = box
     corners = [
@@ -224,18 +227,21 @@ def best_corner(size: tuple[int, int], box: tuple[int, int], avoid: np.ndarray, 
         (margin, H - bh - margin),
         (W - bw - margin, H - bh - margin),
     ]
+
+    def covered(points: np.ndarray | None, c: tuple[int, int]) -> int:
+        if points is None or not len(points):
+            return 0
+        inside = (
+            (points[:, 0] >= c[0] - 6)
+            & (points[:, 0] <= c[0] + bw + 6)
+            & (points[:, 1] >= c[1] - 6)
+            & (points[:, 1] <= c[1] + bh + 6)
+        )
+        return int(inside.sum())
+
     best, best_n = corners[0], None
     for c in corners:
-        if len(avoid):
-            inside = (
-                (avoid[:, 0] >= c[0] - 6)
-                & (avoid[:, 0] <= c[0] + bw + 6)
-                & (avoid[:, 1] >= c[1] - 6)
-                & (avoid[:, 1] <= c[1] + bh + 6)
-            )
-            n = int(inside.sum())
-        else:
-            n = 0
+        n = (covered(keep_clear, c), covered(avoid, c))
         if best_n is None or n < best_n:
             best, best_n = c, n
     return (int(best[0]), int(best[1]))

@@ -128,11 +128,6 @@ def plane_hits(
 _CORNERS = ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0))
 
 
-#: How many trail dots a tagged object's label point weighs when the legend picks its corner:
-#: more than any trail's dots, so the legend covers a named object's label only when every
-#: corner would.
-TAG_LEGEND_WEIGHT = 100_000
-
 #: An open box's top face is filled in where TinyRenderer drew something farther than this
 #: behind it (metres; the depth buffer's float precision): what stands on the face stays.
 LID_DEPTH_SLACK = 1e-3
@@ -520,13 +515,15 @@ class Renderer:
             names = [n for n, _ in entries]
             measure_draw = draw if draw is not None else ImageDraw.Draw(Image.new("RGB", (1, 1)))
             bw, bh, _ = _ov.legend_size(measure_draw, names, style, cam.width - 8)
-            # the legend keeps off the tagged objects' label points first, then off the dots (a
-            # named wardrobe under the legend was unreadable in a top view)
-            anchors = [p for _, p in self._tag_anchors(cam, tags, frame)]
-            keep_off = [np.vstack(avoid)] + (
-                [np.repeat(np.array(anchors), TAG_LEGEND_WEIGHT, axis=0)] if anchors else []
-            )
-            corner = _ov.best_corner((cam.width, cam.height), (bw, bh), np.vstack(keep_off), 4)
+            # the legend keeps off the tagged objects' label points (each one's top centre, where
+            # its tag goes) first, then off the dots (a named wardrobe under the legend was
+            # unreadable in a top view)
+            labels_at = None
+            if tags:
+                tops = [self.problem.scene.object(oid) for oid in tags]
+                labels_at = cam.pixels(np.array([[o.center[0], o.center[1], o.z_range()[1]] for o in tops]))
+                labels_at = labels_at[np.all(np.isfinite(labels_at), axis=1)]
+            corner = _ov.best_corner((cam.width, cam.height), (bw, bh), np.vstack(avoid), 4, keep_clear=labels_at)
             _ov.draw_legend(draw, entries, style, corner, cam.width - 8)
             legend_box = (corner[0], corner[1], corner[0] + bw, corner[1] + bh)
             taken.append(legend_box)
