@@ -121,6 +121,25 @@ def test_a_goal_at_the_start_and_a_shape_without_its_size_are_errors(tmp_path, c
     assert "objects[3]" in says and "needs '" in says
 
 
+def test_a_reader_that_goes_away_loses_no_output(tmp_path):
+    """`vlmplan plan | head -1` ended with "cannot write or read: Broken pipe" and no
+    candidates.json (an independent user's probe)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "o"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "vlmplan", "plan", "-n", "8", "-k", "3", "--no-images", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert p.stdout is not None and p.stdout.readline()
+    p.stdout.close()  # the reader goes away after one line
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 0 and err == b"", err
+    assert json.loads((out / "candidates.json").read_text())["candidates"]
+
+
 def test_an_unreachable_goal_says_so(tmp_path, capsys):
     """A wall across the whole floor: every run ends at its limit, and the one line says the goal
     may be unreachable (it said "no candidates to cluster (every planner run failed?)")."""
