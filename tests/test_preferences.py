@@ -7,7 +7,16 @@ import pytest
 
 import vlmplan
 from vlmplan.planning import Candidate
-from vlmplan.preferences import VOCABULARY, InstructionError, Preference, parse, score_candidates, write_instruction
+from vlmplan.preferences import (
+    VOCABULARY,
+    InstructionError,
+    Preference,
+    context,
+    judge,
+    parse,
+    score_candidates,
+    write_instruction,
+)
 
 SCENE = vlmplan.Scene(
     "room",
@@ -120,6 +129,26 @@ def test_a_negated_close_to_is_read_as_away_from(text):
     assert parse(text, SCENE) == [Preference("away_from", ("lamp",))]
 
 
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("Avoid the sofa, pass close to the lamp", [("away_from", "sofa"), ("close_to", "lamp")]),
+        ("Avoid the sofa; pass close to the lamp", [("away_from", "sofa"), ("close_to", "lamp")]),
+        ("Without hurrying, pass close to the lamp", [("close_to", "lamp")]),
+        ("Don't rush. Go near the lamp.", [("close_to", "lamp")]),
+        ("No, go near the lamp", [("close_to", "lamp")]),
+        ("Don't let the robot get near the lamp", [("away_from", "lamp")]),
+        ("Don\u2019t go near the lamp", [("away_from", "lamp")]),
+        ("You shouldn't go near the lamp", [("away_from", "lamp")]),
+    ],
+)
+def test_a_negation_reaches_its_own_clause_only(text, expected):
+    """A review of the first negation reading: a negation in an earlier clause flipped a later
+    one ("Avoid the sofa, pass close to the table" gave away_from(table)), and one 5 words back,
+    a curly apostrophe or "shouldn't" were missed."""
+    assert parse(text, SCENE) == [Preference(k, (o,)) for k, o in expected]
+
+
 def test_negations_without_a_meaning_are_errors_and_mentions_all_count():
     for text in ("go to the shelf, not in a zigzag", "go avoiding zigzags", "Don't go in a straight line"):
         with pytest.raises(InstructionError, match="negates"):
@@ -131,6 +160,11 @@ def test_negations_without_a_meaning_are_errors_and_mentions_all_count():
     with pytest.raises(InstructionError, match="both close to and away from the lamp"):
         parse("go near the lamp, but stay away from the lamp", SCENE)
     assert parse("go without moving the hand over the sofa", SCENE) == [Preference("not_over", ("sofa",))]
+    for text in ("Don't stay away from the lamp", "Do not avoid the lamp"):  # not away: unstated
+        with pytest.raises(InstructionError, match="negates"):
+            parse(text, SCENE)
+    with pytest.raises(InstructionError, match="no known preference"):  # "never" inside "whenever"
+        parse("Whenever possible, pass over the sofa", SCENE)
 
 
 def test_unknown_instruction_and_object_are_clear_errors():
@@ -173,3 +207,21 @@ def test_self_crossings_counts_every_crossing_once():
     for n in (12, 30, 120):
         walk = rng.normal(size=(n, 2)).cumsum(axis=0)
         assert self_crossings(walk) == brute(walk) > 0
+
+
+def test_a_weave_that_steps_back_once_leaves_a_weaker_zigzag_undecided():
+    """A review: a clear 5-sided weave after a 0.6 m step back under the start marker scored 0,
+    and a 3-sided weave beside it became the truth; a person would pick the clearer one."""
+
+    def weave(n_sides, back=0.0):
+        xs = np.linspace(1.8, 8.2, n_sides + 2)[1:-1]
+        pts = [(1.0, 4.0)] + ([(1.0 - back, 4.0), (1.0, 4.0)] if back else [])
+        pts += [(x, 4.0 + 1.3 * (1 if k % 2 == 0 else -1)) for k, x in enumerate(xs)]
+        return np.array(pts + [(9.0, 4.0)])
+
+    line = np.array([[1.0, 4.0], [9.0, 4.0]])
+    stepping = [_cand(i, p) for i, p in enumerate([weave(5, back=0.6), weave(3), line])]
+    j = judge(Preference("zigzag"), [context(PROBLEM, c) for c in stepping])
+    assert j.truth is None and "steps back" in j.reason
+    clean = [_cand(i, p) for i, p in enumerate([weave(5), weave(3), line])]
+    assert judge(Preference("zigzag"), [context(PROBLEM, c) for c in clean]).truth == 0

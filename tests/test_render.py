@@ -309,7 +309,10 @@ def test_png_encode_rejects_what_it_cannot_write():
     for args, message in (
         ((bytes(11), 2, 2, 3, 3), "has 12 bytes, got 11"),
         ((bytes(10), 2, 1, 5, 3), "1 to 4 channels, got 5"),
-        ((b"", 0, 2, 3, 3), "positive size, got 0x2"),
+        ((b"", 0, 2, 3, 3), "1 to 2147483647 pixels a side, got 0x2"),
+        ((b"", 2**31, 1, 1, 3), "got 2147483648x1"),
+        ((bytes(12), 2, 2, 3, 300), "level must be 1 to 9, got 300"),
+        ((bytes(12), -1, 2, 3, 3), "got -1x2"),
         ((bytes(12), 2, 2, 3, 0), "level must be 1 to 9, got 0"),
     ):
         with pytest.raises(SettingsError, match=message):

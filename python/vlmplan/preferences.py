@@ -458,13 +458,31 @@ def sides_visited(offsets: np.ndarray, amplitude: float, progress: np.ndarray | 
     return count
 
 
-def _zigzag(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+def _weave(ctx: TrailContext) -> int:
+    """The sides of the chord a trail visits in turn (see the module docs), back-steps or not."""
     t, _ = ctx.along()
-    if np.any(np.maximum.accumulate(t) - t > ZIGZAG_BACK):
-        return 0.0  # back along the chord: a loop or an overshoot, not a weave
     amplitude = max(SWING_AMPLITUDE[ctx.task], ZIGZAG_SHARE * float(np.linalg.norm(ctx.chord[:2])))
     inner = (t >= ZIGZAG_ENDS) & (t <= 1.0 - ZIGZAG_ENDS)  # a turn into the goal is no swing
-    return float(sides_visited(ctx.lateral()[inner], amplitude, t[inner], ZIGZAG_STEP))
+    return sides_visited(ctx.lateral()[inner], amplitude, t[inner], ZIGZAG_STEP)
+
+
+def _doubles_back(ctx: TrailContext) -> bool:
+    t, _ = ctx.along()
+    return bool(np.any(np.maximum.accumulate(t) - t > ZIGZAG_BACK))
+
+
+def _zigzag(ctx: TrailContext, objs: Sequence[str]) -> float | None:
+    if _doubles_back(ctx):
+        return 0.0  # back along the chord: a loop or an overshoot, not a weave
+    return float(_weave(ctx))
+
+
+def _no_weave_doubling_back(ctx: Sequence[TrailContext], objs: Sequence[str], truth: int) -> str | None:
+    """zigzag: no trail that doubles back somewhere (a step back under a marker) weaves about as
+    much as the truth: a person would see it as the zigzag too."""
+    sides = _weave(ctx[truth])
+    alike = [i for i, c in enumerate(ctx) if i != truth and _doubles_back(c) and _weave(c) >= sides - 1]
+    return f"trail {alike[0]} weaves about as much, though it steps back" if alike else None
 
 
 def sharpest_turn(pts: np.ndarray, step: float) -> float:
@@ -744,7 +762,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             1,
             _not_over,
             ("{go} without moving the hand over the {x}", "{go}, avoiding passing over the {x}"),
-            (r"(?:not|never|without|avoid(?:ing)?) (?:\w+ ){0,3}over the {x}",),
+            (r"\b(?:not|never|without|avoid(?:ing)?) (?:[\w'-]+ ){0,3}over the {x}",),
             tasks=(ARM,),
             margin={NAV: 0.15, ARM: 0.15},
             applies=_not_over_applies,
@@ -779,6 +797,7 @@ VOCABULARY: dict[str, PreferenceKind] = {
             (r"zig-?zag", r"wav(?:y|e)", r"weav"),
             margin={NAV: 2.0, ARM: 2.0},
             applies=_at_least(3.0, "a zigzag (sides visited in turn)"),
+            agrees=_no_weave_doubling_back,
         ),
         PreferenceKind(
             "shortest",
@@ -901,25 +920,32 @@ def _label_pattern(scene: Scene) -> str:
     )
 
 
-#: Words that negate the phrase they come before (within :data:`NEGATION_WINDOW` words, not across
-#: a "but", "and", "while", "then" or "so").
-_NEGATION = re.compile(r"\b(?:not|never|no|without|avoid|avoiding|don'?t|doesn'?t|do not)\b")
-_CLAUSE = re.compile(r"\b(?:but|and|while|then|so)\b")
-NEGATION_WINDOW = 4
-#: The kinds whose own patterns carry their negation ("without ... over the X", "avoid the X").
-_NEGATED_BY_PATTERN = ("not_over", "away_from")
-#: What a negated phrase of a kind means, where it has one meaning ("don't go near X" = away).
+#: Words that negate the phrase they come before, within :data:`NEGATION_WINDOW` words of it and
+#: in the same clause (not across punctuation, "but", "and", "while", "then" or "so").
+_NEGATION = re.compile(r"\b(?:not|never|no(?!-)|without|avoid|avoiding|do not|\w+n't|dont)\b")
+_CLAUSE = re.compile(r"(?:^|\s)(?:[,;:.!?]|but|and|while|then|so)(?=\s|$)")
+NEGATION_WINDOW = 6
+#: What a negated phrase of a kind means, where it has one meaning ("don't go near X" = away from
+#: X); any other negated kind ("don't stay away from X", "not in a zigzag") is an error.
 _NEGATED_MEANS = {"close_to": "away_from"}
 
 
 def _negated(text: str, start: int) -> bool:
-    """Whether the phrase at ``text[start:]`` is negated by the words just before it."""
-    words = text[:start].split()[-NEGATION_WINDOW:]
-    before = " ".join(words)
+    """Whether the phrase at ``text[start:]`` is negated by the words just before it, in its
+    clause."""
+    before = " ".join(text[:start].split()[-NEGATION_WINDOW:])
     clause = list(_CLAUSE.finditer(before))
     if clause:
         before = before[clause[-1].end() :]
     return _NEGATION.search(before) is not None
+
+
+def _normalised(instruction: str) -> str:
+    """Lower case, curly apostrophes straight, punctuation as words of its own (a clause ends
+    there), single spaces."""
+    text = instruction.lower().replace("\u2019", "'").replace("\u2018", "'")
+    text = re.sub(r"([,;:!?]|\.(?!\d))", r" \1 ", text)
+    return " ".join(text.split())
 
 
 def parse(instruction: str, scene: Scene) -> list[Preference]:
@@ -929,7 +955,7 @@ def parse(instruction: str, scene: Scene) -> list[Preference]:
     zigzag", "don't pass between ...") have no preference that means them. Raises
     :class:`InstructionError` when the instruction names none, or a negation the vocabulary
     cannot state."""
-    text = " ".join(instruction.lower().replace(",", " ").split())
+    text = _normalised(instruction)
     labels = _label_pattern(scene)
     found: list[tuple[int, Preference]] = []
     for kind in VOCABULARY.values():
@@ -938,7 +964,7 @@ def parse(instruction: str, scene: Scene) -> list[Preference]:
             for m in re.finditer(regex, text):  # every mention ("near the X ... not near the Y")
                 objs = tuple(_resolve(g, scene) for g in m.groups() if g is not None)[: kind.objects]
                 name = kind.name
-                if name not in _NEGATED_BY_PATTERN and _negated(text, m.start()):
+                if _negated(text, m.start()):
                     if name not in _NEGATED_MEANS:
                         raise InstructionError(
                             f"{instruction!r} negates '{m.group(0)}', and no preference of the vocabulary "

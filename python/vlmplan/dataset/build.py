@@ -38,8 +38,8 @@ BUILD_STATS = "build_stats.json"
 #: doubling back, the arm's between must be the only crossing of the gap seen from above, and a
 #: home's curved trail turns at most 40 degrees at once and swings out clearly wider than any other;
 #: 10: the legend keeps off the tagged objects, which moves it, and so the measured shares, in
-#: some images).
-RECORDS_FORMAT = 10
+#: some images; 11: no zigzag item when a trail that steps back weaves about as much).
+RECORDS_FORMAT = 11
 #: Who writes the tasks' files: the workers themselves, or the driver from what they return.
 WRITE_FROM = ("workers", "driver")
 

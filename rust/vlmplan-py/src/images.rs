@@ -15,10 +15,10 @@ use crate::errors::settings_error;
 pub(crate) fn png_encode<'py>(
     py: Python<'py>,
     pixels: &[u8],
-    width: u32,
-    height: u32,
-    channels: u8,
-    level: u8,
+    width: i64,
+    height: i64,
+    channels: i64,
+    level: i64,
 ) -> PyResult<Bound<'py, PyBytes>> {
     let colour = match channels {
         1 => png::ColorType::Grayscale,
@@ -27,19 +27,24 @@ pub(crate) fn png_encode<'py>(
         4 => png::ColorType::Rgba,
         _ => return Err(settings_error(format!("a PNG image has 1 to 4 channels, got {channels}"))),
     };
-    if width == 0 || height == 0 {
-        return Err(settings_error(format!("a PNG image needs a positive size, got {width}x{height}")));
+    // PNG sizes are 31-bit (the format's own limit)
+    const MAX_SIDE: i64 = (1 << 31) - 1;
+    if !(1..=MAX_SIDE).contains(&width) || !(1..=MAX_SIDE).contains(&height) {
+        return Err(settings_error(format!(
+            "a PNG image needs a size of 1 to {MAX_SIDE} pixels a side, got {width}x{height}"
+        )));
     }
     if !(1..=9).contains(&level) {
         return Err(settings_error(format!("PNG compression level must be 1 to 9, got {level}")));
     }
-    let expected = width as u64 * height as u64 * channels as u64;
-    if pixels.len() as u64 != expected {
+    let expected = width as u128 * height as u128 * channels as u128;
+    if pixels.len() as u128 != expected {
         return Err(settings_error(format!(
             "a {width}x{height} image of {channels} channels has {expected} bytes, got {}",
             pixels.len()
         )));
     }
+    let (width, height, level) = (width as u32, height as u32, level as u8);
     let encoded = py.detach(|| {
         let mut out = Vec::with_capacity(pixels.len() / 8 + 1024);
         let mut encoder = png::Encoder::new(Cursor::new(&mut out), width, height);
