@@ -268,6 +268,19 @@ def test_401_is_an_error_and_the_command_says_so(dataset, tmp_path, capsys):
     assert all(r["error"] is None for r in _rows(out))
 
 
+def test_answers_without_usage_say_so_in_the_summary(dataset, tmp_path, capsys):
+    """Answered items whose server reported no token counts printed "tokens_per_item: n/a (no
+    answered items)", which was not so."""
+    from vlm_server import Ok
+
+    out = tmp_path / "nousage.jsonl"
+    cli = ["eval", "--dataset", str(dataset), "--out", str(out), "--scorer", "openai", "--no-progress"]
+    with VLMTestServer(default=Ok("Red: 90/100\nBlue: 10/100\nThe best is red.", usage=False)) as srv:
+        assert main([*cli, "--base-url", srv.base_url, "--model", srv.model, "--limit", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "answered: 2" in text and "tokens_per_item: n/a (the server reported no token usage)" in text
+
+
 def test_truncated_and_garbled_bodies_are_errors(dataset, tmp_path):
     from vlm_server import Drop, Raw
     from vlmplan.evaluate import run_eval

@@ -22,9 +22,13 @@ from ._common import int_list, non_negative_float, non_negative_int, positive_fl
 
 
 def _print_summary(records: Any) -> None:
-    for k, v in summarize(records).items():
+    summary = summarize(records)
+    for k, v in summary.items():
         if isinstance(v, float):
-            print(f"{k}: {v:.3f}" if v == v else f"{k}: n/a (no answered items)")
+            why = "no answered items"
+            if k.startswith("tokens") and summary.get("answered"):
+                why = "the server reported no token usage"
+            print(f"{k}: {v:.3f}" if v == v else f"{k}: n/a ({why})")
         elif isinstance(v, tuple):
             print(f"{k}: [{v[0]:.3f}, {v[1]:.3f}]")
         else:
