@@ -9,6 +9,7 @@ k is capped by the number of distinct trails.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -82,10 +83,7 @@ def cluster(
     if not items:
         failed = list(source.failed) if source is not None else []
         if failed:
-            counts: dict[str, int] = {}
-            for f in failed:
-                counts[f.status] = counts.get(f.status, 0) + 1
-            how = ", ".join(f"{n} {status}" for status, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+            how = ", ".join(f"{n} {status}" for status, n in Counter(f.status for f in failed).most_common())
             raise InvalidProblemError(
                 f"no planner run reached the goal ({len(failed)} of {len(failed)}: {how}): the goal may be "
                 "unreachable from the start (a closed room, a doorway narrower than the robot), or give "

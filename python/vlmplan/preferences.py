@@ -425,8 +425,7 @@ def _curved(ctx: TrailContext, objs: Sequence[str]) -> float | None:
         return None
     if sharpest_turn(ctx.trail, TURN_SCALE[ctx.task]) > ARC_MAX_TURN[ctx.task]:
         return None  # corners: a detour, not an arc
-    # steady progress along the chord: never back by more than 3 % of it
-    if np.any(np.maximum.accumulate(t) - t > 0.03):
+    if _goes_back(ctx, 0.03):  # steady progress along the chord: never back by more than 3 % of it
         return None
     if self_crossings(ctx._cache["along"][2][:, :2]) > 0:
         return None
@@ -466,9 +465,14 @@ def _weave(ctx: TrailContext) -> int:
     return sides_visited(ctx.lateral()[inner], amplitude, t[inner], ZIGZAG_STEP)
 
 
-def _doubles_back(ctx: TrailContext) -> bool:
+def _goes_back(ctx: TrailContext, share: float) -> bool:
+    """Whether the trail goes back along the start-goal chord by more than ``share`` of it."""
     t, _ = ctx.along()
-    return bool(np.any(np.maximum.accumulate(t) - t > ZIGZAG_BACK))
+    return bool(np.any(np.maximum.accumulate(t) - t > share))
+
+
+def _doubles_back(ctx: TrailContext) -> bool:
+    return _goes_back(ctx, ZIGZAG_BACK)
 
 
 def _zigzag(ctx: TrailContext, objs: Sequence[str]) -> float | None:

@@ -72,7 +72,11 @@ class _ReaderGone:
     def _drop(self) -> None:
         self.gone = True
         try:  # nothing more reaches the closed pipe, not even the interpreter's flush at exit
-            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            try:
+                os.dup2(devnull, self._stream.fileno())
+            finally:
+                os.close(devnull)
         except (OSError, ValueError, AttributeError):
             pass
 

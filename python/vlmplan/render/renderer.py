@@ -520,8 +520,7 @@ class Renderer:
             # unreadable in a top view)
             labels_at = None
             if tags:
-                tops = [self.problem.scene.object(oid) for oid in tags]
-                labels_at = cam.pixels(np.array([[o.center[0], o.center[1], o.z_range()[1]] for o in tops]))
+                labels_at = np.array([self._label_point(cam, oid) for oid in tags])
                 labels_at = labels_at[np.all(np.isfinite(labels_at), axis=1)]
             corner = _ov.best_corner((cam.width, cam.height), (bw, bh), np.vstack(avoid), 4, keep_clear=labels_at)
             _ov.draw_legend(draw, entries, style, corner, cam.width - 8)
@@ -615,6 +614,12 @@ class Renderer:
         area = float(seg.size)
         return {oid: float(seen[body]) / area for oid, body in bodies.items()}
 
+    def _label_point(self, cam: Camera, oid: str) -> np.ndarray:
+        """Where object ``oid``'s tag goes unless that point is covered: the top centre of its
+        shape, in image pixels (NaN behind the eye)."""
+        obj = self.problem.scene.object(oid)
+        return cam.pixels(np.array([[obj.center[0], obj.center[1], obj.z_range()[1]]]))[0]
+
     def _tag_anchors(
         self,
         cam: Camera,
@@ -629,8 +634,7 @@ class Renderer:
         out = []
         for oid in tags:
             obj = self.problem.scene.object(oid)
-            top = obj.z_range()[1]
-            p = cam.pixels(np.array([[obj.center[0], obj.center[1], top]]))[0]
+            p = self._label_point(cam, oid)
             where = self._object_pixels(frame, str(obj.id), legend_box) if frame is not None else None
             if where is not None:
                 ys, xs = where

@@ -120,8 +120,10 @@ _TRIGGER = re.compile(
 )
 _TRIGGER_WINDOW = 60  # characters after a trigger word searched for the colour
 _CLAUSE_END = re.compile(r"[\n.!?;,|]")
+#: The nouns a colour may stand before ("the red trajectory", "red and blue paths").
+_LIST_NOUN = r"(?:trajector(?:y|ies)|paths?|lines?|routes?|ones?|options?|candidates?)"
 _AFTER_COLOUR = re.compile(
-    r"[\s*_`'\"]*(?:(?:trajector(?:y|ies)|paths?|lines?|routes?|ones?|options?|candidates?)[\s*_`'\"]*)?"
+    r"[\s*_`'\"]*(?:" + _LIST_NOUN + r"[\s*_`'\"]*)?"
     r"(?:(?:both|all|each)\s+)?"
     r"(?:(?P<verb>is|was|are|were|seems?|looks?|appears?)(?:\s+to\s+be)?(?:\s+(?:clearly|definitely|probably"
     r"|overall|still|also|both|equally|jointly))?\s+(?:the\s+)?(?:best|winners?|top|highest|preferred)"
@@ -135,7 +137,6 @@ _PLURAL_VERBS = frozenset({"are", "were", "seem", "look", "appear", "have", "get
 # What joins the colours of a list ("red and blue", "red, blue or green", "red/blue", "the red
 # and the blue trajectories"): the text between two colour words, on one line.
 _FILL = r"[ \t*_`'\"()\[\]]*"
-_LIST_NOUN = r"(?:trajector(?:y|ies)|paths?|lines?|routes?|ones?|options?|candidates?)"
 _JOIN = re.compile(
     rf"{_FILL}(?:{_LIST_NOUN}{_LETTER_AFTER}{_FILL})?(?P<comma>,)?{_FILL}"
     rf"(?:(?P<conj>(?:and|or|nor|plus|as\s+well\s+as){_LETTER_AFTER}|[&/+]){_FILL})?"
