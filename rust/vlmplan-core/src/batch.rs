@@ -8,13 +8,13 @@
 
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering as AtomicOrdering};
-use std::sync::{Mutex, OnceLock};
+use std::sync::{Condvar, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use crate::error::{PlanError, Result};
 use crate::planner::birrt::{self, BiRrtSettings};
 use crate::planner::prm::{self, PrmCost, PrmSettings, Roadmap, ROADMAP_STREAM};
-use crate::planner::{PlanOutcome, PlanStatus, Stop};
+use crate::planner::{PlanOutcome, PlanStatus, Poll, Stop};
 use crate::rng::derive_seed;
 use crate::validity::Validator;
 
@@ -108,11 +108,18 @@ pub fn run_batch<V: Validator>(
     time_limit: Option<Duration>,
     cancel: Option<&AtomicBool>,
 ) -> Result<Vec<RunResult>> {
-    run_batch_with(v, start, goal, specs, seed, threads, time_limit, cancel, None)
+    run_batch_with(v, start, goal, specs, seed, threads, time_limit, cancel, None, None)
 }
 
+/// A check the calling thread of [`run_batch_with`] makes about every [`Poll::EVERY`] while
+/// the batch runs, whether it plans itself (one thread) or waits for the workers: once it returns
+/// true, every run stops as `Cancelled` (the binding's Ctrl-C check, which only the main thread
+/// can make).
+pub type PollFn<'a> = &'a (dyn Fn() -> bool + Sync);
+
 /// [`run_batch`], and `trail` of every solved path computed by the worker that planned it (in
-/// parallel, outside the run's `seconds`), in [`RunResult::trail`].
+/// parallel, outside the run's `seconds`), in [`RunResult::trail`], and `poll` made by the
+/// calling thread (see [`PollFn`]).
 #[allow(clippy::too_many_arguments)]
 pub fn run_batch_with<V: Validator>(
     v: &V,
@@ -124,10 +131,14 @@ pub fn run_batch_with<V: Validator>(
     time_limit: Option<Duration>,
     cancel: Option<&AtomicBool>,
     trail: Option<TrailFn<'_>>,
+    poll: Option<PollFn<'_>>,
 ) -> Result<Vec<RunResult>> {
     let threads = resolve_threads(threads)?;
-    let stop = Stop { deadline: time_limit.map(|l| Instant::now() + l), cancel };
-    let run_one = |(index, spec): (usize, &RunSpec), roadmaps: &[(PrmSettings, Roadmap)]| {
+    let poll = poll.map(Poll::new);
+    // The workers' stop, and the calling thread's (it makes the poll when it works itself).
+    let stop = Stop { deadline: time_limit.map(|l| Instant::now() + l), cancel, poll: poll.as_ref(), polls: false };
+    let here = Stop { polls: true, ..stop };
+    let run_one = |(index, spec): (usize, &RunSpec), roadmaps: &[(PrmSettings, Roadmap)], stop: Stop| {
         let run_seed = derive_seed(seed, index as u64);
         v.forget(); // a run answers the same on whichever thread, after whatever ran there
         let outcome = if let Some(status) = stop.check() {
@@ -208,7 +219,7 @@ pub fn run_batch_with<V: Validator>(
     };
     // The first panic of a run (raised again once every thread has stopped).
     let panicked: Mutex<Option<Box<dyn std::any::Any + Send>>> = Mutex::new(None);
-    let work = || loop {
+    let work = |stop: Stop| loop {
         let k = next.fetch_add(1, AtomicOrdering::Relaxed);
         let Some(&item) = queue.get(k) else { break };
         let done = std::panic::catch_unwind(AssertUnwindSafe(|| match item {
@@ -219,7 +230,7 @@ pub fn run_batch_with<V: Validator>(
                 v.forget();
             }
             Some(i) => {
-                let _ = slots[i].set(run_one((i, &specs[i]), &roadmaps));
+                let _ = slots[i].set(run_one((i, &specs[i]), &roadmaps, stop));
                 if matches!(specs[i], RunSpec::BiRrt(_)) {
                     offer_seeds(false);
                 }
@@ -233,28 +244,62 @@ pub fn run_batch_with<V: Validator>(
     // Fresh threads each batch: on Linux a sleeping pool worker woken by the thread that queued
     // work tends to be woken on that busy CPU and only migrates milliseconds later (measured here:
     // the second of two workers of a kept pool started 2 ms late, i.e. after the first had
-    // finished), while a new thread starts on an idle CPU in ~30 µs. This thread only waits:
-    // working on it too, the new threads shared its CPU (2.6 -> 3.7 ms for 50 PRM runs on 2).
-    // And no thread sleeps within a batch: with one queue for all its items none waits for a
-    // phase to end (with rayon, a worker that ran out of BiRRT runs slept until the PRM runs
+    // finished), while a new thread starts on an idle CPU in ~30 µs. This thread only waits (and
+    // makes the poll): working on it too, the new threads shared its CPU (2.6 -> 3.7 ms for 50 PRM
+    // runs on 2). And no thread sleeps within a batch: with one queue for all its items none waits
+    // for a phase to end (with rayon, a worker that ran out of BiRRT runs slept until the PRM runs
     // began, and waking it took ~1 ms in one batch of ten on this VM). A thread the system will
-    // not start is done without (fewer threads give the same results); with none, this one works.
+    // not start is done without (fewer threads give the same results); with none, or with one
+    // thread asked for, this one works (no thread is started for it: starting and ending one
+    // cost ~0.2 ms on this VM, a tenth of a navigation batch).
     let started = if threads == 1 {
         0
     } else {
+        let running = Mutex::new(0usize);
+        let finished = Condvar::new();
+        let count = |delta: isize| {
+            let mut n = running.lock().unwrap_or_else(|e| e.into_inner());
+            *n = n.wrapping_add_signed(delta);
+            if *n == 0 {
+                finished.notify_all();
+            }
+        };
         std::thread::scope(|scope| {
             let mut started = 0;
             for t in 0..threads.min(queue.len()) {
-                match std::thread::Builder::new().name(format!("vlmplan-{t}")).spawn_scoped(scope, work) {
+                count(1);
+                let job = || {
+                    // counted out however the worker ends (the wait below must not outlive it)
+                    let _out = OnDrop(|| count(-1));
+                    work(stop);
+                };
+                match std::thread::Builder::new().name(format!("vlmplan-{t}")).spawn_scoped(scope, job) {
                     Ok(_) => started += 1,
-                    Err(_) => break,
+                    Err(_) => {
+                        count(-1);
+                        break;
+                    }
+                }
+            }
+            // Wait for the workers, making the poll meanwhile (the scope joins them after).
+            if let Some(p) = &poll {
+                let mut n = running.lock().unwrap_or_else(|e| e.into_inner());
+                while *n > 0 {
+                    let (guard, waited) =
+                        finished.wait_timeout(n, Poll::EVERY).unwrap_or_else(|e| e.into_inner());
+                    n = guard;
+                    if waited.timed_out() && *n > 0 {
+                        drop(n);
+                        p.fire_now();
+                        n = running.lock().unwrap_or_else(|e| e.into_inner());
+                    }
                 }
             }
             started
         })
     };
     if started == 0 {
-        work();
+        work(here);
     }
     if let Some(payload) = panicked.into_inner().unwrap_or_else(|e| e.into_inner()) {
         std::panic::resume_unwind(payload);
@@ -267,6 +312,15 @@ pub fn run_batch_with<V: Validator>(
     }
     results.sort_by_key(|r| r.index);
     Ok(results)
+}
+
+/// Runs its closure when dropped.
+struct OnDrop<F: Fn()>(F);
+
+impl<F: Fn()> Drop for OnDrop<F> {
+    fn drop(&mut self) {
+        (self.0)()
+    }
 }
 
 /// `true` when every run of the batch was cancelled or stopped by the batch's deadline.

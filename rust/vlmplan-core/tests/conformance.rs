@@ -498,6 +498,7 @@ fn a_panicking_run_fails_its_batch_without_hanging() {
                 None,
                 None,
                 Some(&hook),
+                None,
             )
         }));
         assert!(r.is_err(), "{threads} threads: the panic was lost");

@@ -1,8 +1,8 @@
 //! `plan`: a batch of planner runs on the core's batch threads with the GIL released, Ctrl-C
 //! checked every 50 ms; its results as frozen `RunResult`s with a `PlanStatus`.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
+use std::panic::AssertUnwindSafe;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use numpy::{PyArray2, PyUntypedArrayMethods};
@@ -248,53 +248,42 @@ struct Batch {
 }
 
 impl Batch {
-    /// Checks the endpoints, then runs the batch on its threads with the GIL released; every 50 ms the
-    /// waiting thread checks for Ctrl-C and, if pressed, cancels the runs and raises
-    /// KeyboardInterrupt.
+    /// Checks the endpoints, then runs the batch with the GIL released: on this thread when it
+    /// has one thread, else on fresh workers while this thread waits. About every 50 ms this
+    /// thread checks for Ctrl-C (only the main thread can) and, if pressed, the runs are
+    /// cancelled and KeyboardInterrupt is raised.
     fn run<W: World>(self, py: Python<'_>, world: Arc<W>) -> PyResult<Vec<RunResult>> {
         validate_endpoints(&*world, &self.start, &self.goal)?;
-        let cancel = Arc::new(AtomicBool::new(false));
-        let (result, interrupted) = py.detach(|| {
-            let (tx, rx) = mpsc::channel();
-            let flag = cancel.clone();
-            // A panic in the planners ends this thread without sending: reported as Internal below.
-            let worker = std::thread::Builder::new().name("vlmplan-batch".into()).spawn(move || {
-                let b = self;
-                let w = &*world;
-                let trail = b.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
-                let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
-                let r =
-                    run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, Some(&flag), hook);
-                let _ = tx.send(r);
-            });
-            let worker = match worker {
-                Ok(w) => w,
-                Err(e) => return (Err(PlanError::Internal(format!("cannot start the planning thread: {e}"))), None),
-            };
-            let mut interrupted: Option<PyErr> = None;
-            let result = loop {
-                match rx.recv_timeout(Duration::from_millis(50)) {
-                    Ok(r) => break r,
-                    Err(mpsc::RecvTimeoutError::Timeout) => {
-                        if interrupted.is_none() {
-                            if let Err(e) = Python::attach(|py| py.check_signals()) {
-                                cancel.store(true, Ordering::Relaxed);
-                                interrupted = Some(e);
-                            }
-                        }
-                    }
-                    Err(mpsc::RecvTimeoutError::Disconnected) => {
-                        break Err(PlanError::Internal("the planning job stopped without a result".into()))
-                    }
-                }
-            };
-            let _ = worker.join();
-            (result, interrupted)
+        let interrupted: Mutex<Option<PyErr>> = Mutex::new(None);
+        let poll = || match Python::attach(|py| py.check_signals()) {
+            Ok(()) => false,
+            Err(e) => {
+                *interrupted.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
+                true
+            }
+        };
+        let result = py.detach(|| {
+            let (b, w) = (&self, &*world);
+            let trail = b.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
+            let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
+            std::panic::catch_unwind(AssertUnwindSafe(|| {
+                run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, None, hook, Some(&poll))
+            }))
         });
-        if let Some(e) = interrupted {
+        if let Some(e) = interrupted.into_inner().unwrap_or_else(|e| e.into_inner()) {
             return Err(e);
         }
-        Ok(result.map_err(PyPlanError::from)?)
+        match result {
+            Ok(r) => Ok(r.map_err(PyPlanError::from)?),
+            Err(payload) => {
+                let why = payload
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "a planner panicked".into());
+                Err(plan_error(PlanError::Internal(format!("the planning job stopped without a result: {why}"))))
+            }
+        }
     }
 }
 

@@ -7,7 +7,7 @@ pub mod nn;
 pub mod prm;
 pub mod smooth;
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// How a run ended.
@@ -64,16 +64,70 @@ impl PlanOutcome {
     }
 }
 
-/// When a run must stop: a deadline and a shared cancel flag.
+/// A check that only one thread can make (the binding's Ctrl-C check: Python reads its signals on
+/// the main thread alone), made by that thread about every [`Poll::EVERY`] while it plans or
+/// waits for a batch. Once it has returned true, every run that shares the poll stops as
+/// cancelled, on whichever thread.
+pub struct Poll<'a> {
+    check: &'a (dyn Fn() -> bool + Sync),
+    started: Instant,
+    /// Nanoseconds after `started` when the owner checks next.
+    next: AtomicU64,
+    fired: AtomicBool,
+}
+
+impl<'a> Poll<'a> {
+    /// How often the owning thread makes the check.
+    pub const EVERY: Duration = Duration::from_millis(50);
+
+    /// A poll whose check `check` is made by the thread whose [`Stop`] says it `polls`.
+    pub fn new(check: &'a (dyn Fn() -> bool + Sync)) -> Self {
+        Poll {
+            check,
+            started: Instant::now(),
+            next: AtomicU64::new(Self::EVERY.as_nanos() as u64),
+            fired: AtomicBool::new(false),
+        }
+    }
+    /// Has the check returned true? Makes it when it is due at `now`.
+    fn fired_at(&self, now: Instant) -> bool {
+        if self.fired.load(Ordering::Relaxed) {
+            return true;
+        }
+        let t = now.saturating_duration_since(self.started).as_nanos() as u64;
+        if t < self.next.load(Ordering::Relaxed) {
+            return false;
+        }
+        self.next.store(t + Self::EVERY.as_nanos() as u64, Ordering::Relaxed);
+        self.fire_now()
+    }
+    /// Makes the check now (the owning thread, waiting for others).
+    pub fn fire_now(&self) -> bool {
+        if !self.fired.load(Ordering::Relaxed) && (self.check)() {
+            self.fired.store(true, Ordering::Relaxed);
+        }
+        self.fired.load(Ordering::Relaxed)
+    }
+    /// Has the check returned true?
+    pub fn fired(&self) -> bool {
+        self.fired.load(Ordering::Relaxed)
+    }
+}
+
+/// When a run must stop: a deadline, a shared cancel flag and a shared poll.
 #[derive(Clone, Copy)]
 pub struct Stop<'a> {
     pub deadline: Option<Instant>,
     pub cancel: Option<&'a AtomicBool>,
+    pub poll: Option<&'a Poll<'a>>,
+    /// This thread makes the poll's check when it is due (one thread only: the one that can);
+    /// the others only see whether it has returned true.
+    pub polls: bool,
 }
 
 impl<'a> Stop<'a> {
     pub fn never() -> Self {
-        Stop { deadline: None, cancel: None }
+        Stop { deadline: None, cancel: None, poll: None, polls: false }
     }
     /// The tighter of this stop and a time limit from now.
     pub fn with_limit(self, limit: Option<Duration>) -> Self {
@@ -85,14 +139,21 @@ impl<'a> Stop<'a> {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         };
-        Stop { deadline, cancel: self.cancel }
+        Stop { deadline, ..self }
     }
     /// `Some(status)` when the run must stop now.
     pub fn check(&self) -> Option<PlanStatus> {
         if self.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
             return Some(PlanStatus::Cancelled);
         }
-        if self.deadline.is_some_and(|d| Instant::now() >= d) {
+        if self.deadline.is_none() && !self.polls {
+            return self.poll.is_some_and(|p| p.fired()).then_some(PlanStatus::Cancelled);
+        }
+        let now = Instant::now();
+        if self.poll.is_some_and(|p| if self.polls { p.fired_at(now) } else { p.fired() }) {
+            return Some(PlanStatus::Cancelled);
+        }
+        if self.deadline.is_some_and(|d| now >= d) {
             return Some(PlanStatus::Timeout);
         }
         None
