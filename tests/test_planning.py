@@ -339,7 +339,8 @@ def test_unreachable_goal_with_default_limits_ends():
     assert by["birrt"] == vlmplan.NAVIGATION_SETTINGS.birrt.max_iterations
 
 
-def test_ctrl_c_interrupts_a_long_sample():
+@pytest.mark.parametrize("threads", [1, 2])  # planned on the calling thread / on workers it waits for
+def test_ctrl_c_interrupts_a_long_sample(threads):
     code = textwrap.dedent(f"""
         import signal, sys
         signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -349,7 +350,7 @@ def test_ctrl_c_interrupts_a_long_sample():
         problem = unreachable_problem()
         problem.world
         print("READY", flush=True)
-        vlmplan.sample(problem, n=4, planners=["birrt"], threads=2, **HUGE_LIMITS)
+        vlmplan.sample(problem, n=4, planners=["birrt"], threads={threads}, **HUGE_LIMITS)
         print("RETURNED", flush=True)
     """)
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -285,8 +285,7 @@ pub fn run_batch_with<V: Validator>(
             if let Some(p) = &poll {
                 let mut n = running.lock().unwrap_or_else(|e| e.into_inner());
                 while *n > 0 {
-                    let (guard, waited) =
-                        finished.wait_timeout(n, Poll::EVERY).unwrap_or_else(|e| e.into_inner());
+                    let (guard, waited) = finished.wait_timeout(n, Poll::EVERY).unwrap_or_else(|e| e.into_inner());
                     n = guard;
                     if waited.timed_out() && *n > 0 {
                         drop(n);

@@ -179,6 +179,63 @@ fn unreachable_goal_fails_within_the_time_limit() {
     assert!(d.iter().all(|x| x.outcome.status == PlanStatus::LimitReached));
 }
 
+#[test]
+fn the_calling_threads_poll_cancels_a_batch_on_any_thread_count() {
+    // An unreachable goal and no limits: only the poll can end the batch.
+    let world =
+        NavWorld::new(&[wall("wall", 4.9, 0.0, 5.1, 8.0)], ([0.0, 0.0], [10.0, 8.0]), 0.25).expect("walled world");
+    let specs = vec![
+        RunSpec::BiRrt(BiRrtSettings { max_iterations: usize::MAX, time_limit: None, ..Default::default() }),
+        RunSpec::Prm(
+            PrmSettings { max_samples: usize::MAX, time_limit: None, ..Default::default() },
+            PrmCost::Shortest,
+        ),
+        RunSpec::BiRrt(BiRrtSettings { max_iterations: usize::MAX, time_limit: None, ..Default::default() }),
+    ];
+    for threads in [1, 2, 3] {
+        let caller = std::thread::current().id();
+        let calls = std::sync::atomic::AtomicUsize::new(0);
+        let elsewhere = std::sync::atomic::AtomicBool::new(false);
+        let poll = || {
+            if std::thread::current().id() != caller {
+                elsewhere.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            // true from the fourth call on: ~200 ms in
+            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed) >= 3
+        };
+        let t = std::time::Instant::now();
+        let r = vlmplan_core::batch::run_batch_with(
+            &world,
+            &[1.0, 4.0],
+            &[9.0, 4.0],
+            &specs,
+            0,
+            Some(threads),
+            None,
+            None,
+            None,
+            Some(&poll),
+        )
+        .expect("batch");
+        let took = t.elapsed();
+        assert!(took >= Duration::from_millis(150) && took < Duration::from_secs(3), "{threads} threads: {took:?}");
+        assert!(
+            !elsewhere.load(std::sync::atomic::Ordering::Relaxed),
+            "{threads} threads: polled off the calling thread"
+        );
+        assert_eq!(
+            calls.load(std::sync::atomic::Ordering::Relaxed),
+            4,
+            "{threads} threads: the poll is made until it fires"
+        );
+        assert!(
+            r.iter().all(|x| x.outcome.status == PlanStatus::Cancelled && x.outcome.path.is_empty()),
+            "{threads} threads: {:?}",
+            r.iter().map(|x| x.outcome.status).collect::<Vec<_>>()
+        );
+    }
+}
+
 // ------------------------------------------------------------------------------------ the arm
 
 mod arm {
