@@ -126,6 +126,24 @@ def test_bad_object_fields_name_the_field(make, field):
     assert "objects[1]" in msg and field in msg, msg
 
 
+def test_an_object_wholly_off_the_floor_is_an_error_one_overhanging_it_is_not():
+    # a wall along the edge that reaches past it, a lamp half over the edge, a rotated box
+    # whose corner is still on the floor: all accepted
+    Scene(
+        "t",
+        ((0, 0), (5, 5)),
+        [
+            Box("wall", (2.5, -0.05, 1), size=(5.2, 0.12, 2)),
+            Cylinder("lamp", (5.1, 2, 0.5), radius=0.2, height=1),
+            Box("crate", (5.5, 2, 0.5), size=(1.2, 1.2, 1), yaw=math.pi / 4),
+        ],
+    )
+    # a typo in a centre (or in the bounds) leaves the object off the floor
+    for obj in [Box("sofa", (15, 2, 0.4), size=(2, 1, 0.8)), Cylinder("lamp", (2, -3, 0.5), radius=0.2, height=1)]:
+        with pytest.raises(SceneError, match=rf"objects\[1\] \('{obj.label}'\) at .* wholly outside the floor bounds x 0..5, y 0..5"):
+            Scene("t", ((0, 0), (5, 5)), [Box("ok", (4, 4, 0.5)), obj])
+
+
 @pytest.mark.parametrize("bounds", [((0, 0), (0, 5)), ((0, 0), (5, -1)), ((0, 0),), ((0, 0), (1, math.nan)), "big"])
 def test_bad_bounds(bounds):
     with pytest.raises(SceneError, match="bounds"):

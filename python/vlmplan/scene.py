@@ -260,6 +260,15 @@ class Scene:
                     f"got {type(obj).__name__}"
                 )
             obj.check(f"scene '{self.name}': objects[{i}] ('{obj.label}')")
+            # an object wholly off the floor is almost surely a typo in its centre or the bounds
+            (x0, y0), (x1, y1) = self.bounds
+            hx, hy = obj.half_width((1.0, 0.0)), obj.half_width((0.0, 1.0))
+            cx, cy = obj.center[0], obj.center[1]
+            if cx + hx < x0 or cx - hx > x1 or cy + hy < y0 or cy - hy > y1:
+                raise SceneError(
+                    f"scene '{self.name}': objects[{i}] ('{obj.label}') at ({cx:g}, {cy:g}) lies wholly outside "
+                    f"the floor bounds x {x0:g}..{x1:g}, y {y0:g}..{y1:g}: move it onto the floor or widen the bounds"
+                )
         self._assign_ids()
 
     def _assign_ids(self) -> None:
