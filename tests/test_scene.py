@@ -140,7 +140,8 @@ def test_an_object_wholly_off_the_floor_is_an_error_one_overhanging_it_is_not():
     )
     # a typo in a centre (or in the bounds) leaves the object off the floor
     for obj in [Box("sofa", (15, 2, 0.4), size=(2, 1, 0.8)), Cylinder("lamp", (2, -3, 0.5), radius=0.2, height=1)]:
-        with pytest.raises(SceneError, match=rf"objects\[1\] \('{obj.label}'\) at .* wholly outside the floor bounds x 0..5, y 0..5"):
+        where = rf"objects\[1\] \('{obj.label}'\) at .* wholly outside the floor bounds x 0..5, y 0..5"
+        with pytest.raises(SceneError, match=where):
             Scene("t", ((0, 0), (5, 5)), [Box("ok", (4, 4, 0.5)), obj])
 
 
