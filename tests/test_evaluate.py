@@ -882,10 +882,21 @@ def test_a_smaller_limit_summarises_only_its_own_items(dataset, tmp_path, capsys
     s = summarize(out)
     rows = {r["id"]: r for r in _rows(out)}
     assert s["items"] == 3 and s["accuracy"] == pytest.approx(sum(rows[i]["correct"] for i in three) / 3)
+    # the report of the file counts what that summary counted, and says what it left out
+    from vlmplan.report import report
+
+    md = report([out], tmp_path / "rep3")
+    rep = json.loads((tmp_path / "rep3" / "report.json").read_text())
+    (overall,) = [f["overall"] for f in rep["results"].values()]
+    assert overall["n"] == 3 and overall["accuracy"] == pytest.approx(s["accuracy"]) and rep["unselected"] == 5
+    assert "5 records of items outside their file's last `vlmplan eval` selection are left out" in md.read_text()
     with VLMTestServer() as srv:
         evaluate(dataset, out, scorer="openai", base_url=srv.base_url, model=srv.model, progress=False)
         assert srv.chat_count == 0
     assert summarize(out)["items"] == 8  # all of them again
+    report([out], tmp_path / "rep8")
+    rep = json.loads((tmp_path / "rep8" / "report.json").read_text())
+    assert [f["overall"]["n"] for f in rep["results"].values()] == [8] and rep["unselected"] == 0
 
 
 def test_bad_base_urls_are_one_line(dataset, tmp_path, capsys):

@@ -866,6 +866,18 @@ def read_eval_run(path: Any) -> tuple[dict[str, RunManifest], list[EvalRecord]]:
     return runs, rows
 
 
+def selected(runs: dict[str, RunManifest], rows: list[EvalRecord]) -> list[EvalRecord]:
+    """The records of the items the file's last ``vlmplan eval`` selected (its manifest's
+    ``info.selection``, e.g. ``--limit 3`` after a run of 8: those 3); every record of a file
+    written before selections were recorded."""
+    for m in runs.values():
+        sel = m.info.get("selection")
+        if isinstance(sel, dict) and isinstance(sel.get("items"), list):
+            ids = {str(i) for i in sel["items"]}
+            return [r for r in rows if r.id in ids]
+    return rows
+
+
 def read_eval_records(path: Any) -> list[EvalRecord]:
     """The eval records of a records file (JSONL; run-manifest lines are not records); a line that
     is not an eval record, or a file without records, is a :class:`RecordsError` naming it."""

@@ -11,7 +11,10 @@ that share it are told apart by what differs in their configurations
 written before run manifests existed group by ``model/method`` alone.
 
 Items that ended in error (a failed request: no answer) are counted per run (``errors``) and
-graded nowhere: accuracy, rates and tokens are over the answered items.
+graded nowhere: accuracy, rates and tokens are over the answered items. Of each file only the items
+its last ``vlmplan eval`` selected count (its manifest's ``info.selection``: a rerun with ``--limit
+3`` after a run of 8 reports those 3, as that eval's summary did); ``unselected`` in report.json
+counts the records left out.
 
 Written to ``DIR``:
 
@@ -48,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import DatasetError, SettingsError
-from .records import EvalRecord, Item, read_eval_run
+from .records import EvalRecord, Item, read_eval_run, selected
 
 #: Default number of colours when neither the dataset nor the record's scores say.
 DEFAULT_K = 6
@@ -418,12 +421,20 @@ def _num(v: float | None, spec: str) -> str:
     return "–" if v is None else format(v, spec)
 
 
-def _markdown(figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, plots: dict[str, str]) -> str:
+def _markdown(
+    figs: dict[str, Any], runs: Sequence[Path], dataset: Path | None, plots: dict[str, str], unselected: int = 0
+) -> str:
     labels = list(figs)
+    left_out = (
+        f" {unselected} records of items outside their file's last `vlmplan eval` selection are left out, "
+        "as that run's summary leaves them."
+        if unselected
+        else ""
+    )
     lines = [
         "# vlmplan evaluation report",
         "",
-        "Runs: " + ", ".join(f"`{p}`" for p in runs) + ".",
+        "Runs: " + ", ".join(f"`{p}`" for p in runs) + "." + left_out,
         f"Dataset: `{dataset}`." if dataset else "Dataset: not given (scene from problem_id; no confusion view).",
         "Accuracy with Wilson 95 % intervals (items independent) and a bootstrap 95 % interval over image "
         "sets (items of one set are not); chance = mean 1/k over the items. Items that ended in error "
@@ -545,12 +556,15 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
     errors: dict[RunKey, int] = {}
     first: dict[RunKey, EvalRecord] = {}
     seen: set[tuple[RunKey, str]] = set()
-    duplicates = regraded = 0
+    duplicates = regraded = unselected = 0
     for p in paths:
         found, records = read_eval_run(p)
         for rid, m in found.items():
             configs.setdefault(rid, m.config)
-        for rec in records:
+        # the items the file's last eval selected, as its summary counts them
+        chosen = selected(found, records)
+        unselected += len(records) - len(chosen)
+        for rec in chosen:
             key: RunKey = (rec.label, rec.run_id)
             if (key, rec.id) in seen:
                 duplicates += 1
@@ -607,6 +621,7 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
         "dataset": str(dataset) if dataset is not None else None,
         "labels": list(figs),
         "duplicates_skipped": duplicates,
+        "unselected": unselected,
         "regraded": regraded,
         "errors": sum(errors.values()),
         "plots": plots,
@@ -616,7 +631,7 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
     with open(out / "report.csv", "w", newline="") as fh:
         csv.writer(fh).writerows(_csv_rows(figs))
     md = out / "report.md"
-    md.write_text(_markdown(figs, paths, Path(dataset) if dataset is not None else None, plots))
+    md.write_text(_markdown(figs, paths, Path(dataset) if dataset is not None else None, plots, unselected))
     return md
 
 

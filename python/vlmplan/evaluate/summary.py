@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SettingsError
-from ..records import EvalRecord, read_eval_run
+from ..records import EvalRecord, read_eval_run, selected
 from .run import EvalRun, run_eval
 
 
@@ -17,16 +17,9 @@ def _rate(n: int, of: int) -> float:
 
 
 def selected_records(records: str | Path) -> list[EvalRecord]:
-    """The records of the items the file's last ``vlmplan eval`` selected (its manifest's
-    ``info.selection``, e.g. ``--limit 3`` after a run of 8: those 3); every record of a file
-    written before selections were recorded."""
-    runs, rows = read_eval_run(records)
-    for m in runs.values():
-        sel = m.info.get("selection")
-        if isinstance(sel, dict) and isinstance(sel.get("items"), list):
-            ids = {str(i) for i in sel["items"]}
-            return [r for r in rows if r.id in ids]
-    return rows
+    """The records of the items the file's last ``vlmplan eval`` selected
+    (:func:`vlmplan.records.selected`)."""
+    return selected(*read_eval_run(records))
 
 
 def truncated(rec: EvalRecord) -> bool:
