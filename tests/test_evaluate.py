@@ -837,6 +837,21 @@ def test_malformed_replies_are_item_errors_and_the_run_goes_on(dataset, tmp_path
     assert sum(r["error"] is None for r in rows) == 3
 
 
+def test_the_cli_caps_the_response_body(dataset, tmp_path, capsys):
+    from vlm_server import Raw
+
+    out = tmp_path / "cap.jsonl"
+    cli = ["eval", "--dataset", str(dataset), "--out", str(out), "--scorer", "openai", "--no-progress", "--limit", "2"]
+    with VLMTestServer(default=Raw(b"x" * 5000)) as srv:
+        assert main([*cli, "--base-url", srv.base_url, "--model", srv.model, "--max-response-bytes", "4096"]) == 1
+    rows = _rows(out)
+    assert len(rows) == 2 and all(r["error"]["kind"] == "bad_response" for r in rows)
+    assert all("larger than max_response_bytes (4096 bytes" in r["error"]["message"] for r in rows), rows
+    assert "2 items ended in error (bad_response x2)" in capsys.readouterr().err
+    assert main([*cli, "--base-url", "http://127.0.0.1:1/v1", "--model", "m", "--max-response-bytes", "0"]) == 2
+    assert "--max-response-bytes" in capsys.readouterr().err
+
+
 def test_usage_that_is_not_a_count_keeps_the_answer(dataset, tmp_path):
     from vlm_server import Raw
 

@@ -89,6 +89,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         json_schema=args.json_schema,
         health_check=not args.no_health_check,
         max_errors=args.max_errors,
+        max_response_bytes=args.max_response_bytes,
         read_batch=[p for group in args.read_batch or [] for p in group],
         write_batch=args.write_batch,
         progress=not args.no_progress,
@@ -158,6 +159,11 @@ def add_commands(sub: Any) -> None:
     v.add_argument("--max-retries", type=non_negative_int, help="retries of a failed request (default 5)")
     v.add_argument("--max-errors", type=positive_int, help="stop once N items ended in error (a server that is down)")
     v.add_argument("--no-health-check", action="store_true", help="skip GET /v1/models (gateways without it)")
+    v.add_argument(
+        "--max-response-bytes",
+        type=positive_int,
+        help="the largest response body read (default 8388608 = 8 MiB); a larger one is an item error",
+    )
     g = p.add_argument_group("generation and prompts")
     g.add_argument("--max-tokens", type=positive_int, help="max_tokens of each answer (default 512)")
     g.add_argument("--temperature", type=non_negative_float, help="sampling temperature (default 0)")
