@@ -904,7 +904,7 @@ def test_a_smaller_limit_summarises_only_its_own_items(dataset, tmp_path, capsys
     rep = json.loads((tmp_path / "rep3" / "report.json").read_text())
     (overall,) = [f["overall"] for f in rep["results"].values()]
     assert overall["n"] == 3 and overall["accuracy"] == pytest.approx(s["accuracy"]) and rep["unselected"] == 5
-    assert "5 records of items outside their file's last `vlmplan eval` selection are left out" in md.read_text()
+    assert "5 records of items outside their run's last `vlmplan eval` selection are left out" in md.read_text()
     with VLMTestServer() as srv:
         evaluate(dataset, out, scorer="openai", base_url=srv.base_url, model=srv.model, progress=False)
         assert srv.chat_count == 0
@@ -912,6 +912,22 @@ def test_a_smaller_limit_summarises_only_its_own_items(dataset, tmp_path, capsys
     report([out], tmp_path / "rep8")
     rep = json.loads((tmp_path / "rep8" / "report.json").read_text())
     assert [f["overall"]["n"] for f in rep["results"].values()] == [8] and rep["unselected"] == 0
+
+
+def test_each_run_of_a_file_counts_its_own_selection(dataset, tmp_path):
+    from vlmplan.report import report
+
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    evaluate(dataset, a, scorer="random", seed=1, progress=False)  # all 8 items
+    evaluate(dataset, b, scorer="random", seed=2, progress=False, limit=3)
+    for order in ((a, b), (b, a)):  # one file holding both runs, in either order
+        both = tmp_path / "both.jsonl"
+        both.write_text("".join(p.read_text() for p in order))
+        report([both], tmp_path / "rep")
+        rep = json.loads((tmp_path / "rep" / "report.json").read_text())
+        assert sorted(f["overall"]["n"] for f in rep["results"].values()) == [3, 8], rep["results"].keys()
+        assert rep["unselected"] == 0
+        assert summarize(both)["items"] == 11
 
 
 def test_bad_base_urls_are_one_line(dataset, tmp_path, capsys):

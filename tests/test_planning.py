@@ -339,16 +339,25 @@ def test_unreachable_goal_with_default_limits_ends():
     assert by["birrt"] == vlmplan.NAVIGATION_SETTINGS.birrt.max_iterations
 
 
-@pytest.mark.parametrize("threads", [1, 2])  # planned on the calling thread / on workers it waits for
-def test_ctrl_c_interrupts_a_long_sample(threads):
+@pytest.mark.parametrize(
+    "threads, beside",
+    [
+        (1, False),  # planned on the calling (main) thread, which checks for Ctrl-C itself
+        (2, False),  # on workers the main thread waits for
+        (1, True),  # another Python thread is alive: a planning thread plans, the main thread checks
+    ],
+)
+def test_ctrl_c_interrupts_a_long_sample(threads, beside):
     code = textwrap.dedent(f"""
-        import signal, sys
+        import signal, sys, threading, time
         signal.signal(signal.SIGINT, signal.default_int_handler)
         sys.path.insert(0, {str(REPO_ROOT / "tests")!r})
         import vlmplan
         from conftest import HUGE_LIMITS, unreachable_problem
         problem = unreachable_problem()
         problem.world
+        if {beside}:
+            threading.Thread(target=time.sleep, args=(60,), daemon=True).start()
         print("READY", flush=True)
         vlmplan.sample(problem, n=4, planners=["birrt"], threads={threads}, **HUGE_LIMITS)
         print("RETURNED", flush=True)
@@ -370,6 +379,37 @@ def test_ctrl_c_interrupts_a_long_sample(threads):
     assert "RETURNED" not in out
     assert proc.returncode != 0
     assert elapsed < 3.0, f"took {elapsed:.2f} s to stop after SIGINT"
+
+
+def test_planning_off_the_main_thread_never_waits_for_the_gil():
+    """Only the main thread can see Ctrl-C, so a sample() on another thread makes no checks that
+    would take the GIL: with the main thread holding it (a pure-Python loop, a 0.5 s switch
+    interval), the runs' own times stay those of the planning."""
+    code = textwrap.dedent("""
+        import sys, threading
+        sys.setswitchinterval(0.5)
+        import vlmplan
+        from vlmplan import scenes
+        problem = scenes.problem("panda_tabletop/left_to_right")
+        problem.world
+        vlmplan.sample(problem, 2, planners=["birrt"], threads=1)
+        out = {}
+        def plan():
+            out["c"] = vlmplan.sample(problem, 400, planners=["birrt"], threads=1, seed=1)
+        t = threading.Thread(target=plan)
+        t.start()
+        x = 0
+        while t.is_alive():  # keeps the GIL but for the switch interval's hand-overs
+            x += 1
+        runs = [c.planning_time for c in out["c"]]
+        print(len(runs), sum(runs), max(runs))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    n, total, longest = r.stdout.split()
+    assert int(n) == 400
+    # 400 runs take ~0.15 s, so a check every 50 ms waiting up to 0.5 s for the GIL would show
+    assert float(total) > 0.05 and float(longest) < 0.25, r.stdout
 
 
 def test_time_limit_bounds_a_long_birrt_connect():

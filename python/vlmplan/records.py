@@ -867,15 +867,18 @@ def read_eval_run(path: Any) -> tuple[dict[str, RunManifest], list[EvalRecord]]:
 
 
 def selected(runs: dict[str, RunManifest], rows: list[EvalRecord]) -> list[EvalRecord]:
-    """The records of the items the file's last ``vlmplan eval`` selected (its manifest's
-    ``info.selection``, e.g. ``--limit 3`` after a run of 8: those 3); every record of a file
-    written before selections were recorded."""
-    for m in runs.values():
+    """The records of the items each run's last ``vlmplan eval`` selected (its manifest's
+    ``info.selection``, e.g. ``--limit 3`` after a run of 8: those 3), run by run in a file that
+    holds several; every record of a run that recorded no selection (files written before
+    selections were)."""
+    chosen: dict[str, set[str]] = {}
+    for rid, m in runs.items():
         sel = m.info.get("selection")
         if isinstance(sel, dict) and isinstance(sel.get("items"), list):
-            ids = {str(i) for i in sel["items"]}
-            return [r for r in rows if r.id in ids]
-    return rows
+            chosen[rid] = {str(i) for i in sel["items"]}
+    if not chosen:
+        return rows
+    return [r for r in rows if r.run_id not in chosen or r.id in chosen[r.run_id]]
 
 
 def read_eval_records(path: Any) -> list[EvalRecord]:

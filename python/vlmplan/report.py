@@ -11,7 +11,7 @@ that share it are told apart by what differs in their configurations
 written before run manifests existed group by ``model/method`` alone.
 
 Items that ended in error (a failed request: no answer) are counted per run (``errors``) and
-graded nowhere: accuracy, rates and tokens are over the answered items. Of each file only the items
+graded nowhere: accuracy, rates and tokens are over the answered items. Of each run only the items
 its last ``vlmplan eval`` selected count (its manifest's ``info.selection``: a rerun with ``--limit
 3`` after a run of 8 reports those 3, as that eval's summary did); ``unselected`` in report.json
 counts the records left out.
@@ -426,7 +426,7 @@ def _markdown(
 ) -> str:
     labels = list(figs)
     left_out = (
-        f" {unselected} records of items outside their file's last `vlmplan eval` selection are left out, "
+        f" {unselected} records of items outside their run's last `vlmplan eval` selection are left out, "
         "as that run's summary leaves them."
         if unselected
         else ""
@@ -561,7 +561,7 @@ def report(runs: Sequence[str | Path], out_dir: str | Path, dataset: str | Path 
         found, records = read_eval_run(p)
         for rid, m in found.items():
             configs.setdefault(rid, m.config)
-        # the items the file's last eval selected, as its summary counts them
+        # the items each run's last eval selected, as its summary counts them
         chosen = selected(found, records)
         unselected += len(records) - len(chosen)
         for rec in chosen:

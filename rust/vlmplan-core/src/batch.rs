@@ -250,9 +250,9 @@ pub fn run_batch_with<V: Validator>(
     // for a phase to end (with rayon, a worker that ran out of BiRRT runs slept until the PRM runs
     // began, and waking it took ~1 ms in one batch of ten on this VM). A thread the system will
     // not start is done without (fewer threads give the same results); with none, or with one
-    // thread asked for, this one works (no thread is started for it: starting and ending one
-    // cost ~0.2 ms on this VM, a tenth of a navigation batch).
-    let started = if threads == 1 {
+    // thread asked for or one item to run, this one works (no thread is started for it: starting
+    // and ending one cost ~0.2 ms on this VM, a tenth of a navigation batch).
+    let started = if threads.min(queue.len()) <= 1 {
         0
     } else {
         let running = Mutex::new(0usize);

@@ -2,17 +2,18 @@
 //! checked every 50 ms; its results as frozen `RunResult`s with a `PlanStatus`.
 
 use std::panic::AssertUnwindSafe;
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::Duration;
 
 use numpy::{PyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use vlmplan_core::batch::{check_configuration, run_batch_with, RunResult, RunSpec, TrailFn};
+use vlmplan_core::batch::{check_configuration, run_batch_with, PollFn, RunResult, RunSpec, TrailFn};
 use vlmplan_core::planner::birrt::BiRrtSettings;
 use vlmplan_core::planner::prm::{PrmCost, PrmSettings};
-use vlmplan_core::planner::PlanStatus;
+use vlmplan_core::planner::{PlanStatus, Poll};
 use vlmplan_core::validity::Validator;
 use vlmplan_core::{path, PlanError};
 
@@ -248,43 +249,112 @@ struct Batch {
 }
 
 impl Batch {
-    /// Checks the endpoints, then runs the batch with the GIL released: on this thread when it
-    /// has one thread, else on fresh workers while this thread waits. About every 50 ms this
-    /// thread checks for Ctrl-C (only the main thread can) and, if pressed, the runs are
-    /// cancelled and KeyboardInterrupt is raised.
+    /// Checks the endpoints, then runs the batch with the GIL released. Ctrl-C reaches Python
+    /// on its main thread only, so only there is it checked (about every 50 ms; if pressed, the
+    /// runs are cancelled and KeyboardInterrupt is raised):
+    /// - on the main thread with no other Python thread alive (a script, a dataset worker), the
+    ///   batch runs here (with one thread; with more, this thread waits for the workers) and
+    ///   this thread takes the GIL for each check: nobody else wants it;
+    /// - on the main thread beside other Python threads, a planning thread runs the batch while
+    ///   this one waits and checks, so the planners never wait for the GIL;
+    /// - on another thread there is nothing to check: the batch runs here.
     fn run<W: World>(self, py: Python<'_>, world: Arc<W>) -> PyResult<Vec<RunResult>> {
         validate_endpoints(&*world, &self.start, &self.goal)?;
+        let threading = py.import("threading")?;
+        let on_main = threading.call_method0("current_thread")?.is(&threading.call_method0("main_thread")?);
+        if on_main && threading.call_method0("active_count")?.extract::<usize>()? > 1 {
+            return self.run_beside(py, world);
+        }
         let interrupted: Mutex<Option<PyErr>> = Mutex::new(None);
-        let poll = || match Python::attach(|py| py.check_signals()) {
-            Ok(()) => false,
-            Err(e) => {
+        // `try_attach`: none once the interpreter is finalizing, and then the runs stop
+        let poll = || match Python::try_attach(|py| py.check_signals()) {
+            Some(Ok(())) => false,
+            Some(Err(e)) => {
                 *interrupted.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
                 true
             }
+            None => true,
         };
         let result = py.detach(|| {
             let (b, w) = (&self, &*world);
             let trail = b.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
             let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
+            let poll = on_main.then_some(&poll as PollFn<'_>);
             std::panic::catch_unwind(AssertUnwindSafe(|| {
-                run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, None, hook, Some(&poll))
+                run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, None, hook, poll)
             }))
         });
         if let Some(e) = interrupted.into_inner().unwrap_or_else(|e| e.into_inner()) {
             return Err(e);
         }
-        match result {
-            Ok(r) => Ok(r.map_err(PyPlanError::from)?),
-            Err(payload) => {
-                let why = payload
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| payload.downcast_ref::<String>().cloned())
-                    .unwrap_or_else(|| "a planner panicked".into());
-                Err(plan_error(PlanError::Internal(format!("the planning job stopped without a result: {why}"))))
-            }
-        }
+        result.unwrap_or_else(|payload| Err(panicked(&*payload))).map_err(|e| PyPlanError::from(e).into())
     }
+
+    /// [`Self::run`] on a planning thread while this (main) thread waits and checks for Ctrl-C.
+    fn run_beside<W: World>(self, py: Python<'_>, world: Arc<W>) -> PyResult<Vec<RunResult>> {
+        let cancel = Arc::new(AtomicBool::new(false));
+        let (result, interrupted) = py.detach(|| {
+            let (tx, rx) = mpsc::channel();
+            let flag = cancel.clone();
+            let worker = std::thread::Builder::new().name("vlmplan-batch".into()).spawn(move || {
+                let (b, w) = (&self, &*world);
+                let trail = b.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
+                let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
+                let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                    run_batch_with(
+                        w,
+                        &b.start,
+                        &b.goal,
+                        &b.specs,
+                        b.seed,
+                        b.threads,
+                        b.time_limit,
+                        Some(&flag),
+                        hook,
+                        None,
+                    )
+                }));
+                let _ = tx.send(r.unwrap_or_else(|payload| Err(panicked(&*payload))));
+            });
+            let worker = match worker {
+                Ok(w) => w,
+                Err(e) => return (Err(PlanError::Internal(format!("cannot start the planning thread: {e}"))), None),
+            };
+            let mut interrupted: Option<PyErr> = None;
+            let result = loop {
+                match rx.recv_timeout(Poll::EVERY) {
+                    Ok(r) => break r,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {
+                        if interrupted.is_none() {
+                            if let Some(Err(e)) = Python::try_attach(|py| py.check_signals()) {
+                                cancel.store(true, Ordering::Relaxed);
+                                interrupted = Some(e);
+                            }
+                        }
+                    }
+                    Err(mpsc::RecvTimeoutError::Disconnected) => {
+                        break Err(PlanError::Internal("the planning job stopped without a result".into()))
+                    }
+                }
+            };
+            let _ = worker.join();
+            (result, interrupted)
+        });
+        if let Some(e) = interrupted {
+            return Err(e);
+        }
+        Ok(result.map_err(PyPlanError::from)?)
+    }
+}
+
+/// The error of a batch whose planner panicked (its message kept).
+fn panicked(payload: &(dyn std::any::Any + Send)) -> PlanError {
+    let why = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a planner panicked".into());
+    PlanError::Internal(format!("the planning job stopped without a result: {why}"))
 }
 
 /// Start and goal: dimension, finiteness, bounds, and free (else a `CollisionError` naming
