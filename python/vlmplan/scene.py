@@ -253,6 +253,7 @@ class Scene:
             raise SceneError(f"scene '{self.name}': bounds must have xmax > xmin and ymax > ymin, got {self.bounds!r}")
         self.bounds = ((lo[0], lo[1]), (hi[0], hi[1]))
         self.objects = list(self.objects)
+        (x0, y0), (x1, y1) = self.bounds
         for i, obj in enumerate(self.objects):
             if not isinstance(obj, SceneObject) or type(obj) is SceneObject:
                 raise SceneError(
@@ -261,7 +262,6 @@ class Scene:
                 )
             obj.check(f"scene '{self.name}': objects[{i}] ('{obj.label}')")
             # an object wholly off the floor is almost surely a typo in its centre or the bounds
-            (x0, y0), (x1, y1) = self.bounds
             hx, hy = obj.half_width((1.0, 0.0)), obj.half_width((0.0, 1.0))
             cx, cy = obj.center[0], obj.center[1]
             if cx + hx < x0 or cx - hx > x1 or cy + hy < y0 or cy - hy > y1:

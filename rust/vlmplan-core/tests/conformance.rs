@@ -4,6 +4,7 @@
 //! independently of the motion checks the planner used; batches are deterministic across thread
 //! counts; an unreachable goal (the disc) ends by the limits.
 
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
 use vlmplan_core::batch::{run_batch, RunSpec};
@@ -147,18 +148,23 @@ fn batch_is_deterministic_across_thread_counts() {
     assert_ne!(one[0].outcome.path, one[1].outcome.path, "runs differ by their derived seeds");
 }
 
-#[test]
-fn unreachable_goal_fails_within_the_time_limit() {
-    // The goal room is closed by a full wall.
+/// A floor whose goal room (x > 5.1) is closed by a full wall, and a BiRRT and a PRM run with
+/// no limits of their own: only the batch's deadline or cancel can end them.
+fn walled_off_with_unlimited_runs() -> (NavWorld, RunSpec, RunSpec) {
     let world =
         NavWorld::new(&[wall("wall", 4.9, 0.0, 5.1, 8.0)], ([0.0, 0.0], [10.0, 8.0]), 0.25).expect("walled world");
-    let specs = vec![
-        RunSpec::BiRrt(BiRrtSettings { max_iterations: usize::MAX, time_limit: None, ..Default::default() }),
-        RunSpec::Prm(
-            PrmSettings { max_samples: usize::MAX, time_limit: None, ..Default::default() },
-            PrmCost::Shortest,
-        ),
-    ];
+    let birrt = RunSpec::BiRrt(BiRrtSettings { max_iterations: usize::MAX, time_limit: None, ..Default::default() });
+    let prm = RunSpec::Prm(
+        PrmSettings { max_samples: usize::MAX, time_limit: None, ..Default::default() },
+        PrmCost::Shortest,
+    );
+    (world, birrt, prm)
+}
+
+#[test]
+fn unreachable_goal_fails_within_the_time_limit() {
+    let (world, birrt, prm) = walled_off_with_unlimited_runs();
+    let specs = vec![birrt, prm];
     let t = std::time::Instant::now();
     let r = run_batch(&world, &[1.0, 4.0], &[9.0, 4.0], &specs, 0, Some(2), Some(Duration::from_millis(300)), None)
         .expect("batch");
@@ -182,26 +188,18 @@ fn unreachable_goal_fails_within_the_time_limit() {
 #[test]
 fn the_calling_threads_poll_cancels_a_batch_on_any_thread_count() {
     // An unreachable goal and no limits: only the poll can end the batch.
-    let world =
-        NavWorld::new(&[wall("wall", 4.9, 0.0, 5.1, 8.0)], ([0.0, 0.0], [10.0, 8.0]), 0.25).expect("walled world");
-    let specs = vec![
-        RunSpec::BiRrt(BiRrtSettings { max_iterations: usize::MAX, time_limit: None, ..Default::default() }),
-        RunSpec::Prm(
-            PrmSettings { max_samples: usize::MAX, time_limit: None, ..Default::default() },
-            PrmCost::Shortest,
-        ),
-        RunSpec::BiRrt(BiRrtSettings { max_iterations: usize::MAX, time_limit: None, ..Default::default() }),
-    ];
+    let (world, birrt, prm) = walled_off_with_unlimited_runs();
+    let specs = vec![birrt.clone(), prm, birrt];
     for threads in [1, 2, 3] {
         let caller = std::thread::current().id();
-        let calls = std::sync::atomic::AtomicUsize::new(0);
-        let elsewhere = std::sync::atomic::AtomicBool::new(false);
+        let calls = AtomicUsize::new(0);
+        let elsewhere = AtomicBool::new(false);
         let poll = || {
             if std::thread::current().id() != caller {
-                elsewhere.store(true, std::sync::atomic::Ordering::Relaxed);
+                elsewhere.store(true, Ordering::Relaxed);
             }
             // true from the fourth call on: ~200 ms in
-            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed) >= 3
+            calls.fetch_add(1, Ordering::Relaxed) >= 3
         };
         let t = std::time::Instant::now();
         let r = vlmplan_core::batch::run_batch_with(
@@ -219,15 +217,8 @@ fn the_calling_threads_poll_cancels_a_batch_on_any_thread_count() {
         .expect("batch");
         let took = t.elapsed();
         assert!(took >= Duration::from_millis(150) && took < Duration::from_secs(3), "{threads} threads: {took:?}");
-        assert!(
-            !elsewhere.load(std::sync::atomic::Ordering::Relaxed),
-            "{threads} threads: polled off the calling thread"
-        );
-        assert_eq!(
-            calls.load(std::sync::atomic::Ordering::Relaxed),
-            4,
-            "{threads} threads: the poll is made until it fires"
-        );
+        assert!(!elsewhere.load(Ordering::Relaxed), "{threads} threads: polled off the calling thread");
+        assert_eq!(calls.load(Ordering::Relaxed), 4, "{threads} threads: the poll is made until it fires");
         assert!(
             r.iter().all(|x| x.outcome.status == PlanStatus::Cancelled && x.outcome.path.is_empty()),
             "{threads} threads: {:?}",

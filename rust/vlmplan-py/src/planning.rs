@@ -275,19 +275,38 @@ impl Batch {
             }
             None => true,
         };
-        let result = py.detach(|| {
-            let (b, w) = (&self, &*world);
-            let trail = b.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
-            let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
-            let poll = on_main.then_some(&poll as PollFn<'_>);
-            std::panic::catch_unwind(AssertUnwindSafe(|| {
-                run_batch_with(w, &b.start, &b.goal, &b.specs, b.seed, b.threads, b.time_limit, None, hook, poll)
-            }))
-        });
+        let result = py.detach(|| self.plan_on(&*world, None, on_main.then_some(&poll as PollFn<'_>)));
         if let Some(e) = interrupted.into_inner().unwrap_or_else(|e| e.into_inner()) {
             return Err(e);
         }
-        result.unwrap_or_else(|payload| Err(panicked(&*payload))).map_err(|e| PyPlanError::from(e).into())
+        Ok(result.map_err(PyPlanError::from)?)
+    }
+
+    /// The batch on this thread (and its workers), each solved path's trail computed by the
+    /// thread that planned it; a planner panic becomes an `Internal` error.
+    fn plan_on<W: World>(
+        &self,
+        w: &W,
+        cancel: Option<&AtomicBool>,
+        poll: Option<PollFn<'_>>,
+    ) -> Result<Vec<RunResult>, PlanError> {
+        let trail = self.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
+        let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
+        std::panic::catch_unwind(AssertUnwindSafe(|| {
+            run_batch_with(
+                w,
+                &self.start,
+                &self.goal,
+                &self.specs,
+                self.seed,
+                self.threads,
+                self.time_limit,
+                cancel,
+                hook,
+                poll,
+            )
+        }))
+        .unwrap_or_else(|payload| Err(panicked(&*payload)))
     }
 
     /// [`Self::run`] on a planning thread while this (main) thread waits and checks for Ctrl-C.
@@ -297,24 +316,7 @@ impl Batch {
             let (tx, rx) = mpsc::channel();
             let flag = cancel.clone();
             let worker = std::thread::Builder::new().name("vlmplan-batch".into()).spawn(move || {
-                let (b, w) = (&self, &*world);
-                let trail = b.trail_step.map(|step| move |p: &[f64]| w.trail(p, step).unwrap_or_default());
-                let hook = trail.as_ref().map(|f| f as TrailFn<'_>);
-                let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
-                    run_batch_with(
-                        w,
-                        &b.start,
-                        &b.goal,
-                        &b.specs,
-                        b.seed,
-                        b.threads,
-                        b.time_limit,
-                        Some(&flag),
-                        hook,
-                        None,
-                    )
-                }));
-                let _ = tx.send(r.unwrap_or_else(|payload| Err(panicked(&*payload))));
+                let _ = tx.send(self.plan_on(&*world, Some(&flag), None));
             });
             let worker = match worker {
                 Ok(w) => w,
